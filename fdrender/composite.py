@@ -138,9 +138,15 @@ def classify(values: np.ndarray, tf: TransferFunction) -> tuple[np.ndarray, np.n
 
 
 def corrected_opacity(opacity: np.ndarray, path_length: float) -> np.ndarray:
-    """alpha = 1 - (1 - alpha_tf)^s for a sample covering s voxel units (opacity correction)."""
-    with np.errstate(divide="ignore"):
-        return -np.expm1(np.log1p(-opacity) * path_length)
+    """alpha = 1 - (1 - alpha_tf)^s for a sample covering s voxel units (opacity correction); 0 where s = 0."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = -np.expm1(np.log1p(-opacity) * path_length)
+    # an opaque sample (alpha_tf = 1) on no path, outside the box: log1p gives -inf and -inf x 0 is NaN,
+    # which the warp's prefilter would spread over the whole image; no path covers nothing
+    if np.ndim(path_length) == 0:
+        return np.zeros_like(alpha) if path_length == 0 else alpha
+    alpha[np.broadcast_to(path_length == 0, alpha.shape)] = 0
+    return alpha
 
 
 def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, weights,

@@ -43,6 +43,22 @@ def test_opacity_correction_is_independent_of_the_sampling_distance():
     assert composite.corrected_opacity(np.array([1.0]), 0.5)[0] == 1.0
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_opaque_transfer_function_gives_a_finite_image(compiled, monkeypatch):
+    """opacity 1 (a common preset) is log1p(-1) = -inf; on the samples outside the box (no path) that
+    made NaN, which the warp spread over the whole frame. A ray through the opaque cube is opaque."""
+    monkeypatch.setattr(composite, "_kernels_pay", lambda acc, samples: compiled)
+    scene, volume = constant_scene(1.0, 0.5)
+    camera = CameraSpec(azimuth=30, elevation=20, size=(80, 80))
+    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    assert np.all(np.isfinite(frame.rgba))
+    np.testing.assert_allclose(frame.rgba[40, 40], [1.0, 0.5, 0.25, 1.0], rtol=1e-6)
+    assert frame.rgba[0, 0, 3] == 0  # outside the box: nothing
+    alpha = composite.corrected_opacity(np.array([1.0, 1.0, 0.5], dtype=np.float32), np.array([0.5, 0.0, 0.0]))
+    np.testing.assert_array_equal(alpha, [1.0, 0.0, 0.0])
+    assert composite.corrected_opacity(np.array([1.0]), 0.0)[0] == 0
+
+
 def test_background_is_composited_under():
     scene, volume = constant_scene(0.1, 0.5)
     scene = Scene(volume=scene.volume, transfer_function=scene.transfer_function,
