@@ -100,7 +100,7 @@ _MAX_CHUNK = 72
 def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray, n: int,
                           half: bool = False, block_bytes: int = 32 * 2**20,
                           derivative: bool = False,
-                          grid: tuple[float, float, int] | None = None) -> np.ndarray:
+                          grid: tuple[float, float, int] | None = None, columns: int | None = None) -> np.ndarray:
     """Evaluate the band-limited interpolant along `axis` at `positions`; other axes stay spectral.
 
     Parameters
@@ -118,10 +118,13 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
         samples first.. of a uniform grid (a frame's slices). The values are then a chirp-z transform
         in chunks aligned to that grid, at origin + index * step exactly, independent of which and how
         many of the grid's positions a call asks for. None: the matrix product at `positions`.
+    columns : int, or None (all). Only the first `columns` entries of the last remaining axis, e.g. a
+        half spectrum of the slices where `half` makes the result a full one (what an inverse rFFT reads).
 
     Returns
     -------
-    (len(positions), *remaining axes) complex: the slices, spatial along `axis`, spectral in the others.
+    (len(positions), *remaining axes) complex: the slices, spatial along `axis`, spectral in the others
+    (the last remaining axis cut to `columns`).
     """
     count = len(positions)
     if grid is not None and count and n >= CZT_MIN_LENGTH:
@@ -129,36 +132,52 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
         expected = origin + (first + np.arange(count)) * step
         if not np.allclose(positions, expected, rtol=0, atol=1e-9 * max(1.0, np.abs(expected).max())):
             raise ValueError(f"positions are not samples {first}.. of the grid origin {origin} + index * {step}")
-        return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes, derivative)
+        return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes,
+                                 derivative)[..., :columns]
     unit = SLICES_PER_CALL
     padded = np.pad(np.asarray(positions, dtype=np.float64), (0, -count % unit), mode="edge")
     others = [a for a in range(spectrum.ndim) if a != axis]
-    rest = tuple(spectrum.shape[a] for a in others)
+    last = others[-1]
+    kept = spectrum.shape[last] if columns is None else min(int(columns), spectrum.shape[last])
+    rest = tuple(spectrum.shape[a] for a in others[:-1]) + (kept,)
     if half:
-        matrices = _half_resample_matrices(n, padded, spectrum.dtype, derivative)
+        # E0 @ X[p] + conj(E1 @ X[-p]) as one product, [E0 | conj(E1)] @ [X[p]; conj(X[-p])]: the
+        # mirror and conjugate are done on the spectrum's block (the size of the input, once per call)
+        # instead of on the slices (once per position), and E1's DC column (zero) is left out
+        positive, negative = _half_resample_matrices(n, padded, spectrum.dtype, derivative)
+        matrix = np.concatenate([positive, np.conj(negative[:, 1:])], axis=1)
     else:
-        matrices = (resample_matrix(n, padded, spectrum.dtype, derivative),)
-    outputs = [np.empty((len(padded),) + rest, dtype=spectrum.dtype) for _ in matrices]
+        matrix = resample_matrix(n, padded, spectrum.dtype, derivative)
+    out = np.empty((len(padded),) + rest, dtype=spectrum.dtype)
     # Blocks along the first remaining axis: for axis != 0 each block is a contiguous run of the array,
     # so a memory-mapped spectrum streams through in bounded memory.
     along = others[0]
     per_index = spectrum.nbytes // max(1, spectrum.shape[along])
-    step = max(1, block_bytes // max(1, per_index))
+    # (a 2D spectrum has one remaining axis, both `along` and `last`: read whole)
+    step = max(1, block_bytes // max(1, per_index)) if along != last else spectrum.shape[along]
+    mirrored_last = -np.arange(kept) % spectrum.shape[last]
     for start in range(0, spectrum.shape[along], step):
-        index = [slice(None)] * spectrum.ndim
-        index[along] = slice(start, start + step)
-        block = np.moveaxis(np.asarray(spectrum[tuple(index)]), axis, 0)
-        columns = np.ascontiguousarray(block).reshape(block.shape[0], -1)
-        for matrix, out in zip(matrices, outputs, strict=True):
-            for row in range(0, len(padded), unit):
-                out[row:row + unit, start:start + step] = (matrix[row:row + unit] @ columns).reshape(
-                    (unit,) + block.shape[1:])
-    outputs = [out[:count] for out in outputs]
-    if not half:
-        return outputs[0]
-    positive, negative = outputs
-    other_axes = tuple(range(1, 1 + len(rest)))
-    return positive + np.conj(_mirror_index(negative, other_axes))
+        stop = min(start + step, spectrum.shape[along])
+        block = _block(spectrum, along, np.s_[start:stop], axis)[..., :kept]
+        if half and along == last:
+            block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[1:])])
+        elif half:  # X[-p]: the mirrored rows along `along` (another block), the last and middle axes mirrored
+            mirrored = _block(spectrum, along, -np.arange(start, stop) % spectrum.shape[along], axis)
+            mirrored = mirrored[..., mirrored_last]
+            if mirrored.ndim > 3:
+                mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
+            block = np.concatenate([block, np.conj(mirrored[1:])])
+        terms = np.ascontiguousarray(block).reshape(block.shape[0], -1)
+        for row in range(0, len(padded), unit):
+            out[row:row + unit, start:stop] = (matrix[row:row + unit] @ terms).reshape((unit,) + block.shape[1:])
+    return out[:count]
+
+
+def _block(spectrum: np.ndarray, along: int, index, axis: int) -> np.ndarray:
+    """spectrum[index] along `along` (read from disk if mapped), with `axis` moved to the front."""
+    where = [slice(None)] * spectrum.ndim
+    where[along] = index
+    return np.moveaxis(np.asarray(spectrum[tuple(where)]), axis, 0)
 
 
 def _axis_frequencies(n: int, half: bool, derivative: bool) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:

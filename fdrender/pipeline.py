@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import concurrent.futures
 import math
 from dataclasses import dataclass, field
 from typing import Callable
@@ -279,44 +280,96 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         slab = slab // chunk * chunk
     step = fourier.SLICES_PER_CALL
     remaining = _reach_of_remaining(windows)
-    for start in range(0, total, slab):
-        if composite.finished(acc, remaining[start]):
-            break  # nothing the remaining slices add can change the image
-        ks = positions[start:start + slab] + spec.offset[k_array]
-        grid = (grid_origin, grid_step, start)
-        slices = _resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=False)
-        # the derivative theorem along k changes the kernel of the resampling
-        along_k = _resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=True) if gradients else None
-        for first in range(0, len(ks), step):
-            if composite.finished(acc, remaining[start + first]):
+
+    def composite_batch(first_index: int, batch, real, by_axis, gradient_type) -> bool:
+        """Composite one batch of zoomed slices, in order; False once nothing later can change the image."""
+        if composite.finished(acc, remaining[first_index]):
+            return False
+        for s, (wi, wj) in enumerate(batch):
+            if wi.stop > wi.first and wj.stop > wj.first:
+                index = first_index + s
+                taps = _taps(wi.rows, wj.rows)
+                gradient = None
+                if gradients:  # one pass per stream, straight into the (3, ...) array
+                    gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
+                    for axis in range(3):
+                        np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
+                weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
+                composite.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
+                                     weights, gradient, positions[index])
+        return True
+
+    with _Compositor(composite_batch) as compositor:
+        for start in range(0, total, slab):
+            if compositor.finished:
                 break
-            batch = windows[start + first:start + min(len(ks), first + step)]
-            shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
-            unit = slice(first, first + step)
-            zoomed = render.method, (n_i, n_j), (grid_i.m, grid_j.m), shifts
-            real = _zoom_shift(slices[unit], *zoomed)
-            if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) below
-                by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
-                           fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
-                           fact.k: _zoom_shift(along_k[unit], *zoomed)}
-                # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
-                gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
-                                                 for axis in range(3)))
-            for s, (wi, wj) in enumerate(batch):
-                if wi.stop > wi.first and wj.stop > wj.first:
-                    index = start + first + s
-                    taps = _taps(wi.rows, wj.rows)
-                    gradient = None
-                    if gradients:  # one pass per stream, straight into the (3, ...) array
-                        gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
-                        for axis in range(3):
-                            np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
-                    weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
-                    composite.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
-                                         weights, gradient, positions[index])
-        if progress is not None:
-            progress(min(total, start + slab), total)
+            ks = positions[start:start + slab] + spec.offset[k_array]
+            grid = (grid_origin, grid_step, start)
+            slices = _resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=False)
+            # the derivative theorem along k changes the kernel of the resampling
+            along_k = (_resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=True)
+                       if gradients else None)
+            for first in range(0, len(ks), step):
+                if compositor.finished:
+                    break
+                batch = windows[start + first:start + min(len(ks), first + step)]
+                shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
+                unit = slice(first, first + step)
+                zoomed = render.method, (n_i, n_j), (grid_i.m, grid_j.m), shifts
+                real = _zoom_shift(slices[unit], *zoomed)
+                by_axis, gradient_type = None, None
+                if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
+                    by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
+                               fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
+                               fact.k: _zoom_shift(along_k[unit], *zoomed)}
+                    # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
+                    gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
+                                                     for axis in range(3)))
+                compositor.submit(start + first, batch, real, by_axis, gradient_type)
+            if progress is not None:
+                progress(min(total, start + slab), total)
     return composite.finish(acc)
+
+
+class _Compositor:
+    """Composites batches in one worker thread while the caller makes the next batch: the kernels, numpy's
+    ufuncs, FFTW and BLAS all release the GIL, so compositing overlaps the FFTs on the second core.
+
+    Batches are composited in submission order, one at a time, and each decides on the accumulator as the
+    previous ones left it whether the image is finished, so the image is the same bits as compositing in
+    line. At most one batch waits while the next is made (slab_costs counts two batches of zoomed slices);
+    the caller stops making batches once `finished`, at most one batch late.
+    """
+
+    def __init__(self, composite_batch: Callable[..., bool]):
+        self._composite_batch = composite_batch
+        self._pending: concurrent.futures.Future | None = None
+        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fdrender-composite")
+        self.finished = False
+
+    def submit(self, *batch) -> None:
+        self._wait()
+        if not self.finished:
+            self._pending = self._executor.submit(self._run, batch)
+
+    def _run(self, batch) -> None:
+        if not self._composite_batch(*batch):
+            self.finished = True
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()  # re-raises the worker's error here
+
+    def __enter__(self) -> _Compositor:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        try:
+            if exc_info[0] is None:
+                self._wait()
+        finally:
+            self._executor.shutdown(wait=True, cancel_futures=True)
 
 
 def needs_gradients(scene: Scene) -> bool:
@@ -336,7 +389,8 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
     """(bytes a frame needs whatever its slab, bytes per slice of the slab) for a planned view.
 
     The slab holds slices resampled along k (still spectral in i, j); zooming, the FFTs and
-    compositing go fourier.SLICES_PER_CALL slices at a time, beside the intermediate and final images.
+    compositing go fourier.SLICES_PER_CALL slices at a time, beside the intermediate and final images;
+    one batch's zoomed streams are composited while the next batch's are made (_Compositor).
     """
     spec, grid_i, grid_j = prepared.spectrum, *plan.grids
     complex_size = spec.data.dtype.itemsize
@@ -344,7 +398,7 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
     n_i, n_j = spec.padded_shape[2 - plan.fact.i], spec.padded_shape[2 - plan.fact.j]
     streams = 4 if needs_gradients(scene) else 1  # value, and d/di, d/dj, d/dk
     zoomed = fourier.SLICES_PER_CALL * (complex_size * 3 * grid_i.m * (grid_j.m // 2 + 1)
-                                        + real_size * (1 + streams) * grid_i.m * grid_j.m)
+                                        + real_size * (1 + 2 * streams) * grid_i.m * grid_j.m)
     images = real_size * grid_i.count * grid_j.count * (8 + 4 * streams) + plan.size[0] * plan.size[1] * _BYTES_PER_PIXEL
     return zoomed + images, complex_size * 3 * n_i * n_j * (2 if streams > 1 else 1)
 
@@ -359,9 +413,9 @@ def _resample_along_k(spec, method: str, k_array: int, ks: np.ndarray, n_j: int,
                                              _CENTRAL_DIFFERENCE if derivative else _STANDARD_FILTER, derivative)
     if method != "fourier":
         return spatial.spatial_resample_axis(spec.data, k_array, ks, method, derivative)
-    slices = fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array],
-                                           half=(k_array == 2), derivative=derivative, grid=grid)
-    return slices[..., : n_j // 2 + 1]  # a k = x slab comes back as full (z, y) spectra
+    # half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y) spectra)
+    return fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array], half=(k_array == 2),
+                                         derivative=derivative, grid=grid, columns=n_j // 2 + 1)
 
 
 def _zoom_shift(slices, method: str, n, out_shape, shifts, derivative=None) -> np.ndarray:
