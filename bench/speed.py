@@ -21,6 +21,7 @@ import platform  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
+import threading  # noqa: E402
 import time  # noqa: E402
 from collections import Counter, defaultdict  # noqa: E402
 from dataclasses import dataclass, replace  # noqa: E402
@@ -41,7 +42,10 @@ FIRST_AZIMUTH = 30.0
 # One orbit frame costs 1-2 s (S1), ~25 s (S2), ~80 s (S3) on the 2-core machine: the slow ones get fewer.
 DEFAULT_FRAMES = {"S1": 8, "S2": 5, "S3": 3}
 FFT_REPEATS = 12  # standalone calls timed per FFT shape for the lower bound (their median, times the count)
-STAGES = ("k-resampling", "2D inverse FFTs", "phase/zoom", "compositing", "warp")
+# The frame's thread: these and "rest" add up to the frame. Compositing runs in pipeline's worker thread
+# beside them (OVERLAPPED); the frame's thread waits for it only where it is behind ("waiting").
+STAGES = ("k-resampling", "2D inverse FFTs", "phase/zoom", "waiting for compositing", "warp")
+OVERLAPPED = ("compositing",)
 
 
 @dataclass(frozen=True)
@@ -108,12 +112,14 @@ def orbit_azimuths(frames: int) -> list[float]:
 
 class StageTimer:
     """Exclusive seconds per stage: a wrapped call nested in another (irfft2 inside fourier_zoom_shift,
-    warp inside warp_surface) is taken out of the outer one's time, so the stages add up without overlap."""
+    warp inside warp_surface) is taken out of the outer one's time, so the stages add up without overlap.
+    Nesting is followed per thread: compositing runs in pipeline's worker thread, beside the others."""
 
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.ffts: Counter = Counter()  # (input shape, dtype, output shape) -> calls
-        self._inner: list[float] = []
+        self._local = threading.local()
+        self._lock = threading.Lock()
 
     def reset(self) -> None:
         self.seconds.clear()
@@ -122,24 +128,27 @@ class StageTimer:
     def wrap(self, stage: str, function):
         @functools.wraps(function)
         def timed(*args, **kwargs):
-            self._inner.append(0.0)
+            inner = self._local.__dict__.setdefault("inner", [])
+            inner.append(0.0)
             started = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
                 elapsed = time.perf_counter() - started
-                self.seconds[stage] += elapsed - self._inner.pop()
-                if self._inner:
-                    self._inner[-1] += elapsed
+                with self._lock:
+                    self.seconds[stage] += elapsed - inner.pop()
+                if inner:
+                    inner[-1] += elapsed
         return timed
 
     def wrap_fft(self, function):
         timed = self.wrap("2D inverse FFTs", function)
 
         @functools.wraps(function)
-        def counted(spectra, shape):
-            self.ffts[(tuple(spectra.shape), spectra.dtype.str, tuple(int(s) for s in shape))] += 1
-            return timed(spectra, shape)
+        def counted(spectra, shape, **kwargs):
+            with self._lock:
+                self.ffts[(tuple(spectra.shape), spectra.dtype.str, tuple(int(s) for s in shape))] += 1
+            return timed(spectra, shape, **kwargs)
         return counted
 
 
@@ -147,7 +156,8 @@ class StageTimer:
 # their modules, but binds warp and warp_surface by name (`from .warp import ...`), and warp_surface calls
 # warp.warp through its own module.
 _PATCHES = ((fourier, "fourier_resample_axis", "k-resampling"), (fourier, "fourier_zoom_shift", "phase/zoom"),
-            (composite, "accumulate", "compositing"), (pipeline, "warp", "warp"),
+            (composite, "accumulate", "compositing"), (pipeline._Compositor, "_wait", "waiting for compositing"),
+            (pipeline, "warp", "warp"),
             (pipeline, "warp_surface", "warp"), (warp_module, "warp", "warp"))
 
 
@@ -181,6 +191,7 @@ def timed_frame(prepared, scene: Scene, camera: CameraSpec, timer: StageTimer):
         seconds = time.perf_counter() - started
     stages = {stage: timer.seconds.get(stage, 0.0) for stage in STAGES}
     stages["rest"] = seconds - sum(stages.values())
+    stages.update({stage: timer.seconds.get(stage, 0.0) for stage in OVERLAPPED})
     return FrameTiming(seconds=seconds, stages=stages, ffts=dict(timer.ffts)), frame
 
 
@@ -291,7 +302,7 @@ def summarize(fd: dict, vt: dict | None) -> dict:
     """Medians of the orbit: frame, lower bound and their ratio; the mean split over the orbit frames."""
     frame = float(np.median(fd["frames"]))
     bound = float(np.median(fd["lower_bounds"]))
-    split = {stage: float(np.mean([s[stage] for s in fd["stages"]])) for stage in (*STAGES, "rest")}
+    split = {stage: float(np.mean([s[stage] for s in fd["stages"]])) for stage in (*STAGES, "rest", *OVERLAPPED)}
     out = {"frame": frame, "bound": bound, "ratio": frame / bound if bound > 0 else float("inf"), "split": split,
            "mean_frame": float(np.mean(fd["frames"]))}
     if vt is not None and "seconds" in vt:
@@ -321,7 +332,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
                             str(fd["slices"]), "×".join(map(str, fd["intermediate"])), ", ".join(fd["fft_shapes"])])
         split = s["split"]
         split_rows.append([name, *(f"{_s(split[k])} ({100 * split[k] / s['mean_frame']:.0f} %)"
-                                   for k in (*STAGES, "rest")), _s(s["mean_frame"])])
+                                   for k in (*STAGES, "rest")), _s(s["mean_frame"]),
+                           *(f"{_s(split[k])} ({100 * split[k] / s['mean_frame']:.0f} %)" for k in OVERLAPPED)])
         target_rows.append([name, "frame ≤ 2 × FFT lower bound", f"{s['ratio']:.2f} ×",
                             "met" if s["ratio"] <= 2 else "not met"])
         if name in ("S1", "S2"):
@@ -334,7 +346,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
                                 "met" if s["frame"] <= 0.25 else "not met"])
     main = table(["scene", "frame (median; min–max)", "first frame", "peak RSS", "FFT lower bound", "frame / bound",
                   "VTK frame (median)", "VTK peak RSS", "fdrender / VTK"], main_rows)
-    split = table(["scene", *STAGES, "rest", "frame (mean)"], split_rows)
+    split = table(["scene", *STAGES, "rest", "frame (mean)", *(f"{k} (worker thread)" for k in OVERLAPPED)],
+                  split_rows)
     targets = table(["scene", "target (issue 6)", "measured", ""], target_rows)
     details = table(["scene", "spectrum of (z×y×x)", "prepare", "slices (first view)", "intermediate image",
                      "inverse FFTs (orbit)"], detail_rows)
@@ -356,9 +369,13 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "Split by stage (mean seconds per orbit frame, share of the mean frame), from timers wrapped around "
         "`fourier.fourier_resample_axis` (k-resampling), `fft.irfft2` (2D inverse FFTs), "
         "`fourier.fourier_zoom_shift` less its FFTs (phase/zoom: the spectra padded, phase ramps), "
-        "`composite.accumulate` (compositing: classification, shading, blending; iso: the crossings), "
-        "`warp`/`warp_surface` (the final 2D warp); rest = the frame less those (view planning, the per-slice "
-        "windows and gradient stacking in `pipeline.intermediate_image`, `composite.finish`, the final RGBA).\n\n"
+        "`pipeline._Compositor._wait` (waiting for compositing: the frame's thread idle until the worker has "
+        "composited the previous batch), `warp`/`warp_surface` (the final 2D warp); rest = the frame less those "
+        "(view planning, `pipeline.intermediate_image`'s bookkeeping, `composite.finish`, the final RGBA). These "
+        "add up to the frame. Compositing (`composite.accumulate`: classification, shading, blending; iso: the "
+        "crossings; with the per-slice windows and gradient stacking) runs in a worker thread at the same time, "
+        "on the second core: its seconds overlap the others', and the frame waits for it only where it is "
+        "the slower.\n\n"
         f"{split}\n\n"
         "What each frame works on (the first view's slices along k and intermediate image; every inverse FFT "
         "shape of the orbit):\n\n"

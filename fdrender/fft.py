@@ -76,19 +76,26 @@ def rfftn(volume: np.ndarray) -> np.ndarray:
     return _plan("rfftn", volume, None, axes)(volume).copy()
 
 
-def irfft2(spectra: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
     """Inverse real 2D FFT over the last two axes (normalised by 1/(M_i M_j)), batched over the first.
 
     spectra : (..., M_i, C) complex half spectra, C <= M_j // 2 + 1; shape : (M_i, M_j) of the real result.
     C < M_j // 2 + 1: the columns C.. are zero (a zero-padded spectrum). The inverse is then two 1D
-    passes, along i on the C live columns only, then along j; the result is that plan's own output
-    buffer (read-only, overwritten by the next call of that shape): copy what is kept.
+    passes, along i on the C live columns only, then along j. `spectra` may be overwritten (FFTW's
+    inverse real transforms destroy their input).
+    out : (..., M_i, M_j) real array of the spectra's precision, C-contiguous, that FFTW writes into
+        (no copy out of a plan's buffer: at S3's 1080^2 that copy was a fifth of the zoom's time); a new
+        one if None. Returned.
     """
     m_i, m_j = (int(s) for s in shape)
+    if out is None:
+        out = np.empty((*spectra.shape[:-1], m_j), dtype=np.finfo(spectra.dtype).dtype)
     if spectra.shape[-1] < m_j // 2 + 1:
-        return _pruned_plan(spectra.shape, spectra.dtype, m_j)(spectra)
+        return _pruned_plan(spectra.shape, spectra.dtype, m_j)(spectra, out)
     axes = (spectra.ndim - 2, spectra.ndim - 1)
-    return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra).copy()
+    # every call names its output: a plan keeps the arrays of its last call, so the next one that did
+    # not would write into this caller's array
+    return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra, output_array=out)
 
 
 def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
@@ -135,14 +142,12 @@ class _PrunedInverse:
         self.along_j = pyfftw.FFTW(half, pyfftw.empty_aligned((*batch, m_i, m_j), dtype=real), axes=(axis_j,),
                                    direction="FFTW_BACKWARD", flags=(PLANNER_EFFORT,),
                                    threads=_threads_for(int(np.prod(batch)) * m_i * m_j // 8))
-        self.result = self.along_j.output_array.view()
-        self.result.flags.writeable = False
 
-    def __call__(self, spectra: np.ndarray) -> np.ndarray:
+    def __call__(self, spectra: np.ndarray, out: np.ndarray) -> np.ndarray:
         self.columns[...] = spectra
         self.along_i()  # normalised by 1/M_i
-        self.along_j()  # and by 1/M_j
-        return self.result
+        self.along_j(None, out)  # and by 1/M_j, straight into the caller's array
+        return out
 
 
 def _pruned_plan(shape: tuple[int, ...], dtype: np.dtype, m_j: int) -> _PrunedInverse:

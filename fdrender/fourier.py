@@ -35,25 +35,13 @@ def resample_matrix(n: int, positions: np.ndarray, dtype=np.complex64, derivativ
     return matrix.astype(dtype)
 
 
-def _half_resample_matrices(n: int, positions: np.ndarray, dtype,
-                            derivative: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """(E0, E1) for an axis stored as a half spectrum (bins 0..n//2) of a real signal.
+def sinc_matrix(n: int, positions: np.ndarray, dtype=np.float32, derivative: bool = False) -> np.ndarray:
+    """D with (D @ x)[s] = resample_matrix(n, positions) @ fft(x): the band-limited interpolant at positions[s]
+    of the n samples x (periodic), i.e. D[s, m] = the periodic sinc at positions[s] - m, or its derivative.
 
-    The full interpolant is E0 @ X[p] + conj(E1 @ X[-p]): the negative frequencies are the conjugates
-    of the positive ones at the mirrored frequency p of the other axes.
+    Real: the interpolant's frequencies come in +-f pairs (an even n's Nyquist split between them).
     """
-    nh = n // 2 + 1
-    f = np.arange(nh)
-    x = np.asarray(positions, dtype=np.float64)[:, None]
-    phase = np.exp(2j * np.pi * f[None, :] * x / n) / n
-    if derivative:  # the negative frequencies' factor -2 pi i f / n comes with the conjugate
-        phase *= 2j * np.pi * f[None, :] / n
-    a = np.ones(nh)
-    b = np.ones(nh)
-    b[0] = 0.0  # the DC bin is counted once, in E0
-    if n % 2 == 0:
-        a[-1] = b[-1] = 0.5  # the Nyquist bin split between +n/2 (E0) and -n/2 (E1)
-    return (phase * a).astype(dtype), (phase * b).astype(dtype)
+    return np.fft.fft(resample_matrix(n, positions, np.complex128, derivative), axis=1).real.astype(dtype)
 
 
 def _mirror_index(array: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
@@ -98,7 +86,7 @@ _MAX_CHUNK = 72
 
 
 def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray, n: int,
-                          half: bool = False, block_bytes: int = 32 * 2**20,
+                          half: bool = False, block_bytes: int = 2 * 2**20,
                           derivative: bool = False,
                           grid: tuple[float, float, int] | None = None, columns: int | None = None) -> np.ndarray:
     """Evaluate the band-limited interpolant along `axis` at `positions`; other axes stay spectral.
@@ -114,6 +102,8 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     derivative : {False, True}. True: the interpolant's derivative along `axis` (per sample) instead.
     block_bytes : how much of the spectrum is read at a time. The spectrum is read once per call; the
         products within are SLICES_PER_CALL rows each, so the result does not depend on len(positions).
+        Each block is read by every product: blocks that stay in cache made S1's resampling 1.6x faster
+        on one core (135^3, 632 positions: 0.11 s with 32 MiB blocks, 0.07 s with 2 MiB).
     grid : (origin, step, first), or None. positions[s] = origin + (first + s) step: the positions are
         samples first.. of a uniform grid (a frame's slices). The values are then a chirp-z transform
         in chunks aligned to that grid, at origin + index * step exactly, independent of which and how
@@ -140,14 +130,11 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     last = others[-1]
     kept = spectrum.shape[last] if columns is None else min(int(columns), spectrum.shape[last])
     rest = tuple(spectrum.shape[a] for a in others[:-1]) + (kept,)
-    if half:
-        # E0 @ X[p] + conj(E1 @ X[-p]) as one product, [E0 | conj(E1)] @ [X[p]; conj(X[-p])]: the
-        # mirror and conjugate are done on the spectrum's block (the size of the input, once per call)
-        # instead of on the slices (once per position), and E1's DC column (zero) is left out
-        positive, negative = _half_resample_matrices(n, padded, spectrum.dtype, derivative)
-        matrix = np.concatenate([positive, np.conj(negative[:, 1:])], axis=1)
-    else:
-        matrix = resample_matrix(n, padded, spectrum.dtype, derivative)
+    # The product runs in the spatial domain along the axis: x_m = the inverse FFT of each line (the
+    # samples, still spectral in the other axes), then sum_m x_m D(position - m) with D the interpolant's
+    # periodic sinc (or its derivative), which is real, where the spectral form's e^{2 pi i f x / n} is
+    # complex: a real matrix times complex columns, half the arithmetic of the complex product.
+    kernel = sinc_matrix(n, padded, np.finfo(spectrum.dtype).dtype, derivative)
     out = np.empty((len(padded),) + rest, dtype=spectrum.dtype)
     # Blocks along the first remaining axis: for axis != 0 each block is a contiguous run of the array,
     # so a memory-mapped spectrum streams through in bounded memory.
@@ -156,20 +143,23 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     # (a 2D spectrum has one remaining axis, both `along` and `last`: read whole)
     step = max(1, block_bytes // max(1, per_index)) if along != last else spectrum.shape[along]
     mirrored_last = -np.arange(kept) % spectrum.shape[last]
+    negatives = slice((n - 1) // 2, 0, -1)  # X[-p] at bins (n - 1)//2 .. 1: the full line's n//2 + 1 .. n - 1
     for start in range(0, spectrum.shape[along], step):
         stop = min(start + step, spectrum.shape[along])
         block = _block(spectrum, along, np.s_[start:stop], axis)[..., :kept]
         if half and along == last:
-            block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[1:])])
+            block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[negatives])])
         elif half:  # X[-p]: the mirrored rows along `along` (another block), the last and middle axes mirrored
             mirrored = _block(spectrum, along, -np.arange(start, stop) % spectrum.shape[along], axis)
-            mirrored = mirrored[..., mirrored_last]
+            mirrored = mirrored[negatives][..., mirrored_last]
             if mirrored.ndim > 3:
                 mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
-            block = np.concatenate([block, np.conj(mirrored[1:])])
-        terms = np.ascontiguousarray(block).reshape(block.shape[0], -1)
+            block = np.concatenate([block, np.conj(mirrored)])
+        samples = fft.fft_columns(np.ascontiguousarray(block).reshape(n, -1), inverse=True)
+        terms = samples.view(kernel.dtype)  # (n, 2 columns): real and imaginary parts side by side
         for row in range(0, len(padded), unit):
-            out[row:row + unit, start:stop] = (matrix[row:row + unit] @ terms).reshape((unit,) + block.shape[1:])
+            out[row:row + unit, start:stop] = (kernel[row:row + unit] @ terms).view(spectrum.dtype).reshape(
+                (unit,) + block.shape[1:])
     return out[:count]
 
 
@@ -184,7 +174,8 @@ def _axis_frequencies(n: int, half: bool, derivative: bool) -> tuple[np.ndarray,
     """(source bin, frequency, [weight per term]) of an axis's interpolant, frequencies ascending by one.
 
     A full axis: the signed frequencies, an even n's Nyquist bin twice (+n/2 and -n/2, half each).
-    A half axis: 0..n//2 with two weight sets, E0's and E1's of _half_resample_matrices.
+    A half axis: 0..n//2 with two weight sets: E0's for X[p] and E1's for conj(X[-p]) at the mirrored
+    frequency p of the other axes (DC counted once, in E0; an even n's Nyquist split between them).
     Weights include 1/n and the derivative factor 2 pi i f / n.
     """
     if half:
@@ -377,7 +368,8 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
     first = np.unique(dst, return_index=True)[1]  # one term per output bin, then the leftovers added
     rest = np.setdiff1d(np.arange(len(dst)), first)
     mirror_i = -np.arange(m_i) % m_i
-    out = np.empty((slices, m_i, m_j), dtype=np.finfo(cdtype).dtype)
+    # whole batches, so that FFTW writes each one straight into it; the padding slices are cut off at the end
+    out = np.empty((-(-slices // unit) * unit, m_i, m_j), dtype=np.finfo(cdtype).dtype)
     # Zoomed by f, only ~1/f of the spectrum's columns are non-zero: the inverse then runs along i on
     # those columns alone (fft.irfft2's narrow form). At zoom ~2 the two 1D passes cost what one 2D
     # transform does (measured 0.7-1.05x at 520^2, 1.7-2.4x at 1080^2 from 135^2), so only from zoom 3.
@@ -403,8 +395,8 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
             # i frequency) is joined to it, which leaves the column Hermitian, as an inverse rFFT reads it
             column = live[:, :, cols - 1]
             live[:, :, cols - 1] = column + np.conj(column[:, mirror_i])
-        out[chunk] = fft.irfft2(padded, (m_i, m_j))[: chunk.stop - start]
-    return out
+        fft.irfft2(padded, (m_i, m_j), out=out[start:start + unit])
+    return out[:slices]
 
 
 def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarray:

@@ -69,10 +69,12 @@ def test_nested_stages_are_exclusive(monkeypatch):
 
 def test_instrumented_restores_the_library():
     before = [getattr(m, n) for m, n, _ in speed._PATCHES] + [fft.irfft2]
+    originals = (pipeline.warp, warp_module.warp, composite.accumulate, pipeline._Compositor._wait)
     with speed.instrumented(speed.StageTimer()):
-        assert fft.irfft2 is not before[-1] and pipeline.warp is not before[3]
+        assert fft.irfft2 is not before[-1] and pipeline.warp is not originals[0]
+        assert pipeline._Compositor._wait is not originals[3]
     assert [getattr(m, n) for m, n, _ in speed._PATCHES] + [fft.irfft2] == before
-    assert warp_module.warp is before[5] and composite.accumulate is before[2]
+    assert (pipeline.warp, warp_module.warp, composite.accumulate, pipeline._Compositor._wait) == originals
 
 
 @pytest.mark.parametrize("name, n, size", [("S1", 20, 40), ("S3", 12, 48)])
@@ -86,6 +88,8 @@ def test_split_and_lower_bound_hang_together(tmp_path, name, n, size):
         assert all(t > 0 for t in measured), stages
         assert sum(measured) <= seconds and stages["rest"] == pytest.approx(seconds - sum(measured))
         assert sum(measured) + stages["rest"] == pytest.approx(seconds)
+        # compositing runs beside them in the worker thread: reached, and within the frame
+        assert all(0 < stages[s] < seconds for s in speed.OVERLAPPED), stages
         assert calls > 0 and 0 < bound < seconds
     assert result["first"] > 0 and result["peak_rss"] > 2**20
 
@@ -101,7 +105,7 @@ def test_report_says_when_vtk_is_not_available():
     fd = {"scene": "S1", "prepare": 0.1, "first": 2.0, "frames": [1.0, 1.2, 1.1], "lower_bounds": [0.5] * 3,
           "fft_calls": [80] * 3, "peak_rss": 2**29, "threads": 2, "padded_shape": [135] * 3, "slices": 630,
           "intermediate": [358, 328], "fft_shapes": ["270x270 (batch 8)"],
-          "stages": [dict.fromkeys((*speed.STAGES, "rest"), t / 6) for t in (1.0, 1.2, 1.1)]}
+          "stages": [dict.fromkeys((*speed.STAGES, "rest", *speed.OVERLAPPED), t / 6) for t in (1.0, 1.2, 1.1)]}
     text = speed.report({"S1": (fd, {"scene": "S1", "unavailable": "ImportError: No module named 'vtk'"})},
                         {"S1": 3})
     assert "not available: ImportError: No module named 'vtk'" in text
