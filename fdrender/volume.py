@@ -1,4 +1,9 @@
-"""Reading volumes (.npy, .npz, .raw, built-in phantoms) into validated, C-contiguous float arrays."""
+"""Reading volumes (every supported file format, built-in phantoms) into validated, C-contiguous float arrays.
+
+This module owns the numpy formats (.npy, .npz, .raw), choosing a reader for the other formats
+(fdrender.formats: NRRD, NIfTI, DICOM, MetaImage, TIFF, InVesalius, VolPack) by content and extension,
+the checks every volume passes (4-D data needs volume.index, memory, NaN/inf) and `describe`.
+"""
 
 from __future__ import annotations
 
@@ -6,16 +11,20 @@ import io
 import math
 import os
 import zipfile
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import BinaryIO
 
 import numpy as np
 
-from fdrender import phantoms
-from fdrender.errors import VolumeError
+from fdrender import formats, phantoms
+from fdrender.config import available_memory, format_size
+from fdrender.errors import ResourceError, VolumeError
+from fdrender.formats import Header
 from fdrender.scene import VolumeSpec
 
-SUFFIXES = (".npy", ".npz", ".raw")
+NUMPY_SUFFIXES = {".npy": "numpy .npy", ".npz": "numpy .npz", ".raw": "raw"}
+SUFFIXES = (*NUMPY_SUFFIXES, *formats.EXTENSIONS)
 BYTE_ORDERS = {"little": "<", "big": ">"}
 _NPY_MAGIC = b"\x93NUMPY"
 _ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")  # an archive with members; an empty archive
@@ -27,37 +36,59 @@ def load_volume(spec: VolumeSpec) -> np.ndarray:
     Parameters
     ----------
     spec : VolumeSpec
-        Either `path` (a `.npy`, `.npz` or `.raw` file; the suffix picks the reader, any case) or
-        `phantom` (one of `scene.PHANTOMS`, sampled at `spec.shape`, which it needs: (nx, ny, nz), each >= 2).
-        `.npz` reads the member `spec.array`, or the only member. `.raw` needs `spec.shape` (nx, ny, nz),
-        `spec.dtype` and `spec.byte_order` {'little', 'big'}; the file holds x fastest, then y, then z.
+        Either `path` or `phantom` (one of `scene.PHANTOMS`, sampled at `spec.shape`, which it needs:
+        (nx, ny, nz), each >= 2). The reader is chosen by the file's first bytes and its extension
+        (any case): `.npy`, `.npz` (the member `spec.array`, or the only member), `.raw` (needs
+        `spec.shape` (nx, ny, nz), `spec.dtype` and `spec.byte_order`; x fastest), `.nrrd`/`.nhdr`,
+        `.nii`/`.nii.gz`, `.mhd`/`.mha`, `.tif`/`.tiff` stacks, `.inv3` (InVesalius), `.den` (VolPack),
+        or a folder of DICOM files (rescaled to Hounsfield units). 4-D data (time or channels) needs
+        `spec.index`; `spec.nan` a number replaces NaN and infinite voxels instead of refusing them.
 
     Returns
     -------
     ndarray, shape (nz, ny, nx), C-contiguous, native byte order: float64 for float64 data (and the
-    phantoms), float32 for everything else (integers, float16, float32).
+    phantoms), float32 for everything else (integers, float16, float32, rescaled DICOM and NIfTI).
 
     Raises
     ------
     VolumeError
         With a message `<file>: <what is wrong> (got ...; expected ...)` when the file is missing,
-        unreadable, truncated, not of its claimed format, not 3-D, empty, not real numbers (object,
-        string, bool, complex, ...) or holds NaN or infinite voxels. Pickled data is never loaded.
+        unreadable, truncated (its header claims more voxels than it holds), not of its claimed format,
+        not 3-D (or 4-D without volume.index), empty, not real numbers (object, string, bool, complex, ...)
+        or holds NaN or infinite voxels (unless volume.nan says what to put there). Pickled data is
+        never loaded.
+    ResourceError
+        When the voxels would not fit the memory available, found from the header before reading them.
     """
-    path, suffix = _source(spec)
+    return _load(spec, check_finite=True)
+
+
+def _load(spec: VolumeSpec, check_finite: bool) -> np.ndarray:
+    path, fmt = _source(spec)
     if path is None:
         return _phantom(spec)
-    if suffix == ".npy":
-        return _finish(_read_npy(path), str(path))
-    if suffix == ".npz":
-        return _read_npz(path, spec.array)  # finishes itself: its messages name the member
-    return _finish(_read_raw(path, spec), str(path))
+    where = str(path)
+    if fmt == "numpy .npz":
+        data, where = _read_npz(path, spec.array)
+        data = _select(data, spec, where)
+    else:
+        header = _header(path, fmt, spec)
+        _select_shape(header.shape, spec, where)
+        _check_fits(header, where)
+        if fmt == "numpy .npy":
+            data = _select(_read_npy(path), spec, where)
+        elif fmt == "raw":
+            data = _read_raw(path, spec)
+        else:
+            data = formats.READERS[fmt][1](path, header, spec.index)
+    out = _convert(data)
+    return _finite(out, where, spec.nan) if check_finite else out
 
 
 def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     """The (nz, ny, nx) shape `load_volume(spec)` returns, found without reading a voxel.
 
-    Phantoms and `.raw` files take it from `spec.shape`, `.npy` files from their header; `.npz`
+    Phantoms and `.raw` files take it from `spec.shape`, the other formats from their header; `.npz`
     gives None (its member's header is inside the archive; `load_volume` reports on it). Lets a
     caller refuse a volume too large for the machine before allocating it.
 
@@ -67,26 +98,82 @@ def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
         The problems `load_volume` finds without the voxels (missing or unreadable file, damaged or
         truncated header, wrong size, not 3-D, empty, not numeric), with the same messages.
     """
-    path, suffix = _source(spec)
+    path, fmt = _source(spec)
     if path is None:
         return _phantom_shape(spec)[::-1]
-    if suffix == ".npy":
-        with _open(path) as fp:
-            shape, _, _ = _read_npy_header(fp, str(path), _file_size(fp), ".npy file")
-        return shape
-    if suffix == ".raw":
-        shape, dtype = _raw_layout(path, spec)
-        with _open(path) as fp:
-            _check_raw_size(path, _file_size(fp), shape, dtype)
-        return shape
-    return None
+    if fmt == "numpy .npz":
+        return None
+    return _select_shape(_header(path, fmt, spec).shape, spec, str(path))
+
+
+def read_header(spec: VolumeSpec) -> Header | None:
+    """The file's Header (shape, dtype, spacing, orientation) without its voxels; None for phantoms and .npz."""
+    path, fmt = _source(spec)
+    if path is None or fmt == "numpy .npz":
+        return None
+    return _header(path, fmt, spec)
+
+
+def header_spacing(spec: VolumeSpec) -> tuple[float, float, float] | None:
+    """The (x, y, z) spacing the file's header states, None where it states none (or cannot be read:
+    `load_volume` then reports the problem)."""
+    try:
+        header = read_header(spec)
+    except VolumeError:
+        return None
+    return None if header is None else header.spacing
+
+
+@dataclass(frozen=True)
+class Description:
+    """What `fdrender info` shows about a volume."""
+
+    path: Path
+    header: Header  # as stored (for .npz, the chosen member's)
+    shape: tuple[int, int, int]  # (nz, ny, nx) after volume.index
+    value_range: tuple[float, float]
+    non_finite: int  # NaN and infinite voxels
+    spectrum_bytes: int  # the cached half spectrum (boundary 'zero', float32)
+    peak_bytes: int  # the memory computing it takes
+
+
+def describe(spec: VolumeSpec) -> Description:
+    """Read the volume `spec` names and say what it holds (shape, dtype, spacing, range, memory).
+
+    The value range is that of the voxels as rendered (rescaled; NaN and inf left out and counted). 4-D
+    data without `spec.index` describes index 0 and says so in `header.shape`.
+    """
+    from fdrender import spectrum
+
+    path, fmt = _source(spec)
+    if path is None:
+        raise VolumeError(f"phantom {spec.phantom!r}: not a file (expected a volume file to describe)")
+    if fmt == "numpy .npz":
+        data, _ = _read_npz(path, spec.array)
+        header = Header("numpy .npz", tuple(data.shape), data.dtype)
+    else:
+        header = _header(path, fmt, spec)
+    if spec.index is None and len(header.shape) == 4:
+        spec = replace(spec, index=0)
+    data = _load(spec, check_finite=False)
+    finite = np.isfinite(data)
+    non_finite = int(data.size - np.count_nonzero(finite))
+    if non_finite:
+        data = data[finite]
+    value_range = (float(data.min()), float(data.max())) if data.size else (math.nan, math.nan)
+    spectrum_bytes, peak_bytes = spectrum.memory_needed(tuple(finite.shape), "zero", "float32")
+    return Description(path, header, tuple(finite.shape), value_range, non_finite, spectrum_bytes, peak_bytes)
 
 
 # --- sources -------------------------------------------------------------------------------------
 
 
 def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
-    """(path, lower-case suffix) of a file volume, (None, None) for a phantom."""
+    """(path, format name) of a file volume, (None, None) for a phantom.
+
+    The extension names the format; the first bytes confirm it, or name it where the extension is
+    unknown. A file whose bytes show another format than its extension is refused, naming both.
+    """
     if spec.phantom is not None and spec.path is not None:
         raise VolumeError(
             f"volume: both a path and a phantom are given (got path {str(spec.path)!r} and phantom "
@@ -97,13 +184,88 @@ def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     if spec.path is None:
         raise VolumeError("volume: no source (got neither path nor phantom; expected exactly one)")
     path = Path(spec.path)
+    if not path.exists():
+        raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)")
     suffix = path.suffix.lower()
-    if suffix not in SUFFIXES:
+    by_name = NUMPY_SUFFIXES.get(suffix) or formats.format_of_suffix(path)
+    try:
+        by_content = formats.sniff(path)
+    except PermissionError:
+        raise VolumeError(f"{path}: cannot be read (got permission denied; expected a readable file)") from None
+    except OSError as err:
+        raise VolumeError(f"{path}: cannot be read (got {err.strerror or err}; expected a readable file)") from None
+    if path.is_dir():
+        if by_content is None:
+            raise VolumeError(f"{path}: is a directory (expected a volume file, or a folder of DICOM files)")
+        return path, by_content
+    if by_content is not None and by_name is not None and by_content != by_name and by_name != "DICOM":
+        raise VolumeError(
+            f"{path}: the contents are {by_content}, not what the extension says (got a {by_content} file named "
+            f"{path.name!r}; expected a {by_name} file, or the extension of {by_content})")
+    fmt = by_content or by_name
+    if fmt is None:
         raise VolumeError(
             f"{path}: unknown volume format (got suffix {path.suffix or '(none)'!r}; "
-            f"expected one of {', '.join(SUFFIXES)})"
+            f"expected one of {', '.join(SUFFIXES)}, or a folder of DICOM files)"
         )
-    return path, suffix
+    return path, fmt
+
+
+def _header(path: Path, fmt: str, spec: VolumeSpec) -> Header:
+    """The Header of a file volume in format `fmt`, checked against the file's size."""
+    if fmt == "numpy .npy":
+        with _open(path) as fp:
+            shape, _, dtype = _read_npy_header(fp, str(path), _file_size(fp), ".npy file")
+        return Header(fmt, shape, dtype)
+    if fmt == "raw":
+        shape, dtype = _raw_layout(path, spec)
+        with _open(path) as fp:
+            _check_raw_size(path, _file_size(fp), shape, dtype)
+        return Header(fmt, shape, dtype)
+    try:
+        header = formats.READERS[fmt][0](path)
+    except (OSError, EOFError) as err:
+        raise VolumeError(f"{path}: cannot be read (got {getattr(err, 'strerror', None) or err}; "
+                          f"expected a readable {fmt} file)") from err
+    _check_layout(header.shape, header.dtype, str(path))
+    return header
+
+
+def _select_shape(shape: tuple[int, ...], spec: VolumeSpec, where: str) -> tuple[int, int, int]:
+    """The (nz, ny, nx) volume.index picks out of `shape`; 4-D data without volume.index is refused."""
+    if len(shape) == 4:
+        if spec.index is None:
+            raise VolumeError(
+                f"{where}: volume.index: 4-D data needs an index (got shape {_shape_text(shape)}, {shape[0]} "
+                f"volumes of {shape[3]}x{shape[2]}x{shape[1]}; expected volume.index, an integer in 0..{shape[0] - 1})")
+        if not 0 <= spec.index < shape[0]:
+            raise VolumeError(
+                f"{where}: volume.index: out of range (got {spec.index}; expected an integer in 0..{shape[0] - 1} "
+                f"for {shape[0]} volumes)")
+        return tuple(shape[1:])
+    if spec.index is not None:
+        raise VolumeError(
+            f"{where}: volume.index: given for 3-D data (got {spec.index}; expected no volume.index for a "
+            f"volume of shape {_shape_text(shape)})")
+    return tuple(shape)
+
+
+def _select(data: np.ndarray, spec: VolumeSpec, where: str) -> np.ndarray:
+    _check_layout(data.shape, data.dtype, where)
+    _select_shape(data.shape, spec, where)
+    return data if data.ndim == 3 else data[spec.index]
+
+
+def _check_fits(header: Header, where: str) -> None:
+    """Refuse, before reading, voxels whose reading (as stored, then as float) would not fit in memory."""
+    shape3 = header.shape[-3:]
+    need = math.prod(header.shape) * header.dtype.itemsize + math.prod(shape3) * 4 * (2 if header.rescaled else 1)
+    available = available_memory()
+    if need > available:
+        raise ResourceError(
+            f"{where}: too large to load (got a {header.format} volume of {_shape_text(header.shape)} "
+            f"{header.dtype.name}, about {format_size(need)} to read; expected at most the "
+            f"{format_size(available)} of memory available)")
 
 
 def _phantom_shape(spec: VolumeSpec) -> tuple[int, int, int]:
@@ -120,7 +282,8 @@ def _phantom_shape(spec: VolumeSpec) -> tuple[int, int, int]:
 
 
 def _phantom(spec: VolumeSpec) -> np.ndarray:
-    return _finish(phantoms.marschner_lobb(_phantom_shape(spec)), f"phantom {spec.phantom!r}")
+    where = f"phantom {spec.phantom!r}"
+    return _finite(_convert(phantoms.marschner_lobb(_phantom_shape(spec))), where, None)
 
 
 def _read_npy(path: Path) -> np.ndarray:
@@ -129,7 +292,7 @@ def _read_npy(path: Path) -> np.ndarray:
         return _read_npy_stream(fp, str(path), size, ".npy file")
 
 
-def _read_npz(path: Path, member: str | None) -> np.ndarray:
+def _read_npz(path: Path, member: str | None) -> tuple[np.ndarray, str]:
     with _open(path) as fp:
         head = fp.read(4)
         if head not in _ZIP_MAGICS:
@@ -169,7 +332,7 @@ def _read_npz(path: Path, member: str | None) -> np.ndarray:
                 raise VolumeError(
                     f"{where}: damaged archive member (got {err}; expected data written by numpy.savez)"
                 ) from err
-    return _finish(data, where)
+    return data, where
 
 
 def _read_npy_stream(fp: BinaryIO, where: str, size: int, what: str) -> np.ndarray:
@@ -214,7 +377,6 @@ def _read_raw(path: Path, spec: VolumeSpec) -> np.ndarray:
     shape, dtype = _raw_layout(path, spec)
     count = math.prod(shape)
     with _open(path) as fp:
-        _check_raw_size(path, _file_size(fp), shape, dtype)
         data = _read_items(fp, dtype, count, str(path), "file", count * dtype.itemsize)
     return data.reshape(shape)
 
@@ -278,32 +440,40 @@ def _check_layout(shape: tuple[int, ...], dtype: np.dtype, where: str) -> None:
         )
     if dtype.kind not in "iuf":
         raise VolumeError(f"{where}: non-numeric data (got dtype {dtype}; expected integer or float voxels)")
-    if len(shape) != 3:
+    if len(shape) not in (3, 4):
         raise VolumeError(
             f"{where}: not a 3-D volume (got shape {_shape_text(shape)}, {len(shape)}-D; "
-            "expected 3-D, indexed a[z, y, x])"
+            "expected 3-D, indexed a[z, y, x], or 4-D a[index, z, y, x] with volume.index)"
         )
     if math.prod(shape) == 0:
         raise VolumeError(f"{where}: empty volume (got shape {_shape_text(shape)}; expected every axis >= 1)")
 
 
-def _finish(data: np.ndarray, where: str) -> np.ndarray:
+def _convert(data: np.ndarray) -> np.ndarray:
     # float64 stays float64 (a user who saved doubles may render in double precision); everything
     # else becomes float32, native byte order, C order.
     target = np.float64 if data.dtype.kind == "f" and data.dtype.itemsize >= 8 else np.float32
     out = np.ascontiguousarray(data.astype(target, copy=False))
     if not out.flags.writeable:  # frombuffer views are read-only; callers own the result
         out = out.copy()
-    bad = ~np.isfinite(out)
-    if bad.any():
-        nan = int(np.count_nonzero(np.isnan(out)))
-        inf = int(np.count_nonzero(bad)) - nan
-        z, y, x = (int(i) for i in np.argwhere(bad)[0])
-        raise VolumeError(
-            f"{where}: non-finite voxels (got {nan} NaN and {inf} infinite of {out.size}, the first at "
-            f"x={x}, y={y}, z={z}; expected finite values everywhere)"
-        )
     return out
+
+
+def _finite(out: np.ndarray, where: str, nan: float | None) -> np.ndarray:
+    """`out` with no NaN or infinite voxel: refused (nan None), or each replaced by `nan` (in place)."""
+    bad = ~np.isfinite(out)
+    if not bad.any():
+        return out
+    if nan is not None:
+        out[bad] = nan
+        return out
+    count_nan = int(np.count_nonzero(np.isnan(out)))
+    inf = int(np.count_nonzero(bad)) - count_nan
+    z, y, x = (int(i) for i in np.argwhere(bad)[0])
+    raise VolumeError(
+        f"{where}: non-finite voxels (got {count_nan} NaN and {inf} infinite of {out.size}, the first at "
+        f"x={x}, y={y}, z={z}; expected finite values everywhere, or volume.nan = a number to put there)"
+    )
 
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -313,7 +483,7 @@ def _open(path: Path) -> BinaryIO:
     try:
         return open(path, "rb")
     except FileNotFoundError:
-        raise VolumeError(f"{path}: volume file not found (expected an existing .npy, .npz or .raw file)") from None
+        raise VolumeError(f"{path}: volume file not found (expected an existing volume file)") from None
     except IsADirectoryError:
         raise VolumeError(f"{path}: is a directory (expected a volume file)") from None
     except PermissionError:

@@ -131,8 +131,9 @@ def test_unreadable_file_simulated(tmp_path, monkeypatch):
 
 
 def test_unknown_suffix(tmp_path):
-    msg = load_error(VolumeSpec(path=tmp_path / "v.nii"))
-    assert "unknown volume format" in msg and "'.nii'" in msg and ".npy, .npz, .raw" in msg
+    (tmp_path / "v.vtk").write_bytes(b"# vtk DataFile Version 3.0\n")
+    msg = load_error(VolumeSpec(path=tmp_path / "v.vtk"))
+    assert "unknown volume format" in msg and "'.vtk'" in msg and ".npy, .npz, .raw, .nii" in msg
 
 
 def test_truncated_npy(tmp_path):
@@ -191,7 +192,8 @@ def test_npz_saved_as_npy_gets_a_hint(tmp_path):
 @pytest.mark.parametrize(
     "array, fragment",
     [(np.zeros((4, 5)), "not a 3-D volume (got shape (4, 5), 2-D"),
-     (np.zeros((2, 2, 2, 2)), "not a 3-D volume (got shape (2, 2, 2, 2), 4-D"),
+     (np.zeros((2, 2, 2, 2, 2)), "not a 3-D volume (got shape (2, 2, 2, 2, 2), 5-D"),
+     (np.zeros((2, 3, 3, 3)), "volume.index: 4-D data needs an index (got shape (2, 3, 3, 3), 2 volumes of 3x3x3"),
      (np.zeros((0, 3, 3)), "empty volume (got shape (0, 3, 3)"),
      (np.zeros((2, 2, 2), dtype=bool), "boolean data (got dtype bool"),
      (np.zeros((2, 2, 2), dtype=np.complex64), "complex data (got dtype complex64"),
