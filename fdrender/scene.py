@@ -54,8 +54,12 @@ class VolumeSpec:
     dtype: str | None = None  # raw files: numpy dtype name, e.g. "uint8", "int16", "float32"
     byte_order: str = "little"  # raw files: "little" | "big"
     array: str | None = None  # .npz: name of the array (default: the only one)
+    # (x, y, z); parse_scene takes it from the file's header (NIfTI, NRRD, DICOM, ...) where the scene
+    # gives none, else 1
     spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    boundary: str = "zero"
+    # one of BOUNDARIES for every axis, or a tuple (x, y, z) of them (parse_scene keeps a plain string
+    # where the three agree, so equal settings have one spelling)
+    boundary: str | tuple[str, str, str] = "zero"
     # the background value boundary = "zero" pads with, e.g. -1000 for CT in Hounsfield units;
     # the other boundaries never pad, so they ignore it
     pad_value: float = 0.0
@@ -63,6 +67,8 @@ class VolumeSpec:
     # window_alpha of the band, "hann" and "hamming" all of it
     window: str = "none"
     window_alpha: float = 0.5
+    index: int | None = None  # 4-D data (time points, channels): which 3-D volume to render
+    nan: float | None = None  # what NaN and infinite voxels become; None: they are refused
 
 
 @dataclass(frozen=True)
@@ -384,6 +390,28 @@ def _spacing(value: Any) -> tuple[float, float, float]:
     return spacing
 
 
+def _boundary(value: Any) -> str | tuple[str, str, str]:
+    """One of BOUNDARIES, or a list [x, y, z] of them; a list of three equal ones is that one."""
+    one = _choice(BOUNDARIES)
+    if not isinstance(value, list):
+        try:
+            return one(value)
+        except _Invalid as err:
+            raise _Invalid(err.what, f"{err.expected}, or a list [x, y, z] of them") from None
+    per_axis = _vector("x, y, z", one)(value)
+    return per_axis[0] if len(set(per_axis)) == 1 else per_axis
+
+
+def _nan(value: Any) -> float | None:
+    """"error" (refuse NaN and infinite voxels) or the finite number they become."""
+    if value == "error":
+        return None
+    try:
+        return _number()(value)
+    except _Invalid:
+        raise _Invalid("neither \"error\" nor a number", '"error", or a finite number such as -1000') from None
+
+
 def _value_range(value: Any) -> tuple[float, float]:
     lo, hi = _vector("lo, hi", _number())(value)
     if not lo < hi:
@@ -466,10 +494,12 @@ def _volume(report: _Report, table: dict, base: Path) -> VolumeSpec:
         "byte_order": _choice(("little", "big")),
         "array": _string,
         "spacing": _spacing,
-        "boundary": _choice(BOUNDARIES),
+        "boundary": _boundary,
         "pad_value": _FLOAT,
         "window": _choice(WINDOWS),
         "window_alpha": _number(0, 1),
+        "index": _integer(0),
+        "nan": _nan,
     })
     if "path" in table and "phantom" in table:
         report.add("volume", "both path and phantom given", expected="exactly one of volume.path, volume.phantom")
@@ -486,6 +516,16 @@ def _volume(report: _Report, table: dict, base: Path) -> VolumeSpec:
                    "[nx, ny, nz], each an integer >= 2 for a phantom")
     if is_raw and "dtype" not in table:
         report.add("volume.dtype", "missing", expected="one of " + ", ".join(_DTYPES) + ", required for .raw files")
+    if "spacing" not in table and spec.path is not None and spec.path.exists() and "phantom" not in table:
+        from fdrender import volume  # numpy and the file's reader: only for scenes with a volume file
+
+        stated = volume.header_spacing(spec)
+        if stated is not None:
+            try:
+                spec = replace(spec, spacing=_spacing(list(stated)))
+            except _Invalid as err:
+                report.add("volume.spacing", f"the file's header states an unusable spacing: {err.what}",
+                           list(stated), f"{err.expected}; or set volume.spacing")
     return spec
 
 
@@ -514,12 +554,54 @@ def _render(report: _Report, table: dict) -> RenderSpec:
     })
 
 
-def _transfer_function(report: _Report, table: dict) -> TransferFunction:
-    report.unknown_keys("transfer_function", table, ("points", "gradient_weight"))
+_TF_SOURCES = ("points", "preset", "paraview")
+
+
+def _transfer_function(report: _Report, table: dict, base: Path) -> TransferFunction:
+    from fdrender import presets  # plain data and json: no numpy
+
+    report.unknown_keys("transfer_function", table, ("points", "gradient_weight", "preset", "range", "paraview"))
     weight = None
     if "gradient_weight" in table:
         weight = report.convert("transfer_function.gradient_weight", table["gradient_weight"], _gradient_weight)
         weight = None if weight is _NOTHING else weight
+    given = [key for key in _TF_SOURCES if key in table]
+    if len(given) > 1:
+        report.add("transfer_function", "more than one source of points (" + ", ".join(given) + ")",
+                   expected="one of points, preset, paraview")
+        return TransferFunction(gradient_weight=weight)
+    if "range" in table and "preset" not in table:
+        report.add("transfer_function.range", "only used with a preset", table["range"],
+                   "no range, or an MRI preset (mri-...) with it")
+    if "preset" in table:
+        name = report.convert("transfer_function.preset", table["preset"], _choice(presets.PRESETS))
+        value_range = None
+        if "range" in table:
+            value_range = report.convert("transfer_function.range", table["range"], _value_range)
+        if name is _NOTHING or value_range is _NOTHING:
+            return TransferFunction(gradient_weight=weight)
+        try:
+            points = presets.preset_points(name, value_range)
+        except ValueError:
+            if value_range is None:
+                report.add("transfer_function.range", f"missing, required by preset {name!r}",
+                           expected="[lo, hi], the data values its scale 0..1 spans (see fdrender info)")
+            else:
+                report.add("transfer_function.range", f"not used by preset {name!r}", table["range"],
+                           "no range: CT presets are in Hounsfield units")
+            return TransferFunction(gradient_weight=weight)
+        return TransferFunction(tuple(TFPoint(v, c, o) for v, c, o in points), gradient_weight=weight)
+    if "paraview" in table:
+        path = report.convert("transfer_function.paraview", table["paraview"], _input_path(base))
+        if path is _NOTHING:
+            return TransferFunction(gradient_weight=weight)
+        try:
+            points = presets.paraview_points(path)
+        except ValueError as err:
+            report.add("transfer_function.paraview", f"{path}: {err}", table["paraview"],
+                       "a ParaView colour-map JSON export with RGBPoints and Points")
+            return TransferFunction(gradient_weight=weight)
+        return TransferFunction(tuple(TFPoint(v, c, o) for v, c, o in points), gradient_weight=weight)
     if "points" not in table:
         return TransferFunction(gradient_weight=weight)
     raw = table["points"]
@@ -627,12 +709,16 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
             tables[name] = value
     scene_dir = Path.cwd() if source is None else Path(source).absolute().parent
     base = Path.cwd() if "volume.path" in overridden else scene_dir
+
+    def base_of(section: str) -> Path:
+        return Path.cwd() if f"{section}.paraview" in overridden else scene_dir
+
     scene = Scene(
         source=source,
         volume=_volume(report, tables.get("volume", {}), base),
         camera=_camera(report, tables.get("camera", {})),
         render=_render(report, tables.get("render", {})),
-        transfer_function=_transfer_function(report, tables.get("transfer_function", {})),
+        transfer_function=_transfer_function(report, tables.get("transfer_function", {}), base_of("transfer_function")),
         lighting=_lighting(report, tables.get("lighting", {})),
         output=_output(report, tables.get("output", {})),
         orbit=_orbit(report, tables.get("orbit", {})),
@@ -647,9 +733,10 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     tf = tables.get("transfer_function", {})
     render = tables.get("render", {})
     mode = None if "render.mode" in report.bad else scene.render.mode
-    if mode == "composite" and "points" not in tf:
+    if mode == "composite" and not any(key in tf for key in _TF_SOURCES):
         report.add("transfer_function.points", 'missing, required when render.mode = "composite"',
-                   expected="at least one [[transfer_function.points]] table {value, color, opacity}")
+                   expected="at least one [[transfer_function.points]] table {value, color, opacity}, "
+                            "or transfer_function.preset, or transfer_function.paraview")
     if mode == "iso" and "iso_value" not in render:
         report.add("render.iso_value", 'missing, required when render.mode = "iso"',
                    expected="a number, the value of the surface drawn")

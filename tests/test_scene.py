@@ -137,7 +137,7 @@ def test_scene_is_frozen():
     ("lighting", "shininess", 2000, "lighting.shininess: out of range (got 2000;"),
     ("lighting", "lights", "headlight", 'lighting.lights: not an array of tables (got "headlight"; expected [[lighting.lights]] tables with direction, color, intensity)'),
     ("lighting", "lights", [], "lighting.lights: no lights (got []; expected at least one [[lighting.lights]] table, or no lights key for the headlight)"),
-    ("volume", "boundary", "clamp", 'volume.boundary: unknown value (got "clamp"; expected one of "zero", "periodic", "mirror")'),
+    ("volume", "boundary", "clamp", 'volume.boundary: unknown value (got "clamp"; expected one of "zero", "periodic", "mirror", or a list [x, y, z] of them)'),
     ("volume", "spacing", [1, 1, 0], "volume.spacing: out of range (got [1, 1, 0]; expected [x, y, z], each a number in [1e-06, 1e+06])"),
     ("volume", "spacing", -1, "volume.spacing: out of range (got -1; expected a number in [1e-06, 1e+06], or a list [x, y, z] of them)"),
     ("volume", "spacing", 1e300, "volume.spacing: out of range (got 1e+300; expected a number in [1e-06, 1e+06]"),
@@ -358,7 +358,7 @@ def test_gradient_weight_is_checked_beside_bad_points():
     lines = problems(scene_dict(transfer_function={"points": "x", "gradient_weight": [1, 0], "gradent_weight": 1}))
     assert any("transfer_function.points: not an array of tables" in l for l in lines)
     assert any("transfer_function.gradient_weight: empty range" in l for l in lines)
-    assert any('transfer_function.gradent_weight: unknown key, did you mean "gradient_weight"? (expected one of: points, gradient_weight)' in l for l in lines)
+    assert any('transfer_function.gradent_weight: unknown key, did you mean "gradient_weight"? (expected one of: points, gradient_weight, preset, range, paraview)' in l for l in lines)
     assert len(lines) == 3
 
 
