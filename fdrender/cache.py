@@ -61,11 +61,19 @@ def resolve_directory(option: Path | None) -> Path:
 
 
 def _file_digest(path: Path) -> str:
+    """SHA-256 of the file; of a folder (a DICOM series), of its files' names and bytes in name order."""
     digest = hashlib.sha256()
     try:
-        with open(path, "rb") as f:
-            while chunk := f.read(_CHUNK):
-                digest.update(chunk)
+        from . import formats  # a detached header's data file is part of the volume
+
+        files = (sorted(p for p in Path(path).iterdir() if p.is_file()) if Path(path).is_dir()
+                 else [Path(path), *formats.detached_files(path)])
+        for file in files:
+            if file != Path(path):
+                digest.update(file.name.encode() + b"\0")
+            with open(file, "rb") as f:
+                while chunk := f.read(_CHUNK):
+                    digest.update(chunk)
     except OSError as err:
         raise VolumeError(f"{path}: cannot read the volume file ({err.strerror or err})") from err
     return digest.hexdigest()
@@ -91,6 +99,8 @@ def key_material(scene: Scene) -> dict:
         "pad_value": volume.pad_value,
         "window": volume.window,
         "window_alpha": volume.window_alpha if volume.window == "tukey" else None,
+        "index": volume.index,
+        "nan": volume.nan,
         "precision": scene.render.precision,
     }
 

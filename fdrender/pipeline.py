@@ -74,11 +74,7 @@ def check_scene_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_lim
 
     Needs only the shape, so a huge volume is refused before it is loaded.
     """
-    itemsize = np.dtype(scene.render.precision).itemsize
-    extended = math.prod(spectrum.extended_shape(tuple(shape_zyx), scene.volume.boundary))
-    # the loaded volume (as read, and converted), the extended volume, its half spectrum, the FFT's
-    # own buffers and the copy the plan's output is taken from
-    need = math.prod(shape_zyx) * 8 * 2 + extended * itemsize * 6
+    _, need = spectrum.memory_needed(tuple(shape_zyx), scene.volume.boundary, scene.render.precision)
     helps = ["use a smaller volume"]
     if scene.volume.boundary != "periodic":
         helps.append('set volume.boundary = "periodic" (no extension)')

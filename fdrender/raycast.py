@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from . import composite, reference, view
+from . import composite, reference, spectrum, view
 from .pipeline import Frame
 from .scene import CameraSpec, Scene
 
@@ -77,10 +77,17 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
                  mode=render.mode)
 
 
-def _coefficients(volume: np.ndarray, boundary: str, pad_value: float) -> tuple[np.ndarray, float, str]:
-    """(cubic B-spline coefficients, index offset of voxel 0, map_coordinates mode) for the boundary."""
-    mode = _MODES[boundary]
+def _coefficients(volume: np.ndarray, boundary, pad_value: float) -> tuple[np.ndarray, np.ndarray | float, str]:
+    """(cubic B-spline coefficients, index offset of voxel 0, map_coordinates mode) for the boundary.
+
+    A boundary per axis (x, y, z) is the extension spectrum.preprocess builds, taken as one period.
+    """
     data = np.asarray(volume, dtype=np.float64)
+    if not isinstance(boundary, str):
+        extended, offset = spectrum.preprocess(data, boundary, pad_value)
+        return (ndimage.spline_filter(extended, order=3, mode="grid-wrap"),
+                np.asarray(offset, dtype=np.float64)[:, None], "grid-wrap")
+    mode = _MODES[boundary]
     if mode != "grid-constant":
         return ndimage.spline_filter(data, order=3, mode=mode), 0.0, mode
     # a constant's coefficients are the constant: filter the difference from the background, which the

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,13 +37,40 @@ def _zero_pads(n: int) -> tuple[int, int]:
     return total // 2, total - total // 2
 
 
-def extended_shape(shape: tuple[int, ...], boundary: str) -> tuple[int, ...]:
-    """The shape `preprocess` gives a volume of `shape`, known before anything is allocated."""
+def axis_boundaries(boundary: str | Sequence[str]) -> tuple[str, str, str]:
+    """The boundary of each array axis (z, y, x): a scene's one mode for all, or its (x, y, z) list reversed."""
+    if isinstance(boundary, str):
+        return (boundary,) * 3
+    if len(boundary) != 3:
+        raise ValueError(f"boundary needs one mode or three (x, y, z), got {boundary!r}")
+    return tuple(boundary)[::-1]
+
+
+def _extended_length(n: int, boundary: str) -> int:
     if boundary == "zero":
-        return tuple(n + sum(_zero_pads(n)) for n in shape)
+        return n + sum(_zero_pads(n))
     if boundary == "mirror":
-        return tuple(2 * n - 2 if n > 2 else n for n in shape)
-    return tuple(shape)
+        return 2 * n - 2 if n > 2 else n
+    if boundary == "periodic":
+        return n
+    raise ValueError(f"unknown boundary {boundary!r}")
+
+
+def extended_shape(shape: tuple[int, ...], boundary: str | Sequence[str]) -> tuple[int, ...]:
+    """The shape `preprocess` gives a volume of (z, y, x) `shape`, known before anything is allocated."""
+    return tuple(_extended_length(n, b) for n, b in zip(shape, axis_boundaries(boundary), strict=True))
+
+
+def memory_needed(shape: tuple[int, int, int], boundary: str | Sequence[str], precision: str) -> tuple[int, int]:
+    """(bytes of the half spectrum, peak bytes while computing it) for a (z, y, x) volume of `shape`.
+
+    The peak counts the loaded volume (as read, and converted), the extended volume, its half spectrum,
+    the FFT's own buffers and the copy the plan's output is taken from.
+    """
+    itemsize = np.dtype(precision).itemsize
+    extended = extended_shape(tuple(shape), boundary)
+    half = math.prod(extended[:-1]) * (extended[-1] // 2 + 1) * 2 * itemsize
+    return half, math.prod(shape) * 8 * 2 + math.prod(extended) * itemsize * 6
 
 
 def window_profile(r: np.ndarray, window: str, alpha: float = 0.5) -> np.ndarray:
@@ -112,11 +141,11 @@ def _window_volume(extended: np.ndarray, window: str, alpha: float) -> np.ndarra
     return np.ascontiguousarray(windowed, dtype=extended.dtype)
 
 
-def preprocess(volume: np.ndarray, boundary: str, pad_value: float = 0.0, *, window: str = "none",
+def preprocess(volume: np.ndarray, boundary: str | Sequence[str], pad_value: float = 0.0, *, window: str = "none",
                window_alpha: float = 0.5) -> tuple[np.ndarray, tuple[int, int, int]]:
     """Extend the volume for its boundary mode; returns the array and the offset of voxel (0, 0, 0).
 
-    boundary : {'periodic', 'zero', 'mirror'}
+    boundary : {'periodic', 'zero', 'mirror'}, or a sequence of them in (x, y, z) order (one per axis)
         'periodic' keeps the volume as one period; 'zero' pads with the background `pad_value` to an
         FFT-friendly length so replicas are separated; 'mirror' appends the whole-sample symmetric extension (length 2n - 2),
         which removes the jump between periods (the paper's rho_ml_ext).
@@ -125,26 +154,25 @@ def preprocess(volume: np.ndarray, boundary: str, pad_value: float = 0.0, *, win
         Tukey's tapered fraction), so the spatial filters sample the same data `compute_spectrum`
         transforms. 'none' returns the extension untouched.
     """
-    if boundary == "periodic":
-        extended, offset = volume, (0, 0, 0)
-    elif boundary == "zero":
-        pads = [_zero_pads(n) for n in volume.shape]
-        extended, offset = np.pad(volume, pads, constant_values=pad_value), tuple(lo for lo, _ in pads)
-    elif boundary == "mirror":
-        extended = volume
-        for axis, n in enumerate(volume.shape):
+    extended, offset = volume, [0, 0, 0]
+    for axis, (n, mode) in enumerate(zip(volume.shape, axis_boundaries(boundary), strict=True)):
+        if mode == "zero":
+            pads = [(0, 0)] * volume.ndim
+            pads[axis] = _zero_pads(n)
+            extended, offset[axis] = np.pad(extended, pads, constant_values=pad_value), pads[axis][0]
+        elif mode == "mirror":
             if n > 2:
                 inner = np.flip(np.take(extended, np.arange(1, n - 1), axis=axis), axis=axis)
                 extended = np.concatenate([extended, inner], axis=axis)
-        offset = (0, 0, 0)
-    else:
-        raise ValueError(f"unknown boundary {boundary!r}")
+        elif mode != "periodic":
+            raise ValueError(f"unknown boundary {mode!r}")
+    offset = tuple(offset)
     if window != "none":
         extended = _window_volume(extended, window, window_alpha)
     return extended, offset
 
 
-def compute_spectrum(volume: np.ndarray, boundary: str, precision: str = "float32", pad_value: float = 0.0, *,
+def compute_spectrum(volume: np.ndarray, boundary: str | Sequence[str], precision: str = "float32", pad_value: float = 0.0, *,
                      window: str = "none", window_alpha: float = 0.5) -> Spectrum:
     """Preprocess the (z, y, x) volume and take its 3D real FFT in the requested precision.
 
