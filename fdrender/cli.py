@@ -195,6 +195,33 @@ def validate(scene_path: Path, output: str | None, overrides: tuple[str, ...]) -
     click.echo(f"ok: {scene_path}")
 
 
+@cli.command()
+@click.argument("path", metavar="VOLUME", type=click.Path(exists=True, path_type=Path))
+@click.option("--index", type=click.IntRange(min=0), default=None, help="4-D data: the volume to describe (default 0).")
+def info(path: Path, index: int | None) -> None:
+    """Describe VOLUME: format, shape, dtype, spacing, value range, memory its spectrum needs."""
+    if path.suffix.lower() in (".exr", ".png"):  # images: issue 8
+        raise click.ClickException(f"{path}: not a volume (images are described by issue 8's info)")
+    from fdrender import volume
+    from fdrender.config import format_size
+    from fdrender.scene import VolumeSpec
+
+    d = volume.describe(VolumeSpec(path=path.absolute(), index=index))
+    nz, ny, nx = d.shape
+    spacing = "not stated (1 unless the scene sets volume.spacing)" if d.header.spacing is None else \
+        " x ".join(f"{s:g}" for s in d.header.spacing) + " (x, y, z)"
+    click.echo(f"{path}: {d.header.format}")
+    click.echo(f"  shape     {nx} x {ny} x {nz} (x, y, z)" + (f", one of {d.header.shape[0]} volumes "
+               f"(volume.index = {index or 0})" if len(d.header.shape) == 4 else ""))
+    click.echo(f"  dtype     {d.header.dtype.name}" + (", rescaled to float32" if d.header.rescaled else ""))
+    click.echo(f"  spacing   {spacing}")
+    click.echo(f"  axes      {d.header.orientation}")
+    click.echo(f"  values    {d.value_range[0]:g} .. {d.value_range[1]:g}"
+               + (f" ({d.non_finite} NaN or infinite voxels: set volume.nan)" if d.non_finite else ""))
+    click.echo(f"  spectrum  {format_size(d.spectrum_bytes)} cached, about {format_size(d.peak_bytes)} to compute "
+               '(boundary "zero", float32)')
+
+
 def _cache(option: Path | None):
     from fdrender.cache import SpectrumCache, resolve_directory
     return SpectrumCache(resolve_directory(option))
@@ -292,7 +319,9 @@ def cache_info(cache_dir: Path | None) -> None:
         what = source.get("file") or (f"phantom {source['phantom']}" if "phantom" in source else "unreadable header")
         shape = "x".join(str(n) for n in m["shape"]) if m.get("shape") else ""
         used = time.strftime("%Y-%m-%d %H:%M", time.localtime(entry.modified))
-        details = ", ".join(x for x in (shape, m.get("boundary"), m.get("precision")) if x)
+        boundary = m.get("boundary")
+        boundary = "/".join(map(str, boundary)) if isinstance(boundary, list) else boundary
+        details = ", ".join(x for x in (shape, boundary, m.get("precision")) if x)
         click.echo(f"  {entry.path.name}  {format_size(entry.size):>10}  used {used}  {what}"
                    + (f" ({details})" if details else ""))
 
