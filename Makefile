@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install render test bench chart
+.PHONY: venv install render test bench chart data scenes
 
 venv: $(BIN)/python
 
@@ -23,8 +23,34 @@ $(STAMP): pyproject.toml $(BIN)/python
 render: install
 	$(BIN)/fdrender scenes/marschner_lobb.toml
 
+# The real-data tests skip (saying so) where `make data` could not put the scans in data/.
 test: install
+	-@$(MAKE) --no-print-directory data
 	$(BIN)/python -m pytest -q
+
+# Real scans for the example scenes and their tests, from Debian packages (never downloaded at run time,
+# never copied into the repository): links in data/ (git-ignored) to the files the packages install.
+# Installs the packages when root and they are missing, as .ci/run does; otherwise says which to install.
+DATA_PACKAGES := invesalius-examples mricron-data libvolpack1-dev
+DATA_FILES := /usr/share/doc/invesalius-examples/examples/Cranium.inv3 /usr/share/mricron/templates/ch2.nii.gz \
+	/usr/share/doc/libvolpack1-dev/examples/brainsmall.den
+
+data:
+	@missing=$$(command -v dpkg-query >/dev/null && for p in $(DATA_PACKAGES); do \
+		dpkg-query -W -f='$${Status}' $$p 2>/dev/null | grep -q "install ok installed" || echo $$p; done); \
+	if [ -n "$$missing" ] && [ "$$(id -u)" -eq 0 ]; then \
+		apt-get update && DEBIAN_FRONTEND=noninteractive apt-get install -y --no-install-recommends $$missing; \
+	fi
+	@mkdir -p data
+	@for f in $(DATA_FILES); do \
+		if [ -f "$$f" ]; then ln -sf "$$f" data/; else \
+			echo "data: $$f is missing: apt-get install $(DATA_PACKAGES)" >&2; exit 1; fi; \
+	done
+	@echo "data: $$(ls data | tr '\n' ' ')in data/"
+
+# Renders the real-data example scenes to out/ (CI runs them through tests/test_real_volumes.py).
+scenes: install data
+	for s in scenes/ct_head_bone.toml scenes/ct_head_skin.toml scenes/mri_head.toml; do $(BIN)/fdrender "$$s" || exit 1; done
 
 # The bench extra (vtk, only for the speed table's ray caster) and the Debian libraries its wheel renders
 # offscreen with (EGL, Mesa's software OpenGL), installed as .ci/run installs packages: those missing, when
