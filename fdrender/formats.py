@@ -51,6 +51,7 @@ class Header:
 
 
 def _fail(path, what: str, got, expected: str) -> VolumeError:
+    got = " ".join(str(got).split())  # a library's multi-line message on one line
     return VolumeError(f"{path}: {what} (got {got}; expected {expected})")
 
 
@@ -104,7 +105,7 @@ def nifti_header(path) -> Header:
         raise _fail(path, "not a 3-D volume", f"shape {shape}", "3-D data, or 4-D with volume.index")
     dtype = np.dtype(image.get_data_dtype())
     needed = math.prod(shape) * dtype.itemsize
-    offset = int(image.header.get("vox_offset", 0))
+    offset = int(getattr(image.dataobj, "offset", 0))  # where the voxels start (the header's may read 0)
     if str(path).lower().endswith(".gz"):
         _check_gzip(path, needed, "NIfTI file", offset)
     else:
@@ -131,13 +132,43 @@ def nifti_read(path, header: Header, index: int | None) -> np.ndarray:
     except Exception as err:
         raise _fail(path, "damaged NIfTI data", err, "a complete file") from err
     data = data.reshape(data.shape[:3])
+    if header.rescaled:  # nibabel scales in float64; fdrender renders anything but float64 files in float32
+        data = data.astype(np.float32)
     data = nibabel.orientations.apply_orientation(data, nibabel.orientations.io_orientation(image.affine))
     return data.transpose(2, 1, 0)
 
 
 # --- NRRD (pynrrd) -------------------------------------------------------------------------------
 
-_NRRD_SPACE_NONE = "none"
+_NRRD_TYPES = {
+    "i1": ("signed char", "int8", "int8_t"),
+    "u1": ("uchar", "unsigned char", "uint8", "uint8_t"),
+    "i2": ("short", "short int", "signed short", "signed short int", "int16", "int16_t"),
+    "u2": ("ushort", "unsigned short", "unsigned short int", "uint16", "uint16_t"),
+    "i4": ("int", "signed int", "int32", "int32_t"),
+    "u4": ("uint", "unsigned int", "uint32", "uint32_t"),
+    "i8": ("longlong", "long long", "long long int", "signed long long", "signed long long int", "int64", "int64_t"),
+    "u8": ("ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64_t"),
+    "f4": ("float",),
+    "f8": ("double",),
+}
+_NRRD_DTYPES = {name: code for code, names in _NRRD_TYPES.items() for name in names}
+_NRRD_SPATIAL_KINDS = ("domain", "space", "time")
+
+
+def _nrrd_axes(fields) -> tuple[list[int], list[int]]:
+    """(spatial axes, other axes) of a NRRD, fastest first: an axis without a space direction, or of a
+    non-spatial kind (vector, list, RGB-color, ...), is not spatial."""
+    sizes = [int(n) for n in fields["sizes"]]
+    kinds = list(fields.get("kinds", ["domain"] * len(sizes)))
+    directions = fields.get("space directions")
+    spatial = [i for i in range(len(sizes)) if kinds[i] in _NRRD_SPATIAL_KINDS
+               and not (directions is not None and np.all(np.isnan(directions[i])))]
+    if len(sizes) == 3:
+        spatial = [0, 1, 2]
+    elif len(sizes) == 4 and len(spatial) == 4:  # nothing says which: the slowest axis is the extra one
+        spatial = [0, 1, 2]
+    return spatial, [i for i in range(len(sizes)) if i not in spatial]
 
 
 def nrrd_header(path) -> Header:
@@ -149,32 +180,25 @@ def nrrd_header(path) -> Header:
             data_start = fp.tell()
     except Exception as err:
         raise _fail(path, "not a readable NRRD header", err, "a NRRD file pynrrd can read") from err
-    try:
-        dtype = nrrd.reader._determine_datatype(fields)
-    except Exception as err:
-        raise _fail(path, "unsupported NRRD type", fields.get("type"), "an integer or float type") from err
-    sizes = [int(n) for n in fields["sizes"]]  # fastest first
-    kinds = list(fields.get("kinds", ["domain"] * len(sizes)))
-    directions = fields.get("space directions")
-    spatial = [i for i in range(len(sizes))
-               if kinds[i] in ("domain", "space", "time") and not (directions is not None
-                                                                  and np.all(np.isnan(directions[i])))]
-    if directions is None and len(sizes) == 4:  # no space info: the slowest-varying axis is the extra one
-        spatial = [0, 1, 2]
-    if len(spatial) != 3 and len(sizes) == 3:
-        spatial = [0, 1, 2]
-    extra = [i for i in range(len(sizes)) if i not in spatial]
+    kind = str(fields.get("type", "")).strip().lower()
+    if kind not in _NRRD_DTYPES:
+        raise _fail(path, "unsupported NRRD type", kind or "none", "an integer or float type (not block)")
+    dtype = np.dtype(_NRRD_DTYPES[kind])
+    if dtype.itemsize > 1:
+        dtype = dtype.newbyteorder(">" if fields.get("endian", "little") == "big" else "<")
+    sizes = [int(n) for n in fields["sizes"]]
+    spatial, extra = _nrrd_axes(fields)
     if len(spatial) != 3 or len(extra) > 1:
-        raise _fail(path, "not a 3-D volume", f"sizes {sizes}, kinds {kinds}",
+        raise _fail(path, "not a 3-D volume", f"sizes {sizes}, kinds {fields.get('kinds')}",
                     "three spatial axes and at most one more (channels or time, picked by volume.index)")
+    directions = fields.get("space directions")
     if directions is not None:
         spacing = [float(np.linalg.norm(directions[i])) for i in spatial]
     elif "spacings" in fields:
         spacing = [float(fields["spacings"][i]) for i in spatial]
     else:
         spacing = None
-    shape_zyx = tuple(sizes[i] for i in reversed(spatial))
-    shape = (*(sizes[i] for i in extra), *shape_zyx)
+    shape = (*(sizes[i] for i in extra), *(sizes[i] for i in reversed(spatial)))
     needed = math.prod(sizes) * dtype.itemsize
     encoding = fields.get("encoding", "raw")
     data_file = fields.get("data file") or fields.get("datafile")
@@ -189,9 +213,8 @@ def nrrd_header(path) -> Header:
         _check_stored(path, stored, needed, "NRRD file")
     elif encoding in ("gzip", "gz") and data_file is not None:
         _check_gzip(stored_path, needed, "NRRD data file")
-    order = "x fastest; space directions not applied (axes as stored)"
     return Header("NRRD", shape, dtype, None if spacing is None else _spatial_spacing(spacing, path, "NRRD header"),
-                  order)
+                  "x fastest; space directions not applied (axes as stored)")
 
 
 def nrrd_read(path, header: Header, index: int | None) -> np.ndarray:
@@ -201,21 +224,10 @@ def nrrd_read(path, header: Header, index: int | None) -> np.ndarray:
         data, fields = nrrd.read(str(path), index_order="C")
     except Exception as err:
         raise _fail(path, "damaged NRRD data", err, "the voxels its header announces") from err
-    if data.ndim == 4:
-        # C order reverses the file's axes; bring the non-spatial axis first, as Header.shape has it
-        sizes = [int(n) for n in fields["sizes"]]
-        extra = next(i for i, n in enumerate(sizes) if (n,) == header.shape[:1] and _is_extra(fields, i, sizes))
-        data = np.moveaxis(data, len(sizes) - 1 - extra, 0)
-        data = data[index]
+    _, extra = _nrrd_axes(fields)
+    if extra:  # C order reverses the file's axes: fastest-first axis a is array axis ndim - 1 - a
+        data = np.moveaxis(data, data.ndim - 1 - extra[0], 0)[index]
     return data.reshape(header.shape[-3:])
-
-
-def _is_extra(fields, i: int, sizes) -> bool:
-    kinds = list(fields.get("kinds", ["domain"] * len(sizes)))
-    directions = fields.get("space directions")
-    if directions is None:
-        return i == len(sizes) - 1
-    return kinds[i] not in ("domain", "space", "time") or bool(np.all(np.isnan(directions[i])))
 
 
 # --- MetaImage (.mhd / .mha; read here, no library) ----------------------------------------------
@@ -432,6 +444,8 @@ def _dicom_slices(folder):
 
 
 def dicom_header(folder) -> Header:
+    if not Path(folder).is_dir():
+        raise _fail(folder, "a single DICOM file", "a file", "volume.path naming the folder that holds its series")
     slices, positions = _dicom_slices(folder)
     first = slices[0][1]
     rows, cols = int(first.Rows), int(first.Columns)

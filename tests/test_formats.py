@@ -101,7 +101,9 @@ def test_nifti_rescale_slope_and_truncation(tmp_path):
     image.header.set_slope_inter(0.5, -1024)
     path = tmp_path / "v.nii"
     nibabel.save(image, str(path))
-    np.testing.assert_allclose(load_volume(VolumeSpec(path=path)), ramp((3, 4, 5)) * 0.5 - 1024)
+    rescaled = load_volume(VolumeSpec(path=path))
+    assert rescaled.dtype == np.float32  # nibabel scales in float64; int16 files render in float32
+    np.testing.assert_allclose(rescaled, ramp((3, 4, 5)) * 0.5 - 1024)
     blob = path.read_bytes()
     path.write_bytes(blob[:-10])
     assert "truncated NIfTI file: the header claims more voxels than the file holds" in error_of(VolumeSpec(path=path))
@@ -161,6 +163,8 @@ def test_dicom_series_order_spacing_and_hounsfield(tmp_path):
     assert header.format == "DICOM" and header.shape == (4, 3, 5)
     np.testing.assert_allclose(header.spacing, (0.7, 0.6, 2.5))
     np.testing.assert_array_equal(load_volume(spec), hu.astype(np.float32))
+    one = error_of(VolumeSpec(path=tmp_path / "ct" / "IM0000.dcm"))
+    assert "IM0000.dcm: a single DICOM file (got a file; expected volume.path naming the folder" in one
 
 
 def test_dicom_uneven_slices_are_refused(tmp_path):
