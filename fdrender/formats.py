@@ -116,12 +116,13 @@ def nifti_header(path) -> Header:
     for axis, (target, _) in enumerate(ornt[:3]):
         spatial[int(target)] = shape[axis]
         zooms[int(target)] = float(image.header.get_zooms()[axis])
-    slope, _ = image.header.get_slope_inter()
+    # nibabel moves scl_slope/scl_inter from the header to the proxy when it loads a file
+    slope, inter = float(getattr(image.dataobj, "slope", 1.0)), float(getattr(image.dataobj, "inter", 0.0))
     codes = "".join(nibabel.orientations.aff2axcodes(image.affine))
     out = (*(() if len(shape) == 3 else (shape[3],)), spatial[2], spatial[1], spatial[0])
     return Header("NIfTI", out, dtype, _spatial_spacing(zooms, path, "NIfTI header"),
                   f"stored {codes}, turned to RAS+ (x to the right, y to anterior, z up)",
-                  rescaled=slope is not None)
+                  rescaled=(slope, inter) != (1.0, 0.0))
 
 
 def nifti_read(path, header: Header, index: int | None) -> np.ndarray:
