@@ -10,7 +10,9 @@ from __future__ import annotations
 import io
 import math
 import os
+import struct
 import zipfile
+import zlib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import BinaryIO
@@ -80,7 +82,7 @@ def _load(spec: VolumeSpec, check_finite: bool) -> np.ndarray:
         elif fmt == "raw":
             data = _read_raw(path, spec)
         else:
-            data = formats.READERS[fmt][1](path, header, spec.index)
+            data = _read_format(path, fmt, header, spec.index)
     out = _convert(data)
     return _finite(out, where, spec.nan) if check_finite else out
 
@@ -227,8 +229,27 @@ def _header(path: Path, fmt: str, spec: VolumeSpec) -> Header:
     except (OSError, EOFError) as err:
         raise VolumeError(f"{path}: cannot be read (got {getattr(err, 'strerror', None) or err}; "
                           f"expected a readable {fmt} file)") from err
+    except (KeyError, ValueError, TypeError, IndexError, AttributeError, struct.error) as err:
+        # a field the format requires is missing or malformed; the readers name the ones they check
+        raise VolumeError(f"{path}: damaged {fmt} header (got {type(err).__name__}: {err}; "
+                          f"expected a complete {fmt} header)") from err
     _check_layout(header.shape, header.dtype, str(path))
     return header
+
+
+def _read_format(path: Path, fmt: str, header: Header, index: int | None) -> np.ndarray:
+    try:
+        data = formats.READERS[fmt][1](path, header, index)
+    except (OSError, EOFError, zlib.error) as err:
+        raise VolumeError(f"{path}: cannot be read (got {getattr(err, 'strerror', None) or err}; "
+                          f"expected the voxels its header announces)") from err
+    except (ValueError, KeyError, IndexError, TypeError) as err:  # e.g. fewer voxels than the header said
+        raise VolumeError(f"{path}: damaged {fmt} data (got {type(err).__name__}: {err}; "
+                          "expected the voxels its header announces)") from err
+    if tuple(data.shape) != tuple(header.shape[-3:]):
+        raise VolumeError(f"{path}: damaged {fmt} data (got shape {_shape_text(data.shape)}; expected "
+                          f"{_shape_text(header.shape[-3:])} as its header says)")
+    return data
 
 
 def _select_shape(shape: tuple[int, ...], spec: VolumeSpec, where: str) -> tuple[int, int, int]:

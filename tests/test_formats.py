@@ -340,3 +340,9 @@ def test_description_reports_range_memory_and_non_finite(tmp_path):
     padded = spectrum.extended_shape((4, 5, 6), "zero")
     assert d.spectrum_bytes == padded[0] * padded[1] * (padded[2] // 2 + 1) * 8
     assert json.dumps(d.header.dtype.name) == '"float32"'
+
+
+def test_header_missing_a_required_field_is_named(tmp_path):
+    (tmp_path / "v.nrrd").write_text("NRRD0004\ntype: short\ndimension: 3\nencoding: raw\n\n")
+    msg = error_of(VolumeSpec(path=tmp_path / "v.nrrd"))
+    assert msg.startswith(f"{tmp_path / 'v.nrrd'}: ") and "NRRD" in msg and "sizes" in msg
