@@ -119,6 +119,27 @@ def read_image(path: Path) -> tuple[np.ndarray, list[str], dict]:
     return pixels, channels, metadata
 
 
+def read_metadata(path: Path) -> dict[str, str]:
+    """The metadata `write_frame` recorded in an image file: 'fdrender:<key>' attributes as {key: value}.
+
+    Reads the header only. A file fdrender did not write gives an empty dict.
+
+    Raises
+    ------
+    FdrenderError
+        The file is missing or not a readable image.
+    """
+    path = Path(path)
+    inp = oiio.ImageInput.open(str(path))
+    if inp is None:
+        raise FdrenderError(f"{path}: cannot read image ({_global_error()})")
+    try:
+        attributes = inp.spec().extra_attribs
+        return {a.name[len(METADATA_PREFIX):]: str(a.value) for a in attributes if a.name.startswith(METADATA_PREFIX)}
+    finally:
+        inp.close()
+
+
 # --- pixels per format ---------------------------------------------------------------------------
 
 
@@ -133,6 +154,9 @@ def _exr_pixels(frame: Frame) -> tuple[np.ndarray, oiio.ImageSpec]:
     spec.alpha_channel = 3
     spec.z_channel = names.index("Z") if "Z" in names else -1
     spec.attribute("compression", "zip")
+    # OIIO stamps EXR headers with the time of writing unless DateTime is set; empty writes none, so
+    # the same frame gives the same bytes (golden files, deterministic mode)
+    spec.attribute("DateTime", "")
     return pixels, spec
 
 
