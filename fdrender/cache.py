@@ -92,6 +92,9 @@ def key_material(scene: Scene) -> dict:
         "window": volume.window,
         "window_alpha": volume.window_alpha if volume.window == "tukey" else None,
         "precision": scene.render.precision,
+        # a measuring planner's spectrum differs in the last bits from an estimate plan's, which
+        # deterministic mode needs (fdrender.determinism); the estimate planner keeps the keys it had
+        **({"planner": fft.PLANNER_EFFORT} if fft.PLANNER_EFFORT != "FFTW_ESTIMATE" else {}),
     }
 
 

@@ -44,6 +44,19 @@ def _threads_from_env() -> int:
 PLANNER_EFFORT = _planner_effort_from_env()
 THREADS = _threads_from_env()
 
+
+def pin_planner(effort: str) -> str:
+    """Plan with `effort` from now on; returns the effort planned with before.
+
+    Forgets the cached plans and all wisdom: an FFTW_ESTIMATE plan reuses wisdom a measuring planner
+    left in the process and then differs from a fresh one (deterministic mode, fdrender.determinism).
+    """
+    global PLANNER_EFFORT
+    previous, PLANNER_EFFORT = PLANNER_EFFORT, effort
+    _plans.clear()
+    pyfftw.forget_wisdom()
+    return previous
+
 # Below this many points per transform FFTW's threaded plans lose: for a batch of 45x45 inverse real
 # FFTs the two threads' synchronisation (passive waits) made one call 0.2-0.8 s instead of 2 ms.
 _THREADED_MIN_POINTS = 128 * 128
