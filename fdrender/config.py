@@ -8,6 +8,14 @@ import warnings
 
 from .errors import FdrenderWarning
 
+# The default pass rule of golden comparisons (fdrender.compare; `fdrender diff`, `check`, fdrender.testing).
+# Files of the same scene and version from different machines agree within this: FFTW's codelets and
+# OpenBLAS's kernels differ between CPUs in the last bits of float32 frames (README "Using fdrender in CI").
+RMS_TOLERANCE = 2e-5
+MAX_TOLERANCE = 5e-4
+# One step of an 8-bit PNG: a difference above it shows.
+DEFAULT_THRESHOLD = 1 / 255
+
 
 def available_memory() -> int:
     """Bytes the machine can give us now (MemAvailable), or a conservative 4 GiB if unknown."""
