@@ -142,25 +142,43 @@ def _load(scene_path: Path, overrides: tuple[str, ...], output: str | None) -> S
 @memory_opt
 @quiet_opt
 @verbose_opt
+@click.option("--deterministic/--fast", default=False, show_default=True,
+              help="Deterministic mode (as `check` renders): FFTW estimate plans without wisdom, one BLAS thread.")
 def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], frames: slice | None,
-           cache_dir: Path | None, no_cache: bool, memory_limit: int | None, quiet: bool, verbose: bool) -> None:
+           cache_dir: Path | None, no_cache: bool, memory_limit: int | None, quiet: bool, verbose: bool,
+           deterministic: bool) -> None:
     """Render SCENE to the image file(s) its [output] section names."""
     if quiet and verbose:
         raise click.UsageError("--quiet and --verbose exclude each other")
     if quiet:
         _show_warnings(quiet=True)
     scene = _load(scene_path, overrides, output)
-    from fdrender import image, pipeline  # after the scene: its errors come fast, without numpy/FFTW
+    from fdrender import determinism, pipeline  # after the scene: its errors come fast, without numpy/FFTW
     indices = range(scene.orbit.frames)[frames or slice(None)]
     if not indices:
         raise click.BadParameter(f"selects none of the {scene.orbit.frames} frames", param_hint="--frames")
     started = time.perf_counter()
     cache = None if no_cache else _cache(cache_dir)
-    if cache is not None:
+    mode = contextlib.ExitStack()
+    if deterministic:  # plans without wisdom: none is restored or kept
+        mode.enter_context(determinism.deterministic())
+    elif cache is not None:
         cache.restore_wisdom()
-    with _out_of_memory(scene):
+    with mode, _out_of_memory(scene):
         prepared = pipeline.prepare(scene, cache=cache, memory_limit=memory_limit)
-    _say(verbose, f"prepared in {time.perf_counter() - started:.2f} s")
+        _say(verbose, f"prepared in {time.perf_counter() - started:.2f} s")
+        written = _render_frames(scene, prepared, indices, quiet, verbose, deterministic)
+    if cache is not None and not deterministic:
+        cache.keep_wisdom()
+    if not quiet:
+        what = str(written[0]) if len(written) == 1 else f"{len(written)} frames, {written[0]} .. {written[-1]}"
+        click.echo(f"wrote {what} in {time.perf_counter() - started:.2f} s", err=True)
+
+
+def _render_frames(scene: Scene, prepared, indices: range, quiet: bool, verbose: bool,
+                   deterministic: bool) -> list[Path]:
+    from fdrender import image, pipeline, provenance
+
     written = []
     show = not (quiet or verbose)
     with _progress(indices, show=show) as todo:
@@ -171,15 +189,12 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
                 frame = pipeline.render_frame(prepared, scene, camera, progress=progress)
             path = scene.output.frame_path(f)
             _make_parent(path)
+            size = frame.rgba.shape[1], frame.rgba.shape[0]
             image.write_frame(path, frame, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                              metadata=_metadata(scene, f, camera))
+                              metadata=provenance.frame_metadata(scene, f, camera, size, deterministic=deterministic))
             written.append(path)
             _say(verbose, f"frame {f}: {time.perf_counter() - t0:.2f} s -> {path}")
-    if cache is not None:
-        cache.keep_wisdom()
-    if not quiet:
-        what = str(written[0]) if len(written) == 1 else f"{len(written)} frames, {written[0]} .. {written[-1]}"
-        click.echo(f"wrote {what} in {time.perf_counter() - started:.2f} s", err=True)
+    return written
 
 
 @cli.command()
@@ -193,6 +208,164 @@ def validate(scene_path: Path, output: str | None, overrides: tuple[str, ...]) -
     with _out_of_memory(scene):
         volume.load_volume(scene.volume)
     click.echo(f"ok: {scene_path}")
+
+
+# --- golden images: diff, check, info ------------------------------------------------------------------
+
+def _rule(rms: float | None, largest: float | None, pixels: float | None, threshold: float):
+    """The pass rule of diff and check: the limits given, or the cross-machine default when none is."""
+    from fdrender import compare
+    if rms is None and largest is None and pixels is None:
+        return compare.Rule(threshold=threshold)
+    return compare.Rule(rms=rms, max=largest, pixels=pixels, threshold=threshold)
+
+
+def _rule_options(command):
+    from fdrender.config import DEFAULT_THRESHOLD, MAX_TOLERANCE, RMS_TOLERANCE
+    for option in reversed((
+        click.option("--rms", type=click.FloatRange(min=0), default=None,
+                     help=f"Pass when every channel's RMS difference is at most this (default, with --max: {RMS_TOLERANCE:g})."),
+        click.option("--max", "largest", type=click.FloatRange(min=0), default=None,
+                     help=f"Pass when every channel's largest difference is at most this (default, with --rms: {MAX_TOLERANCE:g})."),
+        click.option("--pixels", type=click.FloatRange(0, 1), default=None,
+                     help="Pass when at most this share (0-1) of each channel's pixels differ by more than --threshold."),
+        click.option("--threshold", type=click.FloatRange(min=0), default=DEFAULT_THRESHOLD, show_default=True,
+                     help="The difference a pixel must exceed to count in --pixels and in the share reported."),
+    )):
+        command = option(command)
+    return command
+
+
+def _print_comparison(compared) -> None:
+    from fdrender import compare
+    warning = compared.settings_warning()
+    if warning:
+        import warnings
+
+        from fdrender.errors import FdrenderWarning
+        warnings.warn(warning, FdrenderWarning, stacklevel=2)
+    for line in compare.summary(compared.comparison):
+        click.echo(line)
+
+
+@cli.command()
+@click.argument("result", metavar="A", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@click.argument("expected", metavar="B", type=click.Path(exists=True, dir_okay=False, path_type=Path))
+@_rule_options
+@click.option("--diff-image", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the amplified difference here (.png or .exr).")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path),
+              help="Write the numbers as JSON here.")
+@click.pass_context
+def diff(ctx: click.Context, result: Path, expected: Path, rms, largest, pixels, threshold: float,
+         diff_image: Path | None, report_path: Path | None) -> None:
+    """Compare image A with image B per channel: RMS, max, PSNR, share over a threshold. Exit 0: the rule
+    holds; 1: it does not (or a file cannot be compared); 2: a bad command line."""
+    from fdrender import compare, golden
+    if diff_image is not None:  # a bad extension is a usage error, before anything is read
+        _image_suffix(diff_image, "--diff-image")
+    compared = golden.compare_files(result, expected, _rule(rms, largest, pixels, threshold))
+    _print_comparison(compared)
+    gain = None
+    if diff_image is not None:
+        _make_parent(diff_image)
+        gain = golden.write_difference(diff_image, compared)
+        click.echo(f"difference image (x{gain:.3g}): {diff_image}")
+    if report_path is not None:
+        _make_parent(report_path)
+        compare.write_report(report_path, compare.report(compared.comparison, result, expected,
+                                                         settings_differ=compared.settings_differ,
+                                                         diff_image=diff_image, gain=gain))
+    _verdict(ctx, compared.comparison)
+
+
+@cli.command()
+@scene_arg
+@click.option("--golden", "golden_path", required=True, metavar="IMAGE",
+              type=click.Path(dir_okay=False, path_type=Path), help="The golden image (.exr or .png) to compare with.")
+@set_opt
+@click.option("--frame", "frame_index", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Which frame of the scene's [orbit] to render.")
+@_rule_options
+@click.option("--results", "results_dir", type=click.Path(file_okay=False, path_type=Path),
+              default=Path("fdrender-results"), show_default=True,
+              help="Folder for NAME-result, and on failure NAME-expected and NAME-diff.png, and NAME-report.json.")
+@click.option("--regenerate", is_flag=True, help="Write the render as the golden image instead of comparing.")
+@click.option("--deterministic/--fast", default=True, show_default=True,
+              help="Deterministic mode: FFTW estimate plans without wisdom, one BLAS thread.")
+@cache_dir_opt
+@no_cache_opt
+@memory_opt
+@click.pass_context
+def check(ctx: click.Context, scene_path: Path, golden_path: Path, overrides: tuple[str, ...], frame_index: int,
+          rms, largest, pixels, threshold: float, results_dir: Path, regenerate: bool, deterministic: bool,
+          cache_dir: Path | None, no_cache: bool, memory_limit: int | None) -> None:
+    """Render one frame of SCENE and compare it with a golden image (exit codes as `diff`)."""
+    _image_suffix(golden_path, "--golden")
+    if regenerate and not deterministic:
+        raise click.UsageError("--regenerate writes goldens in deterministic mode only; leave out --fast")
+    scene = _load(scene_path, overrides, None)
+    if frame_index >= scene.orbit.frames:
+        raise click.BadParameter(f"{frame_index} is not a frame of the scene's {scene.orbit.frames}",
+                                 param_hint="--frame")
+    from fdrender import golden
+    cache = None if no_cache else _cache(cache_dir)
+    with _out_of_memory(scene):
+        if regenerate:
+            golden.regenerate(scene, frame_index, golden_path, cache=cache, memory_limit=memory_limit)
+            click.echo(f"wrote golden {golden_path}")
+            return
+        outcome = golden.check(scene, frame_index, golden_path, results_dir, _rule(rms, largest, pixels, threshold),
+                               report=True, deterministic=deterministic, cache=cache, memory_limit=memory_limit)
+    if outcome.compared is None:
+        raise OutputError(f"{golden_path}: golden image missing (the render is in {outcome.result}; "
+                          "check it by eye, then write it as the golden with --regenerate)")
+    _print_comparison(outcome.compared)
+    for kind in ("result", "expected", "diff", "report"):
+        if getattr(outcome, kind) is not None:
+            click.echo(f"{kind}: {getattr(outcome, kind)}")
+    _verdict(ctx, outcome.compared.comparison)
+
+
+@cli.command()
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print the recorded metadata as one JSON object.")
+def info(path: Path, as_json: bool) -> None:
+    """Print what a file records: for an image fdrender wrote, its version, scene hash, method and settings."""
+    from fdrender.scene import OUTPUT_EXTENSIONS
+    if path.suffix.lower() in OUTPUT_EXTENSIONS:
+        from fdrender import image, provenance
+        recorded = image.read_metadata(path)
+        if as_json:
+            click.echo(json.dumps(recorded, indent=2, sort_keys=True))
+            return
+        if not recorded:
+            click.echo(f"{path}: no fdrender metadata (not written by fdrender)")
+            return
+        order = [k for k in ("version", "scene", "scene_hash", "frame", *provenance.SETTINGS) if k in recorded]
+        for key in dict.fromkeys(order + sorted(recorded)):
+            click.echo(f"{key}: {recorded[key]}")
+        return
+    # volumes: issue 7
+    raise click.ClickException(f"{path}: not an image fdrender writes (got {path.suffix or 'no extension'!r}; "
+                               f"expected one of {', '.join(OUTPUT_EXTENSIONS)}); volume files are not described yet")
+
+
+def _image_suffix(path: Path, option: str) -> None:
+    from fdrender.scene import OUTPUT_EXTENSIONS
+    if path.suffix.lower() not in OUTPUT_EXTENSIONS:
+        raise click.BadParameter(f"{path}: unknown image format (got {path.suffix or 'no extension'!r}; "
+                                 f"expected one of {', '.join(OUTPUT_EXTENSIONS)})", param_hint=option)
+
+
+def _verdict(ctx: click.Context, comparison) -> None:
+    """The last line and the exit code: 0 when the rule holds, 1 when it does not."""
+    if comparison.passed:
+        click.echo("pass")
+        return
+    for failure in comparison.failures:
+        click.echo(f"fail: {failure}")
+    ctx.exit(1)
 
 
 def _cache(option: Path | None):
@@ -352,17 +525,6 @@ def _make_parent(path: Path) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"{path}: cannot create the output folder {path.parent} ({err.strerror or err})") from err
-
-
-def _metadata(scene: Scene, frame: int, camera) -> dict[str, str]:
-    return {
-        "fdrender:version": __version__,
-        "fdrender:scene": str(scene.source),
-        "fdrender:frame": str(frame),
-        "fdrender:azimuth": f"{camera.azimuth:g}",
-        "fdrender:elevation": f"{camera.elevation:g}",
-        "fdrender:roll": f"{camera.roll:g}",
-    }
 
 
 def main() -> None:
