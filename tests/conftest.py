@@ -1,6 +1,9 @@
-"""Test-wide settings: no test reads or writes the user's spectrum cache."""
+"""Test-wide settings: no test reads or writes the user's spectrum cache; fdrender.testing's plugin
+(--fdrender-regenerate) is loaded whether or not fdrender is installed with its entry point."""
 
 import pytest
+
+pytest_plugins = ["fdrender.testing"]
 
 
 @pytest.fixture(autouse=True)
