@@ -87,7 +87,7 @@ def _channel_stats(a: np.ndarray, b: np.ndarray, threshold: float) -> ChannelSta
     finite = np.isfinite(a) & np.isfinite(b)
     same_special = (~np.isfinite(a)) & ((a == b) | (np.isnan(a) & np.isnan(b)))
     mismatched = ~finite & ~same_special
-    diff = np.abs(a - b, where=finite, out=np.zeros_like(a))
+    diff = np.abs(np.subtract(a, b, where=finite, out=np.zeros_like(a)))
     rms = float(np.sqrt(np.mean(diff[finite] ** 2))) if finite.any() else 0.0
     worst = float(diff.max(initial=0.0))
     peak = float(np.abs(b[finite]).max(initial=0.0)) or 1.0
@@ -108,7 +108,7 @@ def difference_image(result: np.ndarray, expected: np.ndarray, channels: list[st
     a, b = result.astype(np.float64), expected.astype(np.float64)
     finite = np.isfinite(a) & np.isfinite(b)
     same_special = (~np.isfinite(a)) & ((a == b) | (np.isnan(a) & np.isnan(b)))
-    diff = np.where(finite, np.abs(a - b, where=finite, out=np.zeros_like(a)), 0.0)
+    diff = np.abs(np.subtract(a, b, where=finite, out=np.zeros_like(a)))
     colour = [names.index(n) for n in ("R", "G", "B") if n in names] or [0]
     rgb = diff[..., colour] if len(colour) == 3 else np.repeat(diff[..., colour[:1]], 3, axis=2)
     if "A" in names:

@@ -1,0 +1,95 @@
+"""Deterministic mode (issue 8): separate processes give byte-identical EXR and PNG files whatever the
+thread and planner environment, and the choices inside one process do not change the bits."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fdrender import composite, determinism, fft, pipeline, volume
+from fdrender.scene import load_scene
+
+REPO = Path(__file__).parent.parent
+DEFAULT_SCENE = REPO / "scenes" / "marschner_lobb.toml"
+# k = y of length 200: the k-resampling is a matrix product whose OpenBLAS result depends on the thread
+# count (measured outside deterministic mode: 1 against 2 threads, RMS 7.9e-7, max 2.3e-5 of values up
+# to 106; identical in deterministic mode)
+THIN_SCENE = """\
+[volume]
+phantom = "marschner-lobb"
+shape = [32, 200, 32]
+boundary = "periodic"
+
+[camera]
+azimuth = 80
+elevation = 5
+
+[render]
+mode = "xray"
+"""
+ENVIRONMENTS = (
+    {"OPENBLAS_NUM_THREADS": "1", "FDRENDER_FFT_THREADS": "2"},
+    {"OPENBLAS_NUM_THREADS": "2", "FDRENDER_FFT_THREADS": "1", "FDRENDER_FFTW_PLANNER": "FFTW_MEASURE"},
+)
+
+
+def render_in_process(args, env, cwd):
+    full = {**os.environ, "PYTHONPATH": str(REPO), **env}
+    full.pop("FDRENDER_FFTW_PLANNER", None) if "FDRENDER_FFTW_PLANNER" not in env else None
+    done = subprocess.run([sys.executable, "-c", "from fdrender.cli import cli; cli()", *args], cwd=cwd, env=full,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.heavy
+def test_repeated_renders_are_byte_identical_files(tmp_path):
+    (tmp_path / "thin.toml").write_text(THIN_SCENE)
+    outputs = []
+    for run, env in enumerate(ENVIRONMENTS):
+        folder = tmp_path / f"run{run}"
+        render_in_process(["render", "thin.toml", "-q", "--deterministic", "-o", f"{folder}/thin.exr"], env, tmp_path)
+        render_in_process(["render", str(DEFAULT_SCENE), "-q", "--deterministic", "--set", "camera.zoom=2",
+                           "--set", "render.shading=true", "-o", f"{folder}/shaded.png"], env, tmp_path)
+        render_in_process(["render", str(DEFAULT_SCENE), "-q", "--deterministic", "--set", "camera.zoom=2",
+                           "--set", 'render.mode="iso"', "--set", "render.iso_value=0.5", "-o", f"{folder}/iso.exr"],
+                          env, tmp_path)
+        outputs.append({p.name: p.read_bytes() for p in folder.iterdir()})
+    assert sorted(outputs[0]) == ["iso.exr", "shaded.png", "thin.exr"]
+    for name in outputs[0]:
+        assert outputs[0][name] == outputs[1][name], name
+
+
+def test_estimate_plans_ignore_a_measuring_planners_wisdom():
+    spectra = np.random.default_rng(0).standard_normal((8, 180, 91)).astype(np.complex64)
+    # copies: a c2r transform may overwrite an input it can use in place
+    with determinism.deterministic():
+        fresh = fft.irfft2(spectra.copy(), (180, 180)).copy()
+    previous = fft.pin_planner("FFTW_MEASURE")
+    try:
+        fft.irfft2(spectra.copy(), (180, 180))  # leaves measured wisdom for this size in the process
+    finally:
+        fft.pin_planner(previous)
+    with determinism.deterministic():
+        again = fft.irfft2(spectra.copy(), (180, 180))
+        assert fft.PLANNER_EFFORT == "FFTW_ESTIMATE"
+    np.testing.assert_array_equal(again, fresh)
+    assert fft.PLANNER_EFFORT == previous
+
+
+@pytest.mark.filterwarnings("ignore:.*ignored with render.mode")
+@pytest.mark.parametrize("overrides", [["render.shading=true"], ['render.mode="iso"', "render.iso_value=0.5"],
+                                       ["camera.elevation=90", "camera.roll=30"]])
+def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatch):
+    # which one runs depends on the process's history (sample counts), so they must agree to the bit
+    scene = load_scene(DEFAULT_SCENE, ["camera.zoom=2", *overrides])
+    prepared = pipeline.prepare(scene, volume.load_volume(scene.volume))
+    frames = []
+    for compiled in (False, True):
+        monkeypatch.setattr(composite, "_kernels_pay", lambda acc, samples, compiled=compiled: compiled)
+        frames.append(pipeline.render_frame(prepared, scene, scene.frame_camera(0)))
+    np.testing.assert_array_equal(frames[0].rgba, frames[1].rgba)
+    for name in frames[0].aovs:
+        np.testing.assert_array_equal(frames[0].aovs[name], frames[1].aovs[name])
