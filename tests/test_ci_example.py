@@ -1,0 +1,73 @@
+"""README's "Using fdrender in CI" works as written: its scene and test are the files in examples/ci, its
+`fdrender check` passes, and its pytest run passes, fails on a missing baseline and regenerates only on
+--fdrender-regenerate (issue 8)."""
+
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_support import run
+
+from fdrender import image
+
+REPO = Path(__file__).parent.parent
+EXAMPLE = REPO / "examples" / "ci"
+
+
+def section() -> str:
+    text = (REPO / "README.md").read_text()
+    start = text.index("## Using fdrender in CI\n")
+    return text[start:text.index("\n## ", start + 1)]
+
+
+def blocks(language: str) -> list[str]:
+    return re.findall(rf"```{language}\n(.*?)```", section(), flags=re.S)
+
+
+def test_readme_shows_the_example_files_as_they_are():
+    assert blocks("toml") == [(EXAMPLE / "scene.toml").read_text()]
+    assert blocks("python") == [(EXAMPLE / "test_scene.py").read_text()]
+
+
+def test_readme_check_command_passes(monkeypatch, tmp_path):
+    monkeypatch.chdir(REPO)
+    (command,) = [line for line in blocks("sh")[0].splitlines() if line.startswith("fdrender check")]
+    args = shlex.split(command)[1:]
+    args[args.index("--results") + 1] = str(tmp_path / "results")  # not into the checkout
+    result = run(*args)
+    assert result.exit_code == 0, result.output + result.stderr
+    assert result.output.splitlines()[-1] == "pass"
+
+
+def pytest_in(folder: Path, *extra: str) -> subprocess.CompletedProcess:
+    # -p: the plugin that an installed fdrender registers through its pytest11 entry point
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("FDRENDER_REGENERATE_GOLDEN", None)
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "fdrender.testing", "-p", "no:cacheprovider",
+                           *extra, "test_scene.py"], cwd=folder, env=env, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.heavy
+def test_readme_pytest_example_passes_fails_and_regenerates(tmp_path):
+    copy = tmp_path / "ci"
+    shutil.copytree(EXAMPLE, copy)
+    passed = pytest_in(copy)
+    assert passed.returncode == 0, passed.stdout
+    (copy / "golden" / "scene.exr").unlink()
+    missing = pytest_in(copy)
+    assert missing.returncode == 1 and "missing baseline" in missing.stdout and "--fdrender-regenerate" in missing.stdout
+    assert not (copy / "golden" / "scene.exr").exists()
+    regenerated = pytest_in(copy, "--fdrender-regenerate")
+    assert regenerated.returncode == 0 and (copy / "golden" / "scene.exr").exists()
+    # the same pixels and scene hash as the committed golden, rendered in another folder (only the
+    # recorded scene path differs)
+    new, old = (image.read_image(folder / "golden" / "scene.exr") for folder in (copy, EXAMPLE))
+    np.testing.assert_array_equal(new[0], old[0])
+    assert new[2]["fdrender:scene_hash"] == old[2]["fdrender:scene_hash"]
+    assert pytest_in(copy).returncode == 0
