@@ -70,9 +70,10 @@ def test_plain_and_render_forms_render_one_frame(scene_file, stages, form):
     assert Path("out/frame.exr").read_bytes() == b"fake"  # the parent folder was created
     (path, bit_depth, value_range, metadata), = stages.writes
     assert (path, bit_depth, value_range) == (Path("out/frame.exr"), 8, None)
-    assert metadata == {
-        "fdrender:version": fdrender.__version__, "fdrender:scene": "scene.toml", "fdrender:frame": "0",
-        "fdrender:azimuth": "30", "fdrender:elevation": "20", "fdrender:roll": "0",
+    # the keys of provenance.frame_metadata (write_frame prefixes them "fdrender:"), here the ones the scene sets
+    assert {k: metadata[k] for k in ("version", "scene", "frame", "azimuth", "elevation", "roll", "deterministic")} == {
+        "version": fdrender.__version__, "scene": "scene.toml", "frame": "0",
+        "azimuth": "30", "elevation": "20", "roll": "0", "deterministic": "false",
     }
     assert "wrote out/frame.exr" in result.stderr
     assert result.stdout == ""
@@ -99,7 +100,7 @@ def test_orbit_renders_every_frame_with_its_camera(tmp_path, monkeypatch, stages
     assert result.exit_code == 0, result.stderr
     assert [c.azimuth for c in stages.cameras] == [30.0, 120.0, 210.0, 300.0]
     assert sorted(p.name for p in Path("out").iterdir()) == ["f_00.exr", "f_01.exr", "f_02.exr", "f_03.exr"]
-    assert [w[3]["fdrender:frame"] for w in stages.writes] == ["0", "1", "2", "3"]
+    assert [w[3]["frame"] for w in stages.writes] == ["0", "1", "2", "3"]
     assert "frame 2:" in result.stderr and "-> out/f_02.exr" in result.stderr  # verbose timing
     assert "wrote 4 frames" in result.stderr
 
@@ -110,7 +111,7 @@ def test_frames_selects_a_slice_of_the_orbit(tmp_path, monkeypatch, stages, fram
     Path("orbit.toml").write_text(ORBIT)
     result = run("orbit.toml", "--frames", frames)
     assert result.exit_code == 0, result.stderr
-    assert [int(w[3]["fdrender:frame"]) for w in stages.writes] == expected
+    assert [int(w[3]["frame"]) for w in stages.writes] == expected
 
 
 @pytest.mark.parametrize("frames", ["3", "a:b", "1:2:3:4", "0:4:0", "1.5:2"])
