@@ -102,6 +102,9 @@ def key_material(scene: Scene) -> dict:
         "index": volume.index,
         "nan": volume.nan,
         "precision": scene.render.precision,
+        # a measuring planner's spectrum differs in the last bits from an estimate plan's, which
+        # deterministic mode needs (fdrender.determinism); the estimate planner keeps the keys it had
+        **({"planner": fft.PLANNER_EFFORT} if fft.PLANNER_EFFORT != "FFTW_ESTIMATE" else {}),
     }
 
 

@@ -45,8 +45,9 @@ def test_info_refuses_bad_files_and_images(tmp_path):
     assert "bad.nrrd: truncated NRRD file: the header claims more voxels than the file holds (got 10 bytes" in result.stderr
     assert "Traceback" not in result.stderr
     (tmp_path / "frame.png").write_bytes(b"\x89PNG")
-    result = run("info", str(tmp_path / "frame.png"))
-    assert result.exit_code == 1 and "not a volume" in result.stderr
+    result = run("info", str(tmp_path / "frame.png"))  # an image: its metadata, here unreadable
+    assert result.exit_code == 1 and f"{tmp_path / 'frame.png'}: cannot read image" in result.stderr
+    assert "Traceback" not in result.stderr
 
 
 def test_scene_with_4d_volume_needs_index(tmp_path):
