@@ -10,8 +10,9 @@ What decides the bits of a frame besides the scene, fdrender's version and the m
   milliseconds; the wisdom saved nothing there).
 - BLAS threads. The k-resampling's matrix products (fourier.fourier_resample_axis below
   CZT_MIN_LENGTH) come out different in the last bits with one OpenBLAS thread than with several
-  (8 x n times n x m in complex64: at n = 200 and 270, not at 40-135 or 400), and the same for 2 and 7
-  threads. Deterministic mode uses one BLAS thread, the count every machine can give.
+  (measured on its earlier complex64 products, 8 x n times n x m: at n = 200 and 270, not at 40-135 or
+  400; the same for 2 and 7 threads; the real products that replaced them are BLAS products too).
+  Deterministic mode uses one BLAS thread, the count every machine can give.
 - FFTW's thread count does not change the bits (1, 2 and 7 threads gave identical transforms of
   260^2 to 1080^2 slices and a 96x100x128 volume), so FFTW keeps its threads.
 - Compositing: numpy's formulas and the compiled kernels give the same bits (the golden scenes in

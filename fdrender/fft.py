@@ -57,6 +57,7 @@ def pin_planner(effort: str) -> str:
     pyfftw.forget_wisdom()
     return previous
 
+
 # Below this many points per transform FFTW's threaded plans lose: for a batch of 45x45 inverse real
 # FFTs the two threads' synchronisation (passive waits) made one call 0.2-0.8 s instead of 2 ms.
 _THREADED_MIN_POINTS = 128 * 128
