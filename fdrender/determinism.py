@@ -55,3 +55,14 @@ def deterministic() -> Iterator[None]:
     finally:
         if previous != PLANNER:
             fft.pin_planner(previous)
+
+
+@contextlib.contextmanager
+def blas_thread_limit(threads: int) -> Iterator[None]:
+    """At most `threads` BLAS threads inside, never more than are in force (deterministic mode's one stays one)."""
+    from threadpoolctl import ThreadpoolController  # noqa: PLC0415
+
+    blas = ThreadpoolController().select(user_api="blas")
+    in_force = min((lib["num_threads"] for lib in blas.info()), default=threads)
+    with blas.limit(limits=max(1, min(in_force, int(threads)))):
+        yield

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import warnings
 from collections import OrderedDict
@@ -69,13 +70,14 @@ _MAX_PLANS = 6
 
 
 def _plan(kind: str, array: np.ndarray, s: tuple[int, ...] | None, axes: tuple[int, ...]) -> pyfftw.FFTW:
-    key = (kind, array.shape, array.dtype.str, s, axes)
+    points = int(np.prod(s if s is not None else [array.shape[a] for a in axes]))
+    threads = THREADS if points >= _THREADED_MIN_POINTS else 1
+    threads = threads if _limit is None else min(threads, _limit)
+    key = (kind, array.shape, array.dtype.str, s, axes, threads)
     plan = _plans.get(key)
     if plan is None:
         builder = getattr(pyfftw.builders, kind)
         template = pyfftw.empty_aligned(array.shape, dtype=array.dtype)
-        points = int(np.prod(s if s is not None else [array.shape[a] for a in axes]))
-        threads = THREADS if points >= _THREADED_MIN_POINTS else 1
         plan = builder(template, s=s, axes=axes, planner_effort=PLANNER_EFFORT, threads=threads)
         _plans[key] = plan
         while len(_plans) > _MAX_PLANS:
@@ -119,13 +121,14 @@ def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
     what is kept.
     """
     kind = "ifftn" if inverse else "fftn"
-    key = (kind, columns.shape, columns.dtype.str, None, (0,))
+    # threads by the work of the whole call: the columns share out evenly
+    threads = _threads_for(columns.size // 8)
+    key = (kind, columns.shape, columns.dtype.str, None, (0,), threads)
     plan = _plans.get(key)
     if plan is None:
         template = pyfftw.empty_aligned(columns.shape, dtype=columns.dtype)
-        # threads by the work of the whole call: the columns share out evenly
         plan = getattr(pyfftw.builders, kind)(template, axes=(0,), planner_effort=PLANNER_EFFORT,
-                                              threads=_threads_for(columns.size // 8), avoid_copy=False)
+                                              threads=threads, avoid_copy=False)
         _plans[key] = plan
         while len(_plans) > _MAX_PLANS:
             _plans.popitem(last=False)
@@ -134,7 +137,23 @@ def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
 
 
 def _threads_for(points: int) -> int:
-    return THREADS if points >= _THREADED_MIN_POINTS else 1
+    threads = THREADS if points >= _THREADED_MIN_POINTS else 1
+    return threads if _limit is None else min(threads, _limit)
+
+
+_limit: int | None = None  # thread_limit's, while one is in force
+
+
+@contextlib.contextmanager
+def thread_limit(threads: int):
+    """At most `threads` FFTW threads for the transforms inside (plans are kept per thread count): a frame
+    that composites in a thread of its own leaves that thread a core (pipeline._Compositor)."""
+    global _limit
+    previous, _limit = _limit, max(1, int(threads))
+    try:
+        yield
+    finally:
+        _limit = previous
 
 
 class _PrunedInverse:
@@ -165,7 +184,7 @@ class _PrunedInverse:
 
 
 def _pruned_plan(shape: tuple[int, ...], dtype: np.dtype, m_j: int) -> _PrunedInverse:
-    key = ("pruned-irfft2", tuple(shape), np.dtype(dtype).str, m_j)
+    key = ("pruned-irfft2", tuple(shape), np.dtype(dtype).str, m_j, _limit)
     plan = _plans.get(key)
     if plan is None:
         plan = _plans[key] = _PrunedInverse(tuple(shape), np.dtype(dtype), m_j)

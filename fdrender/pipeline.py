@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+import os
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
 from . import cache as cache_module
-from . import composite, fft, fourier, spatial, spectrum, view
+from . import composite, determinism, fft, fourier, spatial, spectrum, view
 from . import volume as volume_module
 from .cache import SpectrumCache
 from .config import available_memory, default_memory_limit, format_size
@@ -295,7 +296,10 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                                      weights, gradient, positions[index])
         return True
 
-    with _Compositor(composite_batch) as compositor:
+    # composite and iso composite in a thread of their own (_Compositor), which gets a core: the transforms
+    # and products take the others, rather than three threads sharing two cores
+    others = max(1, (os.cpu_count() or 1) - 1) if render.mode in ("composite", "iso") else os.cpu_count() or 1
+    with _Compositor(composite_batch) as compositor, fft.thread_limit(others), determinism.blas_thread_limit(others):
         for start in range(0, total, slab):
             if compositor.finished:
                 break

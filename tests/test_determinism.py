@@ -93,3 +93,17 @@ def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatc
     np.testing.assert_array_equal(frames[0].rgba, frames[1].rgba)
     for name in frames[0].aovs:
         np.testing.assert_array_equal(frames[0].aovs[name], frames[1].aovs[name])
+
+
+def test_blas_thread_limit_caps_and_never_raises_the_count():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    before = blas_threads()
+    with determinism.blas_thread_limit(1):
+        assert blas_threads() == {1}
+    assert blas_threads() == before
+    with determinism.deterministic(), determinism.blas_thread_limit(64):  # deterministic mode's one stays one
+        assert blas_threads() == {1}

@@ -63,3 +63,16 @@ def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(dtype, tol, shap
         assert got.dtype == np.finfo(dtype).dtype and got.shape == (3, *shape)
         assert np.abs(got - want).max() <= tol * np.abs(want).max()
         np.testing.assert_allclose(fft.irfft2(full, shape), want, rtol=0, atol=tol * np.abs(want).max())
+
+
+def test_thread_limit_plans_apart_and_gives_the_same_transform():
+    """A frame that composites in its own thread caps FFTW's threads (pipeline): the capped plans are
+    kept apart from the others, and transform to the same bits (FFTW's thread count changes no bits)."""
+    spectra = np.fft.rfft2(np.random.default_rng(3).normal(size=(8, 270, 270))).astype(np.complex64)
+    with fft.thread_limit(1):
+        capped = fft.irfft2(spectra.copy(), (270, 270))
+        assert fft._threads_for(10**9) == 1
+    free = fft.irfft2(spectra.copy(), (270, 270))
+    assert fft._threads_for(10**9) == fft.THREADS
+    assert {key[-1] for key in fft._plans if key[0] == "irfftn"} >= {1, fft.THREADS}
+    np.testing.assert_array_equal(capped, free)
