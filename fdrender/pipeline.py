@@ -296,10 +296,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                                      weights, gradient, positions[index])
         return True
 
-    # composite and iso composite in a thread of their own (_Compositor), which gets a core: the transforms
-    # and products take the others, rather than three threads sharing two cores
-    others = max(1, (os.cpu_count() or 1) - 1) if render.mode in ("composite", "iso") else os.cpu_count() or 1
-    with _Compositor(composite_batch) as compositor, fft.thread_limit(others), determinism.blas_thread_limit(others):
+    cores = os.cpu_count() or 1
+    # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
+    with _Compositor(composite_batch) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         for start in range(0, total, slab):
             if compositor.finished:
                 break
@@ -316,15 +315,19 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
                 unit = slice(first, first + step)
                 zoomed = render.method, (n_i, n_j), (grid_i.m, grid_j.m), shifts
-                real = _zoom_shift(slices[unit], *zoomed)
-                by_axis, gradient_type = None, None
-                if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
-                    by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
-                               fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
-                               fact.k: _zoom_shift(along_k[unit], *zoomed)}
-                    # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
-                    gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
-                                                     for axis in range(3)))
+                # the transforms take every core while the compositing thread waits for work, and leave it
+                # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); FFTW's
+                # thread count changes no bits
+                with fft.thread_limit(cores if compositor.idle else cores - 1):
+                    real = _zoom_shift(slices[unit], *zoomed)
+                    by_axis, gradient_type = None, None
+                    if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
+                        by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
+                                   fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
+                                   fact.k: _zoom_shift(along_k[unit], *zoomed)}
+                        # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
+                        gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
+                                                         for axis in range(3)))
                 compositor.submit(start + first, batch, real, by_axis, gradient_type)
             if progress is not None:
                 progress(min(total, start + slab), total)
@@ -346,8 +349,11 @@ class _Compositor:
         self._pending: concurrent.futures.Future | None = None
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fdrender-composite")
         self.finished = False
+        self.idle = True
 
     def submit(self, *batch) -> None:
+        # idle: the previous batch was done before this one was made, so the caller is the slower
+        self.idle = self._pending is None or self._pending.done()
         self._wait()
         if not self.finished:
             self._pending = self._executor.submit(self._run, batch)
