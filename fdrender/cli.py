@@ -16,7 +16,9 @@ from pathlib import Path
 import click
 
 from fdrender import __version__
-from fdrender.errors import FdrenderError, OutputError, ResourceError
+from fdrender.errors import FdrenderError, OutputError
+from fdrender.frames import make_parent as _make_parent
+from fdrender.frames import out_of_memory as _out_of_memory
 from fdrender.scene import Scene, load_scene, split_override
 
 
@@ -144,54 +146,131 @@ def _load(scene_path: Path, overrides: tuple[str, ...], output: str | None) -> S
 @verbose_opt
 @click.option("--deterministic/--fast", default=False, show_default=True,
               help="Deterministic mode (as `check` renders): FFTW estimate plans without wisdom, one BLAS thread.")
+@click.option("--skip-existing", is_flag=True,
+              help="Skip frames whose file records this scene's hash for that frame (resumes an interrupted orbit).")
+@click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
+              help="Render the frames on a local Dask cluster of N worker processes (needs dask[distributed]).")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="Render the frames on the dask.distributed cluster at ADDRESS (e.g. tcp://host:8786); "
+                   "--cache-dir must then be a folder every worker shares.")
 def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], frames: slice | None,
            cache_dir: Path | None, no_cache: bool, memory_limit: int | None, quiet: bool, verbose: bool,
-           deterministic: bool) -> None:
+           deterministic: bool, skip_existing: bool, workers: int | None, scheduler: str | None) -> None:
     """Render SCENE to the image file(s) its [output] section names."""
     if quiet and verbose:
         raise click.UsageError("--quiet and --verbose exclude each other")
+    if workers is not None and scheduler is not None:
+        raise click.UsageError("--workers and --scheduler exclude each other (--workers starts a local cluster)")
+    if scheduler is not None and no_cache:
+        raise click.UsageError("--scheduler needs the spectrum cache: its workers map the spectrum from --cache-dir")
     if quiet:
         _show_warnings(quiet=True)
     scene = _load(scene_path, overrides, output)
-    from fdrender import determinism, pipeline  # after the scene: its errors come fast, without numpy/FFTW
+    from fdrender import determinism, frames as frames_module, pipeline  # after the scene: its errors come fast
     indices = range(scene.orbit.frames)[frames or slice(None)]
     if not indices:
         raise click.BadParameter(f"selects none of the {scene.orbit.frames} frames", param_hint="--frames")
     started = time.perf_counter()
-    cache = None if no_cache else _cache(cache_dir)
-    mode = contextlib.ExitStack()
-    if deterministic:  # plans without wisdom: none is restored or kept
-        mode.enter_context(determinism.deterministic())
-    elif cache is not None:
-        cache.restore_wisdom()
-    with mode, _out_of_memory(scene):
-        prepared = pipeline.prepare(scene, cache=cache, memory_limit=memory_limit)
-        _say(verbose, f"prepared in {time.perf_counter() - started:.2f} s")
-        written = _render_frames(scene, prepared, indices, quiet, verbose, deterministic)
-    if cache is not None and not deterministic:
-        cache.keep_wisdom()
-    if not quiet:
+    todo, skipped = _frames_to_render(scene, indices, skip_existing, verbose)
+    if not todo:
+        if not quiet:
+            click.echo(f"nothing to render: all {len(indices)} frames are written for this scene", err=True)
+        return
+    on_cluster = workers is not None or scheduler is not None
+    with contextlib.ExitStack() as stack:
+        if on_cluster and no_cache:  # a local cluster's workers share a cache that lives for this run
+            import tempfile
+            cache_dir, no_cache = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="fdrender-"))), False
+        cache = None if no_cache else _cache(cache_dir)
+        if deterministic:  # plans without wisdom: none is restored or kept
+            stack.enter_context(determinism.deterministic())
+        elif cache is not None:
+            cache.restore_wisdom()
+        stack.enter_context(frames_module.out_of_memory(scene))
+        if on_cluster:
+            summary = _render_on_cluster(scene, todo, skipped, len(indices), cache, workers, scheduler,
+                                         memory_limit, quiet, verbose, deterministic)
+        else:
+            prepared = pipeline.prepare(scene, cache=cache, memory_limit=memory_limit)
+            _say(verbose, f"prepared in {time.perf_counter() - started:.2f} s")
+            written = _render_frames(scene, prepared, todo, quiet, verbose, deterministic)
+        if cache is not None and not deterministic and not on_cluster:
+            cache.keep_wisdom()
+    if on_cluster:
+        summary.seconds = time.perf_counter() - started
+        for message in summary.failed.values():
+            click.echo(f"fdrender: error: {message}", err=True)
+        if summary.failed:
+            raise _Failure(summary.line())
+        if not quiet:
+            click.echo(summary.line(), err=True)
+    elif not quiet:
         what = str(written[0]) if len(written) == 1 else f"{len(written)} frames, {written[0]} .. {written[-1]}"
-        click.echo(f"wrote {what} in {time.perf_counter() - started:.2f} s", err=True)
+        extra = f" ({len(skipped)} skipped: already written for this scene)" if skipped else ""
+        click.echo(f"wrote {what} in {time.perf_counter() - started:.2f} s{extra}", err=True)
 
 
-def _render_frames(scene: Scene, prepared, indices: range, quiet: bool, verbose: bool,
+def _frames_to_render(scene: Scene, indices: range, skip_existing: bool, verbose: bool) -> tuple[list[int], list[int]]:
+    """(frames to render, frames skipped): with --skip-existing, a frame whose file records this scene's
+    hash for it is skipped; any other file is rendered again, and -v says why."""
+    from fdrender import frames as frames_module
+    if not skip_existing:
+        return list(indices), []
+    todo, skipped = [], []
+    for f in indices:
+        why = frames_module.reason_to_render(scene, f)
+        (skipped if why is None else todo).append(f)
+        if why is not None and "does not exist" not in why:
+            _say(verbose, why)
+    _say(verbose and bool(skipped), f"skipping {len(skipped)} frames already written for this scene")
+    return todo, skipped
+
+
+def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], requested: int, cache, workers: int | None,
+                       scheduler: str | None, memory_limit: int | None, quiet: bool, verbose: bool,
+                       deterministic: bool):
+    """The frames on a local cluster of `workers` processes, or on the one at `scheduler`; the summary."""
+    from fdrender import cluster
+    from fdrender.frames import Summary
+    if scheduler is not None:
+        client_of = cluster.remote_client(scheduler)
+    else:
+        client_of = cluster.local_client(workers)
+        if memory_limit is None:  # the workers share this machine's memory
+            from fdrender.config import default_memory_limit
+            memory_limit = default_memory_limit() // workers
+    with client_of as client:
+        count = len(client.scheduler_info().get("workers", {}))
+        summary = Summary(requested=requested, skipped=skipped, workers=f"{count} worker{'s' * (count != 1)}")
+        _say(verbose, f"{summary.workers} at {client.scheduler.address}")
+        bar = contextlib.nullcontext()
+        if not (quiet or verbose) and len(todo) > 1 and sys.stderr.isatty():
+            bar = click.progressbar(length=len(todo), label=f"rendering on {summary.workers}", file=sys.stderr)
+        with bar as progress:
+            def on_done(frame: int, written, error: str | None) -> None:
+                if progress is not None:
+                    progress.update(1)
+                if written is not None:
+                    _say(verbose, f"frame {frame}: {written.seconds:.2f} s on {written.worker} -> {written.path}")
+                elif error is not None:
+                    _say(verbose, f"frame {frame}: failed")
+
+            cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
+                                 memory_limit=memory_limit, summary=summary, on_done=on_done)
+    return summary
+
+
+def _render_frames(scene: Scene, prepared, indices: list[int], quiet: bool, verbose: bool,
                    deterministic: bool) -> list[Path]:
-    from fdrender import image, pipeline, provenance
+    from fdrender import frames as frames_module
 
     written = []
     show = not (quiet or verbose)
     with _progress(indices, show=show) as todo:
         for f in todo:
             t0 = time.perf_counter()
-            camera = scene.frame_camera(f)
-            with _out_of_memory(scene), _slice_progress(show=show and len(indices) == 1) as progress:
-                frame = pipeline.render_frame(prepared, scene, camera, progress=progress)
-            path = scene.output.frame_path(f)
-            _make_parent(path)
-            size = frame.rgba.shape[1], frame.rgba.shape[0]
-            image.write_frame(path, frame, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                              metadata=provenance.frame_metadata(scene, f, camera, size, deterministic=deterministic))
+            with _slice_progress(show=show and len(indices) == 1) as progress:
+                path = frames_module.render_to_file(scene, prepared, f, deterministic=deterministic, progress=progress)
             written.append(path)
             _say(verbose, f"frame {f}: {time.perf_counter() - t0:.2f} s -> {path}")
     return written
@@ -406,18 +485,6 @@ def _show_warnings(quiet: bool) -> None:
     warnings.simplefilter("always", FdrenderWarning)
 
 
-@contextlib.contextmanager
-def _out_of_memory(scene: Scene):
-    """numpy failing to allocate is a resource problem of this scene, reported like the others."""
-    try:
-        yield
-    except MemoryError as err:
-        detail = str(err) or "an allocation failed"
-        raise ResourceError(
-            f"{scene.source or 'scene'}: out of memory ({detail}; reduce camera.zoom or camera.size, "
-            "or use a smaller volume)") from err
-
-
 @cli.group("bench")
 def bench_group() -> None:
     """Measure fdrender: the paper's experiments, accuracy against speed per method, and stability where methods fail."""
@@ -512,7 +579,7 @@ def _say(verbose: bool, message: str) -> None:
         click.echo(message, err=True)
 
 
-def _progress(indices: range, *, show: bool):
+def _progress(indices, *, show: bool):
     """A progress bar on stderr when someone is watching it and there is more than one frame."""
     if show and len(indices) > 1 and sys.stderr.isatty():
         return click.progressbar(indices, label="rendering", file=sys.stderr)
@@ -539,13 +606,6 @@ def _slice_progress(*, show: bool):
             shown = done
 
         yield progress
-
-
-def _make_parent(path: Path) -> None:
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise OutputError(f"{path}: cannot create the output folder {path.parent} ({err.strerror or err})") from err
 
 
 def main() -> None:

@@ -21,5 +21,9 @@ class ResourceError(FdrenderError):
     """The scene needs more memory than the machine (or the configured budget) offers."""
 
 
+class ClusterError(FdrenderError):
+    """A cluster cannot be started or reached, or its workers cannot see the shared spectrum."""
+
+
 class FdrenderWarning(UserWarning):
     """Something the user should know that does not stop the render (the CLI prints it on stderr)."""

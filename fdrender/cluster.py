@@ -1,0 +1,205 @@
+"""An orbit's frames on a dask.distributed cluster, local or at an address: the only dask importer.
+
+The spectrum is computed once, by the client, into the spectrum cache; every worker maps that entry
+(once per worker process, not per frame) from the same directory, which for a remote cluster must be on a
+filesystem every worker shares. A worker never computes it: a worker that cannot find the entry fails its
+frames saying so. Each frame is one task that renders and writes its file atomically; a worker lost
+mid-frame costs that frame, which the scheduler gives to another worker (dask's allowed-failures, 3 by
+default, bounds how often), and the rename keeps a file whole even if two workers wrote it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterator
+
+from . import frames as frames_module
+from .errors import ClusterError, FdrenderError
+from .scene import Scene
+
+INSTALL_HINT = "pip install 'fdrender[cluster]' (dask[distributed])"
+
+
+def _distributed(option: str):
+    try:
+        import distributed  # noqa: PLC0415 - only orbits on a cluster pay for dask
+    except ImportError as err:
+        raise ClusterError(f"{option}: dask.distributed is not installed (got {err}; expected {INSTALL_HINT})") from err
+    return distributed
+
+
+def threads_per_worker(workers: int, cores: int | None = None) -> int:
+    """The FFTW and BLAS threads each of `workers` processes gets: the cores shared out, at least one."""
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return max(1, cores // workers)
+
+
+def worker_environment(threads: int) -> dict[str, str]:
+    """The thread settings a worker process starts with (fft.py reads FDRENDER_FFT_THREADS at import;
+    OpenBLAS and OpenMP read theirs when they load), so N workers do not oversubscribe the cores."""
+    count = str(threads)
+    return {"FDRENDER_FFT_THREADS": count, "OPENBLAS_NUM_THREADS": count, "OMP_NUM_THREADS": count,
+            "MKL_NUM_THREADS": count, "OMP_WAIT_POLICY": "PASSIVE"}
+
+
+@contextlib.contextmanager
+def local_client(workers: int, threads: int | None = None) -> Iterator[object]:
+    """A dask Client of a local cluster of `workers` processes, one task at a time each; closed on exit."""
+    distributed = _distributed("--workers")
+    threads = threads or threads_per_worker(workers)
+    # no dashboard (its port may be taken, and bokeh may be missing); dask's own log lines stay out of
+    # the CLI's output: a lost worker is reported in the summary
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                                  silence_logs=logging.ERROR, env=worker_environment(threads)) as cluster, \
+            distributed.Client(cluster) as client:
+        yield client
+
+
+@contextlib.contextmanager
+def remote_client(address: str, timeout: float = 10.0) -> Iterator[object]:
+    """A dask Client of the running scheduler at `address`; closed (the cluster left running) on exit."""
+    distributed = _distributed("--scheduler")
+    try:
+        client = distributed.Client(address, timeout=timeout)
+    except (OSError, TimeoutError, ValueError) as err:
+        raise ClusterError(f"--scheduler: cannot connect to {address} (got {err or type(err).__name__}; "
+                           "expected the address of a running dask scheduler, e.g. tcp://host:8786)") from err
+    with client:
+        yield client
+
+
+@dataclass(frozen=True)
+class _Job:
+    """What a worker needs for one frame: picklable, with absolute paths (a worker's folder is its own)."""
+
+    scene: Scene
+    frame: int
+    cache_dir: str | None  # None: a spatial method, whose coefficients each worker computes once
+    cache_key: str
+    deterministic: bool
+    memory_limit: int | None
+
+
+# per worker process: the prepared volume of the last scene (a worker renders one orbit's frames in a row)
+_worker_prepared: dict[tuple, object] = {}
+
+
+def _prepared_for(job: _Job):
+    """The worker's prepared volume for `job`, mapped from the shared cache the first time; (it, mapped now)."""
+    from . import pipeline  # noqa: PLC0415 - runs on the worker
+    from .cache import SpectrumCache  # noqa: PLC0415
+    from .config import default_memory_limit  # noqa: PLC0415
+
+    key = (job.cache_dir, job.cache_key, job.memory_limit)
+    if key in _worker_prepared:
+        return _worker_prepared[key], False
+    _worker_prepared.clear()  # one volume at a time: the last orbit's mapping is let go
+    limit = job.memory_limit if job.memory_limit is not None else default_memory_limit()
+    if job.cache_dir is None:
+        prepared = pipeline.prepare(job.scene, memory_limit=limit)
+    else:
+        spectrum = SpectrumCache(Path(job.cache_dir)).load(job.cache_key)
+        if spectrum is None:
+            raise ClusterError(
+                f"{job.cache_dir}: the spectrum the client computed is not in this worker's cache (got no entry "
+                f"{job.cache_key} on {_worker_name()}; expected --cache-dir on a filesystem every worker shares)")
+        prepared = pipeline.Prepared(spectrum=spectrum, spacing=job.scene.volume.spacing, memory_limit=limit)
+    _worker_prepared[key] = prepared
+    return prepared, True
+
+
+def _worker_name() -> str:
+    try:
+        from distributed import get_worker  # noqa: PLC0415 - runs on a worker, where dask is loaded
+
+        return str(get_worker().address)
+    except (ImportError, ValueError):
+        return f"process {os.getpid()}"
+
+
+def render_job(job: _Job) -> frames_module.Written:
+    """One frame on a worker: map the spectrum (first frame only), render, write. The task dask runs."""
+    import time  # noqa: PLC0415
+
+    from . import determinism  # noqa: PLC0415
+
+    started = time.perf_counter()
+    prepared, mapped = _prepared_for(job)
+    mode = determinism.deterministic() if job.deterministic else contextlib.nullcontext()
+    with mode:
+        path = frames_module.render_to_file(job.scene, prepared, job.frame, deterministic=job.deterministic)
+    return frames_module.Written(frame=job.frame, path=path, seconds=time.perf_counter() - started,
+                                 worker=_worker_name(), mapped_spectrum=mapped)
+
+
+def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministic: bool,
+                 memory_limit: int | None, summary: frames_module.Summary,
+                 on_done: Callable[[int, frames_module.Written | None, str | None], None] | None = None) -> None:
+    """Render `frames` of `scene` on the cluster behind `client` into `summary` (written, failed, rerun).
+
+    cache : the SpectrumCache every worker reads (required for method "fourier"). The spectrum is
+        computed here, once, before any frame is handed out. Call inside determinism.deterministic()
+        when `deterministic`: the spectrum's planner must be the frames'.
+    on_done(frame, written, error) : called in the client as each frame finishes, in finishing order.
+    A frame that fails (its error, or its workers lost too often) is recorded in summary.failed; the
+    others go on.
+    """
+    distributed = _distributed("--workers")
+    from . import cache as cache_module  # noqa: PLC0415
+    from . import pipeline  # noqa: PLC0415
+
+    scene = frames_module.with_absolute_output(scene)
+    material = cache_module.key_material(scene)
+    key = cache_module.key_of(material)
+    fourier = scene.render.method == "fourier"
+    if fourier:
+        if cache is None:
+            raise ClusterError("--no-cache: the workers share the spectrum through the cache "
+                               "(got --no-cache; expected a --cache-dir every worker can read)")
+        with frames_module.out_of_memory(scene):
+            pipeline.prepare(scene, cache=cache, memory_limit=memory_limit)  # computed and stored, or found
+        if not cache.path(key).exists():  # store() warned why
+            raise ClusterError(f"{cache.directory}: the spectrum could not be stored in the cache the workers "
+                               "read (got no entry after computing it; expected a writable --cache-dir)")
+    for f in frames:
+        frames_module.make_parent(frames_module.output_path(scene, f))
+    cache_dir = str(Path(cache.directory).absolute()) if fourier else None
+    jobs = {f: _Job(scene=scene, frame=f, cache_dir=cache_dir, cache_key=key, deterministic=deterministic,
+                    memory_limit=memory_limit) for f in frames}
+    # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
+    # names the frame for dask's own diagnostics
+    futures = {client.submit(render_job, job, pure=False, key=f"fdrender-frame-{f}-{os.urandom(4).hex()}"): f
+               for f, job in jobs.items()}
+    for future in distributed.as_completed(futures):
+        f = futures[future]
+        written, error = None, None
+        if future.status == "finished":
+            written = future.result()
+            summary.written.append(written)
+        else:
+            error = _describe(future.exception(), f, distributed)
+            summary.failed[f] = error
+        if on_done is not None:
+            on_done(f, written, error)
+    # the scheduler counts, per task, the workers lost while it ran there ("suspicious"); read before the
+    # futures are released
+    lost = client.run_on_scheduler(_lost_worker_counts, [future.key for future in futures])
+    summary.rerun.extend(f for future, f in futures.items() if lost.get(future.key, 0) > 0)
+    frames_module.remove_temporaries([frames_module.output_path(scene, w.frame) for w in summary.written])
+
+
+def _describe(err: BaseException, frame: int, distributed) -> str:
+    if isinstance(err, distributed.KilledWorker):
+        return (f"frame {frame}: not written: every worker that took it was lost (got {err}; expected a "
+                "worker to finish it within dask's distributed.scheduler.allowed-failures)")
+    return str(err) if isinstance(err, FdrenderError) else f"frame {frame}: {type(err).__name__}: {err}"
+
+
+def _lost_worker_counts(keys: list[str], dask_scheduler=None) -> dict[str, int]:
+    tasks = dask_scheduler.tasks
+    return {key: int(getattr(tasks.get(key), "suspicious", 0) or 0) for key in keys if key in tasks}
