@@ -22,6 +22,8 @@ from .errors import ClusterError, FdrenderError
 from .scene import Scene
 
 INSTALL_HINT = "pip install 'fdrender[cluster]' (dask[distributed])"
+# how long --scheduler waits for the scheduler to answer
+CONNECT_SECONDS = 10.0
 
 
 def _distributed(option: str):
@@ -52,20 +54,20 @@ def local_client(workers: int, threads: int | None = None) -> Iterator[object]:
     """A dask Client of a local cluster of `workers` processes, one task at a time each; closed on exit."""
     distributed = _distributed("--workers")
     threads = threads or threads_per_worker(workers)
-    # no dashboard (its port may be taken, and bokeh may be missing); dask's own log lines stay out of
+    # the HTTP server on a free port (8787 may be taken by another cluster); dask's own log lines stay out of
     # the CLI's output: a lost worker is reported in the summary
-    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+    with distributed.LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                                   silence_logs=logging.ERROR, env=worker_environment(threads)) as cluster, \
             distributed.Client(cluster) as client:
         yield client
 
 
 @contextlib.contextmanager
-def remote_client(address: str, timeout: float = 10.0) -> Iterator[object]:
+def remote_client(address: str, timeout: float | None = None) -> Iterator[object]:
     """A dask Client of the running scheduler at `address`; closed (the cluster left running) on exit."""
     distributed = _distributed("--scheduler")
     try:
-        client = distributed.Client(address, timeout=timeout)
+        client = distributed.Client(address, timeout=timeout or CONNECT_SECONDS)
     except (OSError, TimeoutError, ValueError) as err:
         raise ClusterError(f"--scheduler: cannot connect to {address} (got {err or type(err).__name__}; "
                            "expected the address of a running dask scheduler, e.g. tcp://host:8786)") from err

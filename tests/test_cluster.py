@@ -1,0 +1,281 @@
+"""Orbits on a dask cluster of two worker processes: the same bits as the plain loop, the spectrum computed
+once, a killed worker costing only its frames, --skip-existing by scene hash, --scheduler, the messages.
+
+Every cluster is closed by a context manager (workers and nannies end with it) and every test that waits
+on one runs under an alarm, so a failing test neither hangs nor leaves processes behind.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cli_support import run
+from fdrender import cluster, frames, image, provenance, spectrum
+from fdrender.cache import SpectrumCache
+from fdrender.frames import Summary
+from fdrender.scene import load_scene
+
+distributed = pytest.importorskip("distributed")  # the test extra installs it; a bare checkout says why it skips
+
+pytestmark = pytest.mark.cluster
+
+SCENE = """\
+[volume]
+phantom = "marschner-lobb"
+shape = [{n}, {n}, {n}]
+
+[camera]
+size = [{size}, {size}]
+elevation = 25
+
+[render]
+sampling_distance = {sampling}
+
+[[transfer_function.points]]
+value = 0.0
+opacity = 0.0
+color = [0.2, 0.4, 1.0]
+[[transfer_function.points]]
+value = 1.0
+opacity = 0.5
+color = [1.0, 0.7, 0.3]
+
+[output]
+path = "{folder}/f_{{frame:02d}}.exr"
+
+[orbit]
+frames = {frames}
+"""
+
+
+def write_scene(folder: Path, *, frames_count: int = 8, n: int = 16, size: int = 24, sampling: float = 1.0,
+                out: str = "out") -> Path:
+    path = folder / "scene.toml"
+    path.write_text(SCENE.format(n=n, size=size, sampling=sampling, folder=out, frames=frames_count))
+    return path
+
+
+@pytest.fixture
+def alarm():
+    """Fail (not hang) a test whose cluster stops answering."""
+    def expired(signum, frame):
+        raise TimeoutError("the cluster test ran over its 120 s alarm")
+
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(120)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.fixture(scope="module")
+def two_workers():
+    """One local cluster of two worker processes (fdrender's own), shared by the tests that leave it whole."""
+    with cluster.local_client(2, threads=1) as client:
+        yield client
+
+
+def pixels(path: Path) -> np.ndarray:
+    return image.read_image(path)[0]
+
+
+def test_threads_are_shared_out_between_the_workers(two_workers):
+    assert cluster.threads_per_worker(1, cores=2) == 2
+    assert cluster.threads_per_worker(2, cores=2) == 1
+    assert cluster.threads_per_worker(3, cores=2) == 1
+    assert cluster.threads_per_worker(2, cores=16) == 8
+
+    def settings():
+        from fdrender import fft
+        return fft.THREADS, os.environ["OPENBLAS_NUM_THREADS"], os.environ["OMP_NUM_THREADS"], os.getpid()
+
+    seen = two_workers.run(settings)
+    assert len(seen) == 2
+    assert {s[:3] for s in seen.values()} == {(1, "1", "1")}
+    assert len({s[3] for s in seen.values()}) == 2 and os.getpid() not in {s[3] for s in seen.values()}
+
+
+def test_scheduler_orbit_equals_the_plain_loop_bit_for_bit_and_computes_the_spectrum_once(
+        tmp_path, monkeypatch, two_workers, alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=8)
+    computed = []
+    real_compute = spectrum.compute_spectrum
+    monkeypatch.setattr(spectrum, "compute_spectrum", lambda *a, **k: computed.append(1) or real_compute(*a, **k))
+
+    address = two_workers.scheduler.address
+    result = run("scene.toml", "--scheduler", address, "--deterministic", "--cache-dir", "cache", "-v")
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 8 of 8 frames" in result.stderr and "on 2 workers, 0 failed" in result.stderr
+    assert len(computed) == 1  # by the client; the workers only map the entry
+    assert len(list(Path("cache").glob("*.spectrum"))) == 1
+    on = {line.split(" on ")[1].split(" -> ")[0] for line in result.stderr.splitlines() if line.startswith("frame ")}
+    assert len(on) == 2  # both workers rendered frames
+
+    plain = run("scene.toml", "--deterministic", "--cache-dir", "cache", "-o", "loop/f_{frame:02d}.exr")
+    assert plain.exit_code == 0, plain.stderr
+    assert len(computed) == 1  # the loop found the same entry
+    for f in range(8):
+        a, b = Path(f"out/f_{f:02d}.exr"), Path(f"loop/f_{f:02d}.exr")
+        assert np.array_equal(pixels(a), pixels(b)), f"frame {f} differs between the cluster and the loop"
+        assert pixels(a)[..., 3].max() > 0.5  # not an empty picture
+        recorded = image.read_metadata(a)
+        assert recorded["frame"] == str(f) and recorded["deterministic"] == "true"
+        assert recorded["scene_hash"] == image.read_metadata(b)["scene_hash"]
+    assert not list(Path("out").glob(".*"))  # no temporary left
+
+
+def test_each_worker_maps_the_spectrum_once_not_per_frame(tmp_path, two_workers, alarm):
+    scene = frames.with_absolute_output(load_scene(write_scene(tmp_path, frames_count=10, out=str(tmp_path / "o"))))
+    summary = Summary(requested=10, workers="2 workers")
+    cluster.render_orbit(two_workers, scene, list(range(10)), cache=SpectrumCache(tmp_path / "cache"),
+                         deterministic=False, memory_limit=None, summary=summary)
+    assert sorted(w.frame for w in summary.written) == list(range(10)) and not summary.failed
+    workers = {w.worker for w in summary.written}
+    mapped = [w.worker for w in summary.written if w.mapped_spectrum]
+    # the module's cluster rendered other scenes before: a worker maps this one at its first frame of it
+    assert sorted(mapped) == sorted(workers)
+
+
+def test_workers_option_starts_and_stops_a_local_cluster(tmp_path, monkeypatch, alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=4)
+    before = set(_children())
+    result = run("scene.toml", "--workers", "2", "--no-cache")  # --no-cache: a cache for this run only
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 4 of 4 frames" in result.stderr and "on 2 workers, 0 failed" in result.stderr
+    assert sorted(p.name for p in Path("out").iterdir()) == [f"f_{f:02d}.exr" for f in range(4)]
+    assert set(_children()) <= before  # the workers and nannies are gone
+
+
+def _children() -> list[int]:
+    """This process's child processes (Linux /proc)."""
+    me = str(os.getpid())
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[1] == me and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def test_a_killed_worker_costs_only_its_frames(tmp_path, monkeypatch, alarm):
+    # frames of ~0.1-0.3 s, so a worker is surely busy when the first frame comes back
+    scene_path = write_scene(tmp_path, frames_count=12, n=32, size=96, sampling=0.5, out=str(tmp_path / "out"))
+    scene = load_scene(scene_path)
+    cache = SpectrumCache(tmp_path / "cache")
+    killed = []
+    with cluster.local_client(2, threads=1) as client:
+        pids = client.run(os.getpid)
+
+        def kill_a_busy_worker(frame, written, error):
+            if killed:
+                return
+            busy = [address for address, keys in client.processing().items() if keys]
+            os.kill(pids[busy[0]], signal.SIGKILL)
+            killed.append(busy[0])
+
+        summary = Summary(requested=12, workers="2 workers")
+        cluster.render_orbit(client, scene, list(range(12)), cache=cache, deterministic=True, memory_limit=None,
+                             summary=summary, on_done=kill_a_busy_worker)
+    assert killed
+    assert not summary.failed
+    assert sorted(w.frame for w in summary.written) == list(range(12))  # each frame once
+    assert summary.rerun, "the killed worker's frame was not counted as rendered again"
+    assert "rendered again after a lost worker" in summary.line()
+    out = tmp_path / "out"
+    assert sorted(p.name for p in out.iterdir()) == [f"f_{f:02d}.exr" for f in range(12)]  # no temporaries
+
+    # the frames are whole and right: the plain loop's bits
+    with pytest.MonkeyPatch.context() as m:
+        m.chdir(tmp_path)
+        plain = run(str(scene_path), "--deterministic", "--cache-dir", str(tmp_path / "cache"),
+                    "-o", str(tmp_path / "loop" / "f_{frame:02d}.exr"))
+    assert plain.exit_code == 0, plain.stderr
+    for f in range(12):
+        assert np.array_equal(pixels(out / f"f_{f:02d}.exr"), pixels(tmp_path / "loop" / f"f_{f:02d}.exr")), f
+
+
+def test_skip_existing_resumes_an_interrupted_orbit_by_scene_hash(tmp_path, monkeypatch, two_workers, alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=6)
+    first = run("scene.toml", "--frames", "0:3")  # the orbit was interrupted after three frames
+    assert first.exit_code == 0, first.stderr
+    # frame 1: another scene's; frame 2: no metadata at all
+    other = run("scene.toml", "--frames", "1:2", "--set", "camera.elevation=40")
+    assert other.exit_code == 0, other.stderr
+    rgba, _, _ = image.read_image(Path("out/f_02.exr"))
+    from fdrender.pipeline import Frame
+    image.write_frame(Path("out/f_02.exr"), Frame(rgba=rgba, mode="composite"))
+    kept = Path("out/f_00.exr").stat().st_mtime_ns
+
+    result = run("scene.toml", "--skip-existing", "--scheduler", two_workers.scheduler.address,
+                 "--cache-dir", "cache", "-v")
+    assert result.exit_code == 0, result.stderr
+    assert "out/f_01.exr records another scene (hash" in result.stderr
+    assert "out/f_02.exr records no scene hash, rendering it again" in result.stderr
+    assert "rendered 5 of 6 frames" in result.stderr and "1 skipped (already written for this scene)" in result.stderr
+    assert Path("out/f_00.exr").stat().st_mtime_ns == kept
+    scene = load_scene(Path("scene.toml"))
+    for f in range(6):
+        recorded = image.read_metadata(Path(f"out/f_{f:02d}.exr"))["scene_hash"]
+        assert recorded == provenance.scene_hash(scene, scene.frame_camera(f))
+
+    again = run("scene.toml", "--skip-existing", "--workers", "2")
+    assert again.exit_code == 0, again.stderr
+    assert "nothing to render: all 6 frames are written for this scene" in again.stderr
+
+
+def test_skip_existing_in_the_plain_loop(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=4)
+    assert run("scene.toml", "--frames", "1:3").exit_code == 0
+    result = run("scene.toml", "--skip-existing", "-v")
+    assert result.exit_code == 0, result.stderr
+    assert "skipping 2 frames already written for this scene" in result.stderr
+    assert [line.split(":")[0] for line in result.stderr.splitlines() if line.startswith("frame ")] == \
+        ["frame 0", "frame 3"]
+
+
+def test_a_worker_without_the_shared_cache_says_what_is_wrong(tmp_path):
+    scene = load_scene(write_scene(tmp_path))
+    job = cluster._Job(scene=scene, frame=0, cache_dir=str(tmp_path / "elsewhere"), cache_key="0" * 32,
+                       deterministic=False, memory_limit=None)
+    with pytest.raises(cluster.ClusterError) as err:
+        cluster.render_job(job)
+    assert str(err.value).startswith(f"{tmp_path / 'elsewhere'}: the spectrum the client computed is not in this "
+                                     "worker's cache (got no entry 0000")
+    assert "expected --cache-dir on a filesystem every worker shares)" in str(err.value)
+
+
+def test_cluster_command_line_errors(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path)
+    both = run("scene.toml", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1")
+    assert both.exit_code == 2 and "--workers and --scheduler exclude each other" in both.stderr
+    nocache = run("scene.toml", "--scheduler", "tcp://127.0.0.1:1", "--no-cache")
+    assert nocache.exit_code == 2 and "--scheduler needs the spectrum cache" in nocache.stderr
+    zero = run("scene.toml", "--workers", "0")
+    assert zero.exit_code == 2 and "--workers" in zero.stderr
+
+    monkeypatch.setattr(cluster, "CONNECT_SECONDS", 1.0)
+    unreachable = run("scene.toml", "--scheduler", "tcp://127.0.0.1:1")
+    assert unreachable.exit_code == 1
+    assert "fdrender: error: --scheduler: cannot connect to tcp://127.0.0.1:1 (got " in unreachable.stderr
+    assert "expected the address of a running dask scheduler" in unreachable.stderr
+    assert not Path("out").exists()
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # as if dask were not installed
+    missing = run("scene.toml", "--workers", "2")
+    assert missing.exit_code == 1
+    assert "fdrender: error: --workers: dask.distributed is not installed (got " in missing.stderr
+    assert "expected pip install 'fdrender[cluster]'" in missing.stderr
