@@ -10,6 +10,7 @@ separate, once-per-run cost.
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from pathlib import Path
 
@@ -52,19 +53,23 @@ def main(work: Path) -> None:
     cache = SpectrumCache(work / "cluster-cache")
     timed = list(range(FRAMES))
     warm = list(range(WARM_UP))
-    times: dict[str, list[float]] = {"plain loop (1 process)": [], "1 worker": [], "2 workers": []}
+    # the threads each worker gets: cores / workers (fdrender's choice), and for 2 workers all cores each
+    ways = [(1, None), (2, None), (2, os.cpu_count() or 1)]
+    names = {(1, None): "1 worker", (2, None): "2 workers", (2, os.cpu_count() or 1): "2 workers, all cores each"}
+    times: dict[str, list[float]] = {"plain loop (1 process)": [], **{names[w]: [] for w in ways}}
     starts: dict[int, list[float]] = {1: [], 2: []}
     gaps: list[float] = []  # 1 worker: the orbit's wall time per frame less the time inside its tasks
     _loop(scene, cache, warm)  # fills the cache, compiles, plans
     for _ in range(ROUNDS):
         times["plain loop (1 process)"].append(_loop(scene, cache, timed))
-        for workers in (1, 2):
+        for workers, threads in ways:
             started = time.perf_counter()
-            with cluster.local_client(workers) as client:
-                starts[workers].append(time.perf_counter() - started)
+            with cluster.local_client(workers, threads=threads) as client:
+                if threads is None:
+                    starts[workers].append(time.perf_counter() - started)
                 _on_cluster(client, scene, cache, warm, workers)
                 wall, summary = _on_cluster(client, scene, cache, timed, workers)
-                times[f"{workers} worker{'s' * (workers > 1)}"].append(wall)
+                times[names[(workers, threads)]].append(wall)
                 if workers == 1:
                     gaps.append((wall - sum(w.seconds for w in summary.written)) / FRAMES)
 
@@ -91,7 +96,8 @@ def main(work: Path) -> None:
         + ", ".join(f"{w} worker{'s' * (w > 1)} " + " / ".join(f"{s:.1f} s" for s in ss) for w, ss in starts.items()) + ".",
         f"- 2 workers against the loop: {speedup:.2f}x the frames/s. Threads: 1 worker gets "
         f"{cluster.threads_per_worker(1)} FFTW/BLAS threads, each of 2 gets {cluster.threads_per_worker(2)} "
-        "(cores / workers); the loop uses all cores.",
+        "(cores / workers); the loop uses all cores. \"All cores each\" gives each of 2 workers as many "
+        "threads as the machine has cores (oversubscribed), the choice fdrender does not make.",
     ])
     publish("cluster", "Orbit on a local Dask cluster: 1 and 2 workers against the plain loop",
             ["make bench  # or: python bench/run.py cluster"], body)
