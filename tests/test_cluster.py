@@ -279,3 +279,16 @@ def test_cluster_command_line_errors(tmp_path, monkeypatch):
     assert missing.exit_code == 1
     assert "fdrender: error: --workers: dask.distributed is not installed (got " in missing.stderr
     assert "expected pip install 'fdrender[cluster]'" in missing.stderr
+
+
+def test_a_failing_frame_does_not_stop_the_others_and_the_run_lists_it(tmp_path, monkeypatch, two_workers, alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=6)
+    Path("out/f_02.exr").mkdir(parents=True)  # frame 2 cannot be written there
+    result = run("scene.toml", "--scheduler", two_workers.scheduler.address, "--cache-dir", "cache")
+    assert result.exit_code == 1
+    assert f"fdrender: error: {tmp_path / 'out' / 'f_02.exr'}: cannot write: it is a folder" in result.stderr
+    assert "fdrender: error: rendered 5 of 6 frames in " in result.stderr and ", 1 failed" in result.stderr
+    assert sorted(p.name for p in Path("out").iterdir()) == ["f_00.exr", "f_01.exr", "f_02.exr", "f_03.exr",
+                                                            "f_04.exr", "f_05.exr"]
+    assert Path("out/f_02.exr").is_dir()
