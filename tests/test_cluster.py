@@ -7,9 +7,12 @@ on one runs under an alarm, so a failing test neither hangs nor leaves processes
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -292,3 +295,42 @@ def test_a_failing_frame_does_not_stop_the_others_and_the_run_lists_it(tmp_path,
     assert sorted(p.name for p in Path("out").iterdir()) == ["f_00.exr", "f_01.exr", "f_02.exr", "f_03.exr",
                                                             "f_04.exr", "f_05.exr"]
     assert Path("out/f_02.exr").is_dir()
+
+
+def test_a_cluster_started_as_the_readme_says_renders_through_scheduler(tmp_path, monkeypatch, alarm):
+    """`dask scheduler` and `FDRENDER_FFT_THREADS=... dask worker ... --nworkers 2 --nthreads 1`, as README's
+    "Scaling out" starts them (on this machine: a scheduler file instead of a host name)."""
+    dask = Path(sys.executable).with_name("dask")
+    if not dask.exists():
+        pytest.skip(f"no dask command beside {sys.executable}")
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=4)
+    repo = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "PYTHONPATH": repo, "FDRENDER_FFT_THREADS": "1"}
+    started = []
+    try:
+        for command in ([str(dask), "scheduler", "--port", "0", "--no-dashboard", "--scheduler-file", "s.json"],
+                        [str(dask), "worker", "--scheduler-file", "s.json", "--nworkers", "2", "--nthreads", "1",
+                         "--no-dashboard"]):
+            started.append(subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                            start_new_session=True))
+            while command[1] == "scheduler" and not Path("s.json").exists():
+                time.sleep(0.1)
+        with distributed.Client(scheduler_file="s.json", timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+            address = client.scheduler.address
+            assert set(client.run(lambda: __import__("fdrender.fft").fft.THREADS).values()) == {1}
+        result = run("scene.toml", "--scheduler", address, "--cache-dir", "cache")
+        assert result.exit_code == 0, result.stderr
+        assert "rendered 4 of 4 frames" in result.stderr and "on 2 workers, 0 failed" in result.stderr
+        assert sorted(p.name for p in Path("out").iterdir()) == [f"f_{f:02d}.exr" for f in range(4)]
+    finally:
+        for proc in reversed(started):  # each in its own session: its nannies and workers end with it
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in reversed(started):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
