@@ -72,6 +72,11 @@ def remote_client(address: str, timeout: float | None = None) -> Iterator[object
         raise ClusterError(f"--scheduler: cannot connect to {address} (got {err or type(err).__name__}; "
                            "expected the address of a running dask scheduler, e.g. tcp://host:8786)") from err
     with client:
+        try:  # tasks handed to a cluster without workers would wait for ever
+            client.wait_for_workers(1, timeout=timeout or CONNECT_SECONDS)
+        except (OSError, TimeoutError) as err:
+            raise ClusterError(f"--scheduler: the scheduler at {address} has no workers (got none within "
+                               f"{timeout or CONNECT_SECONDS:g} s; expected at least one `dask worker {address}`)") from err
         yield client
 
 

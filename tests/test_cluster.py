@@ -334,3 +334,15 @@ def test_a_cluster_started_as_the_readme_says_renders_through_scheduler(tmp_path
             except subprocess.TimeoutExpired:
                 os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait()
+
+
+def test_a_scheduler_without_workers_is_an_error_not_a_wait(tmp_path, monkeypatch, alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path)
+    monkeypatch.setattr(cluster, "CONNECT_SECONDS", 1.0)
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as empty:
+        result = run("scene.toml", "--scheduler", empty.scheduler_address, "--cache-dir", "cache")
+    assert result.exit_code == 1
+    assert (f"fdrender: error: --scheduler: the scheduler at {empty.scheduler_address} has no workers "
+            "(got none within 1 s; expected at least one `dask worker") in result.stderr
+    assert not Path("out").exists()
