@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
-import os
+import threading
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -37,6 +37,11 @@ _FLOAT32_SAFE = 1e36
 # like the values. Catmull-Rom's derivative at a sample is exactly that difference, (v[n+1] - v[n-1]) / 2.
 _STANDARD_FILTER = "linear"
 _CENTRAL_DIFFERENCE = "catmull-rom"
+
+# FFTW's plans, their buffers (fft.fft_columns hands out a plan's own output) and fft.thread_limit are the
+# process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
+# (a dask worker with two threads did, silently). One at a time, whatever thread asks.
+_ONE_AT_A_TIME = threading.RLock()
 
 
 @dataclass(frozen=True)
@@ -127,8 +132,9 @@ def _compute(scene: Scene, volume: np.ndarray | None, limit: int):
     method = scene.render.method
     window = {"window": scene.volume.window, "window_alpha": scene.volume.window_alpha}
     if method == "fourier":
-        return spectrum.compute_spectrum(volume, scene.volume.boundary, scene.render.precision,
-                                         scene.volume.pad_value, **window)
+        with _ONE_AT_A_TIME:
+            return spectrum.compute_spectrum(volume, scene.volume.boundary, scene.render.precision,
+                                             scene.volume.pad_value, **window)
     extended, offset = spectrum.preprocess(np.asarray(volume, dtype=scene.render.precision), scene.volume.boundary,
                                            scene.volume.pad_value, **window)
     return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), method),
@@ -213,7 +219,14 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
 
 def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                  progress: Callable[[int, int], None] | None = None) -> Frame:
-    """Render one view of the prepared volume (DESIGN.md §2, steps 3-9)."""
+    """Render one view of the prepared volume (DESIGN.md §2, steps 3-9); frames of one process render one at
+    a time (their FFT plans are shared)."""
+    with _ONE_AT_A_TIME:
+        return _render_frame(prepared, scene, camera, progress)
+
+
+def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
+                  progress: Callable[[int, int], None] | None) -> Frame:
     render = scene.render
     plan = plan_view(prepared, scene, camera)
     width, height = plan.size
@@ -296,7 +309,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                                      weights, gradient, positions[index])
         return True
 
-    cores = os.cpu_count() or 1
+    cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
     with _Compositor(composite_batch) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         for start in range(0, total, slab):

@@ -1,5 +1,8 @@
 """Slab-wise rendering: peak memory follows the budget, the images do not (issue 3)."""
 
+from dataclasses import replace
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -63,3 +66,21 @@ def test_window_taps_take_what_the_index_arrays_take(rows_i, rows_j):
     np.testing.assert_array_equal(zoomed[pipeline._taps(rows_i, rows_j)], zoomed[np.ix_(rows_i, rows_j)])
     assert np.shares_memory(zoomed[pipeline._taps(rows_i, rows_j)], zoomed) == (
         np.all(np.diff(rows_i) == 1) and np.all(np.diff(rows_j) == 1))
+
+
+def test_frames_rendered_from_threads_at_once_are_the_frames_rendered_in_turn():
+    """FFTW's plans and their buffers are the process's: frames asked for from several threads at once
+    (a dask worker with two threads) render one at a time, and come out as rendered in turn."""
+    import concurrent.futures
+
+    from fdrender import volume as volume_module
+    from fdrender.scene import load_scene
+
+    scene = load_scene(Path(__file__).parent.parent / "scenes" / "marschner_lobb.toml", ["camera.zoom=2"])
+    prepared = pipeline.prepare(scene, volume_module.load_volume(scene.volume))
+    cameras = [replace(scene.camera, azimuth=azimuth) for azimuth in (0, 35, 70, 125)]
+    in_turn = [pipeline.render_frame(prepared, scene, camera).rgba for camera in cameras]
+    with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
+        at_once = list(pool.map(lambda camera: pipeline.render_frame(prepared, scene, camera).rgba, cameras))
+    for a, b in zip(at_once, in_turn, strict=True):
+        np.testing.assert_array_equal(a, b)
