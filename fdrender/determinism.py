@@ -19,13 +19,14 @@ What decides the bits of a frame besides the scene, fdrender's version and the m
   every mode, shaded and iso included), and which one runs is decided by sample counts, not by time.
 
 Cost: none measurable on the default scene and on the speed benchmark's S1; a large product (8 x 270 by
-270 x 36720, S2's size) took 49 ms on one thread against 34 ms on two (load 2.7), which is why plain
-renders keep their threads. On a loaded machine one thread can also be faster (8 x 135 products: 2 ms
-against 9 ms).
+270 x 36720, S2's size) took 49 ms on one thread against 34 ms on two (load 2.7). On a loaded machine one
+thread can also be faster (8 x 135 products: 2 ms against 9 ms).
 
-Outside deterministic mode `fdrender render` uses the machine's BLAS threads and FDRENDER_FFTW_PLANNER
-(FFTW_ESTIMATE unless set), which is as deterministic unless that variable asks for measuring or the
-thread environment (OPENBLAS_NUM_THREADS, OMP_NUM_THREADS) changes between runs.
+Outside deterministic mode `fdrender render` plans with FDRENDER_FFTW_PLANNER (FFTW_ESTIMATE unless set)
+and gives BLAS all but one of the process's threads in composite and iso frames (the compositing thread
+keeps one core: pipeline.intermediate_image; one BLAS thread on two cores, as here). That is as
+deterministic unless the planner variable asks for measuring or the thread environment
+(FDRENDER_FFT_THREADS, OPENBLAS_NUM_THREADS, OMP_NUM_THREADS) changes between runs.
 """
 
 from __future__ import annotations

@@ -65,6 +65,7 @@ def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(dtype, tol, shap
         np.testing.assert_allclose(fft.irfft2(full, shape), want, rtol=0, atol=tol * np.abs(want).max())
 
 
+@pytest.mark.skipif(fft.THREADS < 2, reason="one FFTW thread: nothing to cap")
 def test_thread_limit_plans_apart_and_gives_the_same_transform():
     """A frame that composites in its own thread caps FFTW's threads (pipeline): the capped plans are
     kept apart from the others, and transform to the same bits (FFTW's thread count changes no bits)."""
