@@ -369,9 +369,10 @@ def tiff_header(path) -> Header:
         shape, axes = tuple(int(n) for n in series.shape), series.axes
         keep = [i for i, n in enumerate(shape) if n > 1 or axes[i] in "YX"]
         shape, axes = tuple(shape[i] for i in keep), "".join(axes[i] for i in keep)
-        if len(shape) == 2:
-            raise _fail(path, "a single 2-D image, not a stack", f"shape {shape}", "a multi-page TIFF stack")
         extra = [a for a in axes if a not in _TIFF_SPATIAL]
+        if len(shape) - len(extra) == 2:  # one page, perhaps of RGB samples
+            raise _fail(path, "a single 2-D image, not a stack", f"axes {axes}, shape {shape}",
+                        "a multi-page TIFF stack")
         if len(shape) not in (3, 4) or len(extra) > 1 or (len(shape) == 4 and not extra):
             raise _fail(path, "not a 3-D stack", f"axes {axes}, shape {shape}",
                         "pages of Y x X images, with at most one channel or time axis (volume.index)")
@@ -407,8 +408,9 @@ def tiff_read(path, header: Header, index: int | None) -> np.ndarray:
     data = data.reshape([data.shape[i] for i in keep])
     axes = "".join(axes[i] for i in keep)
     extra = [a for a in axes if a not in _TIFF_SPATIAL]
-    if extra:
-        data = np.moveaxis(data, axes.index(extra[0]), 0)[index]
+    if extra:  # tiff_header made it the first of four axes, which volume.index picks from
+        data = np.moveaxis(data, axes.index(extra[0]), 0)
+        data = data[index] if index is not None else data
     return data
 
 
@@ -416,7 +418,8 @@ def tiff_read(path, header: Header, index: int | None) -> np.ndarray:
 
 
 def _dicom_slices(folder):
-    """The headers of the folder's DICOM files, sorted along the slice normal, and their positions."""
+    """The headers of the folder's DICOM files, sorted along the slice normal, and their positions along it
+    (None where the files have no geometry: then InstanceNumber orders them)."""
     import pydicom
 
     files = sorted(p for p in Path(folder).iterdir() if p.is_file())
@@ -438,8 +441,10 @@ def _dicom_slices(folder):
         orientation = np.array([float(v) for v in first.ImageOrientationPatient])
         normal = np.cross(orientation[:3], orientation[3:])
         positions = [float(np.dot(normal, [float(v) for v in h.ImagePositionPatient])) for _, h in headers]
-    except AttributeError:  # no geometry: InstanceNumber orders them
+    except AttributeError:  # no geometry: InstanceNumber orders them, and says nothing of their spacing
         positions = [float(h.get("InstanceNumber", i)) for i, (_, h) in enumerate(headers)]
+        order = np.argsort(positions, kind="stable")
+        return [headers[i] for i in order], None
     order = np.argsort(positions, kind="stable")
     return [headers[i] for i in order], [positions[i] for i in order]
 
@@ -459,6 +464,9 @@ def dicom_header(folder) -> Header:
         sy, sx = (float(v) for v in first.PixelSpacing)  # (between rows, between columns)
     else:
         sy = sx = 1.0
+    if positions is None:  # no ImagePositionPatient: the spacing the headers state
+        thickness = first.get("SpacingBetweenSlices", first.get("SliceThickness", 1.0))
+        positions = list(np.arange(len(slices)) * float(thickness))
     steps = np.diff(positions)
     if len(steps) and np.any(steps <= 0):
         at = int(np.argmin(steps))

@@ -126,8 +126,10 @@ def test_nifti_4d_index(tmp_path):
 # --- DICOM ---------------------------------------------------------------------------------------
 
 
-def write_dicom_series(folder, slices_hu, spacing_xy=(0.7, 0.6), positions=None, shuffle=(2, 0, 3, 1)):
-    """A CT series of int16 slices stored as (HU + 1024) / 2 with RescaleSlope 2, RescaleIntercept -1024."""
+def write_dicom_series(folder, slices_hu, spacing_xy=(0.7, 0.6), positions=None, shuffle=(2, 0, 3, 1),
+                       thickness=None):
+    """A CT series of int16 slices stored as (HU + 1024) / 2 with RescaleSlope 2, RescaleIntercept -1024.
+    thickness: no geometry (ImageOrientation/PositionPatient), but SliceThickness and InstanceNumber."""
     from pydicom.dataset import FileDataset, FileMetaDataset
     from pydicom.uid import CTImageStorage, ExplicitVRLittleEndian, generate_uid
 
@@ -146,9 +148,12 @@ def write_dicom_series(folder, slices_hu, spacing_xy=(0.7, 0.6), positions=None,
         ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 1
         ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
         ds.PixelSpacing = [spacing_xy[1], spacing_xy[0]]  # (between rows, between columns)
-        ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
-        ds.ImagePositionPatient = [0.0, 0.0, positions[z]]
-        ds.InstanceNumber = n + 1
+        if thickness is None:
+            ds.ImageOrientationPatient = [1, 0, 0, 0, 1, 0]
+            ds.ImagePositionPatient = [0.0, 0.0, positions[z]]
+            ds.InstanceNumber = n + 1
+        else:
+            ds.SliceThickness, ds.InstanceNumber = thickness, z + 1
         ds.RescaleSlope, ds.RescaleIntercept = 2, -1024
         ds.PixelData = ((slices_hu[z] + 1024) // 2).astype("<i2").tobytes()
         ds.save_as(str(folder / f"IM{n:04d}.dcm"), enforce_file_format=True)
@@ -165,6 +170,14 @@ def test_dicom_series_order_spacing_and_hounsfield(tmp_path):
     np.testing.assert_array_equal(load_volume(spec), hu.astype(np.float32))
     one = error_of(VolumeSpec(path=tmp_path / "ct" / "IM0000.dcm"))
     assert "IM0000.dcm: a single DICOM file (got a file; expected volume.path naming the folder" in one
+
+
+def test_dicom_without_geometry_is_ordered_by_instance_and_spaced_by_thickness(tmp_path):
+    hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000
+    write_dicom_series(tmp_path / "ct", list(hu), thickness=3.0)
+    header = read_header(VolumeSpec(path=tmp_path / "ct"))
+    np.testing.assert_allclose(header.spacing, (0.7, 0.6, 3.0))  # not the InstanceNumber step, 1
+    np.testing.assert_array_equal(load_volume(VolumeSpec(path=tmp_path / "ct")), hu.astype(np.float32))
 
 
 def test_dicom_uneven_slices_are_refused(tmp_path):
@@ -227,6 +240,9 @@ def test_tiff_stack_spacing_and_channels(tmp_path):
     np.testing.assert_array_equal(load_volume(VolumeSpec(path=tmp_path / "c.tif", index=1)), a + 1)
     tifffile.imwrite(str(tmp_path / "one.tif"), a[0])
     assert "a single 2-D image, not a stack" in error_of(VolumeSpec(path=tmp_path / "one.tif"))
+    # one RGB page has three axes, but only two of them spatial
+    tifffile.imwrite(str(tmp_path / "rgb.tif"), ramp((5, 6, 3), np.uint8), photometric="rgb")
+    assert "a single 2-D image, not a stack (got axes YXS" in error_of(VolumeSpec(path=tmp_path / "rgb.tif"))
 
 
 # --- InVesalius and VolPack ----------------------------------------------------------------------
