@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import secrets
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -141,7 +142,7 @@ def report(comparison: Comparison, result: Path, expected: Path, *, settings_dif
 def write_report(path: Path, data: dict) -> None:
     """Write the JSON report atomically (a temporary name, then renamed)."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(6)}.tmp")  # unique: two writers do not collide
     try:
         tmp.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
         os.replace(tmp, path)

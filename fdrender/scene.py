@@ -510,6 +510,9 @@ def _volume(report: _Report, table: dict, base: Path) -> VolumeSpec:
     is_raw = spec.path is not None and spec.path.suffix.lower() == ".raw"
     if (is_raw or "phantom" in table) and "shape" not in table:
         report.add("volume.shape", "missing", expected="[nx, ny, nz], required for .raw files and phantoms")
+    if "phantom" in table and "index" in table:  # a phantom is one 3-D volume: an index would be ignored
+        report.add("volume.index", "a phantom has no 4-D data to index", table["index"],
+                   "volume.index only with a 4-D volume file")
     if "phantom" in table and spec.shape is not None and min(spec.shape) < 2:
         # a phantom is sampled on a lattice spanning [-1, 1]: one sample per axis spans nothing
         report.add("volume.shape", "too small for a phantom", table["shape"],

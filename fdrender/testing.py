@@ -87,8 +87,9 @@ def assert_matches_golden(scene: str | os.PathLike, baseline: str | os.PathLike,
 
 
 def regenerate_requested() -> bool:
-    """Whether baselines are to be written: pytest's --fdrender-regenerate, or FDRENDER_REGENERATE_GOLDEN set (not "0")."""
-    return _regenerate_requested or os.environ.get(REGENERATE_ENV, "0") not in ("", "0")
+    """Whether baselines are to be written: pytest's --fdrender-regenerate, or FDRENDER_REGENERATE_GOLDEN set
+    to anything but "", "0", "false", "no" or "off" (any case)."""
+    return _regenerate_requested or os.environ.get(REGENERATE_ENV, "").strip().lower() not in ("", "0", "false", "no", "off")
 
 
 # --- the pytest plugin (entry point pytest11: fdrender.testing) --------------------------------------

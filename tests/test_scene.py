@@ -145,6 +145,7 @@ def test_scene_is_frozen():
     ("volume", "spacing", [1, 1, 1001], "volume.spacing: too anisotropic (got [1, 1, 1001]; expected max(spacing) / min(spacing) <= 1000)"),
     ("volume", "shape", [1, 12, 12], "volume.shape: too small for a phantom (got [1, 12, 12]; expected [nx, ny, nz], each an integer >= 2 for a phantom)"),
     ("volume", "pad_value", "air", 'volume.pad_value: not a number (got "air"; expected a number)'),
+    ("volume", "index", 2, "volume.index: a phantom has no 4-D data to index (got 2; expected volume.index only with a 4-D volume file)"),
     ("volume", "shape", [12, 12, 0], "volume.shape: out of range (got [12, 12, 0]; expected [nx, ny, nz], each an integer >= 1)"),
     ("volume", "phantom", "blob", 'volume.phantom: unknown value (got "blob"; expected one of "marschner-lobb")'),
     ("output", "path", "out/a.jpg", 'output.path: unsupported file extension (got "out/a.jpg"; expected a file name ending in .exr or .png)'),

@@ -33,8 +33,9 @@ def test_regenerate_only_when_asked(scene, tmp_path, monkeypatch):
     monkeypatch.setenv(testing.REGENERATE_ENV, "1")
     assert_matches_golden(scene, baseline, overrides=["camera.azimuth=35"])
     assert baseline.read_bytes() != written
-    monkeypatch.setenv(testing.REGENERATE_ENV, "0")
-    assert not testing.regenerate_requested()
+    for off in ("0", "false", "No", " off ", ""):
+        monkeypatch.setenv(testing.REGENERATE_ENV, off)
+        assert not testing.regenerate_requested(), off
 
 
 def test_pass_leaves_nothing_behind(scene, tmp_path):
