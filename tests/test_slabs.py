@@ -84,3 +84,55 @@ def test_frames_rendered_from_threads_at_once_are_the_frames_rendered_in_turn():
         at_once = list(pool.map(lambda camera: pipeline.render_frame(prepared, scene, camera).rgba, cameras))
     for a, b in zip(at_once, in_turn, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thread(monkeypatch):
+    import threading
+
+    from fdrender import composite
+
+    scene = Scene(volume=VolumeSpec(shape=(24, 24, 24), boundary="periodic"),
+                  render=RenderSpec(mode="composite", sampling_distance=0.5),
+                  transfer_function=TransferFunction(points=(TFPoint(0.0, (1, 1, 1), 0.1), TFPoint(1.0, (1, 1, 1), 0.1))))
+    prepared = pipeline.prepare(scene, np.full((24, 24, 24), 0.5, np.float32))
+    calls = {"n": 0}
+    real_accumulate = composite.accumulate
+
+    def failing(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 20:
+            raise MemoryError("no room for slice 20")
+        return real_accumulate(*args, **kwargs)
+
+    monkeypatch.setattr(composite, "accumulate", failing)
+    with pytest.raises(MemoryError, match="no room for slice 20"):
+        pipeline.render_frame(prepared, scene, CameraSpec(azimuth=30, elevation=20, size=(16, 16)))
+    assert not [t for t in threading.enumerate() if t.name.startswith("fdrender-composite")]
+
+
+def test_early_termination_in_the_compositing_thread_changes_no_bit(monkeypatch):
+    """An opaque volume finishes the image after a few batches; compositing every slice instead (nothing
+    ever finished) adds colour x 0 and gives the same bits."""
+    from fdrender import composite
+
+    scene = Scene(volume=VolumeSpec(shape=(32, 32, 32), boundary="periodic"),
+                  render=RenderSpec(mode="composite", sampling_distance=0.25),
+                  transfer_function=TransferFunction(points=(TFPoint(0.0, (1, 0.5, 0.2), 0.999), TFPoint(1.0, (1, 0.5, 0.2), 0.999))))
+    volume = np.random.default_rng(5).random((32, 32, 32)).astype(np.float32)
+    prepared = pipeline.prepare(scene, volume)
+    camera = CameraSpec(azimuth=30, elevation=20, size=(8, 8))  # central rays, all through the thick middle
+    batches = {"n": 0}
+    real_finished = composite.finished
+
+    def counted(acc, region):
+        batches["n"] += 1
+        return real_finished(acc, region)
+
+    monkeypatch.setattr(composite, "finished", counted)
+    early = pipeline.render_frame(prepared, scene, camera).rgba
+    early_batches = batches["n"]
+    monkeypatch.setattr(composite, "finished", lambda acc, region: False)
+    every = pipeline.render_frame(prepared, scene, camera).rgba
+    plan = pipeline.plan_view(prepared, scene, camera)
+    assert early_batches < len(plan.positions) / 8  # it did stop early
+    np.testing.assert_array_equal(early, every)
