@@ -102,7 +102,11 @@ def _prepared_for(job: _Job):
     from .cache import SpectrumCache  # noqa: PLC0415
     from .config import default_memory_limit  # noqa: PLC0415
 
-    key = (job.cache_dir, job.cache_key, job.memory_limit)
+    # the cache key covers the spectrum, not what pipeline.prepare does beyond it: the method picks the
+    # coefficients of a spatial orbit (cubic's are prefiltered, the others' are the voxels), and the volume
+    # spec and precision are named again so that, when in doubt, a worker prepares anew
+    scene = job.scene
+    key = (job.cache_dir, job.cache_key, scene.render.method, scene.render.precision, scene.volume, job.memory_limit)
     if key in _worker_prepared:
         return _worker_prepared[key], False
     _worker_prepared.clear()  # one volume at a time: the last orbit's mapping is let go

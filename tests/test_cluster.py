@@ -346,3 +346,26 @@ def test_a_scheduler_without_workers_is_an_error_not_a_wait(tmp_path, monkeypatc
     assert (f"fdrender: error: --scheduler: the scheduler at {empty.scheduler_address} has no workers "
             "(got none within 1 s; expected at least one `dask worker") in result.stderr
     assert not Path("out").exists()
+
+
+def _with_method(scene, method: str):
+    import dataclasses
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, method=method))
+
+
+def test_a_worker_prepares_again_for_an_orbit_of_another_spatial_method(tmp_path, monkeypatch):
+    """Spatial methods share no cache entry, and the cache key does not name the method; 'cubic' prefilters
+    its coefficients, 'linear' samples the voxels: the second orbit on a worker must not get the first's."""
+    from fdrender import pipeline
+    monkeypatch.setattr(cluster, "_worker_prepared", {})  # this process as a fresh worker
+    scene = load_scene(write_scene(tmp_path))
+    for first, second in (("cubic", "linear"), ("linear", "cubic")):
+        for method in (first, second):
+            job = cluster._Job(scene=_with_method(scene, method), frame=0, cache_dir=None, cache_key="k" * 32,
+                               deterministic=False, memory_limit=None)
+            prepared, _ = cluster._prepared_for(job)
+            expected = pipeline.prepare(job.scene).spectrum.data
+            assert np.array_equal(prepared.spectrum.data, expected), f"{method} after {first}: another's coefficients"
+    cubic = pipeline.prepare(_with_method(scene, "cubic")).spectrum.data
+    linear = pipeline.prepare(_with_method(scene, "linear")).spectrum.data
+    assert np.abs(cubic - linear).max() > 0.05  # the two differ, so the test can tell them apart
