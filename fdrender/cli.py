@@ -232,13 +232,14 @@ def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], reques
     """The frames on a local cluster of `workers` processes, or on the one at `scheduler`; the summary."""
     from fdrender import cluster
     from fdrender.frames import Summary
+    worker_memory_limit = None  # the limit given, else each worker's own default
     if scheduler is not None:
         client_of = cluster.remote_client(scheduler)
     else:
         client_of = cluster.local_client(workers)
-        if memory_limit is None:  # the workers share this machine's memory
-            from fdrender.config import default_memory_limit
-            memory_limit = default_memory_limit() // workers
+        if memory_limit is None:  # the workers' frames share this machine's memory; the spectrum, computed
+            from fdrender.config import default_memory_limit  # here before they start, has all of it
+            worker_memory_limit = default_memory_limit() // workers
     with client_of as client:
         count = len(client.scheduler_info().get("workers", {}))
         summary = Summary(requested=requested, skipped=skipped, workers=f"{count} worker{'s' * (count != 1)}")
@@ -256,7 +257,8 @@ def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], reques
                     _say(verbose, f"frame {frame}: failed")
 
             cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
-                                 memory_limit=memory_limit, summary=summary, on_done=on_done)
+                                 memory_limit=memory_limit, worker_memory_limit=worker_memory_limit,
+                                 summary=summary, on_done=on_done)
     return summary
 
 

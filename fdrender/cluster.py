@@ -150,12 +150,17 @@ def render_job(job: _Job) -> frames_module.Written:
 
 def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministic: bool,
                  memory_limit: int | None, summary: frames_module.Summary,
-                 on_done: Callable[[int, frames_module.Written | None, str | None], None] | None = None) -> None:
+                 on_done: Callable[[int, frames_module.Written | None, str | None], None] | None = None,
+                 worker_memory_limit: int | None = None) -> None:
     """Render `frames` of `scene` on the cluster behind `client` into `summary` (written, failed, rerun).
 
     cache : the SpectrumCache every worker reads (required for method "fourier"). The spectrum is
         computed here, once, before any frame is handed out. Call inside determinism.deterministic()
         when `deterministic`: the spectrum's planner must be the frames'.
+    memory_limit : the spectrum's budget here (None: config.default_memory_limit()); it is computed alone,
+        before any worker runs.
+    worker_memory_limit : each frame's budget on its worker (None: memory_limit, else the worker's own
+        default), e.g. a share of this machine's memory for a local cluster.
     on_done(frame, written, error) : called in the client as each frame finishes, in finishing order.
     A frame that fails (its error, or its workers lost too often) is recorded in summary.failed; the
     others go on.
@@ -180,8 +185,9 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
     for f in frames:
         frames_module.make_parent(frames_module.output_path(scene, f))
     cache_dir = str(Path(cache.directory).absolute()) if fourier else None
+    per_frame = worker_memory_limit if worker_memory_limit is not None else memory_limit
     jobs = {f: _Job(scene=scene, frame=f, cache_dir=cache_dir, cache_key=key, deterministic=deterministic,
-                    memory_limit=memory_limit) for f in frames}
+                    memory_limit=per_frame) for f in frames}
     # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
     # names the frame for dask's own diagnostics
     futures = {client.submit(render_job, job, pure=False, key=f"fdrender-frame-{f}-{os.urandom(4).hex()}"): f

@@ -369,3 +369,27 @@ def test_a_worker_prepares_again_for_an_orbit_of_another_spatial_method(tmp_path
     cubic = pipeline.prepare(_with_method(scene, "cubic")).spectrum.data
     linear = pipeline.prepare(_with_method(scene, "linear")).spectrum.data
     assert np.abs(cubic - linear).max() > 0.05  # the two differ, so the test can tell them apart
+
+
+def test_workers_divide_the_memory_limit_for_their_frames_not_for_the_spectrum(tmp_path, monkeypatch, two_workers,
+                                                                              alarm):
+    """--workers N shares this machine's limit out among the workers' frames; the spectrum is computed before
+    any worker runs, alone, under the whole limit (as the plain loop computes it)."""
+    from fdrender import cache as cache_module
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=4, n=32)
+    # the spectrum needs ~1.6 MiB: it fits the whole, not half of it; a frame needs ~0.6 MiB: it fits half
+    monkeypatch.setenv("FDRENDER_MEMORY_LIMIT", "2MiB")
+    plain = run("scene.toml", "--no-cache", "-o", "loop/f_{frame:02d}.exr")
+    assert plain.exit_code == 0, plain.stderr
+    monkeypatch.setattr(cluster, "local_client", lambda workers, threads=None: contextlib.nullcontext(two_workers))
+    result = run("scene.toml", "--workers", "2", "--no-cache")
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 4 of 4 frames" in result.stderr
+    key = cache_module.key_of(cache_module.key_material(load_scene(Path("scene.toml"))))
+
+    def limits():
+        return [p.memory_limit for k, p in cluster._worker_prepared.items() if k[1] == key]
+
+    held = [limit for found in two_workers.run(limits).values() for limit in found]
+    assert held and set(held) == {2**20}  # the frames kept to half of it
