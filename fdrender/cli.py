@@ -200,6 +200,8 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
         summary.seconds = time.perf_counter() - started
         for message in summary.failed.values():
             click.echo(f"fdrender: error: {message}", err=True)
+        if summary.stopped:
+            click.echo(f"fdrender: error: {summary.stopped}", err=True)
         if summary.failed:
             raise _Failure(summary.line())
         if not quiet:
@@ -256,9 +258,13 @@ def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], reques
                 elif error is not None:
                     _say(verbose, f"frame {frame}: failed")
 
-            cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
-                                 memory_limit=memory_limit, worker_memory_limit=worker_memory_limit,
-                                 summary=summary, on_done=on_done)
+            try:
+                cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
+                                     memory_limit=memory_limit, worker_memory_limit=worker_memory_limit,
+                                     summary=summary, on_done=on_done)
+            except FdrenderError:
+                if summary.stopped is None:  # before any frame was handed out: the error says it all
+                    raise
     return summary
 
 

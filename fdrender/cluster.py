@@ -10,6 +10,8 @@ default, bounds how often), and the rename keeps a file whole even if two worker
 
 from __future__ import annotations
 
+import asyncio
+import concurrent.futures
 import contextlib
 import logging
 import os
@@ -163,7 +165,8 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
         default), e.g. a share of this machine's memory for a local cluster.
     on_done(frame, written, error) : called in the client as each frame finishes, in finishing order.
     A frame that fails (its error, or its workers lost too often) is recorded in summary.failed; the
-    others go on.
+    others go on. A connection to the scheduler lost mid-orbit raises ClusterError once the frames not
+    back are recorded as failed and summary.stopped says why.
     """
     distributed = _distributed("--workers")
     from . import cache as cache_module  # noqa: PLC0415
@@ -190,24 +193,65 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
                     memory_limit=per_frame) for f in frames}
     # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
     # names the frame for dask's own diagnostics
-    futures = {client.submit(render_job, job, pure=False, key=f"fdrender-frame-{f}-{os.urandom(4).hex()}"): f
-               for f, job in jobs.items()}
-    for future in distributed.as_completed(futures):
-        f = futures[future]
-        written, error = None, None
-        if future.status == "finished":
-            written = future.result()
-            summary.written.append(written)
-        else:
-            error = _describe(future.exception(), f, distributed)
-            summary.failed[f] = error
-        if on_done is not None:
-            on_done(f, written, error)
-    # the scheduler counts, per task, the workers lost while it ran there ("suspicious"); read before the
-    # futures are released
-    lost = client.run_on_scheduler(_lost_worker_counts, [future.key for future in futures])
-    summary.rerun.extend(f for future, f in futures.items() if lost.get(future.key, 0) > 0)
+    futures: dict[object, int] = {}
+    try:
+        for f, job in jobs.items():
+            futures[client.submit(render_job, job, pure=False, key=f"fdrender-frame-{f}-{os.urandom(4).hex()}")] = f
+        for future in distributed.as_completed(futures):
+            f = futures[future]
+            written, error = None, None
+            if future.status == "finished":
+                written = future.result()
+                summary.written.append(written)
+            elif future.status == "cancelled":
+                error = (f"frame {f}: not written: the scheduler cancelled it (got status cancelled; expected "
+                         "the frame's result or its error)")
+                summary.failed[f] = error
+            else:
+                error = _describe(future.exception(), f, distributed)
+                summary.failed[f] = error
+            if on_done is not None:
+                on_done(f, written, error)
+    except _DROPPED as err:  # the scheduler or the network went away: what did not come back is failed
+        done = {w.frame for w in summary.written} | set(summary.failed)
+        missing = [f for f in frames if f not in done]
+        for f in missing:
+            summary.failed[f] = f"frame {f}: not written: the connection to the cluster was lost before it came back"
+        summary.rerun_unknown = "the connection to the cluster was lost"
+        summary.stopped = (
+            f"{_address(client)}: lost the connection to the scheduler with {len(missing)} of {len(frames)} frames "
+            f"not back (got {type(err).__name__}: {err or 'no detail'}; expected it to answer until every frame is "
+            "back; run again with --skip-existing to render only what is missing)")
+        raise ClusterError(summary.stopped) from err
+    _count_reruns(client, futures, summary)
     frames_module.remove_temporaries([frames_module.output_path(scene, w.frame) for w in summary.written])
+
+
+# what a dropped scheduler connection raises in the client: distributed's CommClosedError is an OSError; a
+# future cancelled under us raises concurrent.futures' CancelledError (distributed's own) or asyncio's
+_DROPPED = (OSError, concurrent.futures.CancelledError, asyncio.CancelledError)
+
+
+def _count_reruns(client, futures: dict, summary: frames_module.Summary) -> None:
+    """The frames rendered again after a lost worker, into summary.rerun; read before the futures are released.
+
+    The scheduler counts, per task, the workers lost while it ran there ("suspicious"). Asking it runs
+    fdrender's function there: a scheduler that cannot import fdrender (or any other failure) leaves the
+    count unknown, said in the summary, rather than losing the frames' report.
+    """
+    try:
+        lost = client.run_on_scheduler(_lost_worker_counts, [future.key for future in futures])
+    except Exception as err:  # noqa: BLE001 - whatever the scheduler raised, the frames are done
+        summary.rerun_unknown = f"got {type(err).__name__}: {err} from the scheduler; expected fdrender importable there"
+        return
+    summary.rerun.extend(f for future, f in futures.items() if lost.get(future.key, 0) > 0)
+
+
+def _address(client) -> str:
+    try:
+        return str(client.scheduler.address)
+    except Exception:  # noqa: BLE001 - only for the message
+        return "the scheduler"
 
 
 def _describe(err: BaseException, frame: int, distributed) -> str:

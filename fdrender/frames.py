@@ -38,6 +38,10 @@ class Summary:
     failed: dict[int, str] = field(default_factory=dict)
     # frames that were on a worker when it was lost, and so were rendered again by another
     rerun: list[int] = field(default_factory=list)
+    # why `rerun` could not be counted (the scheduler did not answer), or None
+    rerun_unknown: str | None = None
+    # why the run ended before every frame came back (the cluster went away), or None
+    stopped: str | None = None
     seconds: float = 0.0
 
     def line(self) -> str:
@@ -50,6 +54,8 @@ class Summary:
         if self.rerun:
             parts.append(f"{len(self.rerun)} rendered again after a lost worker "
                          f"(frame{'s' if len(self.rerun) > 1 else ''} {', '.join(map(str, sorted(self.rerun)))})")
+        if self.rerun_unknown:
+            parts.append(f"rendered again after a lost worker: unknown ({self.rerun_unknown})")
         return ", ".join(parts)
 
 

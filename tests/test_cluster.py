@@ -393,3 +393,48 @@ def test_workers_divide_the_memory_limit_for_their_frames_not_for_the_spectrum(t
 
     held = [limit for found in two_workers.run(limits).values() for limit in found]
     assert held and set(held) == {2**20}  # the frames kept to half of it
+
+
+def test_a_scheduler_that_cannot_count_the_reruns_still_gives_the_summary(tmp_path, monkeypatch, two_workers, alarm):
+    """Counting the frames rendered again runs fdrender's function on the scheduler; one that cannot import
+    fdrender raises there. The frames are written all the same: the run says the count is unknown."""
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=3)
+
+    def cannot_import(self, function, *args, **kwargs):
+        raise ModuleNotFoundError("No module named 'fdrender'")
+
+    monkeypatch.setattr(distributed.Client, "run_on_scheduler", cannot_import)
+    result = run("scene.toml", "--scheduler", two_workers.scheduler.address, "--cache-dir", "cache")
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 3 of 3 frames" in result.stderr and ", 0 failed, rendered again after a lost worker: unknown " \
+        "(got ModuleNotFoundError: No module named 'fdrender' from the scheduler; expected fdrender importable " \
+        "there)" in result.stderr
+    assert sorted(p.name for p in Path("out").iterdir()) == [f"f_{f:02d}.exr" for f in range(3)]
+
+
+def test_a_connection_lost_mid_orbit_lists_the_frames_not_back_and_the_summary(tmp_path, monkeypatch, two_workers,
+                                                                              alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=6)
+    real = distributed.as_completed
+
+    def dropping(futures):  # two frames come back, then the scheduler's stream closes
+        for i, future in enumerate(real(futures)):
+            if i == 2:
+                raise distributed.comm.CommClosedError("in <TCP (closed) ConnectionPool.gather>: Stream is closed")
+            yield future
+
+    monkeypatch.setattr(distributed, "as_completed", dropping)
+    address = two_workers.scheduler.address
+    result = run("scene.toml", "--scheduler", address, "--cache-dir", "cache")
+    assert result.exit_code == 1  # a message, not a traceback (run() lets exceptions through)
+    lines = result.stderr.splitlines()
+    lost = [line for line in lines if line.endswith("not written: the connection to the cluster was lost before it "
+                                                    "came back")]
+    assert len(lost) == 4 and all(line.startswith("fdrender: error: frame ") for line in lost)
+    assert (f"fdrender: error: {address}: lost the connection to the scheduler with 4 of 6 frames not back (got "
+            "CommClosedError: in <TCP (closed) ConnectionPool.gather>: Stream is closed; expected it to answer until "
+            "every frame is back; run again with --skip-existing to render only what is missing)") in lines
+    assert lines[-1].startswith("fdrender: error: rendered 2 of 6 frames in ")
+    assert ", 4 failed, rendered again after a lost worker: unknown (the connection to the cluster was lost)" in lines[-1]
