@@ -92,3 +92,21 @@ def test_dask_script_renders_the_orbit_on_two_workers(checkout):
     assert done.returncode == 0, done.stderr
     assert frames_in(root) == list(range(12))
     assert "rendered 12 of 12 frames" in done.stderr and "on 2 workers, 0 failed" in done.stderr
+
+
+@pytest.mark.cluster
+def test_dask_script_renders_on_the_cluster_that_fdrender_scheduler_names(checkout):
+    """FDRENDER_SCHEDULER picks --scheduler instead of the local --workers 2 (the two exclude each other)."""
+    distributed = pytest.importorskip("distributed")
+    root, env = checkout
+    # one worker thread in this process: the script's fdrender is another process, its client
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp://",
+                                  host="127.0.0.1", dashboard_address=":0") as ours:
+        worker = next(iter(ours.scheduler.workers))
+        done = script("dask.sh", root, env, *SMALL, "--set", "orbit.frames=3", "--cache-dir", str(root / "cache"),
+                      "-v", FDRENDER_SCHEDULER=ours.scheduler_address)
+    assert done.returncode == 0, done.stderr
+    assert frames_in(root) == [0, 1, 2]
+    assert f"1 worker at {ours.scheduler_address}" in done.stderr
+    assert "rendered 3 of 3 frames" in done.stderr and "on 1 worker, 0 failed" in done.stderr
+    assert all(f"on {worker} -> " in line for line in done.stderr.splitlines() if line.startswith("frame "))
