@@ -147,7 +147,8 @@ def _load(scene_path: Path, overrides: tuple[str, ...], output: str | None) -> S
 @click.option("--deterministic/--fast", default=False, show_default=True,
               help="Deterministic mode (as `check` renders): FFTW estimate plans without wisdom, one BLAS thread.")
 @click.option("--skip-existing", is_flag=True,
-              help="Skip frames whose file records this scene's hash for that frame (resumes an interrupted orbit).")
+              help="Skip frames whose file records this scene's hash for that frame and this fdrender version "
+                   "(resumes an interrupted orbit).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
               help="Render the frames on a local Dask cluster of N worker processes (needs dask[distributed]).")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
@@ -214,7 +215,7 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
 
 def _frames_to_render(scene: Scene, indices: range, skip_existing: bool, verbose: bool) -> tuple[list[int], list[int]]:
     """(frames to render, frames skipped): with --skip-existing, a frame whose file records this scene's
-    hash for it is skipped; any other file is rendered again, and -v says why."""
+    hash for it and this fdrender's version is skipped; any other file is rendered again, and -v says why."""
     from fdrender import frames as frames_module
     if not skip_existing:
         return list(indices), []

@@ -73,23 +73,30 @@ def with_absolute_output(scene: Scene) -> Scene:
 
 
 def reason_to_render(scene: Scene, frame: int) -> str | None:
-    """None when the frame's file already holds this frame of this scene (the scene hash it records is the
-    one this scene records for that frame, provenance.scene_hash); else why it must be rendered."""
-    from . import image, provenance
+    """None when the frame's file already holds this frame of this scene made by this fdrender (the scene
+    hash it records is the one this scene records for that frame, provenance.scene_hash, and the version it
+    records is this one: the hash does not cover the code, so an upgrade renders the orbit again rather
+    than mixing frames of two versions); else why it must be rendered."""
+    from . import __version__, image, provenance
 
     path = output_path(scene, frame)
     if not path.exists():
         return f"frame {frame}: {path} does not exist"
     try:
-        recorded = image.read_metadata(path).get("scene_hash")
+        recorded = image.read_metadata(path)
     except FdrenderError as err:
         return f"frame {frame}: {path} is unreadable, rendering it again ({err})"
-    if recorded is None:
+    recorded_hash = recorded.get("scene_hash")
+    if recorded_hash is None:
         return f"frame {frame}: {path} records no scene hash, rendering it again"
     expected = provenance.scene_hash(scene, scene.frame_camera(frame))
-    if recorded != expected:
-        return (f"frame {frame}: {path} records another scene (hash {recorded[:12]}; this scene's is "
+    if recorded_hash != expected:
+        return (f"frame {frame}: {path} records another scene (hash {recorded_hash[:12]}; this scene's is "
                 f"{expected[:12]}), rendering it again")
+    version = recorded.get("version")
+    if version != __version__:
+        return (f"frame {frame}: {path} was made by another fdrender (version {version or '(none)'}; this is "
+                f"{__version__}), rendering it again")
     return None
 
 

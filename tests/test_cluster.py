@@ -438,3 +438,20 @@ def test_a_connection_lost_mid_orbit_lists_the_frames_not_back_and_the_summary(t
             "every frame is back; run again with --skip-existing to render only what is missing)") in lines
     assert lines[-1].startswith("fdrender: error: rendered 2 of 6 frames in ")
     assert ", 4 failed, rendered again after a lost worker: unknown (the connection to the cluster was lost)" in lines[-1]
+
+
+def test_skip_existing_renders_again_the_frames_of_another_fdrender_version(tmp_path, monkeypatch):
+    """The scene hash does not cover the code: after an upgrade, a resumed orbit would mix two versions."""
+    import fdrender
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=3)
+    assert run("scene.toml", "--frames", "0:2").exit_code == 0
+    made_by = fdrender.__version__
+    monkeypatch.setattr(fdrender, "__version__", made_by + ".post1")  # the upgrade
+    result = run("scene.toml", "--skip-existing", "-v")
+    assert result.exit_code == 0, result.stderr
+    for f in (0, 1):
+        assert (f"frame {f}: out/f_{f:02d}.exr was made by another fdrender (version {made_by}; this is "
+                f"{made_by}.post1), rendering it again") in result.stderr
+    assert [line.split(":")[0] for line in result.stderr.splitlines() if line.startswith("frame ") and " s -> " in line] \
+        == ["frame 0", "frame 1", "frame 2"]
