@@ -92,6 +92,7 @@ class _Job:
     cache_key: str
     deterministic: bool
     memory_limit: int | None
+    run_id: str = ""  # in the temporary files' names, so the run removes its own leftovers, not another's
 
 
 # per worker process: the prepared volume of the last scene (a worker renders one orbit's frames in a row)
@@ -145,7 +146,8 @@ def render_job(job: _Job) -> frames_module.Written:
     prepared, mapped = _prepared_for(job)
     mode = determinism.deterministic() if job.deterministic else contextlib.nullcontext()
     with mode:
-        path = frames_module.render_to_file(job.scene, prepared, job.frame, deterministic=job.deterministic)
+        path = frames_module.render_to_file(job.scene, prepared, job.frame, deterministic=job.deterministic,
+                                            temporary_tag=job.run_id or None)
     return frames_module.Written(frame=job.frame, path=path, seconds=time.perf_counter() - started,
                                  worker=_worker_name(), mapped_spectrum=mapped)
 
@@ -189,8 +191,9 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
         frames_module.make_parent(frames_module.output_path(scene, f))
     cache_dir = str(Path(cache.directory).absolute()) if fourier else None
     per_frame = worker_memory_limit if worker_memory_limit is not None else memory_limit
+    run_id = os.urandom(4).hex()
     jobs = {f: _Job(scene=scene, frame=f, cache_dir=cache_dir, cache_key=key, deterministic=deterministic,
-                    memory_limit=per_frame) for f in frames}
+                    memory_limit=per_frame, run_id=run_id) for f in frames}
     # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
     # names the frame for dask's own diagnostics
     futures: dict[object, int] = {}
@@ -224,7 +227,9 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
             "back; run again with --skip-existing to render only what is missing)")
         raise ClusterError(summary.stopped) from err
     _count_reruns(client, futures, summary)
-    frames_module.remove_temporaries([frames_module.output_path(scene, w.frame) for w in summary.written])
+    # every frame is back, written or failed: what this run's killed writers left goes (after a lost
+    # connection the workers may still be writing, so their temporaries are left alone)
+    frames_module.remove_temporaries([frames_module.output_path(scene, f) for f in frames], run_id)
 
 
 # what a dropped scheduler connection raises in the client: distributed's CommClosedError is an OSError; a

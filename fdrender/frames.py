@@ -100,8 +100,12 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
     return None
 
 
-def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None) -> Path:
-    """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata."""
+def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None,
+                   temporary_tag: str | None = None) -> Path:
+    """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata.
+
+    temporary_tag : names the run in the temporary file's name (see remove_temporaries).
+    """
     from . import image, pipeline, provenance
 
     camera = scene.frame_camera(frame)
@@ -111,19 +115,32 @@ def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, p
     make_parent(path)
     size = rendered.rgba.shape[1], rendered.rgba.shape[0]
     image.write_frame(path, rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic))
+                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic),
+                      temporary_tag=temporary_tag)
     return path
 
 
-def remove_temporaries(paths: list[Path]) -> None:
-    """Remove what a killed writer left of these frames: image.write_frame's hidden temporary files.
+def remove_temporaries(paths: list[Path], tag: str) -> None:
+    """Remove what this run's killed writers left of these frames: image.write_frame's hidden temporary
+    files named with `tag` (the run's temporary_tag), and no other run's, which may still be writing.
 
-    Called once the frames are whole, by the run that owns them (a worker killed mid-write leaves one).
+    Called once the run's frames are done (written or failed), by the run that owns them.
     """
+    marker = f".{tag}-"
+    by_folder: dict[Path, set[str]] = {}
     for path in paths:
-        for tmp in path.parent.glob(f".{path.name}.*.tmp{path.suffix}"):
-            with contextlib.suppress(OSError):
-                tmp.unlink()
+        by_folder.setdefault(path.parent, set()).add(path.name)
+    for folder, names in by_folder.items():
+        try:
+            entries = list(folder.iterdir())
+        except OSError:
+            continue
+        for entry in entries:  # '.<name>.<tag>-<hex>.tmp<ext>'
+            name, at = entry.name, entry.name.find(marker)
+            frame_name = name[1:at] if name.startswith(".") and at > 0 else None
+            if frame_name in names and name.endswith(f".tmp{Path(frame_name).suffix}"):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
 
 
 @contextlib.contextmanager

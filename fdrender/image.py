@@ -36,6 +36,7 @@ def write_frame(
     bit_depth: int = 8,
     value_range: tuple[float, float] | None = None,
     metadata: Mapping[str, object] | None = None,
+    temporary_tag: str | None = None,
 ) -> None:
     """Write a frame to an EXR or PNG file, atomically.
 
@@ -56,6 +57,9 @@ def write_frame(
         frame's own minimum and maximum over the pixels with A > 0 (a constant image becomes 0).
     metadata : mapping, optional
         Written as string attributes named 'fdrender:<key>' (EXR header attributes, PNG tEXt chunks).
+    temporary_tag : str, optional
+        Put in the temporary file's name ('.<name>.<tag>-<hex>.tmp<ext>'), so the run that owns the frames
+        can remove what its own killed writers left, and nobody else's (fdrender.frames.remove_temporaries).
 
     Notes
     -----
@@ -81,7 +85,7 @@ def write_frame(
         pixels, spec = _png_pixels(path, frame, bit_depth, value_range)
     for name, value in attributes.items():
         spec.attribute(name, value)
-    _write_atomic(path, fmt, spec, pixels)
+    _write_atomic(path, fmt, spec, pixels, temporary_tag)
 
 
 def read_image(path: Path) -> tuple[np.ndarray, list[str], dict]:
@@ -253,7 +257,7 @@ def _metadata_attributes(path: Path, metadata: Mapping[str, object] | None) -> d
 # --- atomic write --------------------------------------------------------------------------------
 
 
-def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, pixels: np.ndarray) -> None:
+def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, pixels: np.ndarray, tag: str | None = None) -> None:
     folder = path.parent
     if not folder.exists():
         raise OutputError(f"{path}: cannot write: folder {folder} does not exist (expected an existing folder)")
@@ -266,7 +270,8 @@ def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, pixels: np.ndarray
 
     # Hidden, unique, in the same folder (so os.replace is an atomic rename on one file system), and
     # ending in the real extension so even a tool that sniffs the name sees the right format.
-    tmp = folder / f".{path.name}.{secrets.token_hex(6)}.tmp{path.suffix}"
+    unique = f"{tag}-{secrets.token_hex(6)}" if tag else secrets.token_hex(6)
+    tmp = folder / f".{path.name}.{unique}.tmp{path.suffix}"
     done = False
     try:
         failure = _oiio_write(tmp, fmt, spec, pixels)

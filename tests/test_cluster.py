@@ -455,3 +455,35 @@ def test_skip_existing_renders_again_the_frames_of_another_fdrender_version(tmp_
                 f"{made_by}.post1), rendering it again") in result.stderr
     assert [line.split(":")[0] for line in result.stderr.splitlines() if line.startswith("frame ") and " s -> " in line] \
         == ["frame 0", "frame 1", "frame 2"]
+
+
+def test_the_run_removes_its_own_leftover_temporaries_of_every_frame_and_no_others(tmp_path, monkeypatch, alarm):
+    """A writer killed mid-write leaves its hidden temporary; the run removes its own once the frames are
+    back, for failed frames too, and leaves another run's (which may be writing that frame now) alone."""
+    out = tmp_path / "out"
+    out.mkdir()
+    others = [out / ".f_00.exr.0badc0de-0123456789ab.tmp.exr", out / ".f_01.exr.0123456789ab.tmp.exr"]
+    for other in others:  # another run's, and one of fdrender before temporaries were tagged
+        other.write_bytes(b"")
+    real = image.write_frame
+    left = []
+
+    def killed_at_frame_1(path, frame, **kwargs):
+        if path.name != "f_01.exr":
+            return real(path, frame, **kwargs)
+        tag = kwargs.get("temporary_tag") or "untagged"  # no tag: an fdrender that did not tag them
+        left.append(path.parent / f".{path.name}.{tag}-00000000beef.tmp.exr")
+        left[-1].write_bytes(b"half a frame")  # as a writer killed before its own cleanup leaves it
+        raise frames.OutputError(f"{path}: cannot write: the writer was killed")
+
+    monkeypatch.setattr(image, "write_frame", killed_at_frame_1)  # the workers are threads of this process
+    scene = load_scene(write_scene(tmp_path, frames_count=3, out=str(out)))
+    summary = Summary(requested=3, workers="1 worker")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as one, \
+            distributed.Client(one) as client:
+        cluster.render_orbit(client, scene, [0, 1, 2], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)
+    assert list(summary.failed) == [1] and "the writer was killed" in summary.failed[1]
+    assert left and not any(p.exists() for p in left)  # this run's, of a failed frame
+    assert all(p.exists() for p in others)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["f_00.exr", "f_02.exr"]
