@@ -6,6 +6,11 @@ filesystem every worker shares. A worker never computes it: a worker that cannot
 frames saying so. Each frame is one task that renders and writes its file atomically; a worker lost
 mid-frame costs that frame, which the scheduler gives to another worker (dask's allowed-failures, 3 by
 default, bounds how often), and the rename keeps a file whole even if two workers wrote it.
+
+Start workers with `dask worker --nthreads 1` (and as many --nworkers as the cores allow, FFTW's threads
+shared out by FDRENDER_FFT_THREADS): frames in one process take turns, because the FFT plans and their
+buffers are per process, so a worker of several threads renders one frame at a time all the same, and
+says so once in its log.
 """
 
 from __future__ import annotations
@@ -97,6 +102,9 @@ class _Job:
 
 # per worker process: the prepared volume of the last scene (a worker renders one orbit's frames in a row)
 _worker_prepared: dict[tuple, object] = {}
+# the worker's own log (its handlers show it on the worker's stderr and in client.get_worker_logs())
+_worker_log = logging.getLogger("distributed.worker.fdrender")
+_warned_threads = False  # per worker process: said once
 
 
 def _prepared_for(job: _Job):
@@ -136,6 +144,27 @@ def _worker_name() -> str:
         return f"process {os.getpid()}"
 
 
+def _warn_if_threaded() -> None:
+    """Say once, in the worker's log, that a worker of several threads renders its frames one at a time."""
+    global _warned_threads
+    if _warned_threads:
+        return
+    try:
+        from distributed import get_worker  # noqa: PLC0415 - runs on a worker, where dask is loaded
+
+        worker = get_worker()
+    except (ImportError, ValueError):  # not on a worker (a test calling render_job)
+        return
+    # distributed keeps it in the worker's state machine (2022.11 on), before that on the worker
+    nthreads = getattr(getattr(worker, "state", None), "nthreads", None) or getattr(worker, "nthreads", 1)
+    if nthreads > 1:
+        _warned_threads = True
+        _worker_log.warning(
+            "fdrender: %s runs %d threads, but its frames are serialised: the FFT plans and their buffers are "
+            "per process, so one frame renders at a time (start workers with `dask worker --nthreads 1` and "
+            "more --nworkers instead)", _worker_name(), nthreads)
+
+
 def render_job(job: _Job) -> frames_module.Written:
     """One frame on a worker: map the spectrum (first frame only), render, write. The task dask runs."""
     import time  # noqa: PLC0415
@@ -143,6 +172,7 @@ def render_job(job: _Job) -> frames_module.Written:
     from . import determinism  # noqa: PLC0415
 
     started = time.perf_counter()
+    _warn_if_threaded()
     prepared, mapped = _prepared_for(job)
     mode = determinism.deterministic() if job.deterministic else contextlib.nullcontext()
     with mode:

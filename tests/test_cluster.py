@@ -487,3 +487,45 @@ def test_the_run_removes_its_own_leftover_temporaries_of_every_frame_and_no_othe
     assert left and not any(p.exists() for p in left)  # this run's, of a failed frame
     assert all(p.exists() for p in others)
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["f_00.exr", "f_02.exr"]
+
+
+def test_a_worker_of_several_threads_says_once_that_its_frames_are_serialised(tmp_path, monkeypatch):
+    import logging
+    import types
+
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    log = logging.getLogger("distributed.worker.fdrender")
+    log.addHandler(handler)
+    monkeypatch.setattr(cluster, "_warned_threads", False)  # this process as a fresh worker
+    monkeypatch.setattr(cluster, "_worker_prepared", {})
+    scene = frames.with_absolute_output(load_scene(write_scene(tmp_path, frames_count=3, out=str(tmp_path / "o"))))
+    try:
+        for nthreads, frame in ((1, 0), (4, 1), (4, 2)):
+            fake = types.SimpleNamespace(address="tcp://10.0.0.7:40000", state=types.SimpleNamespace(nthreads=nthreads))
+            monkeypatch.setattr(distributed, "get_worker", lambda fake=fake: fake)
+            written = cluster.render_job(cluster._Job(scene=scene, frame=frame, cache_dir=None, cache_key="k" * 32,
+                                                      deterministic=False, memory_limit=None))
+            assert written.worker == "tcp://10.0.0.7:40000" and written.path.exists()
+            assert len(records) == (0 if nthreads == 1 else 1)  # none for one thread, then once, not per frame
+    finally:
+        log.removeHandler(handler)
+    message = records[0].getMessage()
+    assert records[0].levelno == logging.WARNING
+    assert message.startswith("fdrender: tcp://10.0.0.7:40000 runs 4 threads, but its frames are serialised: ")
+    assert "start workers with `dask worker --nthreads 1`" in message
+
+
+def test_a_real_worker_of_two_threads_logs_it(tmp_path, monkeypatch, alarm):
+    """The installed distributed's worker: its thread count is found, and the warning is in the worker's log."""
+    monkeypatch.setattr(cluster, "_warned_threads", False)  # the worker is a thread of this process
+    scene = load_scene(write_scene(tmp_path, frames_count=1, out=str(tmp_path / "o")))
+    summary = Summary(requested=1, workers="1 worker")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as one, \
+            distributed.Client(one) as client:
+        cluster.render_orbit(client, scene, [0], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)  # one frame: nothing renders at once
+        logs = [message for found in client.get_worker_logs().values() for _, message in found]
+    assert [w.frame for w in summary.written] == [0]
+    assert [m for m in logs if "runs 2 threads, but its frames are serialised" in m]
