@@ -227,6 +227,7 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
     # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
     # names the frame for dask's own diagnostics
     futures: dict[object, int] = {}
+    cancelled = []
     try:
         for f, job in jobs.items():
             futures[client.submit(render_job, job, pure=False, key=f"fdrender-frame-{f}-{os.urandom(4).hex()}")] = f
@@ -237,8 +238,9 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
                 written = future.result()
                 summary.written.append(written)
             elif future.status == "cancelled":
-                error = (f"frame {f}: not written: the scheduler cancelled it (got status cancelled; expected "
-                         "the frame's result or its error)")
+                cancelled.append(f)
+                error = (f"frame {f}: not written: it was cancelled (got status cancelled; expected the frame's "
+                         "result or its error)")
                 summary.failed[f] = error
             else:
                 error = _describe(future.exception(), f, distributed)
@@ -246,20 +248,31 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
             if on_done is not None:
                 on_done(f, written, error)
     except _DROPPED as err:  # the scheduler or the network went away: what did not come back is failed
-        done = {w.frame for w in summary.written} | set(summary.failed)
-        missing = [f for f in frames if f not in done]
-        for f in missing:
-            summary.failed[f] = f"frame {f}: not written: the connection to the cluster was lost before it came back"
-        summary.rerun_unknown = "the connection to the cluster was lost"
-        summary.stopped = (
-            f"{_address(client)}: lost the connection to the scheduler with {len(missing)} of {len(frames)} frames "
-            f"not back (got {type(err).__name__}: {err or 'no detail'}; expected it to answer until every frame is "
-            "back; run again with --skip-existing to render only what is missing)")
-        raise ClusterError(summary.stopped) from err
+        raise _connection_lost(client, frames, summary, f"{type(err).__name__}: {err or 'no detail'}") from err
+    if cancelled and getattr(client, "status", "running") != "running":
+        # a client that cannot reconnect to its scheduler closes itself and cancels every future it holds
+        for f in cancelled:
+            del summary.failed[f]
+        raise _connection_lost(client, frames, summary, f"the client closed itself after {len(cancelled)} frames "
+                                                         "were out, cancelling them")
     _count_reruns(client, futures, summary)
     # every frame is back, written or failed: what this run's killed writers left goes (after a lost
     # connection the workers may still be writing, so their temporaries are left alone)
     frames_module.remove_temporaries([frames_module.output_path(scene, f) for f in frames], run_id)
+
+
+def _connection_lost(client, frames: list[int], summary: frames_module.Summary, cause: str) -> ClusterError:
+    """The frames not back recorded as failed, summary.stopped set; the error to raise."""
+    done = {w.frame for w in summary.written} | set(summary.failed)
+    missing = [f for f in frames if f not in done]
+    for f in missing:
+        summary.failed[f] = f"frame {f}: not written: the connection to the cluster was lost before it came back"
+    summary.rerun_unknown = "the connection to the cluster was lost"
+    summary.stopped = (
+        f"{_address(client)}: lost the connection to the scheduler with {len(missing)} of {len(frames)} frames "
+        f"not back (got {cause}; expected it to answer until every frame is back; run again with "
+        "--skip-existing to render only what is missing)")
+    return ClusterError(summary.stopped)
 
 
 # what a dropped scheduler connection raises in the client: distributed's CommClosedError is an OSError; a
@@ -277,7 +290,8 @@ def _count_reruns(client, futures: dict, summary: frames_module.Summary) -> None
     try:
         lost = client.run_on_scheduler(_lost_worker_counts, [future.key for future in futures])
     except Exception as err:  # noqa: BLE001 - whatever the scheduler raised, the frames are done
-        summary.rerun_unknown = f"got {type(err).__name__}: {err} from the scheduler; expected fdrender importable there"
+        expected = "the scheduler to answer" if isinstance(err, OSError) else "fdrender importable there"
+        summary.rerun_unknown = f"got {type(err).__name__}: {err} from the scheduler; expected {expected}"
         return
     summary.rerun.extend(f for future, f in futures.items() if lost.get(future.key, 0) > 0)
 

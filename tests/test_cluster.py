@@ -529,3 +529,35 @@ def test_a_real_worker_of_two_threads_logs_it(tmp_path, monkeypatch, alarm):
         logs = [message for found in client.get_worker_logs().values() for _, message in found]
     assert [w.frame for w in summary.written] == [0]
     assert [m for m in logs if "runs 2 threads, but its frames are serialised" in m]
+
+
+def test_frames_cancelled_by_a_client_that_lost_its_scheduler_are_a_lost_connection(tmp_path, monkeypatch):
+    """A client that cannot reconnect closes itself and cancels its futures (as a killed `dask scheduler`
+    showed): that is the lost connection, said once, not a cancellation of each frame."""
+    import types
+
+    class Gone:
+        status = "closed"
+        scheduler = types.SimpleNamespace(address="tcp://head:8786")
+
+        def submit(self, function, job, **kwargs):
+            future = Future()
+            future.status, future.key = ("finished" if job.frame == 0 else "cancelled"), kwargs["key"]
+            future.result = lambda: frames.Written(frame=0, path=Path("f_00.exr"), seconds=0.1)
+            return future
+
+    class Future:  # hashable, as distributed's
+        pass
+
+    monkeypatch.setattr(distributed, "as_completed", lambda futures: iter(list(futures)))
+    scene = load_scene(write_scene(tmp_path, frames_count=3, out=str(tmp_path / "o")))
+    summary = Summary(requested=3, workers="1 worker")
+    with pytest.raises(cluster.ClusterError) as err:
+        cluster.render_orbit(Gone(), scene, [0, 1, 2], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)
+    assert str(err.value) == summary.stopped
+    assert summary.stopped.startswith("tcp://head:8786: lost the connection to the scheduler with 2 of 3 frames not "
+                                      "back (got the client closed itself after 2 frames were out, cancelling them;")
+    assert summary.failed == {f: f"frame {f}: not written: the connection to the cluster was lost before it came back"
+                              for f in (1, 2)}
+    assert [w.frame for w in summary.written] == [0]
