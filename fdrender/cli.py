@@ -147,7 +147,8 @@ def _load(scene_path: Path, overrides: tuple[str, ...], output: str | None) -> S
 @click.option("--deterministic/--fast", default=False, show_default=True,
               help="Deterministic mode (as `check` renders): FFTW estimate plans without wisdom, one BLAS thread.")
 @click.option("--skip-existing", is_flag=True,
-              help="Skip frames whose file records this scene's hash for that frame (resumes an interrupted orbit).")
+              help="Skip frames whose file records this scene's hash for that frame and this fdrender version "
+                   "(resumes an interrupted orbit).")
 @click.option("--workers", type=click.IntRange(min=1), default=None, metavar="N",
               help="Render the frames on a local Dask cluster of N worker processes (needs dask[distributed]).")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
@@ -200,6 +201,8 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
         summary.seconds = time.perf_counter() - started
         for message in summary.failed.values():
             click.echo(f"fdrender: error: {message}", err=True)
+        if summary.stopped:
+            click.echo(f"fdrender: error: {summary.stopped}", err=True)
         if summary.failed:
             raise _Failure(summary.line())
         if not quiet:
@@ -212,7 +215,7 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
 
 def _frames_to_render(scene: Scene, indices: range, skip_existing: bool, verbose: bool) -> tuple[list[int], list[int]]:
     """(frames to render, frames skipped): with --skip-existing, a frame whose file records this scene's
-    hash for it is skipped; any other file is rendered again, and -v says why."""
+    hash for it and this fdrender's version is skipped; any other file is rendered again, and -v says why."""
     from fdrender import frames as frames_module
     if not skip_existing:
         return list(indices), []
@@ -232,13 +235,14 @@ def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], reques
     """The frames on a local cluster of `workers` processes, or on the one at `scheduler`; the summary."""
     from fdrender import cluster
     from fdrender.frames import Summary
+    worker_memory_limit = None  # the limit given, else each worker's own default
     if scheduler is not None:
         client_of = cluster.remote_client(scheduler)
     else:
         client_of = cluster.local_client(workers)
-        if memory_limit is None:  # the workers share this machine's memory
-            from fdrender.config import default_memory_limit
-            memory_limit = default_memory_limit() // workers
+        if memory_limit is None:  # the workers' frames share this machine's memory; the spectrum, computed
+            from fdrender.config import default_memory_limit  # here before they start, has all of it
+            worker_memory_limit = default_memory_limit() // workers
     with client_of as client:
         count = len(client.scheduler_info().get("workers", {}))
         summary = Summary(requested=requested, skipped=skipped, workers=f"{count} worker{'s' * (count != 1)}")
@@ -255,8 +259,13 @@ def _render_on_cluster(scene: Scene, todo: list[int], skipped: list[int], reques
                 elif error is not None:
                     _say(verbose, f"frame {frame}: failed")
 
-            cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
-                                 memory_limit=memory_limit, summary=summary, on_done=on_done)
+            try:
+                cluster.render_orbit(client, scene, todo, cache=cache, deterministic=deterministic,
+                                     memory_limit=memory_limit, worker_memory_limit=worker_memory_limit,
+                                     summary=summary, on_done=on_done)
+            except FdrenderError:
+                if summary.stopped is None:  # before any frame was handed out: the error says it all
+                    raise
     return summary
 
 

@@ -38,6 +38,10 @@ class Summary:
     failed: dict[int, str] = field(default_factory=dict)
     # frames that were on a worker when it was lost, and so were rendered again by another
     rerun: list[int] = field(default_factory=list)
+    # why `rerun` could not be counted (the scheduler did not answer), or None
+    rerun_unknown: str | None = None
+    # why the run ended before every frame came back (the cluster went away), or None
+    stopped: str | None = None
     seconds: float = 0.0
 
     def line(self) -> str:
@@ -50,6 +54,8 @@ class Summary:
         if self.rerun:
             parts.append(f"{len(self.rerun)} rendered again after a lost worker "
                          f"(frame{'s' if len(self.rerun) > 1 else ''} {', '.join(map(str, sorted(self.rerun)))})")
+        if self.rerun_unknown:
+            parts.append(f"rendered again after a lost worker: unknown ({self.rerun_unknown})")
         return ", ".join(parts)
 
 
@@ -67,28 +73,39 @@ def with_absolute_output(scene: Scene) -> Scene:
 
 
 def reason_to_render(scene: Scene, frame: int) -> str | None:
-    """None when the frame's file already holds this frame of this scene (the scene hash it records is the
-    one this scene records for that frame, provenance.scene_hash); else why it must be rendered."""
-    from . import image, provenance
+    """None when the frame's file already holds this frame of this scene made by this fdrender (the scene
+    hash it records is the one this scene records for that frame, provenance.scene_hash, and the version it
+    records is this one: the hash does not cover the code, so an upgrade renders the orbit again rather
+    than mixing frames of two versions); else why it must be rendered."""
+    from . import __version__, image, provenance
 
     path = output_path(scene, frame)
     if not path.exists():
         return f"frame {frame}: {path} does not exist"
     try:
-        recorded = image.read_metadata(path).get("scene_hash")
+        recorded = image.read_metadata(path)
     except FdrenderError as err:
         return f"frame {frame}: {path} is unreadable, rendering it again ({err})"
-    if recorded is None:
+    recorded_hash = recorded.get("scene_hash")
+    if recorded_hash is None:
         return f"frame {frame}: {path} records no scene hash, rendering it again"
     expected = provenance.scene_hash(scene, scene.frame_camera(frame))
-    if recorded != expected:
-        return (f"frame {frame}: {path} records another scene (hash {recorded[:12]}; this scene's is "
+    if recorded_hash != expected:
+        return (f"frame {frame}: {path} records another scene (hash {recorded_hash[:12]}; this scene's is "
                 f"{expected[:12]}), rendering it again")
+    version = recorded.get("version")
+    if version != __version__:
+        return (f"frame {frame}: {path} was made by another fdrender (version {version or '(none)'}; this is "
+                f"{__version__}), rendering it again")
     return None
 
 
-def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None) -> Path:
-    """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata."""
+def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None,
+                   temporary_tag: str | None = None) -> Path:
+    """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata.
+
+    temporary_tag : names the run in the temporary file's name (see remove_temporaries).
+    """
     from . import image, pipeline, provenance
 
     camera = scene.frame_camera(frame)
@@ -98,19 +115,32 @@ def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, p
     make_parent(path)
     size = rendered.rgba.shape[1], rendered.rgba.shape[0]
     image.write_frame(path, rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic))
+                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic),
+                      temporary_tag=temporary_tag)
     return path
 
 
-def remove_temporaries(paths: list[Path]) -> None:
-    """Remove what a killed writer left of these frames: image.write_frame's hidden temporary files.
+def remove_temporaries(paths: list[Path], tag: str) -> None:
+    """Remove what this run's killed writers left of these frames: image.write_frame's hidden temporary
+    files named with `tag` (the run's temporary_tag), and no other run's, which may still be writing.
 
-    Called once the frames are whole, by the run that owns them (a worker killed mid-write leaves one).
+    Called once the run's frames are done (written or failed), by the run that owns them.
     """
+    marker = f".{tag}-"
+    by_folder: dict[Path, set[str]] = {}
     for path in paths:
-        for tmp in path.parent.glob(f".{path.name}.*.tmp{path.suffix}"):
-            with contextlib.suppress(OSError):
-                tmp.unlink()
+        by_folder.setdefault(path.parent, set()).add(path.name)
+    for folder, names in by_folder.items():
+        try:
+            entries = list(folder.iterdir())
+        except OSError:
+            continue
+        for entry in entries:  # '.<name>.<tag>-<hex>.tmp<ext>'
+            name, at = entry.name, entry.name.find(marker)
+            frame_name = name[1:at] if name.startswith(".") and at > 0 else None
+            if frame_name in names and name.endswith(f".tmp{Path(frame_name).suffix}"):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
 
 
 @contextlib.contextmanager

@@ -346,3 +346,218 @@ def test_a_scheduler_without_workers_is_an_error_not_a_wait(tmp_path, monkeypatc
     assert (f"fdrender: error: --scheduler: the scheduler at {empty.scheduler_address} has no workers "
             "(got none within 1 s; expected at least one `dask worker") in result.stderr
     assert not Path("out").exists()
+
+
+def _with_method(scene, method: str):
+    import dataclasses
+    return dataclasses.replace(scene, render=dataclasses.replace(scene.render, method=method))
+
+
+def test_a_worker_prepares_again_for_an_orbit_of_another_spatial_method(tmp_path, monkeypatch):
+    """Spatial methods share no cache entry, and the cache key does not name the method; 'cubic' prefilters
+    its coefficients, 'linear' samples the voxels: the second orbit on a worker must not get the first's."""
+    from fdrender import pipeline
+    monkeypatch.setattr(cluster, "_worker_prepared", {})  # this process as a fresh worker
+    scene = load_scene(write_scene(tmp_path))
+    for first, second in (("cubic", "linear"), ("linear", "cubic")):
+        for method in (first, second):
+            job = cluster._Job(scene=_with_method(scene, method), frame=0, cache_dir=None, cache_key="k" * 32,
+                               deterministic=False, memory_limit=None)
+            prepared, _ = cluster._prepared_for(job)
+            expected = pipeline.prepare(job.scene).spectrum.data
+            assert np.array_equal(prepared.spectrum.data, expected), f"{method} after {first}: another's coefficients"
+    cubic = pipeline.prepare(_with_method(scene, "cubic")).spectrum.data
+    linear = pipeline.prepare(_with_method(scene, "linear")).spectrum.data
+    assert np.abs(cubic - linear).max() > 0.05  # the two differ, so the test can tell them apart
+
+
+def test_workers_divide_the_memory_limit_for_their_frames_not_for_the_spectrum(tmp_path, monkeypatch, two_workers,
+                                                                              alarm):
+    """--workers N shares this machine's limit out among the workers' frames; the spectrum is computed before
+    any worker runs, alone, under the whole limit (as the plain loop computes it)."""
+    from fdrender import cache as cache_module
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=4, n=32)
+    # the spectrum needs ~1.6 MiB: it fits the whole, not half of it; a frame needs ~0.6 MiB: it fits half
+    monkeypatch.setenv("FDRENDER_MEMORY_LIMIT", "2MiB")
+    plain = run("scene.toml", "--no-cache", "-o", "loop/f_{frame:02d}.exr")
+    assert plain.exit_code == 0, plain.stderr
+    monkeypatch.setattr(cluster, "local_client", lambda workers, threads=None: contextlib.nullcontext(two_workers))
+    result = run("scene.toml", "--workers", "2", "--no-cache")
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 4 of 4 frames" in result.stderr
+    key = cache_module.key_of(cache_module.key_material(load_scene(Path("scene.toml"))))
+
+    def limits():
+        return [p.memory_limit for k, p in cluster._worker_prepared.items() if k[1] == key]
+
+    held = [limit for found in two_workers.run(limits).values() for limit in found]
+    assert held and set(held) == {2**20}  # the frames kept to half of it
+
+
+def test_a_scheduler_that_cannot_count_the_reruns_still_gives_the_summary(tmp_path, monkeypatch, two_workers, alarm):
+    """Counting the frames rendered again runs fdrender's function on the scheduler; one that cannot import
+    fdrender raises there. The frames are written all the same: the run says the count is unknown."""
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=3)
+
+    def cannot_import(self, function, *args, **kwargs):
+        raise ModuleNotFoundError("No module named 'fdrender'")
+
+    monkeypatch.setattr(distributed.Client, "run_on_scheduler", cannot_import)
+    result = run("scene.toml", "--scheduler", two_workers.scheduler.address, "--cache-dir", "cache")
+    assert result.exit_code == 0, result.stderr
+    assert "rendered 3 of 3 frames" in result.stderr and ", 0 failed, rendered again after a lost worker: unknown " \
+        "(got ModuleNotFoundError: No module named 'fdrender' from the scheduler; expected fdrender importable " \
+        "there)" in result.stderr
+    assert sorted(p.name for p in Path("out").iterdir()) == [f"f_{f:02d}.exr" for f in range(3)]
+
+
+def test_a_connection_lost_mid_orbit_lists_the_frames_not_back_and_the_summary(tmp_path, monkeypatch, two_workers,
+                                                                              alarm):
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=6)
+    real = distributed.as_completed
+
+    def dropping(futures):  # two frames come back, then the scheduler's stream closes
+        for i, future in enumerate(real(futures)):
+            if i == 2:
+                raise distributed.comm.CommClosedError("in <TCP (closed) ConnectionPool.gather>: Stream is closed")
+            yield future
+
+    monkeypatch.setattr(distributed, "as_completed", dropping)
+    address = two_workers.scheduler.address
+    result = run("scene.toml", "--scheduler", address, "--cache-dir", "cache")
+    assert result.exit_code == 1  # a message, not a traceback (run() lets exceptions through)
+    lines = result.stderr.splitlines()
+    lost = [line for line in lines if line.endswith("not written: the connection to the cluster was lost before it "
+                                                    "came back")]
+    assert len(lost) == 4 and all(line.startswith("fdrender: error: frame ") for line in lost)
+    assert (f"fdrender: error: {address}: lost the connection to the scheduler with 4 of 6 frames not back (got "
+            "CommClosedError: in <TCP (closed) ConnectionPool.gather>: Stream is closed; expected it to answer until "
+            "every frame is back; run again with --skip-existing to render only what is missing)") in lines
+    assert lines[-1].startswith("fdrender: error: rendered 2 of 6 frames in ")
+    assert ", 4 failed, rendered again after a lost worker: unknown (the connection to the cluster was lost)" in lines[-1]
+
+
+def test_skip_existing_renders_again_the_frames_of_another_fdrender_version(tmp_path, monkeypatch):
+    """The scene hash does not cover the code: after an upgrade, a resumed orbit would mix two versions."""
+    import fdrender
+    monkeypatch.chdir(tmp_path)
+    write_scene(tmp_path, frames_count=3)
+    assert run("scene.toml", "--frames", "0:2").exit_code == 0
+    made_by = fdrender.__version__
+    monkeypatch.setattr(fdrender, "__version__", made_by + ".post1")  # the upgrade
+    result = run("scene.toml", "--skip-existing", "-v")
+    assert result.exit_code == 0, result.stderr
+    for f in (0, 1):
+        assert (f"frame {f}: out/f_{f:02d}.exr was made by another fdrender (version {made_by}; this is "
+                f"{made_by}.post1), rendering it again") in result.stderr
+    assert [line.split(":")[0] for line in result.stderr.splitlines() if line.startswith("frame ") and " s -> " in line] \
+        == ["frame 0", "frame 1", "frame 2"]
+
+
+def test_the_run_removes_its_own_leftover_temporaries_of_every_frame_and_no_others(tmp_path, monkeypatch, alarm):
+    """A writer killed mid-write leaves its hidden temporary; the run removes its own once the frames are
+    back, for failed frames too, and leaves another run's (which may be writing that frame now) alone."""
+    out = tmp_path / "out"
+    out.mkdir()
+    others = [out / ".f_00.exr.0badc0de-0123456789ab.tmp.exr", out / ".f_01.exr.0123456789ab.tmp.exr"]
+    for other in others:  # another run's, and one of fdrender before temporaries were tagged
+        other.write_bytes(b"")
+    real = image.write_frame
+    left = []
+
+    def killed_at_frame_1(path, frame, **kwargs):
+        if path.name != "f_01.exr":
+            return real(path, frame, **kwargs)
+        tag = kwargs.get("temporary_tag") or "untagged"  # no tag: an fdrender that did not tag them
+        left.append(path.parent / f".{path.name}.{tag}-00000000beef.tmp.exr")
+        left[-1].write_bytes(b"half a frame")  # as a writer killed before its own cleanup leaves it
+        raise frames.OutputError(f"{path}: cannot write: the writer was killed")
+
+    monkeypatch.setattr(image, "write_frame", killed_at_frame_1)  # the workers are threads of this process
+    scene = load_scene(write_scene(tmp_path, frames_count=3, out=str(out)))
+    summary = Summary(requested=3, workers="1 worker")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as one, \
+            distributed.Client(one) as client:
+        cluster.render_orbit(client, scene, [0, 1, 2], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)
+    assert list(summary.failed) == [1] and "the writer was killed" in summary.failed[1]
+    assert left and not any(p.exists() for p in left)  # this run's, of a failed frame
+    assert all(p.exists() for p in others)
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["f_00.exr", "f_02.exr"]
+
+
+def test_a_worker_of_several_threads_says_once_that_its_frames_are_serialised(tmp_path, monkeypatch):
+    import logging
+    import types
+
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    log = logging.getLogger("distributed.worker.fdrender")
+    log.addHandler(handler)
+    monkeypatch.setattr(cluster, "_warned_threads", False)  # this process as a fresh worker
+    monkeypatch.setattr(cluster, "_worker_prepared", {})
+    scene = frames.with_absolute_output(load_scene(write_scene(tmp_path, frames_count=3, out=str(tmp_path / "o"))))
+    try:
+        for nthreads, frame in ((1, 0), (4, 1), (4, 2)):
+            fake = types.SimpleNamespace(address="tcp://10.0.0.7:40000", state=types.SimpleNamespace(nthreads=nthreads))
+            monkeypatch.setattr(distributed, "get_worker", lambda fake=fake: fake)
+            written = cluster.render_job(cluster._Job(scene=scene, frame=frame, cache_dir=None, cache_key="k" * 32,
+                                                      deterministic=False, memory_limit=None))
+            assert written.worker == "tcp://10.0.0.7:40000" and written.path.exists()
+            assert len(records) == (0 if nthreads == 1 else 1)  # none for one thread, then once, not per frame
+    finally:
+        log.removeHandler(handler)
+    message = records[0].getMessage()
+    assert records[0].levelno == logging.WARNING
+    assert message.startswith("fdrender: tcp://10.0.0.7:40000 runs 4 threads, but its frames are serialised: ")
+    assert "start workers with `dask worker --nthreads 1`" in message
+
+
+def test_a_real_worker_of_two_threads_logs_it(tmp_path, monkeypatch, alarm):
+    """The installed distributed's worker: its thread count is found, and the warning is in the worker's log."""
+    monkeypatch.setattr(cluster, "_warned_threads", False)  # the worker is a thread of this process
+    scene = load_scene(write_scene(tmp_path, frames_count=1, out=str(tmp_path / "o")))
+    summary = Summary(requested=1, workers="1 worker")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=":0") as one, \
+            distributed.Client(one) as client:
+        cluster.render_orbit(client, scene, [0], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)  # one frame: nothing renders at once
+        logs = [message for found in client.get_worker_logs().values() for _, message in found]
+    assert [w.frame for w in summary.written] == [0]
+    assert [m for m in logs if "runs 2 threads, but its frames are serialised" in m]
+
+
+def test_frames_cancelled_by_a_client_that_lost_its_scheduler_are_a_lost_connection(tmp_path, monkeypatch):
+    """A client that cannot reconnect closes itself and cancels its futures (as a killed `dask scheduler`
+    showed): that is the lost connection, said once, not a cancellation of each frame."""
+    import types
+
+    class Gone:
+        status = "closed"
+        scheduler = types.SimpleNamespace(address="tcp://head:8786")
+
+        def submit(self, function, job, **kwargs):
+            future = Future()
+            future.status, future.key = ("finished" if job.frame == 0 else "cancelled"), kwargs["key"]
+            future.result = lambda: frames.Written(frame=0, path=Path("f_00.exr"), seconds=0.1)
+            return future
+
+    class Future:  # hashable, as distributed's
+        pass
+
+    monkeypatch.setattr(distributed, "as_completed", lambda futures: iter(list(futures)))
+    scene = load_scene(write_scene(tmp_path, frames_count=3, out=str(tmp_path / "o")))
+    summary = Summary(requested=3, workers="1 worker")
+    with pytest.raises(cluster.ClusterError) as err:
+        cluster.render_orbit(Gone(), scene, [0, 1, 2], cache=SpectrumCache(tmp_path / "cache"), deterministic=False,
+                             memory_limit=None, summary=summary)
+    assert str(err.value) == summary.stopped
+    assert summary.stopped.startswith("tcp://head:8786: lost the connection to the scheduler with 2 of 3 frames not "
+                                      "back (got the client closed itself after 2 frames were out, cancelling them;")
+    assert summary.failed == {f: f"frame {f}: not written: the connection to the cluster was lost before it came back"
+                              for f in (1, 2)}
+    assert [w.frame for w in summary.written] == [0]
