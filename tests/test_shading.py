@@ -25,7 +25,10 @@ def blob():
     return pipeline.prepare(scene, volume)
 
 
-def shaded(prepared, lighting=LightingSpec(), tf=SHELL, shading=True, warp="bspline5", **camera):
+DEFAULT_LIGHTING = LightingSpec()  # frozen, so one instance can be every call's default
+
+
+def shaded(prepared, lighting=DEFAULT_LIGHTING, tf=SHELL, shading=True, warp="bspline5", **camera):
     scene = Scene(volume=VolumeSpec(shape=SHAPE), transfer_function=tf, lighting=lighting,
                   render=RenderSpec(sampling_distance=0.25, shading=shading, warp=warp))
     camera = CameraSpec(**{"zoom": ZOOM, "size": SIZE, "target": CENTRE, **camera})
