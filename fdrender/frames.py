@@ -101,17 +101,18 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
 
 
 def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None,
-                   temporary_tag: str | None = None) -> Path:
+                   temporary_tag: str | None = None, path: Path | None = None) -> Path:
     """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata.
 
     temporary_tag : names the run in the temporary file's name (see remove_temporaries).
+    path : where to write it; None: the frame's output path (output_path).
     """
     from . import image, pipeline, provenance
 
     camera = scene.frame_camera(frame)
     with out_of_memory(scene):
         rendered = pipeline.render_frame(prepared, scene, camera, progress=progress)
-    path = output_path(scene, frame)
+    path = output_path(scene, frame) if path is None else Path(path)
     make_parent(path)
     size = rendered.rgba.shape[1], rendered.rgba.shape[0]
     image.write_frame(path, rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,

@@ -87,17 +87,13 @@ def write_difference(path: Path, compared: FileComparison) -> float:
 
 def render_to_file(scene: Scene, frame: int, path: Path, *, deterministic: bool = True, cache=None,
                    memory_limit: int | None = None) -> Path:
-    """Render orbit frame `frame` of `scene` to `path` (atomically), with provenance.frame_metadata."""
-    from . import determinism, image, pipeline  # noqa: PLC0415
+    """Render orbit frame `frame` of `scene` to `path` (atomically), with provenance.frame_metadata: as
+    every frame is written (frames.render_to_file), in deterministic mode unless asked otherwise."""
+    from . import determinism, frames, pipeline  # noqa: PLC0415
 
-    camera = scene.frame_camera(frame)
     with determinism.deterministic() if deterministic else contextlib.nullcontext():
         prepared = pipeline.prepare(scene, cache=cache, memory_limit=memory_limit)
-        rendered = pipeline.render_frame(prepared, scene, camera)
-    size = rendered.rgba.shape[1], rendered.rgba.shape[0]
-    image.write_frame(Path(path), rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic))
-    return Path(path)
+        return frames.render_to_file(scene, prepared, frame, deterministic=deterministic, path=path)
 
 
 def artifact_paths(folder: Path, name: str, suffix: str) -> dict[str, Path]:
