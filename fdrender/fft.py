@@ -70,9 +70,7 @@ _MAX_PLANS = 6
 
 
 def _plan(kind: str, array: np.ndarray, s: tuple[int, ...] | None, axes: tuple[int, ...]) -> pyfftw.FFTW:
-    points = int(np.prod(s if s is not None else [array.shape[a] for a in axes]))
-    threads = THREADS if points >= _THREADED_MIN_POINTS else 1
-    threads = threads if _limit is None else min(threads, _limit)
+    threads = _threads_for(int(np.prod(s if s is not None else [array.shape[a] for a in axes])))
     key = (kind, array.shape, array.dtype.str, s, axes, threads)
     plan = _plans.get(key)
     if plan is None:
