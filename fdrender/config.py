@@ -6,9 +6,9 @@ import math
 import os
 import warnings
 
-from .errors import FdrenderWarning
+from fdrender.errors import FdrenderWarning
 
-# The default pass rule of golden comparisons (fdrender.compare; `fdrender diff`, `check`, fdrender.testing).
+# The default pass rule of golden comparisons (fdrender.testing.compare; `fdrender diff`, `check`, fdrender.testing).
 # Files of the same scene and version from different machines agree within this: FFTW's codelets and
 # OpenBLAS's kernels differ between CPUs in the last bits of float32 frames (README "Using fdrender in CI").
 RMS_TOLERANCE = 2e-5

@@ -1,0 +1,1 @@
+"""Numerical backends: FFTW plans and threads (fft), and the settings that make renders bit-reproducible."""

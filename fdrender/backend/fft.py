@@ -1,0 +1,229 @@
+"""The only pyfftw importer: FFTW plans built once per shape and reused, threads, planner effort."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import warnings
+from collections import OrderedDict
+
+# pyFFTW's bundled OpenMP spin-waits between calls by default, costing ~8 ms per slice on two cores
+# (DESIGN.md §3); the policy must be set before the library loads.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np  # noqa: E402
+import pyfftw  # noqa: E402
+import pyfftw.builders  # noqa: E402
+
+from fdrender.errors import FdrenderWarning  # noqa: E402
+
+_PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
+
+
+def _planner_effort_from_env() -> str:
+    # FFTW_ESTIMATE is the default because it is deterministic: MEASURE may pick a different
+    # algorithm run to run, and so change the last bits of a frame.
+    value = os.environ.get("FDRENDER_FFTW_PLANNER", "FFTW_ESTIMATE").upper()
+    if value not in _PLANNER_EFFORTS:
+        warnings.warn(f"FDRENDER_FFTW_PLANNER={value!r} is not one of {_PLANNER_EFFORTS}; using FFTW_ESTIMATE",
+                      FdrenderWarning, stacklevel=2)
+        return "FFTW_ESTIMATE"
+    return value
+
+
+def _threads_from_env() -> int:
+    value = os.environ.get("FDRENDER_FFT_THREADS", "")
+    if value:
+        try:
+            return max(1, int(value))
+        except ValueError:
+            warnings.warn(f"FDRENDER_FFT_THREADS={value!r} is not an integer; using all cores", FdrenderWarning,
+                          stacklevel=2)
+    return os.cpu_count() or 1
+
+
+PLANNER_EFFORT = _planner_effort_from_env()
+THREADS = _threads_from_env()
+
+
+def pin_planner(effort: str) -> str:
+    """Plan with `effort` from now on; returns the effort planned with before.
+
+    Forgets the cached plans and all wisdom: an FFTW_ESTIMATE plan reuses wisdom a measuring planner
+    left in the process and then differs from a fresh one (deterministic mode, fdrender.backend.determinism).
+    """
+    global PLANNER_EFFORT
+    previous, PLANNER_EFFORT = PLANNER_EFFORT, effort
+    _plans.clear()
+    pyfftw.forget_wisdom()
+    return previous
+
+
+# Below this many points per transform FFTW's threaded plans lose: for a batch of 45x45 inverse real
+# FFTs the two threads' synchronisation (passive waits) made one call 0.2-0.8 s instead of 2 ms.
+_THREADED_MIN_POINTS = 128 * 128
+
+# Plans keyed conservatively (kind, input shape, dtype, output shape, axes): when in doubt, miss.
+# Each plan holds buffers as large as its batch, so only the most recently used few are kept.
+_plans: OrderedDict[tuple, object] = OrderedDict()
+_MAX_PLANS = 6
+
+
+def _plan(kind: str, array: np.ndarray, s: tuple[int, ...] | None, axes: tuple[int, ...]) -> pyfftw.FFTW:
+    threads = _threads_for(int(np.prod(s if s is not None else [array.shape[a] for a in axes])))
+    key = (kind, array.shape, array.dtype.str, s, axes, threads)
+    plan = _plans.get(key)
+    if plan is None:
+        builder = getattr(pyfftw.builders, kind)
+        template = pyfftw.empty_aligned(array.shape, dtype=array.dtype)
+        plan = builder(template, s=s, axes=axes, planner_effort=PLANNER_EFFORT, threads=threads)
+        _plans[key] = plan
+        while len(_plans) > _MAX_PLANS:
+            _plans.popitem(last=False)
+    _plans.move_to_end(key)
+    return plan
+
+
+def rfftn(volume: np.ndarray) -> np.ndarray:
+    """Unnormalised 3D real-to-complex FFT over all axes; the last axis holds the half spectrum."""
+    axes = tuple(range(volume.ndim))
+    return _plan("rfftn", volume, None, axes)(volume).copy()
+
+
+def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
+    """Inverse real 2D FFT over the last two axes (normalised by 1/(M_i M_j)), batched over the first.
+
+    spectra : (..., M_i, C) complex half spectra, C <= M_j // 2 + 1; shape : (M_i, M_j) of the real result.
+    C < M_j // 2 + 1: the columns C.. are zero (a zero-padded spectrum). The inverse is then two 1D
+    passes, along i on the C live columns only, then along j. `spectra` may be overwritten (FFTW's
+    inverse real transforms destroy their input).
+    out : (..., M_i, M_j) real array of the spectra's precision, C-contiguous, that FFTW writes into
+        (no copy out of a plan's buffer: at S3's 1080^2 that copy was a fifth of the zoom's time); a new
+        one if None. Returned.
+    """
+    m_i, m_j = (int(s) for s in shape)
+    if out is None:
+        out = np.empty((*spectra.shape[:-1], m_j), dtype=np.finfo(spectra.dtype).dtype)
+    if spectra.shape[-1] < m_j // 2 + 1:
+        return _pruned_plan(spectra.shape, spectra.dtype, m_j)(spectra, out)
+    axes = (spectra.ndim - 2, spectra.ndim - 1)
+    # every call names its output: a plan keeps the arrays of its last call, so the next one that did
+    # not would write into this caller's array
+    return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra, output_array=out)
+
+
+def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """Complex 1D FFT along axis 0 of a (L, C) array, batched over its C columns; inverse: normalised by 1/L.
+
+    The result is the plan's own output buffer (overwritten by the next call of that shape): copy
+    what is kept.
+    """
+    kind = "ifftn" if inverse else "fftn"
+    # threads by the work of the whole call: the columns share out evenly
+    threads = _threads_for(columns.size // 8)
+    key = (kind, columns.shape, columns.dtype.str, None, (0,), threads)
+    plan = _plans.get(key)
+    if plan is None:
+        template = pyfftw.empty_aligned(columns.shape, dtype=columns.dtype)
+        plan = getattr(pyfftw.builders, kind)(template, axes=(0,), planner_effort=PLANNER_EFFORT,
+                                              threads=threads, avoid_copy=False)
+        _plans[key] = plan
+        while len(_plans) > _MAX_PLANS:
+            _plans.popitem(last=False)
+    _plans.move_to_end(key)
+    return plan(columns)
+
+
+def _threads_for(points: int) -> int:
+    threads = THREADS if points >= _THREADED_MIN_POINTS else 1
+    return threads if _limit is None else min(threads, _limit)
+
+
+_limit: int | None = None  # thread_limit's, while one is in force
+
+
+@contextlib.contextmanager
+def thread_limit(threads: int):
+    """At most `threads` FFTW threads for the transforms inside (plans are kept per thread count): a frame
+    that composites in a thread of its own leaves that thread a core (pipeline._Compositor)."""
+    global _limit
+    previous, _limit = _limit, max(1, int(threads))
+    try:
+        yield
+    finally:
+        _limit = previous
+
+
+class _PrunedInverse:
+    """irfft2 of (S, M_i, C) half spectra zero beyond column C: c2c along i on C columns, c2r along j.
+
+    The c2c pass writes straight into the live columns of the c2r pass's input, whose other columns
+    are zeroed once; a rank-1 c2r plan preserves its input (pyfftw asks FFTW to), so they stay zero.
+    """
+
+    def __init__(self, shape: tuple[int, ...], dtype: np.dtype, m_j: int):
+        *batch, m_i, cols = shape
+        real = np.finfo(dtype).dtype
+        half = pyfftw.zeros_aligned((*batch, m_i, m_j // 2 + 1), dtype=dtype)
+        self.columns = pyfftw.empty_aligned(shape, dtype=dtype)
+        axis_i, axis_j = len(batch), len(batch) + 1
+        # threads by the work of the whole call: a batch of 1D transforms shares out evenly
+        self.along_i = pyfftw.FFTW(self.columns, half[..., :cols], axes=(axis_i,), direction="FFTW_BACKWARD",
+                                   flags=(PLANNER_EFFORT,), threads=_threads_for(int(np.prod(shape)) // 8))
+        self.along_j = pyfftw.FFTW(half, pyfftw.empty_aligned((*batch, m_i, m_j), dtype=real), axes=(axis_j,),
+                                   direction="FFTW_BACKWARD", flags=(PLANNER_EFFORT,),
+                                   threads=_threads_for(int(np.prod(batch)) * m_i * m_j // 8))
+
+    def __call__(self, spectra: np.ndarray, out: np.ndarray) -> np.ndarray:
+        self.columns[...] = spectra
+        self.along_i()  # normalised by 1/M_i
+        self.along_j(None, out)  # and by 1/M_j, straight into the caller's array
+        return out
+
+
+def _pruned_plan(shape: tuple[int, ...], dtype: np.dtype, m_j: int) -> _PrunedInverse:
+    key = ("pruned-irfft2", tuple(shape), np.dtype(dtype).str, m_j, _limit)
+    plan = _plans.get(key)
+    if plan is None:
+        plan = _plans[key] = _PrunedInverse(tuple(shape), np.dtype(dtype), m_j)
+        while len(_plans) > _MAX_PLANS:
+            _plans.popitem(last=False)
+    _plans.move_to_end(key)
+    return plan
+
+
+def next_fast_length(n: int) -> int:
+    """The smallest 2^a 3^b 5^c 7^d >= n: FFT sizes with large prime factors are 3-7x slower."""
+    best = 1 << max(0, (n - 1).bit_length())
+    p7 = 1
+    while p7 < best:
+        p5 = p7
+        while p5 < best:
+            p3 = p5
+            while p3 < best:
+                m = p3
+                while m < n:
+                    m *= 2
+                best = min(best, m)
+                p3 *= 3
+            p5 *= 5
+        p7 *= 7
+    return best
+
+
+def wisdom() -> bytes:
+    """FFTW's accumulated wisdom (double, single, long double) as one blob of plain data."""
+    return b"".join(len(part).to_bytes(8, "little") + part for part in pyfftw.export_wisdom())
+
+
+def restore_wisdom(blob: bytes) -> bool:
+    """Teach FFTW what a `wisdom()` blob knows; False (and nothing learnt) if the blob is malformed."""
+    parts, at = [], 0
+    while at + 8 <= len(blob) and len(parts) < 3:
+        size = int.from_bytes(blob[at:at + 8], "little")
+        parts.append(blob[at + 8:at + 8 + size])
+        at += 8 + size
+    if len(parts) != 3 or at != len(blob):
+        return False
+    pyfftw.import_wisdom(tuple(parts))
+    return True

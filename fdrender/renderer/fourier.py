@@ -1,0 +1,410 @@
+"""Frequency-domain resampling: the band-limited interpolant along k, slice zoom and sub-pixel shift.
+
+Every function works on an already transformed (unnormalised, numpy-convention) spectrum, as
+scipy.ndimage.fourier_shift does. Positions are in samples of the transformed axis. Even-length
+Nyquist bins are split half to +n/2 and half to -n/2, so real signals stay real and shifts are exact.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fdrender.backend import fft
+
+
+def _signed_frequencies(n: int) -> np.ndarray:
+    """Frequencies (cycles per n samples) of the bins of a full length-n spectrum, numpy order."""
+    return np.fft.fftfreq(n, d=1.0 / n)
+
+
+def resample_matrix(n: int, positions: np.ndarray, dtype=np.complex64, derivative: bool = False) -> np.ndarray:
+    """E with (E @ X)[s] = band-limited interpolant at positions[s] of the signal whose full spectrum is X.
+
+    The interpolant is the trigonometric polynomial through the n samples (the DFT evaluated at exact,
+    non-integer positions): no zero-padding, so no rounding of the number of samples. derivative: its
+    derivative per sample instead (derivative theorem: each frequency f times 2 pi i f / n).
+    """
+    freqs = _signed_frequencies(n)
+    x = np.asarray(positions, dtype=np.float64)[:, None]
+    matrix = np.exp(2j * np.pi * freqs[None, :] * x / n) / n
+    if derivative:
+        matrix *= 2j * np.pi * freqs[None, :] / n
+    if n % 2 == 0:
+        # bin n/2 stands for +n/2 and -n/2 at once: half of each, e^{i pi x}/2 + e^{-i pi x}/2.
+        matrix[:, n // 2] = (-np.pi * np.sin(np.pi * x[:, 0]) if derivative else np.cos(np.pi * x[:, 0])) / n
+    return matrix.astype(dtype)
+
+
+def sinc_matrix(n: int, positions: np.ndarray, dtype=np.float32, derivative: bool = False) -> np.ndarray:
+    """D with (D @ x)[s] = resample_matrix(n, positions) @ fft(x): the band-limited interpolant at positions[s]
+    of the n samples x (periodic), i.e. D[s, m] = the periodic sinc at positions[s] - m, or its derivative.
+
+    Real: the interpolant's frequencies come in +-f pairs (an even n's Nyquist split between them).
+    """
+    return np.fft.fft(resample_matrix(n, positions, np.complex128, derivative), axis=1).real.astype(dtype)
+
+
+def _mirror_index(array: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
+    """array[..., -p, ...] over the given spectral axes (p -> -p mod n)."""
+    flipped = np.flip(array, axis=axes)
+    return np.roll(flipped, 1, axis=axes)
+
+
+# Slices per matrix product and per batched FFT. BLAS and FFTW round differently for different batch
+# sizes, so a fixed count keeps images bit-identical whatever the slab size the memory budget allows.
+SLICES_PER_CALL = 8
+
+
+# Uniform positions are resampled by a chirp-z transform (Bluestein) in chunks of resample_chunk(n)
+# positions, chunk c always positions [c C, (c + 1) C) of the caller's grid: each position's value is
+# computed the same way whatever slab asks for it. CZT_COLUMN_BYTES bounds one batch of columns (one
+# FFT plan shape, cache-sized buffers).
+CZT_COLUMN_BYTES = 2**20
+# Below this length the matrix product is used even on a grid. On a quiet 2-core machine (72 positions a
+# call, complex64) BLAS's product was the faster one at every length measured: n = 135, 10 ms against the
+# transform's 35 ms; 270, 105 against 187 ms; 400, 343 against 600 ms (the half axis 902 against 824 ms).
+# The transform won (3-6x) only while other work shared the cores with BLAS's threads. Beyond 400 nothing
+# was measured.
+CZT_MIN_LENGTH = 512
+
+
+def resample_chunk(n: int) -> int:
+    """Positions per chirp-z chunk along an axis of length n (a multiple of SLICES_PER_CALL, <= 72).
+
+    Transforms of length L >= F + C - 1 (F = n + 1 frequency terms) serve C positions. Larger C costs
+    less per position, but a chunk is computed whole for every slab that asks for part of it: at S2's
+    default budget (n = 270) a slab holds ~76 slices, and chunks of 144 (L = 420) measured 1.8x faster
+    than the matrix product over a frame, chunks of 72 (L = 343) in slabs of 72 2.5x. Callers that
+    slab a frame waste least with slabs of whole chunks.
+    """
+    terms = n + 1
+    length = fft.next_fast_length(terms + min(_MAX_CHUNK, max(SLICES_PER_CALL, terms // 2)) - 1)
+    return max(SLICES_PER_CALL, min(_MAX_CHUNK, (length - terms + 1) // SLICES_PER_CALL * SLICES_PER_CALL))
+
+
+_MAX_CHUNK = 72
+
+
+def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray, n: int,
+                          half: bool = False, block_bytes: int = 2 * 2**20,
+                          derivative: bool = False,
+                          grid: tuple[float, float, int] | None = None, columns: int | None = None) -> np.ndarray:
+    """Evaluate the band-limited interpolant along `axis` at `positions`; other axes stay spectral.
+
+    Parameters
+    ----------
+    spectrum : complex array, the unnormalised FFT over all axes of a real signal; may be memory-mapped.
+    axis : the axis to resample; it becomes the first axis of the result (length len(positions)).
+    positions : sample positions in samples of that axis (any real numbers; the signal is periodic).
+    n : the real length of `axis` (needed when it is stored as a half spectrum).
+    half : {False, True}. True when `axis` is the half-spectrum axis of an rfftn. The result is then the
+        full spectrum of the remaining axes (a real slice has a Hermitian 2D spectrum).
+    derivative : {False, True}. True: the interpolant's derivative along `axis` (per sample) instead.
+    block_bytes : how much of the spectrum is read at a time. The spectrum is read once per call; the
+        products within are SLICES_PER_CALL rows each, so the result does not depend on len(positions).
+        Each block is read by every product: blocks that stay in cache made S1's resampling 1.6x faster
+        on one core (135^3, 632 positions: 0.11 s with 32 MiB blocks, 0.07 s with 2 MiB).
+    grid : (origin, step, first), or None. positions[s] = origin + (first + s) step: the positions are
+        samples first.. of a uniform grid (a frame's slices). The values are then a chirp-z transform
+        in chunks aligned to that grid, at origin + index * step exactly, independent of which and how
+        many of the grid's positions a call asks for. None: the matrix product at `positions`.
+    columns : int, or None (all). Only the first `columns` entries of the last remaining axis, e.g. a
+        half spectrum of the slices where `half` makes the result a full one (what an inverse rFFT reads).
+
+    Returns
+    -------
+    (len(positions), *remaining axes) complex: the slices, spatial along `axis`, spectral in the others
+    (the last remaining axis cut to `columns`).
+    """
+    count = len(positions)
+    if grid is not None and count and n >= CZT_MIN_LENGTH:
+        origin, step, first = float(grid[0]), float(grid[1]), int(grid[2])
+        expected = origin + (first + np.arange(count)) * step
+        if not np.allclose(positions, expected, rtol=0, atol=1e-9 * max(1.0, np.abs(expected).max())):
+            raise ValueError(f"positions are not samples {first}.. of the grid origin {origin} + index * {step}")
+        return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes,
+                                 derivative)[..., :columns]
+    unit = SLICES_PER_CALL
+    padded = np.pad(np.asarray(positions, dtype=np.float64), (0, -count % unit), mode="edge")
+    others = [a for a in range(spectrum.ndim) if a != axis]
+    last = others[-1]
+    kept = spectrum.shape[last] if columns is None else min(int(columns), spectrum.shape[last])
+    rest = tuple(spectrum.shape[a] for a in others[:-1]) + (kept,)
+    # The product runs in the spatial domain along the axis: x_m = the inverse FFT of each line (the
+    # samples, still spectral in the other axes), then sum_m x_m D(position - m) with D the interpolant's
+    # periodic sinc (or its derivative), which is real, where the spectral form's e^{2 pi i f x / n} is
+    # complex: a real matrix times complex columns, half the arithmetic of the complex product.
+    kernel = sinc_matrix(n, padded, np.finfo(spectrum.dtype).dtype, derivative)
+    out = np.empty((len(padded),) + rest, dtype=spectrum.dtype)
+    # Blocks along the first remaining axis: for axis != 0 each block is a contiguous run of the array,
+    # so a memory-mapped spectrum streams through in bounded memory.
+    along = others[0]
+    per_index = spectrum.nbytes // max(1, spectrum.shape[along])
+    # (a 2D spectrum has one remaining axis, both `along` and `last`: read whole)
+    step = max(1, block_bytes // max(1, per_index)) if along != last else spectrum.shape[along]
+    mirrored_last = -np.arange(kept) % spectrum.shape[last]
+    negatives = slice((n - 1) // 2, 0, -1)  # X[-p] at bins (n - 1)//2 .. 1: the full line's n//2 + 1 .. n - 1
+    for start in range(0, spectrum.shape[along], step):
+        stop = min(start + step, spectrum.shape[along])
+        block = _block(spectrum, along, np.s_[start:stop], axis)[..., :kept]
+        if half and along == last:
+            block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[negatives])])
+        elif half:  # X[-p]: the mirrored rows along `along` (another block), the last and middle axes mirrored
+            mirrored = _block(spectrum, along, -np.arange(start, stop) % spectrum.shape[along], axis)
+            mirrored = mirrored[negatives][..., mirrored_last]
+            if mirrored.ndim > 3:
+                mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
+            block = np.concatenate([block, np.conj(mirrored)])
+        samples = fft.fft_columns(np.ascontiguousarray(block).reshape(n, -1), inverse=True)
+        terms = samples.view(kernel.dtype)  # (n, 2 columns): real and imaginary parts side by side
+        for row in range(0, len(padded), unit):
+            out[row:row + unit, start:stop] = (kernel[row:row + unit] @ terms).view(spectrum.dtype).reshape(
+                (unit,) + block.shape[1:])
+    return out[:count]
+
+
+def _block(spectrum: np.ndarray, along: int, index, axis: int) -> np.ndarray:
+    """spectrum[index] along `along` (read from disk if mapped), with `axis` moved to the front."""
+    where = [slice(None)] * spectrum.ndim
+    where[along] = index
+    return np.moveaxis(np.asarray(spectrum[tuple(where)]), axis, 0)
+
+
+def _axis_frequencies(n: int, half: bool, derivative: bool) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """(source bin, frequency, [weight per term]) of an axis's interpolant, frequencies ascending by one.
+
+    A full axis: the signed frequencies, an even n's Nyquist bin twice (+n/2 and -n/2, half each).
+    A half axis: 0..n//2 with two weight sets: E0's for X[p] and E1's for conj(X[-p]) at the mirrored
+    frequency p of the other axes (DC counted once, in E0; an even n's Nyquist split between them).
+    Weights include 1/n and the derivative factor 2 pi i f / n.
+    """
+    if half:
+        freqs = np.arange(n // 2 + 1)
+        a, b = np.ones(len(freqs)), np.ones(len(freqs))
+        b[0] = 0.0
+        if n % 2 == 0:
+            a[-1] = b[-1] = 0.5
+        sets = [a, b]
+        src = freqs
+    else:
+        freqs = np.arange(-(n // 2), n // 2 + 1)  # odd n: -(n - 1)/2..(n - 1)/2
+        weight = np.ones(len(freqs))
+        if n % 2 == 0:
+            weight[0] = weight[-1] = 0.5
+        sets = [weight]
+        src = freqs % n
+    scale = (2j * np.pi * freqs / n if derivative else 1.0) / n
+    return src, freqs, [w * scale for w in sets]
+
+
+def _phase(cycles: np.ndarray) -> np.ndarray:
+    """e^{2 pi i cycles}, the whole cycles dropped first so large arguments keep their fraction."""
+    return np.exp(2j * np.pi * np.mod(cycles, 1.0))
+
+
+def _resample_chirp_z(spectrum: np.ndarray, axis: int, grid: tuple[float, float, int, int], n: int, half: bool,
+                      block_bytes: int, derivative: bool) -> np.ndarray:
+    """fourier_resample_axis at origin + (first + s) step, s < count, by chirp-z transforms (Bluestein).
+
+    Per chunk of C positions x_m = a + m d: sum_f c_f e^{2 pi i f x_m / n} with f = f_lo + g is
+    e^{2 pi i f_lo x_m / n} e^{i t m^2} sum_g [c_f e^{2 pi i g a / n} e^{i t g^2}] e^{-i t (m - g)^2},
+    t = pi d / n: a convolution, done by FFTs of length L >= F + C - 1 (F terms), in complex128; the
+    values are cast to the spectrum's dtype.
+    """
+    origin, step, first, count = grid
+    chunk = resample_chunk(n)
+    dtype = spectrum.dtype
+    # the transforms in complex128 whatever the spectrum: in complex64 the chirp-z values were 1.1-1.2x
+    # further from the closed form than the matrix product's (1.9e-7 vs 1.5e-7); in complex128 they are
+    # as close (1.5e-7 vs 1.5e-7) and, memory-bound, measured no slower
+    wide = np.dtype(np.complex128)
+    src, freqs, weight_sets = _axis_frequencies(n, half, derivative)
+    # A half axis's E1 is E0 without the DC term (zero anyway in a derivative): one transform, and E1's
+    # values are E0's less the DC bin's constant
+    weight_sets = weight_sets[:1]
+    terms = len(freqs)
+    g = np.arange(terms, dtype=np.float64)
+    f_lo = float(freqs[0])
+    length = fft.next_fast_length(terms + chunk - 1)
+    lag = np.arange(length, dtype=np.float64)
+    lag[chunk:] -= length  # m - g runs over -(F - 1)..C - 1, stored modulo L
+    kernel_spectrum = np.fft.fft(_phase(-step * lag * lag / (2 * n))).astype(wide)[:, None]
+    m = np.arange(chunk, dtype=np.float64)
+    first_chunk, stop_chunk = first // chunk, (first + count - 1) // chunk + 1
+    chirps = []  # per chunk: (pre-chirps per weight set (F, 1), post-chirp (C, 1))
+    for c in range(first_chunk, stop_chunk):
+        a = origin + c * chunk * step
+        ramp = _phase(g * a / n + step * g * g / (2 * n))
+        post = _phase(f_lo * (a + m * step) / n + step * m * m / (2 * n)).astype(wide)[:, None]
+        chirps.append(([(w * ramp).astype(wide)[:, None] for w in weight_sets], post))
+    others = [x for x in range(spectrum.ndim) if x != axis]
+    rest = tuple(spectrum.shape[x] for x in others)
+    outputs = [np.empty((count,) + rest, dtype=dtype) for _ in weight_sets]
+    flat_outputs = [out.reshape(count, -1) for out in outputs]
+    along = others[0]
+    per_index = spectrum.nbytes // max(1, spectrum.shape[along])
+    step_along = max(1, block_bytes // max(1, per_index))
+    columns_per_index = int(np.prod(rest[1:], dtype=np.int64))
+    block_columns = min(step_along, spectrum.shape[along]) * columns_per_index
+    width = max(1, min(block_columns, CZT_COLUMN_BYTES // (length * wide.itemsize)))
+    work = np.zeros((length, width), dtype=wide)  # rows F.. stay zero: the zero-padding
+    for start in range(0, spectrum.shape[along], step_along):
+        index = [slice(None)] * spectrum.ndim
+        index[along] = slice(start, start + step_along)
+        block = np.moveaxis(np.asarray(spectrum[tuple(index)]), axis, 0)
+        columns = np.ascontiguousarray(block).reshape(block.shape[0], -1)
+        offset = start * columns_per_index
+        # fixed batches of `width` columns (the last padded with zeros): one plan shape, the same
+        # rounding for a column whatever else is in its batch
+        for col in range(0, columns.shape[1], width):
+            live = min(width, columns.shape[1] - col)
+            terms_block = columns[src, col:col + live]  # the terms in frequency order (Nyquist twice)
+            for set_index, flat in enumerate(flat_outputs):
+                for c, (pre, post) in zip(range(first_chunk, stop_chunk), chirps, strict=True):
+                    np.multiply(terms_block, pre[set_index], out=work[:terms, :live])
+                    if live < width:
+                        work[:terms, live:] = 0
+                    transformed = fft.fft_columns(work)
+                    transformed *= kernel_spectrum
+                    values = fft.fft_columns(transformed, inverse=True)
+                    lo, hi = max(first, c * chunk), min(first + count, (c + 1) * chunk)
+                    rows = slice(lo - c * chunk, hi - c * chunk)
+                    np.multiply(values[rows, :live], post[rows], out=flat[lo - first:hi - first,
+                                                                          offset + col:offset + col + live])
+    if not half:
+        return outputs[0]
+    positive = outputs[0]
+    negative = positive if derivative else positive - (np.asarray(np.take(spectrum, 0, axis=axis)) / n).astype(dtype)
+    other_axes = tuple(range(1, 1 + len(rest)))
+    return positive + np.conj(_mirror_index(negative, other_axes))
+
+
+def _full_axis_terms(n: int, m: int, shift: np.ndarray,
+                     derivative: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For a full axis zoomed from n to m bins: (input bin, output bin, factor[slice, term]) per term.
+
+    The factor holds the phase ramp of the shift (in output samples) and the Nyquist split; an even
+    n's Nyquist bin appears twice (as +n/2 and -n/2), and when m == n both land in one bin. When m < n
+    only the frequencies up to the new Nyquist m/2 are kept (an ideal low-pass); for an even m the two
+    bins +m/2 and -m/2 are joined in the new Nyquist bin, the reverse of the split: truncating a
+    zero-padded spectrum gives back the original, and the m/2 component is sampled exactly.
+    """
+    freqs = _signed_frequencies(n).astype(np.int64)
+    src = np.arange(n)
+    weight = np.ones(n)
+    if n % 2 == 0:
+        freqs[n // 2] = n // 2  # fftfreq calls bin n/2 -n/2; it holds +n/2, and gets a -n/2 twin
+        freqs = np.append(freqs, -n // 2)
+        src = np.append(src, n // 2)
+        weight = np.append(weight, 0.5)
+        weight[n // 2] = 0.5
+    if m < n:
+        keep = 2 * np.abs(freqs) <= m
+        freqs, src, weight = freqs[keep], src[keep], weight[keep]
+    dst = freqs % m
+    factor = weight[None, :] * np.exp(2j * np.pi * freqs[None, :] * shift[:, None] / m)
+    if derivative:
+        factor = factor * (2j * np.pi * freqs[None, :] / n)
+    return src, dst, factor
+
+
+def _half_axis_factor(n: int, m: int, shift: np.ndarray, derivative: bool = False) -> tuple[np.ndarray, bool]:
+    """Phase ramps [slice, bin] for the half-spectrum axis (bins 0..n//2) zoomed from n to m.
+
+    Returns the factors of the bins kept (0..min(n, m)//2) and whether the last kept bin is a new
+    Nyquist bin of a truncation (m < n, m even), where +m/2 and -m/2 are distinct input bins: the
+    caller joins the implicit -m/2 partner to it (see fourier_zoom_shift).
+    """
+    f = np.arange(min(n, m) // 2 + 1)
+    factor = np.exp(2j * np.pi * f[None, :] * shift[:, None] / m)
+    if derivative:
+        factor *= 2j * np.pi * f[None, :] / n
+    if m < n:
+        return factor, m % 2 == 0
+    if n % 2 == 0:
+        if m > n:
+            # the implicit conjugate partner at -n/2 carries the other half
+            factor[:, -1] *= 0.5
+        else:
+            # n/2 stays the Nyquist bin of the result, whose imaginary part an inverse rFFT drops;
+            # the split pair e^{i pi s}/2 + e^{-i pi s}/2 is the real factor cos(pi s) (its
+            # derivative, i pi e^{i pi s}/2 - i pi e^{-i pi s}/2, is -pi sin(pi s)).
+            factor[:, -1] = -np.pi * np.sin(np.pi * shift) if derivative else np.cos(np.pi * shift)
+    return factor, False
+
+
+def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[int, int],
+                       shift: np.ndarray, derivative: int | None = None) -> np.ndarray:
+    """Zoom real 2D slices by resizing their spectra (packing theorem) and shift them by phase ramps.
+
+    M > n zero-pads the spectrum: the band-limited interpolant, sampled more densely. M < n truncates
+    it to the frequencies up to the new Nyquist M/2 (an ideal low-pass; for an even M the bins +M/2 and
+    -M/2 are joined in the new Nyquist bin, the reverse of padding's split), then samples: a minified
+    slice without aliasing.
+
+    Parameters
+    ----------
+    spectra : (S, n_i, n_j // 2 + 1) complex half spectra (last axis halved) of S real slices.
+    n : (n_i, n_j), the real slice shape.
+    out_shape : (M_i, M_j), any sizes >= 1: output sample spacing is n/M input samples.
+    shift : (S, 2) sub-sample shifts in output samples: output[m] = slice at (m + shift) * n / M.
+    derivative : {None, 0, 1}. 0 or 1: the derivative along i or j (per input sample) instead.
+
+    Returns
+    -------
+    (S, M_i, M_j) real slices.
+    """
+    (n_i, n_j), (m_i, m_j) = n, out_shape
+    if m_i < 1 or m_j < 1:
+        raise ValueError(f"a zoomed slice needs at least one sample per axis: {n} -> {out_shape}")
+    shift = np.asarray(shift, dtype=np.float64).reshape(-1, 2)
+    slices, cdtype, unit = spectra.shape[0], spectra.dtype, SLICES_PER_CALL
+    src, dst, factor_i = _full_axis_terms(n_i, m_i, shift[:, 0], derivative == 0)
+    # irfft2 normalises by the output size; the resized spectrum must keep the input's amplitude.
+    ramp_i = factor_i.astype(cdtype)
+    factor_j, hermitian_last = _half_axis_factor(n_j, m_j, shift[:, 1], derivative == 1)
+    ramp_j = (factor_j * ((m_i * m_j) / (n_i * n_j))).astype(cdtype)
+    cols = factor_j.shape[1]
+    first = np.unique(dst, return_index=True)[1]  # one term per output bin, then the leftovers added
+    rest = np.setdiff1d(np.arange(len(dst)), first)
+    mirror_i = -np.arange(m_i) % m_i
+    # whole batches, so that FFTW writes each one straight into it; the padding slices are cut off at the end
+    out = np.empty((-(-slices // unit) * unit, m_i, m_j), dtype=np.finfo(cdtype).dtype)
+    # Zoomed by f, only ~1/f of the spectrum's columns are non-zero: the inverse then runs along i on
+    # those columns alone (fft.irfft2's narrow form). At zoom ~2 the two 1D passes cost what one 2D
+    # transform does (measured 0.7-1.05x at 520^2, 1.7-2.4x at 1080^2 from 135^2), so only from zoom 3.
+    width = cols if 3 * cols <= m_j // 2 + 1 else m_j // 2 + 1
+    # SLICES_PER_CALL slices per FFT (the last batch padded with zeros): one plan, and the same
+    # rounding, for every slice whatever the caller's batch; memory for one batch of zoomed slices
+    for start in range(0, slices, unit):
+        chunk = slice(start, min(slices, start + unit))
+        padded = np.zeros((unit, m_i, width), dtype=cdtype)
+        live = padded[: chunk.stop - start]
+        for terms, accumulate in ((first, False), (rest, True)):
+            if len(terms) == 0:
+                continue
+            values = spectra[chunk][:, src[terms], :cols]  # a gathered copy: the ramps apply in place
+            values *= ramp_i[chunk][:, terms, None]
+            values *= ramp_j[chunk][:, None, :]
+            if accumulate:
+                live[:, dst[terms], :cols] += values
+            else:
+                live[:, dst[terms], :cols] = values
+        if hermitian_last:
+            # the new Nyquist column holds +m/2 only; its -m/2 partner (the conjugate at the mirrored
+            # i frequency) is joined to it, which leaves the column Hermitian, as an inverse rFFT reads it
+            column = live[:, :, cols - 1]
+            live[:, :, cols - 1] = column + np.conj(column[:, mirror_i])
+        fft.irfft2(padded, (m_i, m_j), out=out[start:start + unit])
+    return out[:slices]
+
+
+def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarray:
+    """Band-limited samples of a real periodic 1D signal at (k + shift) * n / m, k = 0..m-1.
+
+    A convenience for tests and benchmarks, built from the same 2D operation.
+    """
+    n = signal.shape[-1]
+    plane = np.fft.rfft(np.asarray(signal)[None, :])  # (1, n//2+1): a slice with n_i = 1
+    out = fourier_zoom_shift(plane[None].astype(np.complex128), (1, n), (1, m), np.array([[0.0, shift]]))
+    return out[0, 0]

@@ -1,0 +1,261 @@
+"""The only numba importer: compiled per-sample loops of compositing (composite.accumulate's composite
+and iso modes).
+
+The kernels repeat composite.py's numpy formulas sample by sample, with numpy's rounding: np.interp's
+segment and slope in float64, cast to the precision; the gradient weight and the blend in the
+precision; the shading in float64. The opacity correction stays numpy's own: its SIMD log1p and expm1
+are ~15x faster than scalar ones. composite's numpy code is the reference they are tested against
+(tests/test_composite.py).
+
+Serial on purpose (no parallel=True): numba's threading layers spin-wait like OpenMP and would fight
+FFTW's threads on two cores (DESIGN.md §3), so no threading layer is ever started. cache=True keeps the
+compiled code on disk (see _jit), so only the first run anywhere pays the compile.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numba
+import numpy as np
+
+from fdrender.errors import FdrenderWarning
+
+_uncached: list[str] = []  # kernels numba could not cache (warned of once)
+
+
+def _jit(function):
+    """numba.njit with the on-disk cache. numba writes it to $NUMBA_CACHE_DIR if set, else to __pycache__
+    beside this file, else to the user's cache directory (~/.cache/numba), the first it can write; where
+    it can write none it refuses cache=True, and the kernels are then compiled by every run.
+
+    error_model="numpy": a division by zero gives inf or NaN, as in the numpy formulas, with no check."""
+    try:
+        return numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    except RuntimeError as err:  # "cannot cache function ...: no locator available for file ..."
+        if not _uncached:
+            warnings.warn(f"{err}: the compositing kernels are compiled anew by every run (seconds); set "
+                          "NUMBA_CACHE_DIR to a writable directory", FdrenderWarning, stacklevel=2)
+        _uncached.append(function.__name__)
+        return numba.njit(nogil=True, error_model="numpy")(function)
+
+
+def _inline(function):
+    """A helper compiled into its callers (numba inlines it before LLVM sees the loop)."""
+    return numba.njit(inline="always", error_model="numpy")(function)
+
+
+@_inline
+def _interp(x, xs, values, slopes):
+    """np.interp(x, xs, values) to the bit, without branches so that loops over pixels vectorize: the
+    segment xs[j] <= x < xs[j + 1] and numpy's slope in it (its own slopes array, `slopes`), the
+    end points' values beyond the ends and at them, NaN for NaN (but one point's value, as numpy has it)."""
+    n = xs.shape[0]
+    j = -1
+    for m in range(n):
+        j += x >= xs[m]
+    below = j < 0
+    j = 0 if below else j
+    result = slopes[j] * (x - xs[j]) + values[j]
+    result = values[j] if (x == xs[j]) | (j == n - 1) else result
+    result = values[0] if below else result
+    return x if np.isnan(x) and n > 1 else result
+
+
+@_inline
+def _segment(x, xs):
+    """The j of np.interp's segment xs[j] <= x < xs[j + 1] for one sample: -1 below the first point, the
+    last index at or beyond the last, and for NaN (whose alpha is NaN: the blend comes out NaN, as numpy's)."""
+    n = xs.shape[0]
+    if x < xs[0]:
+        return -1
+    j = n - 1
+    while xs[j] > x:
+        j -= 1
+    return j
+
+
+@_inline
+def _at(x, j, xs, values, slopes):
+    """np.interp's value in segment j (see _segment), as _interp computes it."""
+    if j < 0:
+        return values[0]
+    if x == xs[j] or j == xs.shape[0] - 1:
+        return values[j]
+    return slopes[j] * (x - xs[j]) + values[j]
+
+
+@_jit
+def opacity(values, xs, table, slopes, gradient, weighted, weight_lo, weight_span, voxel_unit, out):
+    """composite.classify's opacity of the samples `values` (n_i, n_j), times the gradient weight
+    clip((|gradient| voxel_unit - lo) / span, 0, 1) where weighted, into `out`. The weight is computed in
+    the gradient's type, as numpy does (lo, span and voxel_unit come in it), then cast to the values'."""
+    zero, one = gradient.dtype.type(0), gradient.dtype.type(1)
+    table_row, slope_row = table[3], slopes[3]
+    for i in range(values.shape[0]):
+        samples, row = values[i], out[i]
+        for j in range(values.shape[1]):
+            row[j] = _interp(np.float64(samples[j]), xs, table_row, slope_row)
+        if weighted:
+            g0, g1, g2 = gradient[0, i], gradient[1, i], gradient[2, i]
+            for j in range(values.shape[1]):
+                magnitude = np.sqrt(g0[j] * g0[j] + g1[j] * g1[j] + g2[j] * g2[j]) * voxel_unit
+                weight = (magnitude - weight_lo) / weight_span
+                weight = zero if weight < zero else weight
+                weight = one if weight > one else weight
+                row[j] = row[j] * values.dtype.type(weight)
+
+
+@_jit
+def blend(color, transmittance, top, left, values, alpha, xs, table, slopes, floor):
+    """The unshaded over operator, front to back, on the window [top:, left:] of the intermediate image:
+    colour += classify's colour x (T alpha); T *= 1 - alpha; T below `floor` flushed to 0 (denormals).
+    The same operations as composite.accumulate's numpy ones, bit for bit, but only where they change
+    something (alpha > 0 on a ray not yet opaque; elsewhere numpy adds colour x 0): these samples one at
+    a time beat a vectorized pass over all of them (S2: 28 % of the samples)."""
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    for i in range(values.shape[0]):
+        samples, alphas, through = values[i], alpha[i], transmittance[top + i]
+        red, green, blue = color[0, top + i], color[1, top + i], color[2, top + i]
+        for j in range(values.shape[1]):
+            t, a = through[left + j], alphas[j]
+            if t == 0 or a == 0:
+                continue
+            x = np.float64(samples[j])
+            segment = _segment(x, xs)
+            share = t * a
+            red[left + j] += values.dtype.type(_at(x, segment, xs, table[0], slopes[0])) * share
+            green[left + j] += values.dtype.type(_at(x, segment, xs, table[1], slopes[1])) * share
+            blue[left + j] += values.dtype.type(_at(x, segment, xs, table[2], slopes[2])) * share
+            t = t * (one - a)
+            through[left + j] = zero if t < floor else t
+
+
+@_inline
+def _power(base, exponent, whole):
+    """base ** exponent; by repeated squaring where `whole` (the exponent a whole number): a third of the
+    shaded blend's time less than pow, and within a few float64 ulps of it (the colour is float32)."""
+    if not whole:
+        return base**exponent
+    result, square, n = 1.0, base, int(exponent)
+    while n:
+        if n & 1:
+            result *= square
+        square *= square
+        n >>= 1
+    return result
+
+
+@_jit
+def largest_gradient(gradient):
+    """max |gradient| over the window, in float64 (composite.shade's reference for a flat sample)."""
+    largest = 0.0
+    for i in range(gradient.shape[1]):
+        g0, g1, g2 = gradient[0, i], gradient[1, i], gradient[2, i]
+        for j in range(gradient.shape[2]):
+            d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
+            squared = d0 * d0 + d1 * d1 + d2 * d2
+            largest = squared if squared > largest else largest
+    return np.sqrt(largest)
+
+
+@_jit
+def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slopes, floor, gradient,
+                 flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular, shininess,
+                 whole_shininess, zero_glint):
+    """blend with composite.shade's Blinn-Phong colour: normals -gradient / |gradient| turned towards
+    the eye, ambient + diffuse max(0, N.L) per light times the colour, plus specular max(0, N.H)^shininess;
+    samples with |gradient| <= flat_below keep their colour. In float64, cast to the precision, as shade.
+    Like blend, only the samples that add something."""
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    lit = np.empty(3)
+    highlight = np.empty(3)
+    for i in range(values.shape[0]):
+        row = top + i
+        for j in range(values.shape[1]):
+            col = left + j
+            t, a = transmittance[row, col], alpha[i, j]
+            if t == 0 or a == 0:
+                continue
+            x = np.float64(values[i, j])
+            segment = _segment(x, xs)
+            r = values.dtype.type(_at(x, segment, xs, table[0], slopes[0]))
+            g = values.dtype.type(_at(x, segment, xs, table[1], slopes[1]))
+            b = values.dtype.type(_at(x, segment, xs, table[2], slopes[2]))
+            d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
+            norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if not norm <= flat_below:
+                n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
+                if eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0:
+                    n0, n1, n2 = -n0, -n1, -n2
+                for c in range(3):
+                    lit[c] = ambient
+                    highlight[c] = 0.0
+                for light in range(directions.shape[0]):
+                    facing = directions[light, 0] * n0 + directions[light, 1] * n1 + directions[light, 2] * n2
+                    facing = facing if facing > 0 else 0.0
+                    cosine = halfway[light, 0] * n0 + halfway[light, 1] * n1 + halfway[light, 2] * n2
+                    glint = _power(cosine, shininess, whole_shininess) if cosine > 0 else zero_glint
+                    for c in range(3):
+                        lit[c] += diffuse * facing * light_colors[light, c]
+                        highlight[c] += specular * glint * light_colors[light, c]
+                r = values.dtype.type(np.float64(r) * lit[0] + highlight[0])
+                g = values.dtype.type(np.float64(g) * lit[1] + highlight[1])
+                b = values.dtype.type(np.float64(b) * lit[2] + highlight[2])
+            share = t * a
+            color[0, row, col] += r * share
+            color[1, row, col] += g * share
+            color[2, row, col] += b * share
+            t = t * (one - a)
+            transmittance[row, col] = zero if t < floor else t
+
+
+@_jit
+def hermite_root(d0, d1, m0, m1):
+    """composite._hermite_root for one ray: the linear estimate, then six Newton steps kept in the bracket."""
+    u = d0 / (1.0 if d0 == d1 else d0 - d1)
+    u = min(max(u, 0.0), 1.0) if not np.isnan(u) else u
+    lo, hi = 0.0, 1.0
+    rising = d1 > d0
+    for _ in range(6):
+        u2, u3 = u * u, u * u * u
+        p = (2 * u3 - 3 * u2 + 1) * d0 + (u3 - 2 * u2 + u) * m0 + (-2 * u3 + 3 * u2) * d1 + (u3 - u2) * m1
+        dp = (6 * u2 - 6 * u) * d0 + (3 * u2 - 4 * u + 1) * m0 + (-6 * u2 + 6 * u) * d1 + (3 * u2 - 2 * u) * m1
+        if (p < 0) == rising:  # the root is above u
+            lo = u
+        else:
+            hi = u
+        step = u - p / (dp if abs(dp) > 1e-300 else 1e-300)
+        u = step if (step >= lo and step <= hi) else (lo + hi) / 2
+    return u
+
+
+@_jit
+def find_crossings(value, gradient_before, last_k, hit, hit_k, hit_gradient, top, left, values, gradient, k,
+                   iso, iso_compared, step):
+    """composite._find_crossings on the window [top:, left:]: the first crossing of the iso value between
+    each ray's last sample and this one, on the cubic Hermite curve (the caller then makes this sample
+    the last: numpy's copies are faster than a loop's).
+
+    iso in float64 (the differences), iso_compared in the precision (numpy compares the samples in it).
+    """
+    n_i, n_j = values.shape
+    for i in range(n_i):
+        row = top + i
+        for j in range(n_j):
+            col = left + j
+            if hit[row, col]:
+                continue
+            before, now, lk = value[row, col], values[i, j], last_k[row, col]
+            if np.isfinite(lk) and ((before <= iso_compared) != (now <= iso_compared)):
+                span = k - lk
+                a0, a1, a2 = gradient_before[0, row, col], gradient_before[1, row, col], gradient_before[2, row, col]
+                b0, b1, b2 = gradient[0, i, j], gradient[1, i, j], gradient[2, i, j]
+                m0 = (step[0] * a0 + step[1] * a1 + step[2] * a2) * span  # derivatives along the ray, per span
+                m1 = (step[0] * b0 + step[1] * b1 + step[2] * b2) * span
+                u = hermite_root(np.float64(before) - iso, np.float64(now) - iso, m0, m1)
+                hit_k[row, col] = lk + u * span
+                hit_gradient[0, row, col] = a0 + u * (b0 - a0)
+                hit_gradient[1, row, col] = a1 + u * (b1 - a1)
+                hit_gradient[2, row, col] = a2 + u * (b2 - a2)
+                hit[row, col] = True

@@ -1,0 +1,400 @@
+"""render one frame: calls the stages in order; its own arithmetic is bookkeeping (sizes, units, slabs)."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from fdrender.backend import determinism, fft
+from fdrender.config import available_memory, format_size
+from fdrender.errors import ResourceError
+from fdrender.render import composite, fourier, spatial, spectrum, view
+from fdrender.render.warp import MARGIN, warp, warp_surface
+from fdrender.scene import CameraSpec, Scene
+
+# Per-frame work is done a batch of slices at a time so peak memory stays bounded whatever the
+# sampling distance.
+SLAB_BYTES = 256 * 2**20
+# Beyond this a default image size (which fits the box from any direction) is surely a mistake.
+MAX_DEFAULT_SIZE = 16384
+# What the per-pixel arrays of a frame cost: ray origins, base-plane coordinates, warp coordinates
+# and output (float64 in scipy), the RGBA frame.
+_BYTES_PER_PIXEL = 160
+# A jump in the surface's depth (voxels along k) between neighbouring intermediate samples that is an
+# occlusion, not a steep surface: a smooth surface's depth changes by its slope times a sample (<= 1 voxel)
+_OCCLUSION_JUMP = 2.0
+# Classic shear-warp (method "standard", Lacroute & Levoy 1994) interpolates bilinearly in the slices and
+# in the final warp, and its gradients are central differences at the voxels (as VolPack's), interpolated
+# like the values. Catmull-Rom's derivative at a sample is exactly that difference, (v[n+1] - v[n-1]) / 2.
+_STANDARD_FILTER = "linear"
+_CENTRAL_DIFFERENCE = "catmull-rom"
+
+# FFTW's plans, their buffers (fft.fft_columns hands out a plan's own output) and fft.thread_limit are the
+# process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
+# (a dask worker with two threads did, silently). One at a time, whatever thread asks.
+ONE_AT_A_TIME = threading.RLock()
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered frame.
+
+    rgba : (H, W, 4) float32. composite: premultiplied RGBA. mip/xray: the raw value in R, G and B,
+    A = 1 where the ray crosses the volume's box, else 0.
+    aovs : extra named (H, W) float32 channels (e.g. "Z", "N.X"); empty unless a mode adds them.
+    """
+
+    rgba: np.ndarray
+    mode: str
+    aovs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """What a frame needs that does not depend on the view: the volume's spectrum (in memory or mapped
+    from the cache) and the memory budget the frames must keep to."""
+
+    spectrum: spectrum.Spectrum
+    spacing: tuple[float, float, float]
+    memory_limit: int
+
+
+def check_memory(need: int, what: str, scene: Scene, helps: str, limit: int) -> None:
+    if need > limit:
+        raise ResourceError(
+            f"{scene.source or 'scene'}: {what} needs about {format_size(need)} of memory, but the limit is "
+            f"{format_size(limit)} (the machine has {format_size(available_memory())} available; {helps}, "
+            "or raise --memory-limit)")
+
+
+def _grid(axis: int, spec: spectrum.Spectrum, spacing, samples_per_voxel_unit: float | None,
+          needed: tuple[float, float], swept: tuple[float, float]) -> view.SliceGrid | None:
+    """One axis of the intermediate image; samples_per_voxel_unit None: the slices' own voxel grid."""
+    array_axis = 2 - axis
+    padded = spec.padded_shape[array_axis]
+    if samples_per_voxel_unit is None:
+        # classic shear-warp: one sample per voxel (m = n', no zoom), on the voxel centres where a ray
+        # does not move along this axis (the grid starts at a whole voxel)
+        sample, length = 1.0, lambda _: padded
+        needed, swept = (math.floor(needed[0]), needed[1]), (math.floor(swept[0]), swept[1])
+    else:
+        sample = view.voxel_unit(spacing) / samples_per_voxel_unit / spacing[axis]  # in voxels of this axis
+        length = fft.next_fast_length
+    return view.slice_grid(spec.shape[array_axis], padded, spec.offset[array_axis], sample, needed, swept, MARGIN,
+                           length)
+
+
+@dataclass(frozen=True)
+class ViewPlan:
+    """The geometry of one frame: the factorized view, its samples and the intermediate image."""
+
+    size: tuple[int, int]
+    fact: view.Factorization
+    origins: np.ndarray  # (H, W, 3) index-space ray origins
+    base: tuple[np.ndarray, np.ndarray]  # where each pixel's ray crosses k = k_ref, (i, j)
+    positions: np.ndarray  # k of the slices, front to back
+    cells: np.ndarray  # (slices, 2) the k interval each slice's samples stand for
+    dk: float
+    sampling_distance: float  # voxel units between samples along a ray ("standard": |v'|, one per slice)
+    k_ref: float
+    grids: tuple[view.SliceGrid, view.SliceGrid] | None  # None: the box is out of view
+    forward: np.ndarray  # f, world
+
+
+def intermediate_origins(plan: ViewPlan) -> np.ndarray:
+    """(G_i, G_j, 3) index-space origins (x, y, z) of the intermediate image's rays, on the plane k = k_ref."""
+    grid_i, grid_j = plan.grids
+    fact = plan.fact
+    origins = np.zeros((grid_i.count, grid_j.count, 3))
+    origins[..., fact.i] = (grid_i.start + np.arange(grid_i.count) * grid_i.delta)[:, None]
+    origins[..., fact.j] = (grid_j.start + np.arange(grid_j.count) * grid_j.delta)[None, :]
+    origins[..., fact.k] = plan.k_ref
+    return origins
+
+
+def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
+    """Factorize the view and lay out its slices and intermediate image (DESIGN.md §2, step 3)."""
+    spec, spacing, render = prepared.spectrum, prepared.spacing, scene.render
+    shape_xyz = spec.shape[::-1]
+    size = camera.size or view.default_size(shape_xyz, spacing, camera.zoom)
+    if max(size) > MAX_DEFAULT_SIZE:
+        raise ResourceError(f"{scene.source or 'scene'}: camera.zoom: the default image size {size[0]}x{size[1]} "
+                            f"exceeds {MAX_DEFAULT_SIZE} pixels (set camera.size, or reduce camera.zoom)")
+    check_memory(size[0] * size[1] * _BYTES_PER_PIXEL, f"a {size[0]}x{size[1]} image", scene,
+                  "reduce camera.size or camera.zoom", prepared.memory_limit)
+    fact = view.factorize(camera, spacing)
+    origins = view.world_to_index(view.pixel_origins(camera, size, spacing), shape_xyz, spacing)
+    n_k = shape_xyz[fact.k]
+    k_ref = (n_k - 1) / 2
+    base = view.base_plane(fact, origins, k_ref)
+    standard = render.method == "standard"  # the voxel slices themselves, whatever the scene's sampling
+    sampling_distance = fact.step_length if standard else render.sampling_distance
+    positions, cells, dk = view.ray_samples(n_k, fact.step_length, sampling_distance)
+    if fact.front_to_back < 0:
+        positions, cells = positions[::-1], cells[::-1]
+    grids = []
+    for axis, along, slope in ((fact.i, base[0], fact.slope[0]), (fact.j, base[1], fact.slope[1])):
+        drift = slope * (cells.ravel() - k_ref)
+        swept = (-0.5 - drift.max(), shape_xyz[axis] - 0.5 - drift.min())
+        grids.append(_grid(axis, spec, spacing, None if standard else camera.zoom * render.warp_oversampling,
+                           (along.min(), along.max()), swept))
+    return ViewPlan(size=size, fact=fact, origins=origins, base=base, positions=positions, cells=cells, dk=dk,
+                    sampling_distance=sampling_distance, k_ref=k_ref, grids=None if None in grids else tuple(grids),
+                    forward=view.camera_frame(camera)[0])
+
+
+def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
+                 progress: Callable[[int, int], None] | None = None) -> Frame:
+    """Render one view of the prepared volume (DESIGN.md §2, steps 3-9); frames of one process render one at
+    a time (their FFT plans are shared)."""
+    with ONE_AT_A_TIME:
+        return _render_frame(prepared, scene, camera, progress)
+
+
+def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
+                  progress: Callable[[int, int], None] | None) -> Frame:
+    render = scene.render
+    plan = plan_view(prepared, scene, camera)
+    width, height = plan.size
+    if plan.grids is None:
+        count = {"composite": 4, "iso": 5}.get(render.mode, 1)
+        channels = np.zeros((count, height, width), dtype=np.float32)
+    else:
+        grid_i, grid_j = plan.grids
+        intermediate = intermediate_image(prepared, scene, plan, progress)
+        rows, cols = (plan.base[0] - grid_i.start) / grid_i.delta, (plan.base[1] - grid_j.start) / grid_j.delta
+        # classic shear-warp zooms in this warp, bilinearly
+        warp_filter = _STANDARD_FILTER if render.method == "standard" else render.warp
+        if render.mode == "iso":  # the hit mask is a step: linear, which cannot ring, antialiases its edge
+            channels = np.concatenate([warp(intermediate[:1], rows, cols, "linear"),
+                                       warp_surface(intermediate[1:], rows, cols, warp_filter, _OCCLUSION_JUMP,
+                                                    intermediate[0] > 0)])
+        else:
+            channels = warp(intermediate, rows, cols, warp_filter)
+    if render.mode == "iso":
+        tf = scene.transfer_function
+        color = tuple(composite.classify(np.array([render.iso_value]), tf)[0][:, 0]) if tf.points else (1.0, 1.0, 1.0)
+        rgba, aovs = composite.iso_frame(channels, plan.origins[..., plan.fact.k], plan.fact.direction[plan.fact.k],
+                                         _lights(scene, plan), color)
+        return Frame(rgba=rgba, mode=render.mode, aovs=aovs)
+    coverage = view.box_coverage(plan.origins, plan.fact.direction, prepared.spectrum.shape[::-1])
+    return Frame(rgba=composite.frame_rgba(channels, render.mode, coverage, render.background), mode=render.mode)
+
+
+def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
+                       progress: Callable[[int, int], None] | None = None) -> np.ndarray:
+    """Resample along k, zoom, shear and composite every slice, a batch at a time (steps 4-8).
+
+    Returns the intermediate image's channels (see composite.finish), on plan.grids.
+    """
+    spec, render, fact = prepared.spectrum, scene.render, plan.fact
+    grid_i, grid_j = plan.grids
+    positions, cells = plan.positions, plan.cells
+    k_array = 2 - fact.k
+    n_i, n_j = spec.padded_shape[2 - fact.i], spec.padded_shape[2 - fact.j]
+    gradients = needs_gradients(scene)
+    acc = composite.new_accumulator(
+        render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
+        scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
+        iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing)
+    fixed, per_slice = slab_costs(prepared, scene, plan)
+    check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
+                  "reduce camera.zoom or camera.size", prepared.memory_limit)
+    windows = list(zip(view.slice_windows(grid_i, fact.slope[0], positions, cells, plan.k_ref),
+                       view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref), strict=True))
+    total = len(positions)
+    # as many slices per pass over the spectrum as the budget holds (up to SLAB_BYTES); the images
+    # do not depend on it
+    slab = max(1, min(total, min(SLAB_BYTES, prepared.memory_limit - fixed) // per_slice))
+    # the frame's slices are one uniform grid along k: from fourier.CZT_MIN_LENGTH on, fourier resamples
+    # it by chirp-z transforms in chunks aligned to the grid, so slabs of whole chunks compute none twice
+    grid_origin = positions[0] + spec.offset[k_array]
+    grid_step = plan.dk if fact.front_to_back > 0 else -plan.dk
+    padded_k = spec.padded_shape[k_array]
+    chunk = fourier.resample_chunk(padded_k) if render.method == "fourier" and padded_k >= fourier.CZT_MIN_LENGTH else 1
+    if chunk <= slab < total:
+        slab = slab // chunk * chunk
+    step = fourier.SLICES_PER_CALL
+    remaining = _reach_of_remaining(windows)
+
+    def composite_batch(first_index: int, batch, real, by_axis, gradient_type) -> bool:
+        """Composite one batch of zoomed slices, in order; False once nothing later can change the image."""
+        if composite.finished(acc, remaining[first_index]):
+            return False
+        for s, (wi, wj) in enumerate(batch):
+            if wi.stop > wi.first and wj.stop > wj.first:
+                index = first_index + s
+                taps = _taps(wi.rows, wj.rows)
+                gradient = None
+                if gradients:  # one pass per stream, straight into the (3, ...) array
+                    gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
+                    for axis in range(3):
+                        np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
+                weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
+                composite.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
+                                     weights, gradient, positions[index])
+        return True
+
+    cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
+    # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
+    with _Compositor(composite_batch) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
+        for start in range(0, total, slab):
+            if compositor.finished:
+                break
+            ks = positions[start:start + slab] + spec.offset[k_array]
+            grid = (grid_origin, grid_step, start)
+            slices = _resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=False)
+            # the derivative theorem along k changes the kernel of the resampling
+            along_k = (_resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=True)
+                       if gradients else None)
+            for first in range(0, len(ks), step):
+                if compositor.finished:
+                    break
+                batch = windows[start + first:start + min(len(ks), first + step)]
+                shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
+                unit = slice(first, first + step)
+                zoomed = render.method, (n_i, n_j), (grid_i.m, grid_j.m), shifts
+                # the transforms take every core while the compositing thread waits for work, and leave it
+                # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); FFTW's
+                # thread count changes no bits
+                with fft.thread_limit(cores if compositor.idle else cores - 1):
+                    real = _zoom_shift(slices[unit], *zoomed)
+                    by_axis, gradient_type = None, None
+                    if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
+                        by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
+                                   fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
+                                   fact.k: _zoom_shift(along_k[unit], *zoomed)}
+                        # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
+                        gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
+                                                         for axis in range(3)))
+                compositor.submit(start + first, batch, real, by_axis, gradient_type)
+            if progress is not None:
+                progress(min(total, start + slab), total)
+    return composite.finish(acc)
+
+
+class _Compositor:
+    """Composites batches in one worker thread while the caller makes the next batch: the kernels, numpy's
+    ufuncs, FFTW and BLAS all release the GIL, so compositing overlaps the FFTs on the second core.
+
+    Batches are composited in submission order, one at a time, and each decides on the accumulator as the
+    previous ones left it whether the image is finished, so the image is the same bits as compositing in
+    line. At most one batch waits while the next is made (slab_costs counts two batches of zoomed slices);
+    the caller stops making batches once `finished`, at most one batch late.
+    """
+
+    def __init__(self, composite_batch: Callable[..., bool]):
+        self._composite_batch = composite_batch
+        self._pending: concurrent.futures.Future | None = None
+        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fdrender-composite")
+        self.finished = False
+        self.idle = True
+
+    def submit(self, *batch) -> None:
+        # idle: the previous batch was done before this one was made, so the caller is the slower
+        self.idle = self._pending is None or self._pending.done()
+        self._wait()
+        if not self.finished:
+            self._pending = self._executor.submit(self._run, batch)
+
+    def _run(self, batch) -> None:
+        if not self._composite_batch(*batch):
+            self.finished = True
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()  # re-raises the worker's error here
+
+    def __enter__(self) -> _Compositor:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        try:
+            if exc_info[0] is None:
+                self._wait()
+        finally:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+def needs_gradients(scene: Scene) -> bool:
+    """Gradients cost three more slice streams: only iso, shading and gradient-weighted opacity pay them."""
+    render = scene.render
+    return render.mode == "iso" or (render.mode == "composite" and (
+        render.shading or scene.transfer_function.gradient_weight is not None))
+
+
+def _lights(scene: Scene, plan: ViewPlan) -> composite.Lights | None:
+    if scene.render.mode == "iso" or (scene.render.mode == "composite" and scene.render.shading):
+        return composite.frame_lights(scene.lighting, plan.forward)
+    return None
+
+
+def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, int]:
+    """(bytes a frame needs whatever its slab, bytes per slice of the slab) for a planned view.
+
+    The slab holds slices resampled along k (still spectral in i, j); zooming, the FFTs and
+    compositing go fourier.SLICES_PER_CALL slices at a time, beside the intermediate and final images;
+    one batch's zoomed streams are composited while the next batch's are made (_Compositor).
+    """
+    spec, grid_i, grid_j = prepared.spectrum, *plan.grids
+    complex_size = spec.data.dtype.itemsize
+    real_size = np.dtype(scene.render.precision).itemsize
+    n_i, n_j = spec.padded_shape[2 - plan.fact.i], spec.padded_shape[2 - plan.fact.j]
+    streams = 4 if needs_gradients(scene) else 1  # value, and d/di, d/dj, d/dk
+    zoomed = fourier.SLICES_PER_CALL * (complex_size * 3 * grid_i.m * (grid_j.m // 2 + 1)
+                                        + real_size * (1 + 2 * streams) * grid_i.m * grid_j.m)
+    images = real_size * grid_i.count * grid_j.count * (8 + 4 * streams) + plan.size[0] * plan.size[1] * _BYTES_PER_PIXEL
+    return zoomed + images, complex_size * 3 * n_i * n_j * (2 if streams > 1 else 1)
+
+
+def _resample_along_k(spec, method: str, k_array: int, ks: np.ndarray, n_j: int, grid: tuple[float, float, int],
+                      derivative: bool):
+    """The slab's slices (or their k derivatives) (step 4): half spectra along j for 'fourier', real
+    slices for the spatial filters; for 'standard' (ks whole voxels) the voxel slices, and their
+    central differences. grid : (origin, step, first): ks are samples first.. of origin + index step."""
+    if method == "standard":
+        return spatial.spatial_resample_axis(spec.data, k_array, ks,
+                                             _CENTRAL_DIFFERENCE if derivative else _STANDARD_FILTER, derivative)
+    if method != "fourier":
+        return spatial.spatial_resample_axis(spec.data, k_array, ks, method, derivative)
+    # half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y) spectra)
+    return fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array], half=(k_array == 2),
+                                         derivative=derivative, grid=grid, columns=n_j // 2 + 1)
+
+
+def _zoom_shift(slices, method: str, n, out_shape, shifts, derivative=None) -> np.ndarray:
+    """Zoom and shift a batch of slices to the intermediate grid (steps 5-7), by `method`."""
+    if method == "standard":  # bilinear; a derivative: the central differences at the voxels, bilinear
+        if derivative is not None:
+            axis, at_voxels = 1 + derivative, np.arange(slices.shape[1 + derivative])
+            slices = np.moveaxis(spatial.spatial_resample_axis(slices, axis, at_voxels, _CENTRAL_DIFFERENCE,
+                                                               derivative=True), 0, axis)
+        return spatial.spatial_zoom_shift(slices, out_shape, shifts, _STANDARD_FILTER)
+    if method != "fourier":
+        return spatial.spatial_zoom_shift(slices, out_shape, shifts, method, derivative)
+    return fourier.fourier_zoom_shift(slices, n, out_shape, shifts, derivative)
+
+
+def _taps(rows_i: np.ndarray, rows_j: np.ndarray):
+    """The index of a window's samples in its zoomed slice: basic slices (a view, no copy) along each axis
+    whose rows are one ascending run, as they are unless the window wraps around the period m."""
+    taps = tuple(slice(int(r[0]), int(r[-1]) + 1) if int(r[-1]) - int(r[0]) == len(r) - 1 else r
+                 for r in (rows_i, rows_j))
+    if isinstance(taps[0], np.ndarray) and isinstance(taps[1], np.ndarray):
+        return np.ix_(*taps)
+    return taps  # at most one index array: a[slice, array] and a[array, slice] take the outer product too
+
+
+def _reach_of_remaining(windows) -> list[tuple[slice, slice]]:
+    """For each slice, the intermediate pixels it or any later slice reaches (their bounding box)."""
+    reach, i0, i1, j0, j1 = [], np.inf, -np.inf, np.inf, -np.inf
+    for wi, wj in reversed(windows):
+        i0, i1, j0, j1 = min(i0, wi.first), max(i1, wi.stop), min(j0, wj.first), max(j1, wj.stop)
+        reach.append((slice(int(i0), int(max(i0, i1))), slice(int(j0), int(max(j0, j1)))))
+    return reach[::-1]

@@ -1,0 +1,93 @@
+"""The final 2D warp: resample the intermediate image at the final pixels' positions.
+
+The warp filter bounds the accuracy of the whole pipeline (DESIGN.md §2): on features 3 pixels wide a
+Catmull-Rom warp costs ~1e-3 relative error, the paper's D0 C3 4EF ~4e-4, the quintic B-spline ~1e-6, so
+'bspline5' is the default.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from fdrender.render.spatial import kernel_taps
+
+# Samples of margin the intermediate image keeps around what the final image needs: the quintic
+# spline's prefilter is recursive and its boundary effect decays as 0.43^n (1e-6 at 16 samples). The
+# local filters need their reach (_REACH below, at most 3), well inside it.
+MARGIN = 16
+
+_SPLINE_ORDERS = {"bspline5": 5, "bspline3": 3, "linear": 1}
+
+
+def _separable(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str) -> np.ndarray:
+    """Separable interpolation of a 2D image by one of spatial.kernel_taps' filters (4x4 Catmull-Rom, 6x6
+    D0 C3 4EF); zero outside the image."""
+    r0, c0 = np.floor(rows), np.floor(cols)
+    offsets, wr = kernel_taps(filter, rows - r0)
+    _, wc = kernel_taps(filter, cols - c0)
+    # zeros wide enough for every tap: clipped indices then land in them for positions far outside
+    pad = max(-offsets[0], offsets[-1])
+    padded = np.pad(image, pad)
+    out = np.zeros(rows.shape, dtype=np.float64)
+    for a, weight_r in zip(offsets, wr, strict=True):
+        rr = np.clip(r0.astype(np.int64) + a + pad, 0, padded.shape[0] - 1)
+        for b, weight_c in zip(offsets, wc, strict=True):
+            cc = np.clip(c0.astype(np.int64) + b + pad, 0, padded.shape[1] - 1)
+            out += weight_r * weight_c * padded[rr, cc]
+    return out
+
+
+def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str = "bspline5") -> np.ndarray:
+    """Sample (C, G_i, G_j) intermediate channels at fractional (rows, cols) of shape (H, W).
+
+    filter : {'bspline5', 'bspline3', 'catmull-rom', 'd0c3-4ef', 'linear'}
+        'bspline5' and 'bspline3' are the interpolating quintic and cubic B-splines (prefiltered);
+        'd0c3-4ef' is spatial.kernel_taps' D0 C3 4EF kernel (6x6 taps, the paper's warp filter).
+
+    Returns (C, H, W) in the channels' dtype.
+    """
+    out = np.empty((channels.shape[0],) + rows.shape, dtype=channels.dtype)
+    for c, image in enumerate(channels):
+        if filter in ("catmull-rom", "d0c3-4ef"):
+            out[c] = _separable(image, rows, cols, filter)
+        else:
+            order = _SPLINE_ORDERS[filter]
+            out[c] = ndimage.map_coordinates(image.astype(np.float64), [rows, cols], order=order,
+                                             mode="constant", cval=0.0, prefilter=order > 1)
+    return out
+
+
+# How far each filter carries a jump, in samples either side: its kernel's support. The splines'
+# prefilter rings further (0.43^n for the quintic), but a wider reach measured worse: near a silhouette
+# the surface is steep enough to count as a jump, and the nearest sample's depth is then up to half a
+# sample's slope off (0.09 against 0.04 voxel units on a Gaussian sphere; rho_ml gained 1 degree).
+_REACH = {"bspline5": 3, "bspline3": 2, "catmull-rom": 2, "d0c3-4ef": 3, "linear": 1}
+
+
+def warp_surface(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str, jump: float,
+                 on_surface: np.ndarray) -> np.ndarray:
+    """Warp a surface's channels (C, G_i, G_j), depth first, like `warp`, except across occlusions.
+
+    Where one surface hides another the depth jumps between neighbouring samples, and any filter would
+    blend the two into a depth and a normal of neither. Final pixels whose filter footprint holds a jump
+    of more than `jump` (in the depth's units) between two samples `on_surface` take the nearest sample
+    instead: one surface's exact values at most half a sample away. (Samples off the surface are fill,
+    whose jumps mean nothing.)
+    """
+    smooth = warp(channels, rows, cols, filter)
+    depth = channels[0]
+    steps = np.zeros(depth.shape, dtype=bool)
+    down = (np.abs(np.diff(depth, axis=0)) > jump) & on_surface[:-1] & on_surface[1:]
+    across = (np.abs(np.diff(depth, axis=1)) > jump) & on_surface[:, :-1] & on_surface[:, 1:]
+    steps[:-1] |= down
+    steps[1:] |= down
+    steps[:, :-1] |= across
+    steps[:, 1:] |= across
+    if not steps.any():
+        return smooth
+    reach = _REACH[filter]
+    edges = ndimage.binary_dilation(steps, structure=np.ones((2 * reach + 1, 2 * reach + 1), dtype=bool))
+    r = np.clip(np.rint(rows).astype(np.int64), 0, depth.shape[0] - 1)
+    c = np.clip(np.rint(cols).astype(np.int64), 0, depth.shape[1] - 1)
+    return np.where(edges[r, c], channels[:, r, c], smooth).astype(channels.dtype)

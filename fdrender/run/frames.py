@@ -1,0 +1,166 @@
+"""An orbit's frames as files: which still need rendering (--skip-existing), one frame to its file, the run's summary.
+
+Shared by the plain loop of `fdrender render` and the workers of fdrender.run.cluster, so a frame is rendered
+and recorded the same way wherever it runs. Light to import (no numpy): the CLI imports it for --help.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from fdrender.errors import FdrenderError, OutputError, ResourceError
+from fdrender.scene import Scene
+
+
+@dataclass(frozen=True)
+class Written:
+    """One frame rendered and written: where, how long it took, and by whom."""
+
+    frame: int
+    path: Path
+    seconds: float
+    worker: str = "local"
+    # True for the frame that mapped the spectrum on its worker (each worker maps it once, not per frame)
+    mapped_spectrum: bool = False
+
+
+@dataclass
+class Summary:
+    """What a run did with the frames it was asked for: each frame is counted once."""
+
+    requested: int
+    workers: str  # "1 process", "2 workers", ...
+    written: list[Written] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    failed: dict[int, str] = field(default_factory=dict)
+    # frames that were on a worker when it was lost, and so were rendered again by another
+    rerun: list[int] = field(default_factory=list)
+    # why `rerun` could not be counted (the scheduler did not answer), or None
+    rerun_unknown: str | None = None
+    # why the run ended before every frame came back (the cluster went away), or None
+    stopped: str | None = None
+    seconds: float = 0.0
+
+    def line(self) -> str:
+        rate = f" ({len(self.written) / self.seconds:.2f} frames/s)" if self.seconds > 0 and self.written else ""
+        parts = [f"rendered {len(self.written)} of {self.requested} frames in {self.seconds:.2f} s{rate} "
+                 f"on {self.workers}"]
+        if self.skipped:
+            parts.append(f"{len(self.skipped)} skipped (already written for this scene)")
+        parts.append(f"{len(self.failed)} failed")
+        if self.rerun:
+            parts.append(f"{len(self.rerun)} rendered again after a lost worker "
+                         f"(frame{'s' if len(self.rerun) > 1 else ''} {', '.join(map(str, sorted(self.rerun)))})")
+        if self.rerun_unknown:
+            parts.append(f"rendered again after a lost worker: unknown ({self.rerun_unknown})")
+        return ", ".join(parts)
+
+
+def output_path(scene: Scene, frame: int) -> Path:
+    """The file of `frame` (relative paths to the current directory: see `with_absolute_output`)."""
+    return scene.output.frame_path(frame)
+
+
+def with_absolute_output(scene: Scene) -> Scene:
+    """The scene with output.path made absolute, for a worker whose current directory is another.
+
+    The scene hash does not cover output.path, so the frames record what they would from here.
+    """
+    return dataclasses.replace(scene, output=dataclasses.replace(scene.output, path=scene.output.path.absolute()))
+
+
+def reason_to_render(scene: Scene, frame: int) -> str | None:
+    """None when the frame's file already holds this frame of this scene made by this fdrender (the scene
+    hash it records is the one this scene records for that frame, provenance.scene_hash, and the version it
+    records is this one: the hash does not cover the code, so an upgrade renders the orbit again rather
+    than mixing frames of two versions); else why it must be rendered."""
+    from fdrender.version import __version__
+    from fdrender.io import image, provenance
+
+    path = output_path(scene, frame)
+    if not path.exists():
+        return f"frame {frame}: {path} does not exist"
+    try:
+        recorded = image.read_metadata(path)
+    except FdrenderError as err:
+        return f"frame {frame}: {path} is unreadable, rendering it again ({err})"
+    recorded_hash = recorded.get("scene_hash")
+    if recorded_hash is None:
+        return f"frame {frame}: {path} records no scene hash, rendering it again"
+    expected = provenance.scene_hash(scene, scene.frame_camera(frame))
+    if recorded_hash != expected:
+        return (f"frame {frame}: {path} records another scene (hash {recorded_hash[:12]}; this scene's is "
+                f"{expected[:12]}), rendering it again")
+    version = recorded.get("version")
+    if version != __version__:
+        return (f"frame {frame}: {path} was made by another fdrender (version {version or '(none)'}; this is "
+                f"{__version__}), rendering it again")
+    return None
+
+
+def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, progress=None,
+                   temporary_tag: str | None = None, path: Path | None = None) -> Path:
+    """Render orbit frame `frame` of the prepared volume and write it (atomically) with its metadata.
+
+    temporary_tag : names the run in the temporary file's name (see remove_temporaries).
+    path : where to write it; None: the frame's output path (output_path).
+    """
+    from fdrender.io import image, provenance
+    from fdrender.render import pipeline
+
+    camera = scene.frame_camera(frame)
+    with out_of_memory(scene):
+        rendered = pipeline.render_frame(prepared, scene, camera, progress=progress)
+    path = output_path(scene, frame) if path is None else Path(path)
+    make_parent(path)
+    size = rendered.rgba.shape[1], rendered.rgba.shape[0]
+    image.write_frame(path, rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
+                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic),
+                      temporary_tag=temporary_tag)
+    return path
+
+
+def remove_temporaries(paths: list[Path], tag: str) -> None:
+    """Remove what this run's killed writers left of these frames: image.write_frame's hidden temporary
+    files named with `tag` (the run's temporary_tag), and no other run's, which may still be writing.
+
+    Called once the run's frames are done (written or failed), by the run that owns them.
+    """
+    marker = f".{tag}-"
+    by_folder: dict[Path, set[str]] = {}
+    for path in paths:
+        by_folder.setdefault(path.parent, set()).add(path.name)
+    for folder, names in by_folder.items():
+        try:
+            entries = list(folder.iterdir())
+        except OSError:
+            continue
+        for entry in entries:  # '.<name>.<tag>-<hex>.tmp<ext>'
+            name, at = entry.name, entry.name.find(marker)
+            frame_name = name[1:at] if name.startswith(".") and at > 0 else None
+            if frame_name in names and name.endswith(f".tmp{Path(frame_name).suffix}"):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+
+
+@contextlib.contextmanager
+def out_of_memory(scene: Scene):
+    """numpy failing to allocate is a resource problem of this scene, reported like the others."""
+    try:
+        yield
+    except MemoryError as err:
+        detail = str(err) or "an allocation failed"
+        raise ResourceError(
+            f"{scene.source or 'scene'}: out of memory ({detail}; reduce camera.zoom or camera.size, "
+            "or use a smaller volume)") from err
+
+
+def make_parent(path: Path) -> None:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise OutputError(f"{path}: cannot create the output folder {path.parent} ({err.strerror or err})") from err
+

@@ -1,0 +1,82 @@
+"""A frame's view-independent half: the volume's spectrum (or filter coefficients) from the cache or computed."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fdrender.config import default_memory_limit
+from fdrender.errors import VolumeError
+from fdrender.io import cache as cache_module
+from fdrender.io import volume as volume_module
+from fdrender.io.cache import SpectrumCache
+from fdrender.render import spatial, spectrum
+from fdrender.render.pipeline import ONE_AT_A_TIME, Prepared, check_memory
+from fdrender.scene import Scene
+
+# A spectrum's DC bin is the sum of all voxels; keep it (and what compositing adds up) finite.
+_FLOAT32_SAFE = 1e36
+
+
+def check_scene_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_limit: int | None = None) -> None:
+    """Raise ResourceError if computing the spectrum of a (nz, ny, nx) volume cannot fit the limit.
+
+    Needs only the shape, so a huge volume is refused before it is loaded.
+    """
+    _, need = spectrum.memory_needed(tuple(shape_zyx), scene.volume.boundary, scene.render.precision)
+    helps = ["use a smaller volume"]
+    if scene.volume.boundary != "periodic":
+        helps.append('set volume.boundary = "periodic" (no extension)')
+    if scene.render.precision != "float32":
+        helps.append('set render.precision = "float32"')
+    check_memory(need, "computing the spectrum of the volume", scene, ", or ".join(helps),
+                  memory_limit if memory_limit is not None else default_memory_limit())
+
+
+def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCache | None = None,
+            memory_limit: int | None = None) -> Prepared:
+    """The volume's spectrum, from the cache when it holds it, else computed (and then stored).
+
+    volume : the loaded (z, y, x) array, or None to load scene.volume only if the spectrum must be
+    computed. A spectrum computed and stored is used from the cache's mapping, so frames do not hold
+    it in memory.
+    """
+    limit = memory_limit if memory_limit is not None else default_memory_limit()
+    if cache is None or scene.render.method != "fourier":  # spatial baselines: the extended volume, cheap
+        return Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
+    material = cache_module.key_material(scene)
+    key = cache_module.key_of(material)
+    data = cache.load(key)
+    if data is None:
+        with cache.lock(key):
+            data = cache.load(key)  # another process may have computed it while we waited
+            if data is None:
+                computed = _compute(scene, volume, limit)
+                data = (cache.store(key, computed, material) and cache.load(key)) or computed
+    return Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
+
+
+def _compute(scene: Scene, volume: np.ndarray | None, limit: int):
+    """Preprocess the volume and take its 3D FFT ('fourier') or its filter coefficients (the spatial
+    methods), refusing before allocating what would not fit."""
+    shape = volume.shape if volume is not None else volume_module.volume_shape(scene.volume)
+    if shape is not None:  # refused before the volume is read
+        check_scene_memory(scene, shape, limit)
+    if volume is None:
+        volume = volume_module.load_volume(scene.volume)
+        if shape is None:  # .npz: the shape is known once loaded
+            check_scene_memory(scene, volume.shape, limit)
+    largest = float(np.max(np.abs(volume))) if volume.size else 0.0
+    if scene.render.precision == "float32" and largest * volume.size > _FLOAT32_SAFE:
+        raise VolumeError(
+            f"{scene.volume.path or scene.volume.phantom}: values up to {largest:.3g} over {volume.size} voxels "
+            f"would overflow float32 spectra (set render.precision = \"float64\", or rescale the data)")
+    method = scene.render.method
+    window = {"window": scene.volume.window, "window_alpha": scene.volume.window_alpha}
+    if method == "fourier":
+        with ONE_AT_A_TIME:
+            return spectrum.compute_spectrum(volume, scene.volume.boundary, scene.render.precision,
+                                             scene.volume.pad_value, **window)
+    extended, offset = spectrum.preprocess(np.asarray(volume, dtype=scene.render.precision), scene.volume.boundary,
+                                           scene.volume.pad_value, **window)
+    return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), method),
+                                padded_shape=extended.shape, offset=offset, shape=volume.shape)

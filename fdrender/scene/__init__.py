@@ -1,0 +1,34 @@
+"""The scene: what to render, as frozen dataclasses (model) read from TOML with every problem's key path (parse)."""
+
+from fdrender.scene.model import (
+    BOUNDARIES,
+    MAX_LIGHTS,
+    METHODS,
+    MODES,
+    OUTPUT_EXTENSIONS,
+    PHANTOMS,
+    PNG_BIT_DEPTHS,
+    PRECISIONS,
+    SPACING_MAX_RATIO,
+    SPACING_RANGE,
+    WARP_FILTERS,
+    WINDOWS,
+    CameraSpec,
+    LightingSpec,
+    LightSpec,
+    OrbitSpec,
+    OutputSpec,
+    RenderSpec,
+    Scene,
+    TFPoint,
+    TransferFunction,
+    VolumeSpec,
+)
+from fdrender.scene.parse import load_scene, parse_scene, split_override
+
+__all__ = [
+    "BOUNDARIES", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
+    "SPACING_MAX_RATIO", "SPACING_RANGE", "WARP_FILTERS", "WINDOWS", "CameraSpec", "LightSpec", "LightingSpec",
+    "OrbitSpec", "OutputSpec", "RenderSpec", "Scene", "TFPoint", "TransferFunction", "VolumeSpec", "load_scene",
+    "parse_scene", "split_override",
+]

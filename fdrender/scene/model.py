@@ -1,0 +1,147 @@
+"""The scene model: frozen dataclasses of every section and the vocabularies of their keys (no numpy, no files).
+
+Configuration precedence, written down once: command line (``--set``, ``-o``) > scene file >
+``FDRENDER_*`` environment > the dataclass defaults below. (No scene key reads the environment yet.)
+
+Everything after fdrender.scene.parse takes these frozen dataclasses; nothing else reads the raw TOML dict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+# Per-axis tuples (shape, spacing, target) are in (x, y, z) order, as DESIGN.md §1 promises.
+
+BOUNDARIES = ("zero", "periodic", "mirror")
+MODES = ("composite", "mip", "xray", "iso")
+# "fourier" and its spatial twins (fdrender.render.spatial) share every stage; "standard" is classic shear-warp
+METHODS = ("fourier", "linear", "catmull-rom", "bspline", "cubic", "d0c3-4ef", "standard")
+PRECISIONS = ("float32", "float64")
+WARP_FILTERS = ("bspline5", "bspline3", "catmull-rom", "d0c3-4ef", "linear")
+WINDOWS = ("none", "hann", "hamming", "tukey")  # spectral windows against ringing: fdrender.render.spectrum
+PHANTOMS = ("marschner-lobb",)
+OUTPUT_EXTENSIONS = (".exr", ".png")
+PNG_BIT_DEPTHS = (8, 16)
+MAX_LIGHTS = 8
+# Voxel spacing outside this box, or more anisotropic than this, makes the resampling grids absurd
+# (1e300 never finishes, 1e-300 divides by zero far from here), so the scene refuses it up front.
+SPACING_RANGE = (1e-6, 1e6)
+SPACING_MAX_RATIO = 1000.0
+
+
+@dataclass(frozen=True)
+class VolumeSpec:
+    path: Path | None = None  # absolute (resolved against the scene file's folder)
+    phantom: str | None = None
+    shape: tuple[int, int, int] | None = None  # (nx, ny, nz): raw files and phantoms
+    dtype: str | None = None  # raw files: numpy dtype name, e.g. "uint8", "int16", "float32"
+    byte_order: str = "little"  # raw files: "little" | "big"
+    array: str | None = None  # .npz: name of the array (default: the only one)
+    # (x, y, z); parse_scene takes it from the file's header (NIfTI, NRRD, DICOM, ...) where the scene
+    # gives none, else 1
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # one of BOUNDARIES for every axis, or a tuple (x, y, z) of them (parse_scene keeps a plain string
+    # where the three agree, so equal settings have one spelling)
+    boundary: str | tuple[str, str, str] = "zero"
+    # the background value boundary = "zero" pads with, e.g. -1000 for CT in Hounsfield units;
+    # the other boundaries never pad, so they ignore it
+    pad_value: float = 0.0
+    # a low-pass applied to the spectrum against ringing on aliased data; "tukey" tapers the outer
+    # window_alpha of the band, "hann" and "hamming" all of it
+    window: str = "none"
+    window_alpha: float = 0.5
+    index: int | None = None  # 4-D data (time points, channels): which 3-D volume to render
+    nan: float | None = None  # what NaN and infinite voxels become; None: they are refused
+
+
+@dataclass(frozen=True)
+class CameraSpec:
+    azimuth: float = 30.0
+    elevation: float = 20.0
+    roll: float = 0.0
+    zoom: float = 1.0  # pixels per voxel unit
+    size: tuple[int, int] | None = None  # (W, H); None: the whole volume fits from any direction
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world point at the image centre
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    method: str = "fourier"
+    mode: str = "composite"
+    sampling_distance: float = 0.5  # voxel units along the ray
+    background: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # RGBA, composite only
+    precision: str = "float32"
+    warp: str = "bspline5"
+    shading: bool = False  # composite: Blinn-Phong lighting of every sample ([lighting]); iso is always shaded
+    iso_value: float | None = None  # iso: the surface drawn (required there)
+    # intermediate-image samples per final pixel: the warp's error falls with the feature size in
+    # intermediate samples (quintic: 1e-5 on 2-pixel features at 1, 2e-7 at 2), its cost rises squared
+    warp_oversampling: float = 1.0
+
+
+@dataclass(frozen=True)
+class TFPoint:
+    value: float
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    opacity: float = 0.0  # per voxel unit of path length
+
+
+@dataclass(frozen=True)
+class TransferFunction:
+    points: tuple[TFPoint, ...] = ()  # sorted by value, at least one
+    # [lo, hi] gradient magnitudes (value per voxel unit): opacity is scaled by a ramp from 0 at lo to 1 at
+    # hi, so only surfaces show in noisy data; None: no weighting
+    gradient_weight: tuple[float, float] | None = None
+
+
+@dataclass(frozen=True)
+class LightSpec:
+    direction: tuple[float, float, float] = (0.0, 0.0, 1.0)  # world, from the scene towards the light
+    color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    intensity: float = 1.0
+
+
+@dataclass(frozen=True)
+class LightingSpec:
+    """Blinn-Phong; with no lights, one headlight at the eye."""
+
+    ambient: float = 0.2
+    diffuse: float = 0.7
+    specular: float = 0.3
+    shininess: float = 32.0
+    lights: tuple[LightSpec, ...] = ()
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    path: Path = Path("out/frame.exr")  # relative to the current directory; may hold {frame}
+    bit_depth: int = 8  # PNG only: one of PNG_BIT_DEPTHS
+    range: tuple[float, float] | None = None  # mip/xray PNG: value mapped to 0 and 1; None: frame min..max
+
+    def frame_path(self, frame: int) -> Path:
+        """The file of orbit frame `frame`: `path` with its ``{frame}`` placeholder filled in."""
+        return Path(str(self.path).format(frame=frame))
+
+
+@dataclass(frozen=True)
+class OrbitSpec:
+    frames: int = 1
+    degrees: float = 360.0  # azimuth sweep over all frames (frame f at azimuth + degrees * f / frames)
+
+
+@dataclass(frozen=True)
+class Scene:
+    source: Path | None = None  # the scene file, for messages
+    volume: VolumeSpec = field(default_factory=VolumeSpec)
+    camera: CameraSpec = field(default_factory=CameraSpec)
+    render: RenderSpec = field(default_factory=RenderSpec)
+    transfer_function: TransferFunction = field(default_factory=TransferFunction)
+    lighting: LightingSpec = field(default_factory=LightingSpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    orbit: OrbitSpec = field(default_factory=OrbitSpec)
+
+    def frame_camera(self, frame: int) -> CameraSpec:
+        """The camera of orbit frame `frame` (azimuth advanced, elevation and roll held)."""
+        step = self.orbit.degrees / self.orbit.frames
+        return replace(self.camera, azimuth=self.camera.azimuth + step * frame)
