@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.phantoms import gaussian_blobs
+from fdrender.io.phantoms import gaussian_blobs
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"

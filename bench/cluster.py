@@ -15,12 +15,13 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from _common import blob_volume, publish, table, write_scene
-from fdrender import cluster, frames, pipeline
-from fdrender.cache import SpectrumCache
-from fdrender.frames import Summary
-from fdrender.scene import load_scene
+
+from fdrender.io.cache import SpectrumCache
+from fdrender.run import cluster, frames
+from fdrender.run.frames import Summary
+from fdrender.run.load import load_scene
+from fdrender.run.prepare import prepare
 
 SIZE = 96  # a frame of about 0.3 s on the 2-core machine: the per-frame overhead shows against it
 FRAMES = 36
@@ -30,7 +31,7 @@ ROUNDS = 3
 
 def _loop(scene, cache: SpectrumCache, indices: list[int]) -> float:
     started = time.perf_counter()
-    prepared = pipeline.prepare(scene, cache=cache)
+    prepared = prepare(scene, cache=cache)
     for f in indices:
         frames.render_to_file(scene, prepared, f, deterministic=False)
     return time.perf_counter() - started

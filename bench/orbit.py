@@ -8,7 +8,6 @@ import zlib
 from pathlib import Path
 
 import numpy as np
-
 from _common import blob_volume, fdrender, publish, python_time, table, write_scene
 
 SIZE = 256
@@ -48,14 +47,14 @@ def main(work: Path) -> None:
     frame = float(np.median([r.frame for r in warm_runs]))
     interpreter = python_time("pass")
     cli = python_time("import fdrender.cli")
-    numeric = python_time("import fdrender.cli, fdrender.pipeline, fdrender.image")
+    numeric = python_time("import fdrender.cli, fdrender.renderer.pipeline, fdrender.io.image")
     (entry,) = Path(warm[1]).glob("*.spectrum")
     key, load = _prepare_parts(volume, entry)
     prepared = float(np.median([r.prepared for r in warm_runs]))
     parts = [
         ("interpreter start (`python -c pass`)", interpreter),
         ("CLI imports (`import fdrender.cli`, less the above)", cli - interpreter),
-        ("numeric stack (`import fdrender.pipeline, fdrender.image`, less the above)", numeric - cli),
+        ("numeric stack (`import fdrender.renderer.pipeline, fdrender.io.image`, less the above)", numeric - cli),
         ("prepared (-v): sha256 of the volume file (cache key), about", key),
         ("prepared (-v): CRC-32 of the cache entry, about", load),
         ("prepared (-v): the rest", prepared - key - load),

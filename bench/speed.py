@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 
-# pyFFTW's OpenMP spin-waits by default (DESIGN.md §3); fdrender.fft sets this too, but only once imported.
+# pyFFTW's OpenMP spin-waits by default (docs/design.md §3); fdrender.backend.fft sets this too, but only once imported.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse  # noqa: E402
@@ -33,8 +33,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common and vtk_rayc
 
 from _common import blob_volume, publish, table  # noqa: E402
 
-from fdrender import composite, fft, fourier, phantoms, pipeline  # noqa: E402
-from fdrender import warp as warp_module  # noqa: E402
+from fdrender.backend import fft
+from fdrender.io import phantoms
+from fdrender.renderer import fourier, modes, pipeline  # noqa: E402
+from fdrender.renderer import warp as warp_module  # noqa: E402
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, LightingSpec, RenderSpec, Scene, TFPoint, TransferFunction  # noqa: E402
 
 ELEVATION = 20.0
@@ -152,13 +155,12 @@ class StageTimer:
         return counted
 
 
-# Where the stages are looked up when a frame runs: pipeline calls fourier.*, composite.* and fft.* through
-# their modules, but binds warp and warp_surface by name (`from .warp import ...`), and warp_surface calls
-# warp.warp through its own module.
+# Where the stages are looked up when a frame runs: the fourier method calls fourier.*, the pipeline
+# modes.accumulate, the modes warp.warp and warp.warp_surface, all through their modules (warp_surface calls
+# warp.warp through its own module).
 _PATCHES = ((fourier, "fourier_resample_axis", "k-resampling"), (fourier, "fourier_zoom_shift", "phase/zoom"),
-            (composite, "accumulate", "compositing"), (pipeline._Compositor, "_wait", "waiting for compositing"),
-            (pipeline, "warp", "warp"),
-            (pipeline, "warp_surface", "warp"), (warp_module, "warp", "warp"))
+            (modes, "accumulate", "compositing"), (pipeline._Compositor, "_wait", "waiting for compositing"),
+            (warp_module, "warp_surface", "warp"), (warp_module, "warp", "warp"))
 
 
 @contextlib.contextmanager
@@ -235,12 +237,12 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
     image (tests)."""
     scene, volume = spec.scene(size), spec.volume(work, n)
     started = time.perf_counter()
-    prepared = pipeline.prepare(scene, volume)
+    prepared = prepare(scene, volume)
     prepare_seconds = time.perf_counter() - started
     timer = StageTimer()
     first, image = timed_frame(prepared, scene, scene.camera, timer)
     if png is not None:
-        from fdrender.image import write_frame  # noqa: PLC0415 - only when a picture is asked for
+        from fdrender.io.image import write_frame  # noqa: PLC0415 - only when a picture is asked for
 
         write_frame(png, image)
     orbit = [timed_frame(prepared, scene, replace(scene.camera, azimuth=azimuth), timer)[0]
@@ -371,8 +373,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "`fourier.fourier_zoom_shift` less its FFTs (phase/zoom: the spectra padded, phase ramps), "
         "`pipeline._Compositor._wait` (waiting for compositing: the frame's thread idle until the worker has "
         "composited the previous batch), `warp`/`warp_surface` (the final 2D warp); rest = the frame less those "
-        "(view planning, `pipeline.intermediate_image`'s bookkeeping, `composite.finish`, the final RGBA). These "
-        "add up to the frame. Compositing (`composite.accumulate`: classification, shading, blending; iso: the "
+        "(view planning, `pipeline.intermediate_image`'s bookkeeping, `Mode.finish`, the final RGBA). These "
+        "add up to the frame. Compositing (`modes.accumulate`: classification, shading, blending; iso: the "
         "crossings; with the per-slice windows and gradient stacking) runs in a worker thread at the same time, "
         "on the second core: its seconds overlap the others', and the frame waits for it only where it is "
         "the slower.\n\n"

@@ -51,7 +51,7 @@ def render_orbit(volume: np.ndarray, spacing: tuple[float, float, float], size: 
                  png: str | None = None) -> dict:
     """Seconds per frame of each azimuth after one untimed warm-up render, with fdrender's camera.
 
-    volume : (nz, ny, nx) float32, centred on the origin as DESIGN.md §1 places it.
+    volume : (nz, ny, nx) float32, centred on the origin as docs/design.md §1 places it.
     sampling_distance : in voxel units, as fdrender's; VTK's SetSampleDistance takes world units.
     points : the transfer function as (value, colour, opacity per voxel unit); VTK's opacity is per
         ScalarOpacityUnitDistance, set to the voxel unit, so both correct opacity the same way.

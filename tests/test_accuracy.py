@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from cli_support import run
 
-from fdrender import accuracy
 from fdrender.scene import METHODS
+from fdrender.verify import accuracy
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 import speed  # noqa: E402
 
-from fdrender import composite, fft, pipeline  # noqa: E402
-from fdrender import warp as warp_module  # noqa: E402
+from fdrender.backend import fft
+from fdrender.renderer import modes, pipeline  # noqa: E402
+from fdrender.renderer import warp as warp_module  # noqa: E402
 
 
 @pytest.mark.parametrize("name, n, size, zoom, sampling, mode, shading", [
@@ -69,12 +70,12 @@ def test_nested_stages_are_exclusive(monkeypatch):
 
 def test_instrumented_restores_the_library():
     before = [getattr(m, n) for m, n, _ in speed._PATCHES] + [fft.irfft2]
-    originals = (pipeline.warp, warp_module.warp, composite.accumulate, pipeline._Compositor._wait)
+    originals = (warp_module.warp_surface, warp_module.warp, modes.accumulate, pipeline._Compositor._wait)
     with speed.instrumented(speed.StageTimer()):
-        assert fft.irfft2 is not before[-1] and pipeline.warp is not originals[0]
+        assert fft.irfft2 is not before[-1] and warp_module.warp is not originals[1]
         assert pipeline._Compositor._wait is not originals[3]
     assert [getattr(m, n) for m, n, _ in speed._PATCHES] + [fft.irfft2] == before
-    assert (pipeline.warp, warp_module.warp, composite.accumulate, pipeline._Compositor._wait) == originals
+    assert (warp_module.warp_surface, warp_module.warp, modes.accumulate, pipeline._Compositor._wait) == originals
 
 
 @pytest.mark.parametrize("name, n, size", [("S1", 20, 40), ("S3", 12, 48)])

@@ -3,8 +3,11 @@
 import numpy as np
 import pytest
 
-from fdrender import pipeline, raycast, spectrum
-from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec, parse_scene
+from fdrender.renderer import pipeline, spectrum
+from fdrender.run.load import parse_scene
+from fdrender.run.prepare import prepare
+from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
+from fdrender.verify import raycast
 
 SHAPE_XYZ = (24, 22, 20)
 
@@ -54,7 +57,7 @@ def frame(volume, boundary, method="fourier", camera=None):
                   camera=camera)
     if method == "raycast":
         return raycast.raycast(volume, scene, camera).rgba[..., 0]
-    return pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera).rgba[..., 0]
+    return pipeline.render_frame(prepare(scene, volume), scene, camera).rgba[..., 0]
 
 
 def relative_rms(a, b):

@@ -13,13 +13,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_support import PHANTOM_VOLUME, run, scene_text
-from fdrender import cache as cache_module
-from fdrender import image, pipeline, volume
-from fdrender.cache import SpectrumCache
+
 from fdrender.errors import FdrenderWarning
-from fdrender.scene import parse_scene
+from fdrender.io import cache as cache_module
+from fdrender.io import image, volume
+from fdrender.io.cache import SpectrumCache
+from fdrender.renderer import pipeline
+from fdrender.run.load import parse_scene
+from fdrender.run.prepare import prepare
 
 REPO = Path(__file__).resolve().parents[1]
 PHANTOM = {"phantom": "marschner-lobb", "shape": [12, 12, 12]}
@@ -89,13 +91,13 @@ def no_warnings():
 
 def test_a_second_prepare_is_a_hit_mapped_read_only_and_equal_to_the_computed_spectrum(cache, loads, no_warnings):
     scene = make_scene()
-    computed = pipeline.prepare(scene).spectrum
+    computed = prepare(scene).spectrum
     assert loads.count == 1
-    first = pipeline.prepare(scene, cache=cache)
+    first = prepare(scene, cache=cache)
     assert loads.count == 2 and spectra(cache.directory) == [f"{key(scene)}.spectrum"]
     assert cache.path(key(scene)).stat().st_size == ENTRY_SIZE
     loads.forbid()
-    second = pipeline.prepare(scene, cache=cache)
+    second = prepare(scene, cache=cache)
     assert spectra(cache.directory) == [f"{key(scene)}.spectrum"]
     for got in (first.spectrum, second.spectrum):  # a stored spectrum is used from its mapping too
         assert isinstance(got.data, np.memmap) and not got.data.flags.writeable
@@ -157,22 +159,22 @@ def test_anything_the_spectrum_depends_on_is_in_the_key(case, tmp_path, cache, l
     before, change = MISSES[case](tmp_path)
     scene_a = make_scene(before)
     key_a = key(scene_a)  # before the change: a file's key is its bytes when read
-    a = pipeline.prepare(scene_a, cache=cache).spectrum
+    a = prepare(scene_a, cache=cache).spectrum
     scene_b = make_scene(change())
     assert key(scene_b) != key_a
-    b = pipeline.prepare(scene_b, cache=cache).spectrum
+    b = prepare(scene_b, cache=cache).spectrum
     assert loads.count == 2  # a miss: loaded again
     assert spectra(cache.directory) == sorted([f"{key_a}.spectrum", f"{key(scene_b)}.spectrum"])
     if case != "spacing":  # spacing scales the render, not the spectrum: in the key only to be safe
         assert not np.array_equal(a.data, b.data)  # a hit on the old entry would render the wrong volume
-    assert b.data.tobytes() == pipeline.prepare(scene_b).spectrum.data.tobytes()
+    assert b.data.tobytes() == prepare(scene_b).spectrum.data.tobytes()
 
 
 def test_precision_is_in_the_key(cache, loads, no_warnings):
     single, double = make_scene(), make_scene(render={"precision": "float64"})
     assert key(single) != key(double)
-    a = pipeline.prepare(single, cache=cache).spectrum
-    b = pipeline.prepare(double, cache=cache).spectrum
+    a = prepare(single, cache=cache).spectrum
+    b = prepare(double, cache=cache).spectrum
     assert loads.count == 2 and len(spectra(cache.directory)) == 2
     assert (a.data.dtype, b.data.dtype) == (np.complex64, np.complex128)
 
@@ -189,7 +191,7 @@ def test_the_view_is_not_in_the_key_one_entry_serves_every_view(cache, loads, no
     ]
     assert len({key(s) for s in scenes}) == 1
     for scene in scenes:
-        prepared = pipeline.prepare(scene, cache=cache)
+        prepared = prepare(scene, cache=cache)
         pipeline.render_frame(prepared, scene, scene.camera)
     assert loads.count == 1 and spectra(cache.directory) == [f"{key(scenes[0])}.spectrum"]
 
@@ -200,10 +202,10 @@ def test_the_view_is_not_in_the_key_one_entry_serves_every_view(cache, loads, no
 @pytest.mark.parametrize("mode", ["composite", "mip", "xray"])
 def test_a_frame_from_a_hit_is_bitwise_the_frame_without_a_cache(mode, cache, loads):
     scene = make_scene(render={"mode": mode}, camera={"azimuth": 37.0, "elevation": 25.0})
-    expected = frame_bytes(pipeline.prepare(scene), scene)
-    stored = pipeline.prepare(scene, cache=cache)  # a miss, rendered from the entry just written
+    expected = frame_bytes(prepare(scene), scene)
+    stored = prepare(scene, cache=cache)  # a miss, rendered from the entry just written
     loads.forbid()
-    hit = pipeline.prepare(scene, cache=cache)
+    hit = prepare(scene, cache=cache)
     assert isinstance(hit.spectrum.data, np.memmap)
     assert frame_bytes(stored, scene) == expected
     assert frame_bytes(hit, scene) == expected
@@ -215,7 +217,9 @@ def test_a_frame_from_a_hit_is_bitwise_the_frame_without_a_cache(mode, cache, lo
 # and waits for all the others before rendering, so the four really start at once.
 CHILD = """
 import os, pathlib, sys, time
-from fdrender import cli, image, pipeline, spectrum
+from fdrender import cli
+from fdrender.io import image
+from fdrender.renderer import pipeline, spectrum
 real = spectrum.compute_spectrum
 def slow(*args, **kwargs):
     with open(os.environ["TEST_COMPUTED"], "a") as log:
@@ -258,9 +262,9 @@ def test_four_processes_rendering_at_once_compute_and_store_one_entry(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error", FdrenderWarning)
         entry = SpectrumCache(cache_dir).load(key(scene))
-    assert entry is not None and entry.data.tobytes() == pipeline.prepare(scene).spectrum.data.tobytes()
+    assert entry is not None and entry.data.tobytes() == prepare(scene).spectrum.data.tobytes()
     pixels, _, _ = image.read_image(tmp_path / "out" / "frame0.exr")
-    assert np.array_equal(pixels[..., :4], pipeline.render_frame(pipeline.prepare(scene), scene, scene.camera).rgba)
+    assert np.array_equal(pixels[..., :4], pipeline.render_frame(prepare(scene), scene, scene.camera).rgba)
 
 
 # --- corrupted entries ---------------------------------------------------------------------------
@@ -315,13 +319,13 @@ CORRUPTIONS = {
 @pytest.mark.parametrize("case", CORRUPTIONS)
 def test_a_corrupted_entry_warns_is_recomputed_and_replaced(case, cache, loads):
     scene = make_scene()
-    clean = frame_bytes(pipeline.prepare(scene), scene)
-    pipeline.prepare(scene, cache=cache)
+    clean = frame_bytes(prepare(scene), scene)
+    prepare(scene, cache=cache)
     path = cache.path(key(scene))
     corrupted, why = CORRUPTIONS[case](path.read_bytes())
     path.write_bytes(corrupted)
     with pytest.warns(FdrenderWarning) as record:
-        prepared = pipeline.prepare(scene, cache=cache)
+        prepared = prepare(scene, cache=cache)
     messages = [str(w.message) for w in record if issubclass(w.category, FdrenderWarning)]
     assert len(messages) == 1, messages
     assert messages[0].startswith(f"{path}: {why}")
@@ -332,7 +336,7 @@ def test_a_corrupted_entry_warns_is_recomputed_and_replaced(case, cache, loads):
     loads.forbid()
     with warnings.catch_warnings():
         warnings.simplefilter("error", FdrenderWarning)
-        again = pipeline.prepare(scene, cache=cache)  # the replacement is whole: a hit, silently
+        again = prepare(scene, cache=cache)  # the replacement is whole: a hit, silently
     assert frame_bytes(again, scene) == clean
 
 
@@ -426,14 +430,14 @@ def test_a_full_disk_warns_leaves_no_temporary_file_and_renders(cache, loads, mo
     monkeypatch.setattr(cache_module, "os", disk)
     scene = make_scene()
     with pytest.warns(FdrenderWarning) as record:
-        prepared = pipeline.prepare(scene, cache=cache)
+        prepared = prepare(scene, cache=cache)
     assert [str(w.message) for w in record] == [
         f"cannot write the spectrum cache in {cache.directory} (No space left on device); rendering without it"]
     assert disk.attempts == 2
     assert sorted(p.name for p in cache.directory.iterdir()) == [f".{key(scene)}.lock"]  # no entry, no .tmp
     assert not isinstance(prepared.spectrum.data, np.memmap)
     monkeypatch.undo()
-    assert frame_bytes(prepared, scene) == frame_bytes(pipeline.prepare(scene), scene)
+    assert frame_bytes(prepared, scene) == frame_bytes(prepare(scene), scene)
 
 
 def test_a_full_disk_through_the_cli_warns_and_writes_the_frame(scene_file, tmp_path, monkeypatch):
@@ -476,7 +480,7 @@ def test_the_environment_names_the_cache_and_cache_dir_wins_over_it(scene_file, 
 def _fill(directory: Path, *scenes) -> list[Path]:
     cache = SpectrumCache(directory)
     for scene in scenes:
-        pipeline.prepare(scene, cache=cache)
+        prepare(scene, cache=cache)
     return [cache.path(key(s)) for s in scenes]
 
 
@@ -539,7 +543,7 @@ def test_cache_clear_max_size_removes_the_least_recently_used_first(tmp_path, lo
     for path, age in zip(paths, (300, 200, 100), strict=True):
         _age(path, age)
     loads.forbid()
-    pipeline.prepare(scenes[0], cache=SpectrumCache(tmp_path / "c"))  # a hit is a use: now the most recent
+    prepare(scenes[0], cache=SpectrumCache(tmp_path / "c"))  # a hit is a use: now the most recent
     sizes = [p.stat().st_size for p in paths]
     limit = sizes[0] + sizes[2]  # room for two: the least recently used of the three must go
     result = run("cache", "clear", "--max-size", str(limit), "--cache-dir", str(tmp_path / "c"))
@@ -567,7 +571,7 @@ def test_cache_clear_refuses_a_bad_age_or_size(option, value, message, tmp_path)
 
 def test_header_records_what_the_entry_was_made_from(cache):
     scene = make_scene()
-    pipeline.prepare(scene, cache=cache)
+    prepare(scene, cache=cache)
     raw = cache.path(key(scene)).read_bytes()
     start, stop = _header_span(raw)
     header = json.loads(raw[start:stop])

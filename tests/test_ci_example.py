@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from cli_support import run
 
-from fdrender import image
+from fdrender.io import image
 
 REPO = Path(__file__).parent.parent
 EXAMPLE = REPO / "examples" / "ci"
@@ -65,9 +65,14 @@ def test_readme_pytest_example_passes_fails_and_regenerates(tmp_path):
     assert not (copy / "golden" / "scene.exr").exists()
     regenerated = pytest_in(copy, "--fdrender-regenerate")
     assert regenerated.returncode == 0 and (copy / "golden" / "scene.exr").exists()
-    # the same pixels and scene hash as the committed golden, rendered in another folder (only the
-    # recorded scene path differs)
-    new, old = (image.read_image(folder / "golden" / "scene.exr") for folder in (copy, EXAMPLE))
-    np.testing.assert_array_equal(new[0], old[0])
-    assert new[2]["fdrender:scene_hash"] == old[2]["fdrender:scene_hash"]
+    # the folder a golden is regenerated in changes no pixel (bit for bit, on one machine; the committed
+    # golden may come from another CPU, which the tolerance of the first run above covers) and the scene
+    # hash is the committed golden's
+    elsewhere = tmp_path / "elsewhere" / "ci"
+    shutil.copytree(copy, elsewhere)
+    (elsewhere / "golden" / "scene.exr").unlink()
+    assert pytest_in(elsewhere, "--fdrender-regenerate").returncode == 0
+    new, moved, old = (image.read_image(folder / "golden" / "scene.exr") for folder in (copy, elsewhere, EXAMPLE))
+    np.testing.assert_array_equal(new[0], moved[0])
+    assert new[2]["fdrender:scene_hash"] == moved[2]["fdrender:scene_hash"] == old[2]["fdrender:scene_hash"]
     assert pytest_in(copy).returncode == 0

@@ -7,12 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import PHANTOM_VOLUME, run, scene_text
 
 import fdrender
-from cli_support import PHANTOM_VOLUME, run, scene_text
-from fdrender import image, pipeline, volume
 from fdrender.errors import ResourceError, VolumeError
-from fdrender.pipeline import Frame
+from fdrender.io import image, volume
+from fdrender.renderer import pipeline
+from fdrender.renderer.pipeline import Frame
+from fdrender.run import prepare as prepare_module
 
 SCENE = scene_text(PHANTOM_VOLUME)
 
@@ -54,7 +56,7 @@ def stages(monkeypatch):
 
     # plain setattr: a stage function renamed or gone must fail here, not be faked into existence
     monkeypatch.setattr(volume, "load_volume", load_volume)
-    monkeypatch.setattr(pipeline, "prepare", prepare)
+    monkeypatch.setattr(prepare_module, "prepare", prepare)
     monkeypatch.setattr(pipeline, "render_frame", render_frame)
     monkeypatch.setattr(image, "write_frame", write_frame)
     return calls
@@ -291,7 +293,7 @@ def test_render_a_tiny_phantom_end_to_end(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.stderr
     assert [p.name for p in Path("img").iterdir()] == ["tiny.exr"]  # no temporary files left behind
     assert Path("img/tiny.exr").stat().st_size > 0
-    from fdrender.image import read_image
+    from fdrender.io.image import read_image
 
     pixels, channels, metadata = read_image(Path("img/tiny.exr"))
     assert pixels.shape == (16, 16, 4) and channels[:4] == ["R", "G", "B", "A"]
@@ -336,7 +338,7 @@ def test_bad_memory_limit_is_a_usage_error(scene_file, stages, limit):
 
 def test_bench_stability_exits_1_with_a_summary_when_a_case_fails(tmp_path, monkeypatch):
     """The cases faked: one passes, one is refused (a clear message is an answer), one fails."""
-    from fdrender import stability
+    from fdrender.verify import stability
 
     outcomes = [stability.Outcome("zoom", "fourier", "zoom 1", "rms", 1e-7, 1e-4, "pass", "", 0.1),
                 stability.Outcome("zoom", "linear", "zoom 1", "rms", float("nan"), 0.03, "refused", "no", 0.1),

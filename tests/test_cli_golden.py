@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from cli_support import PHANTOM_VOLUME, run, scene_text
 
-from fdrender import image, pipeline, provenance
-from fdrender.scene import load_scene
+from fdrender.io import image, provenance
+from fdrender.renderer import pipeline
+from fdrender.run.load import load_scene
 
 
 @pytest.fixture

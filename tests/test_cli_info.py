@@ -3,10 +3,10 @@
 import json
 
 import numpy as np
-
 from cli_support import run
-from fdrender import spectrum
+
 from fdrender.config import format_size
+from fdrender.renderer import spectrum
 
 
 def write_nifti(path, shape_xyz=(6, 5, 4), zooms=(0.5, 0.5, 2.0), extra=()):

@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_support import PHANTOM_VOLUME, run, scene_text
 
 import fdrender.errors
-import fdrender.volume
-from cli_support import PHANTOM_VOLUME, run, scene_text
-from fdrender import pipeline
+import fdrender.io.volume
 from fdrender.cli import cli
+from fdrender.renderer import pipeline
 from fdrender.scene import VolumeSpec
 
 SCENE = scene_text('path = "{volume}"')
@@ -71,7 +71,7 @@ def test_unreadable_volume(here, monkeypatch):
             raise PermissionError(13, "Permission denied", str(file))
         return builtins.open(file, *args, **kwargs)
 
-    monkeypatch.setattr(fdrender.volume, "open", denying_open, raising=False)
+    monkeypatch.setattr(fdrender.io.volume, "open", denying_open, raising=False)
     result = render_volume("v.npy")
     assert_failed(result, "v.npy: cannot be read (got permission denied")
     assert_nothing_written()
@@ -234,7 +234,7 @@ def test_view_beyond_the_memory_names_zoom(here):
 
 
 def test_huge_phantom_is_refused_before_it_is_generated(here, monkeypatch):
-    monkeypatch.setattr(fdrender.volume.phantoms, "marschner_lobb",
+    monkeypatch.setattr(fdrender.io.volume.phantoms, "marschner_lobb",
                         lambda shape: pytest.fail("the phantom was generated"))
     started = time.perf_counter()
     result = render_phantom(PHANTOM.replace("[12, 12, 12]", "[2000, 2000, 2000]"))
@@ -254,11 +254,11 @@ def test_huge_npy_is_refused_from_its_header(here, monkeypatch):
                                                   "shape": (2000, 2000, 2000)})
     Path("v.npy").write_bytes(header.getvalue())
     monkeypatch.setenv("FDRENDER_MEMORY_LIMIT", "64GiB")
-    monkeypatch.setattr(fdrender.volume, "_read_items", lambda *a: pytest.fail("voxels were read"))
+    monkeypatch.setattr(fdrender.io.volume, "_read_items", lambda *a: pytest.fail("voxels were read"))
     assert_failed(render_volume("v.npy"), "v.npy: truncated .npy file")
     # were the file whole, its header alone says it does not fit
     whole = len(header.getvalue()) + 2000**3 * 4
-    monkeypatch.setattr(fdrender.volume, "_file_size", lambda fp: whole)
+    monkeypatch.setattr(fdrender.io.volume, "_file_size", lambda fp: whole)
     assert_failed(render_volume("v.npy"), "scene.toml: computing the spectrum of the volume needs about ")
     assert_nothing_written()
 
@@ -289,8 +289,8 @@ def test_volume_shape_matches_load_volume(here):
         VolumeSpec(path=here / "v.raw", shape=(5, 4, 3), dtype="int16", byte_order="big"),
     ]
     for spec in specs:
-        assert fdrender.volume.volume_shape(spec) == fdrender.volume.load_volume(spec).shape == (3, 4, 5)
-    assert fdrender.volume.volume_shape(VolumeSpec(path=here / "v.npz")) is None
+        assert fdrender.io.volume.volume_shape(spec) == fdrender.io.volume.load_volume(spec).shape == (3, 4, 5)
+    assert fdrender.io.volume.volume_shape(VolumeSpec(path=here / "v.npz")) is None
 
 
 def test_volume_shape_reports_what_load_volume_reports(here):
@@ -299,9 +299,9 @@ def test_volume_shape_reports_what_load_volume_reports(here):
     for spec in (VolumeSpec(path=here / "v.npy"), VolumeSpec(path=here / "v.raw", shape=(2, 2, 2), dtype="uint8"),
                  VolumeSpec(path=here / "missing.npy"), VolumeSpec(phantom="marschner-lobb", shape=(1, 4, 4))):
         with pytest.raises(fdrender.errors.VolumeError) as shape_error:
-            fdrender.volume.volume_shape(spec)
+            fdrender.io.volume.volume_shape(spec)
         with pytest.raises(fdrender.errors.VolumeError) as load_error:
-            fdrender.volume.load_volume(spec)
+            fdrender.io.volume.load_volume(spec)
         assert str(shape_error.value) == str(load_error.value)
 
 
@@ -367,7 +367,7 @@ ORBIT = PHANTOM.replace('path = "out/frame.exr"', 'path = "out/{frame:03d}.exr"'
 
 @pytest.mark.parametrize(("args", "expected"), [([], [0, 1, 2]), (["--frames", "1:3"], [1, 2])])
 def test_orbit_writes_every_frame_with_its_azimuth(here, args, expected):
-    from fdrender.image import read_image
+    from fdrender.io.image import read_image
 
     Path("scene.toml").write_text(ORBIT.replace("size = [16, 16]", "size = [16, 16]\nazimuth = 10"))
     result = run("scene.toml", *args)

@@ -17,12 +17,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from cli_support import run
-from fdrender import cluster, frames, image, provenance, spectrum
-from fdrender.cache import SpectrumCache
-from fdrender.frames import Summary
-from fdrender.scene import load_scene
+
+from fdrender.io import image, provenance
+from fdrender.io.cache import SpectrumCache
+from fdrender.renderer import spectrum
+from fdrender.run import cluster, frames
+from fdrender.run.frames import Summary
+from fdrender.run.load import load_scene
+from fdrender.run.prepare import prepare
 
 distributed = pytest.importorskip("distributed")  # the test extra installs it; a bare checkout says why it skips
 
@@ -95,7 +98,7 @@ def test_threads_are_shared_out_between_the_workers(two_workers):
     assert cluster.threads_per_worker(2, cores=16) == 8
 
     def settings():
-        from fdrender import fft
+        from fdrender.backend import fft
         return fft.THREADS, os.environ["OPENBLAS_NUM_THREADS"], os.environ["OMP_NUM_THREADS"], os.getpid()
 
     seen = two_workers.run(settings)
@@ -217,7 +220,7 @@ def test_skip_existing_resumes_an_interrupted_orbit_by_scene_hash(tmp_path, monk
     other = run("scene.toml", "--frames", "1:2", "--set", "camera.elevation=40")
     assert other.exit_code == 0, other.stderr
     rgba, _, _ = image.read_image(Path("out/f_02.exr"))
-    from fdrender.pipeline import Frame
+    from fdrender.renderer.pipeline import Frame
     image.write_frame(Path("out/f_02.exr"), Frame(rgba=rgba, mode="composite"))
     kept = Path("out/f_00.exr").stat().st_mtime_ns
 
@@ -319,7 +322,7 @@ def test_a_cluster_started_as_the_readme_says_renders_through_scheduler(tmp_path
         with distributed.Client(scheduler_file="s.json", timeout=30) as client:
             client.wait_for_workers(2, timeout=60)
             address = client.scheduler.address
-            assert set(client.run(lambda: __import__("fdrender.fft").fft.THREADS).values()) == {1}
+            assert set(client.run(lambda: __import__("fdrender.backend.fft").backend.fft.THREADS).values()) == {1}
         result = run("scene.toml", "--scheduler", address, "--cache-dir", "cache")
         assert result.exit_code == 0, result.stderr
         assert "rendered 4 of 4 frames" in result.stderr and "on 2 workers, 0 failed" in result.stderr
@@ -356,7 +359,6 @@ def _with_method(scene, method: str):
 def test_a_worker_prepares_again_for_an_orbit_of_another_spatial_method(tmp_path, monkeypatch):
     """Spatial methods share no cache entry, and the cache key does not name the method; 'cubic' prefilters
     its coefficients, 'linear' samples the voxels: the second orbit on a worker must not get the first's."""
-    from fdrender import pipeline
     monkeypatch.setattr(cluster, "_worker_prepared", {})  # this process as a fresh worker
     scene = load_scene(write_scene(tmp_path))
     for first, second in (("cubic", "linear"), ("linear", "cubic")):
@@ -364,10 +366,10 @@ def test_a_worker_prepares_again_for_an_orbit_of_another_spatial_method(tmp_path
             job = cluster._Job(scene=_with_method(scene, method), frame=0, cache_dir=None, cache_key="k" * 32,
                                deterministic=False, memory_limit=None)
             prepared, _ = cluster._prepared_for(job)
-            expected = pipeline.prepare(job.scene).spectrum.data
+            expected = prepare(job.scene).spectrum.data
             assert np.array_equal(prepared.spectrum.data, expected), f"{method} after {first}: another's coefficients"
-    cubic = pipeline.prepare(_with_method(scene, "cubic")).spectrum.data
-    linear = pipeline.prepare(_with_method(scene, "linear")).spectrum.data
+    cubic = prepare(_with_method(scene, "cubic")).spectrum.data
+    linear = prepare(_with_method(scene, "linear")).spectrum.data
     assert np.abs(cubic - linear).max() > 0.05  # the two differ, so the test can tell them apart
 
 
@@ -375,7 +377,7 @@ def test_workers_divide_the_memory_limit_for_their_frames_not_for_the_spectrum(t
                                                                               alarm):
     """--workers N shares this machine's limit out among the workers' frames; the spectrum is computed before
     any worker runs, alone, under the whole limit (as the plain loop computes it)."""
-    from fdrender import cache as cache_module
+    from fdrender.io import cache as cache_module
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=4, n=32)
     # the spectrum needs ~1.6 MiB: it fits the whole, not half of it; a frame needs ~0.6 MiB: it fits half
@@ -442,12 +444,12 @@ def test_a_connection_lost_mid_orbit_lists_the_frames_not_back_and_the_summary(t
 
 def test_skip_existing_renders_again_the_frames_of_another_fdrender_version(tmp_path, monkeypatch):
     """The scene hash does not cover the code: after an upgrade, a resumed orbit would mix two versions."""
-    import fdrender
+    from fdrender import version
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=3)
     assert run("scene.toml", "--frames", "0:2").exit_code == 0
-    made_by = fdrender.__version__
-    monkeypatch.setattr(fdrender, "__version__", made_by + ".post1")  # the upgrade
+    made_by = version.__version__
+    monkeypatch.setattr(version, "__version__", made_by + ".post1")  # the upgrade
     result = run("scene.toml", "--skip-existing", "-v")
     assert result.exit_code == 0, result.stderr
     for f in (0, 1):

@@ -1,4 +1,4 @@
-"""fdrender.compare: the per-channel numbers against hand-computed values, infinities, the pass rule, the difference image."""
+"""fdrender.testing.compare: the per-channel numbers against hand-computed values, infinities, the pass rule, the difference image."""
 
 import json
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from fdrender import compare
+from fdrender.testing import compare
 
 RGBA = ["R", "G", "B", "A"]
 

@@ -3,10 +3,12 @@
 import numpy as np
 import pytest
 
-from fdrender import composite, pipeline, reference, view
-from fdrender.scene import (CameraSpec, LightingSpec, LightSpec, RenderSpec, Scene, TFPoint, TransferFunction,
-                            VolumeSpec)
-
+from fdrender.renderer import modes, optics, pipeline, view
+from fdrender.renderer.modes import composite as composite_mode
+from fdrender.renderer.modes import iso as iso_mode
+from fdrender.run.prepare import prepare
+from fdrender.scene import CameraSpec, LightingSpec, LightSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import reference
 
 # Central rays stay >= 18 pixels from the box's silhouette: the quintic warp's ringing from that step
 # decays as 0.43 per pixel (2.6e-4 at 8 pixels), and these tests are about compositing, not the warp.
@@ -26,7 +28,7 @@ def test_constant_slab_transmittance(alpha, sd, view_angles):
     """A ray crossing L voxel units of constant density keeps (1 - alpha)^L of the background."""
     scene, volume = constant_scene(alpha, sd)
     camera = CameraSpec(azimuth=view_angles[0], elevation=view_angles[1], zoom=1.0, size=(9, 9))
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
     fact = view.factorize(camera, (1.0, 1.0, 1.0))
     length = SHAPE[fact.k] * fact.step_length  # central rays enter and leave through the k faces
     transmittance = (1 - alpha) ** length
@@ -38,25 +40,25 @@ def test_constant_slab_transmittance(alpha, sd, view_angles):
 def test_opacity_correction_is_independent_of_the_sampling_distance():
     """2 voxel units of alpha_tf = 0.3 are 1 - 0.7^2 opaque, however finely they are sampled."""
     for sd in (0.25, 0.5, 2.0):
-        alpha = composite.corrected_opacity(np.array([0.3]), sd)
+        alpha = optics.corrected_opacity(np.array([0.3]), sd)
         np.testing.assert_allclose(1 - (1 - alpha) ** (2 / sd), 1 - 0.7**2)
-    assert composite.corrected_opacity(np.array([1.0]), 0.5)[0] == 1.0
+    assert optics.corrected_opacity(np.array([1.0]), 0.5)[0] == 1.0
 
 
 @pytest.mark.parametrize("compiled", [False, True])
 def test_an_opaque_transfer_function_gives_a_finite_image(compiled, monkeypatch):
     """opacity 1 (a common preset) is log1p(-1) = -inf; on the samples outside the box (no path) that
     made NaN, which the warp spread over the whole frame. A ray through the opaque cube is opaque."""
-    monkeypatch.setattr(composite, "_kernels_pay", lambda acc, samples: compiled)
+    monkeypatch.setattr(modes, "kernels_pay", lambda acc, samples: compiled)
     scene, volume = constant_scene(1.0, 0.5)
     camera = CameraSpec(azimuth=30, elevation=20, size=(80, 80))
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
     assert np.all(np.isfinite(frame.rgba))
     np.testing.assert_allclose(frame.rgba[40, 40], [1.0, 0.5, 0.25, 1.0], rtol=1e-6)
     assert frame.rgba[0, 0, 3] == 0  # outside the box: nothing
-    alpha = composite.corrected_opacity(np.array([1.0, 1.0, 0.5], dtype=np.float32), np.array([0.5, 0.0, 0.0]))
+    alpha = optics.corrected_opacity(np.array([1.0, 1.0, 0.5], dtype=np.float32), np.array([0.5, 0.0, 0.0]))
     np.testing.assert_array_equal(alpha, [1.0, 0.0, 0.0])
-    assert composite.corrected_opacity(np.array([1.0]), 0.0)[0] == 0
+    assert optics.corrected_opacity(np.array([1.0]), 0.0)[0] == 0
 
 
 def test_background_is_composited_under():
@@ -64,7 +66,7 @@ def test_background_is_composited_under():
     scene = Scene(volume=scene.volume, transfer_function=scene.transfer_function,
                   render=RenderSpec(mode="composite", sampling_distance=0.5, background=(0.0, 0.0, 1.0, 1.0)))
     camera = CameraSpec(azimuth=0, elevation=0, size=(90, 90))
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
     np.testing.assert_allclose(frame.rgba[0, 0], [0, 0, 1, 1])  # outside the volume: the background
     t = 0.9 ** SHAPE[0]
     np.testing.assert_allclose(frame.rgba[45, 45], [1 - t, 0.5 * (1 - t), 0.25 * (1 - t) + t, 1], rtol=1e-5)
@@ -73,7 +75,7 @@ def test_background_is_composited_under():
 def test_mip_of_a_constant_is_the_constant_and_outside_is_uncovered():
     scene, volume = constant_scene(0.1, 0.5, mode="mip")
     camera = CameraSpec(azimuth=10, elevation=10, size=(90, 90))
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
     assert frame.rgba[45, 45, 0] == pytest.approx(0.5, rel=1e-6)
     assert frame.rgba[45, 45, 3] == 1 and frame.rgba[0, 0, 3] == 0 and frame.rgba[0, 0, 0] == 0
 
@@ -81,7 +83,7 @@ def test_mip_of_a_constant_is_the_constant_and_outside_is_uncovered():
 def test_xray_of_a_constant_is_value_times_path_length():
     scene, volume = constant_scene(0.1, 0.37, mode="xray")
     camera = CameraSpec(azimuth=0, elevation=0, size=(9, 9))
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
     assert frame.rgba[4, 4, 0] == pytest.approx(0.5 * SHAPE[0], rel=1e-6)
 
 
@@ -93,7 +95,7 @@ def test_xray_of_a_constant_is_the_exact_path_length_whichever_face_rays_leave_b
     shape = (20, 24, 16)
     scene, volume = constant_scene(0.1, 0.5, mode="xray", shape=shape)
     volume[...] = 1.0
-    prepared = pipeline.prepare(scene, volume)
+    prepared = prepare(scene, volume)
     plan = pipeline.plan_view(prepared, scene, CameraSpec(azimuth=angles[0], elevation=angles[1]))
     value = pipeline.intermediate_image(prepared, scene, plan)[0]
     grid_i, grid_j = plan.grids
@@ -117,7 +119,7 @@ def test_mip_edge_stays_within_the_data():
     """Where no ray had a sample the maximum is undefined; the warp must not blend 0 into the edge."""
     scene, volume = constant_scene(0.1, 0.5, mode="mip")
     volume[...] = -1.5
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, CameraSpec(azimuth=30, elevation=20))
+    frame = pipeline.render_frame(prepare(scene, volume), scene, CameraSpec(azimuth=30, elevation=20))
     covered = frame.rgba[..., 3] == 1
     np.testing.assert_allclose(frame.rgba[..., 0][covered], -1.5, atol=1e-4)
     assert np.all(frame.rgba[..., 0][~covered] == 0)
@@ -130,7 +132,7 @@ def test_composite_frames_are_valid_premultiplied_rgba():
     volume = np.zeros(shape, np.float32)
     volume[4:12, 4:12, 4:12] = 1.0  # a hard-edged cube: as much overshoot as a warp can make
     scene = Scene(volume=VolumeSpec(shape=shape), render=RenderSpec(sampling_distance=0.5), transfer_function=tf)
-    frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, CameraSpec(azimuth=30, elevation=20, zoom=3))
+    frame = pipeline.render_frame(prepare(scene, volume), scene, CameraSpec(azimuth=30, elevation=20, zoom=3))
     rgb, alpha = frame.rgba[..., :3], frame.rgba[..., 3:]
     assert alpha.min() >= 0 and alpha.max() <= 1 and alpha.max() > 0.99
     assert np.all(rgb >= 0) and np.all(rgb <= alpha)
@@ -143,7 +145,7 @@ def test_zero_boundary_pads_with_the_background_value():
     camera = CameraSpec(azimuth=0, elevation=0, size=(9, 9))
     for pad, exact in ((0.0, False), (-1000.0, True)):
         padded = Scene(volume=VolumeSpec(shape=SHAPE, boundary="zero", pad_value=pad), render=scene.render)
-        value = pipeline.render_frame(pipeline.prepare(padded, volume), padded, camera).rgba[4, 4, 0]
+        value = pipeline.render_frame(prepare(padded, volume), padded, camera).rgba[4, 4, 0]
         assert (value == pytest.approx(-1000.0 * SHAPE[0], rel=1e-5)) == exact
 
 
@@ -156,11 +158,11 @@ def test_iso_crossing_is_the_root_of_the_hermite_curve():
     c = rng.uniform(-0.4, 0.4, 2000) * b
     f = lambda u: (u - r) * (b + c * u)  # noqa: E731
     slope = lambda u: b + c * (2 * u - r)  # noqa: E731
-    u = composite._hermite_root(f(0.0), f(1.0), slope(0.0), slope(1.0))
+    u = iso_mode._hermite_root(f(0.0), f(1.0), slope(0.0), slope(1.0))
     np.testing.assert_allclose(u, r, rtol=0, atol=1e-12)  # measured 3.3e-16
 
 
-# --- the compiled kernels (fdrender.kernels) against the numpy formulas they repeat -----------------------
+# --- the compiled kernels (fdrender.renderer.kernels) against the numpy formulas they repeat -----------------------
 
 # Values below the first point, at every point, between them and above the last: each branch of np.interp.
 KERNEL_TF = (TFPoint(0.1, (0.2, 0.4, 1.0), 0.0), TFPoint(0.5, (1.0, 0.8, 0.5), 0.3),
@@ -187,11 +189,11 @@ def kernel_slices(dtype, count=12, seed=7, gradient_dtype=None):
 
 def accumulated(mode, dtype, compiled, slices, lights=None, gradient_weight=None, iso_value=0.5):
     tf = TransferFunction(points=KERNEL_TF, gradient_weight=gradient_weight)
-    acc = composite.new_accumulator(mode, GRID, dtype, 0.8, tf, compiled, lights=lights, voxel_unit=0.9,
+    acc = modes.new_accumulator(mode, GRID, dtype, 0.8, tf, compiled, lights=lights, voxel_unit=0.9,
                                     iso_value=iso_value, step=np.array([0.3, -0.45, 1.0]))
     for values, gradient, weights, k in slices:
         rows, cols = slice(TOP, TOP + values.shape[0]), slice(LEFT, LEFT + values.shape[1])
-        composite.accumulate(acc, values, rows, cols, weights, gradient, k)
+        modes.accumulate(acc, values, rows, cols, weights, gradient, k)
     return acc
 
 
@@ -225,7 +227,7 @@ def test_compiled_shaded_composite_agrees_with_numpy(dtype, gradient_dtype, ligh
     """Shaded, numpy's normals go through BLAS (tensordot) and the kernel's integer shininess through
     repeated squaring, not pow: both within float64 rounding, so the float32 colours agree to their last
     bit or so (measured: identical)."""
-    lights = composite.frame_lights(lighting, np.array([0.2, 0.3, -0.93]) / np.linalg.norm([0.2, 0.3, -0.93]))
+    lights = optics.frame_lights(lighting, np.array([0.2, 0.3, -0.93]) / np.linalg.norm([0.2, 0.3, -0.93]))
     slices = kernel_slices(dtype, gradient_dtype=gradient_dtype)
     reference = accumulated("composite", dtype, False, slices, lights, gradient_weight)
     compiled = accumulated("composite", dtype, True, slices, lights, gradient_weight)
@@ -237,7 +239,7 @@ def test_compiled_shaded_composite_agrees_with_numpy(dtype, gradient_dtype, ligh
 def test_compiled_composite_of_opaque_rays():
     """Rays that reach the transmittance floor are flushed to 0, and stay 0 in both (the shaded kernel
     skips them: they add colour x 0)."""
-    lights = composite.frame_lights(LightingSpec(), np.array([0.0, 0.0, -1.0]))
+    lights = optics.frame_lights(LightingSpec(), np.array([0.0, 0.0, -1.0]))
     slices = [(np.full(values.shape, 0.8, values.dtype), gradient, weights, k)
               for values, gradient, weights, k in kernel_slices(np.float32, count=60)]
     for shading in (None, lights):
@@ -264,22 +266,22 @@ def test_compiled_iso_crossings_agree_with_numpy(dtype, gradient_dtype, iso_valu
 
 
 def test_compiled_hermite_root_is_numpys():
-    from fdrender import kernels
+    from fdrender.renderer import kernels
 
     rng = np.random.default_rng(5)
     d0, d1 = rng.uniform(-1, 0, 500), rng.uniform(0, 1, 500)
     d0[:3], d1[:3] = 0.0, (1.0, 0.0, -0.5)  # a root at an end; no change of sign
     m0, m1 = rng.uniform(-2, 2, 500), rng.uniform(-2, 2, 500)
-    expected = composite._hermite_root(d0, d1, m0, m1)
+    expected = iso_mode._hermite_root(d0, d1, m0, m1)
     got = np.array([kernels.hermite_root(*args) for args in zip(d0, d1, m0, m1, strict=True)])
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
 
 
 def test_compiled_classification_is_np_interp():
-    from fdrender import kernels
+    from fdrender.renderer import kernels
 
     for points in (KERNEL_TF, KERNEL_TF[1:2]):  # and a single point: every value takes it
-        xs, table, slopes = composite._tf_tables(TransferFunction(points=points))
+        xs, table, slopes = optics.tf_tables(TransferFunction(points=points))
         values = np.concatenate([xs, np.nextafter(xs, -np.inf), np.nextafter(xs, np.inf), [-1e30, 1e30, np.nan],
                                  np.random.default_rng(1).uniform(-1, 2, 200)])
         for channel in range(4):
@@ -288,11 +290,11 @@ def test_compiled_classification_is_np_interp():
 
 
 def test_the_kernels_start_no_threading_layer():
-    """numba's threading layers spin-wait like OpenMP and would fight FFTW's threads (DESIGN.md §3)."""
+    """numba's threading layers spin-wait like OpenMP and would fight FFTW's threads (docs/design.md §3)."""
     import numba
 
     slices = kernel_slices(np.float32, count=2)
-    lights = composite.frame_lights(LightingSpec(), np.array([0.0, 0.0, -1.0]))
+    lights = optics.frame_lights(LightingSpec(), np.array([0.0, 0.0, -1.0]))
     for mode, shading in (("composite", None), ("composite", lights), ("iso", None)):
         accumulated(mode, np.float32, True, slices, shading, (0.2, 0.9))
     with pytest.raises(ValueError, match="not initialized"):
@@ -303,18 +305,18 @@ def test_numpy_composites_until_the_kernels_pay_for_their_start_up(monkeypatch):
     """A process that has not loaded the kernels composites with numpy until it has spent about what
     numba's start-up costs (estimated from sample counts), then with the kernels; True and False force."""
     used = []
-    monkeypatch.setattr(composite, "_compiled_kernels", None)
-    monkeypatch.setattr(composite, "_composite_compiled", lambda *args: used.append("kernels"))
+    monkeypatch.setattr(modes, "_compiled_kernels", None)
+    monkeypatch.setattr(composite_mode, "_composite_compiled", lambda *args: used.append("kernels"))
 
     def numpy_classify(values, tf):
         used.append("numpy")
         return np.zeros((3,) + values.shape, values.dtype), np.zeros_like(values)
 
-    monkeypatch.setattr(composite, "classify", numpy_classify)
+    monkeypatch.setattr(optics, "classify", numpy_classify)
     values = np.full((10, 10), 0.5, np.float32)
-    per_slice = values.size * composite._NUMPY_SECONDS_PER_SAMPLE["composite"]
-    monkeypatch.setattr(composite, "_numpy_seconds", composite._KERNELS_START_UP - 1.5 * per_slice)
+    per_slice = values.size * modes._NUMPY_SECONDS_PER_SAMPLE["composite"]
+    monkeypatch.setattr(modes, "_numpy_seconds", modes._KERNELS_START_UP - 1.5 * per_slice)
     for compiled in (None, None, None, False, True):
-        acc = composite.new_accumulator("composite", (10, 10), np.float32, 0.5, TransferFunction(KERNEL_TF), compiled)
-        composite.accumulate(acc, values, slice(0, 10), slice(0, 10), 1.0)
+        acc = modes.new_accumulator("composite", (10, 10), np.float32, 0.5, TransferFunction(KERNEL_TF), compiled)
+        modes.accumulate(acc, values, slice(0, 10), slice(0, 10), 1.0)
     assert used == ["numpy", "numpy", "kernels", "numpy", "kernels"]

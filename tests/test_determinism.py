@@ -9,8 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdrender import composite, determinism, fft, pipeline, volume
-from fdrender.scene import load_scene
+from fdrender.backend import determinism, fft
+from fdrender.io import volume
+from fdrender.renderer import modes, pipeline
+from fdrender.run.load import load_scene
+from fdrender.run.prepare import prepare
 
 REPO = Path(__file__).parent.parent
 DEFAULT_SCENE = REPO / "scenes" / "marschner_lobb.toml"
@@ -85,10 +88,10 @@ def test_estimate_plans_ignore_a_measuring_planners_wisdom():
 def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatch):
     # which one runs depends on the process's history (sample counts), so they must agree to the bit
     scene = load_scene(DEFAULT_SCENE, ["camera.zoom=2", *overrides])
-    prepared = pipeline.prepare(scene, volume.load_volume(scene.volume))
+    prepared = prepare(scene, volume.load_volume(scene.volume))
     frames = []
     for compiled in (False, True):
-        monkeypatch.setattr(composite, "_kernels_pay", lambda acc, samples, compiled=compiled: compiled)
+        monkeypatch.setattr(modes, "kernels_pay", lambda acc, samples, compiled=compiled: compiled)
         frames.append(pipeline.render_frame(prepared, scene, scene.frame_camera(0)))
     np.testing.assert_array_equal(frames[0].rgba, frames[1].rgba)
     for name in frames[0].aovs:

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from fdrender import fft
-from fdrender.cache import SpectrumCache
+from fdrender.backend import fft
+from fdrender.io.cache import SpectrumCache
 
 
 def test_next_fast_length_is_the_smallest_7_smooth_length():

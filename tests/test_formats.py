@@ -10,10 +10,12 @@ import tarfile
 import numpy as np
 import pytest
 
-from fdrender import config, formats, volume
+from fdrender import config
 from fdrender.errors import ResourceError, VolumeError
-from fdrender.scene import VolumeSpec, parse_scene
-from fdrender.volume import load_volume, read_header, volume_shape
+from fdrender.io import formats, volume
+from fdrender.io.volume import load_volume, read_header, volume_shape
+from fdrender.run.load import parse_scene
+from fdrender.scene import VolumeSpec
 
 
 def ramp(shape_zyx=(4, 5, 6), dtype=np.int16):
@@ -346,7 +348,7 @@ def test_scene_takes_the_spacing_from_the_header_unless_it_sets_one(tmp_path):
 
 
 def test_description_reports_range_memory_and_non_finite(tmp_path):
-    from fdrender import spectrum
+    from fdrender.renderer import spectrum
 
     a = ramp((4, 5, 6)).astype(np.float32)
     a[0, 0, 1] = np.nan

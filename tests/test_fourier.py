@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from fdrender import fft, fourier
+from fdrender.backend import fft
+from fdrender.renderer import fourier
 
 RTOL = 1e-5  # float32 precision
 

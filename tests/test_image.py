@@ -5,10 +5,10 @@ import os
 import numpy as np
 import pytest
 
-import fdrender.image as image
+import fdrender.io.image as image
 from fdrender.errors import OutputError
-from fdrender.image import read_image, write_frame
-from fdrender.pipeline import Frame
+from fdrender.io.image import read_image, write_frame
+from fdrender.renderer.pipeline import Frame
 
 
 def composite_frame(h=5, w=7, seed=0):

@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, view
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
 
 SHAPE = (40, 36, 44)
@@ -20,7 +22,7 @@ def prepared():
     volume = phantoms.gaussian_blobs(SHAPE, (1.0, 1.0, 1.0), [(tuple(CENTRE), SIGMA, AMPLITUDE)])
     scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(
         mode="iso", iso_value=ISO, sampling_distance=0.25, warp_oversampling=2.0))
-    return scene, pipeline.prepare(scene, volume)
+    return scene, prepare(scene, volume)
 
 
 def sphere(camera, size):
@@ -89,7 +91,7 @@ def anisotropic():
     volume = phantoms.gaussian_blobs(ANISO_SHAPE, ANISO_SPACING, [(tuple(CENTRE), SIGMA, AMPLITUDE)])
     scene = Scene(volume=VolumeSpec(shape=ANISO_SHAPE, spacing=ANISO_SPACING), render=RenderSpec(
         mode="iso", iso_value=ISO, sampling_distance=0.25, warp_oversampling=2.0))
-    return scene, pipeline.prepare(scene, volume)
+    return scene, prepare(scene, volume)
 
 
 @pytest.mark.parametrize("view_angles", ANISO_VIEWS, ids=lambda v: "-".join(f"{k}{v[k]}" for k in v))

@@ -20,11 +20,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdrender import image, paper, phantoms, pipeline
-from fdrender.paper import FIG7_VIEWS as VIEWS
-from fdrender.paper import FIG7_ZOOM as ZOOM
-from fdrender.paper import normal_errors as angular_errors
+from fdrender.io import image, phantoms
+from fdrender.renderer import pipeline
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, Scene, VolumeSpec
+from fdrender.verify import paper
+from fdrender.verify.paper import FIG7_VIEWS as VIEWS
+from fdrender.verify.paper import FIG7_ZOOM as ZOOM
+from fdrender.verify.paper import normal_errors as angular_errors
 
 N = paper.FIG7_SIZE
 
@@ -46,8 +49,8 @@ def ml_scene(boundary: str, sampling_distance: float = 0.25, oversampling: float
     return paper.ml_iso_scene("fourier", boundary, sampling_distance, oversampling)
 
 
-def prepare(scene: Scene) -> pipeline.Prepared:
-    return pipeline.prepare(scene, phantoms.marschner_lobb((N, N, N)))
+def prepare_ml(scene: Scene) -> pipeline.Prepared:
+    return prepare(scene, phantoms.marschner_lobb((N, N, N)))
 
 
 def statistics(prepared: pipeline.Prepared, scene: Scene, azimuth: float, elevation: float):
@@ -61,7 +64,7 @@ def statistics(prepared: pipeline.Prepared, scene: Scene, azimuth: float, elevat
 @pytest.fixture(scope="module")
 def mirror():
     scene = ml_scene("mirror")
-    return scene, prepare(scene)
+    return scene, prepare_ml(scene)
 
 
 @pytest.mark.parametrize("angles", VIEWS, ids=lambda v: f"az{v[0]}-el{v[1]}")
@@ -80,7 +83,7 @@ def test_mirror_extension_beats_zero_padding(mirror):
     walls at the box make false surfaces and bend the true one near the faces."""
     scene, prepared = mirror
     zero_scene = ml_scene("zero")
-    zero = prepare(zero_scene)
+    zero = prepare_ml(zero_scene)
     for angles in [(30, 25), (200, -40)]:
         mirrored = statistics(prepared, scene, *angles)
         padded = statistics(zero, zero_scene, *angles)
@@ -95,7 +98,7 @@ def test_top_view_error_is_the_sampling_of_the_signal(mirror):
     coarse = statistics(prepared, scene, 0, 90)[0]
     fine_scene = Scene(volume=VolumeSpec(shape=(81, 81, 81), spacing=(0.5, 0.5, 0.5), boundary="mirror"),
                        render=scene.render)
-    fine = pipeline.prepare(fine_scene, phantoms.marschner_lobb((81, 81, 81)))
+    fine = prepare(fine_scene, phantoms.marschner_lobb((81, 81, 81)))
     camera = CameraSpec(azimuth=0, elevation=90, zoom=ZOOM / 2)  # the same pixels
     angle, counted, _ = angular_errors(pipeline.render_frame(fine, fine_scene, camera), camera, spacing=0.5)
     assert counted.sum() > 20000 and angle[counted].mean() < 0.5 * coarse
@@ -107,7 +110,7 @@ def _table() -> None:  # pragma: no cover - run by hand, prints the README's tab
     for boundary in ("mirror", "zero", "periodic"):
         for oversampling in (1.0, 2.0):
             scene = ml_scene(boundary, oversampling=oversampling)
-            prepared = prepare(scene)
+            prepared = prepare_ml(scene)
             for angles in VIEWS:
                 mean, p95, counted, angle, hit, off = statistics(prepared, scene, *angles)
                 on = hit & (off < 0.01)
@@ -119,7 +122,7 @@ def _table() -> None:  # pragma: no cover - run by hand, prints the README's tab
                 if boundary == "zero" and oversampling == 1.0 and angles == VIEWS[0]:
                     _error_image(docs / "ml_angular_error_zero.png", angle, hit)
     scene = ml_scene("mirror", sampling_distance=0.1)
-    mean, p95, counted, angle, hit, off = statistics(prepare(scene), scene, *VIEWS[0])
+    mean, p95, counted, angle, hit, off = statistics(prepare_ml(scene), scene, *VIEWS[0])
     on = hit & (off < 0.01)
     print("mirror", 1.0, 0.1, VIEWS[0], mean, p95, counted, float(angle[on].mean()),
           float(np.percentile(angle[on], 95)), int(on.sum()))

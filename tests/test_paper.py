@@ -1,4 +1,4 @@
-"""fdrender.paper: the paper's Figures 5, 6 and 7 (zoom and shift of a rho_ml slice, iso-surface normals; every method)."""
+"""fdrender.verify.paper: the paper's Figures 5, 6 and 7 (zoom and shift of a rho_ml slice, iso-surface normals; every method)."""
 
 import csv
 import math
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from cli_support import run
 
-from fdrender import paper
+from fdrender.verify import paper
 
 N = 41
 

@@ -3,17 +3,17 @@
 import numpy as np
 import pytest
 
-from fdrender.phantoms import (
+from fdrender.io.phantoms import (
     cosine_sum,
     cosine_sum_field,
     cosine_sum_gradient,
     gaussian_blobs,
     lattice_coordinates,
     marschner_lobb,
-    marschner_lobb_field,
     marschner_lobb_ext,
     marschner_lobb_ext_field,
     marschner_lobb_ext_gradient,
+    marschner_lobb_field,
     marschner_lobb_gradient,
     mirror_fold,
     voxel_world_coordinates,
@@ -112,7 +112,7 @@ def test_gaussian_blobs_rejects_nonpositive_sigma():
 def test_ml_ext_is_the_mirror_boundary_extension_of_the_samples():
     """ρ_ml_ext sampled on one period is exactly what boundary 'mirror' makes of the ρ_ml samples
     (spectrum.preprocess), 41³ -> 80³, and a shape with a 2-sample axis (left as is)."""
-    from fdrender import spectrum
+    from fdrender.renderer import spectrum
 
     for shape in [(41, 41, 41), (5, 7, 9), (2, 6, 3)]:
         extended = marschner_lobb_ext(shape)

@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from fdrender import composite, presets
 from fdrender.errors import SceneError
-from fdrender.scene import parse_scene
+from fdrender.renderer import optics
+from fdrender.run.load import parse_scene
+from fdrender.scene import presets
 
 
 def tf_of(table, source=None):
@@ -16,7 +17,7 @@ def tf_of(table, source=None):
 
 
 def opacity_at(tf, values):
-    _, opacity = composite.classify(np.asarray(values, dtype=np.float32), tf)
+    _, opacity = optics.classify(np.asarray(values, dtype=np.float32), tf)
     return np.asarray(opacity)
 
 
@@ -45,7 +46,7 @@ def test_paraview_json_export_is_imported(tmp_path):
     tf = tf_of({"paraview": "cmap.json"}, source=tmp_path / "scene.toml")  # relative to the scene's folder
     assert [p.value for p in tf.points] == [-1000, 0, 1000]
     assert tf.points[1].color == pytest.approx((0.5, 0.0, 0.5)) and tf.points[1].opacity == pytest.approx(0.2)
-    rgb, opacity = composite.classify(np.asarray([500.0], dtype=np.float32), tf)
+    rgb, opacity = optics.classify(np.asarray([500.0], dtype=np.float32), tf)
     assert float(np.asarray(opacity)[0]) == pytest.approx(0.6)
     assert np.asarray(rgb)[:, 0] == pytest.approx([0.75, 0.0, 0.25])  # colour (3, ...)
 

@@ -1,12 +1,12 @@
-"""fdrender.provenance: what the scene hash covers and what it leaves out (issue 8)."""
+"""fdrender.io.provenance: what the scene hash covers and what it leaves out (issue 8)."""
 
 import shutil
 
 import numpy as np
 from cli_support import scene_text
 
-from fdrender import provenance
-from fdrender.scene import load_scene
+from fdrender.io import provenance
+from fdrender.run.load import load_scene
 
 
 def hash_of(path, *overrides, frame=0):

@@ -4,7 +4,9 @@ methods, one answer), which checks the pipeline's geometry independently (issue 
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, raycast, reference, view
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import (
     CameraSpec,
     RenderSpec,
@@ -13,6 +15,7 @@ from fdrender.scene import (
     TransferFunction,
     VolumeSpec,
 )
+from fdrender.verify import raycast, reference
 
 # Anisotropic and non-cubic; sigma = 3 voxels along the coarsest axis, every blob 4 sigma inside the box.
 SHAPE = (32, 32, 28)
@@ -109,7 +112,7 @@ def test_ray_caster_and_shear_warp_agree(blob_volume, mode, sampling_distance, t
     scene = blob_scene(mode, sampling_distance)
     camera = CameraSpec(**{"size": (56, 56), **camera_view})
     cast = raycast.raycast(blob_volume, scene, camera).rgba
-    warped = pipeline.render_frame(pipeline.prepare(scene, blob_volume), scene, camera).rgba
+    warped = pipeline.render_frame(prepare(scene, blob_volume), scene, camera).rgba
     np.testing.assert_array_equal(cast[..., 3], warped[..., 3])  # the same box coverage
     assert cast[..., 0].max() > 0.5
     assert relative_rms(warped[..., 0], cast[..., 0]) <= tolerance
@@ -122,7 +125,7 @@ def test_ray_caster_and_shear_warp_agree_on_composite(blob_volume, camera_view):
     scene = blob_scene("composite", background=(0.1, 0.1, 0.2, 0.5))
     camera = CameraSpec(**{"size": (56, 56), **camera_view})
     cast = raycast.raycast(blob_volume, scene, camera).rgba
-    warped = pipeline.render_frame(pipeline.prepare(scene, blob_volume), scene, camera).rgba
+    warped = pipeline.render_frame(prepare(scene, blob_volume), scene, camera).rgba
     assert cast[..., 3].max() > 0.9 and cast[..., 3].min() == pytest.approx(0.5)
     assert relative_rms(warped[..., 3], cast[..., 3]) <= 2e-5
     assert relative_rms(warped[..., :3], cast[..., :3]) <= 1e-4
@@ -142,7 +145,7 @@ def test_a_single_voxel_lands_on_the_same_pixel(boundary, camera_view):
                   render=RenderSpec(mode="mip", sampling_distance=0.25, precision="float64"))
     camera = CameraSpec(**{"size": (64, 64), **camera_view})
     cast = raycast.raycast(volume, scene, camera).rgba[..., 0]
-    warped = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera).rgba[..., 0]
+    warped = pipeline.render_frame(prepare(scene, volume), scene, camera).rgba[..., 0]
     # where the voxel centre projects: P = target + ((c - (W-1)/2) r + ((H-1)/2 - q) u) h / zoom
     _, right, up = view.camera_frame(camera)
     centre = (voxel - (np.array(shape) - 1) / 2) * SPACING - np.array(camera.target)

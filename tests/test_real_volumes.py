@@ -8,8 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdrender import pipeline, volume
-from fdrender.scene import VolumeSpec, load_scene
+from fdrender.io import volume
+from fdrender.renderer import pipeline
+from fdrender.run.load import load_scene
+from fdrender.run.prepare import prepare
+from fdrender.scene import VolumeSpec
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data"
@@ -73,7 +76,7 @@ def test_example_scenes_render(name, data):
     data_file(data)
     scene = load_scene(ROOT / "scenes" / f"{name}.toml")
     assert scene.volume.spacing != (1.0, 1.0, 1.0) or data == "ch2.nii.gz"  # from the header
-    frame = pipeline.render_frame(pipeline.prepare(scene), scene, scene.camera)
+    frame = pipeline.render_frame(prepare(scene), scene, scene.camera)
     alpha = frame.rgba[..., 3]
     height = alpha.shape[0]
     foreground = frame.rgba[..., :3].sum(axis=2) > 0.5  # the head, not the dark background

@@ -1,12 +1,15 @@
-"""fdrender.reference: analytic fields and their renders, checked in closed form, against fine numerical
+"""fdrender.verify.reference: analytic fields and their renders, checked in closed form, against fine numerical
 integrals, and against the pipeline where the pipeline must be exact (band-limited periodic data) or
 where it cannot be (ρ_ml, with the errors measured)."""
 
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, reference, view
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import reference
 
 # Odd sizes: an odd-length DFT has no Nyquist bin, so every cosine below it is resampled exactly. The
 # spacing is anisotropic so the world <-> index conversions are exercised.
@@ -139,7 +142,7 @@ def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, re
     at oblique views and fractional sampling distances. Rays that graze a face (a chord below 1e-6) are
     left out: whether a ray lying in the face is inside is a tie the two settle differently."""
     scene = cosine_scene(mode, sampling_distance, **render)
-    prepared = pipeline.prepare(scene, cosine_volume)
+    prepared = prepare(scene, cosine_volume)
     plan = pipeline.plan_view(prepared, scene, CameraSpec(**camera_view))
     rendered = pipeline.intermediate_image(prepared, scene, plan)
     rays = intermediate_rays(plan, SHAPE, SPACING)
@@ -163,7 +166,7 @@ def test_pipeline_frame_at_an_identity_warp_is_the_reference_to_float32():
     for mode in ("xray", "composite"):
         scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing, boundary="periodic"), transfer_function=TF,
                       render=RenderSpec(mode=mode, sampling_distance=1.0, precision="float64", shading=mode == "composite"))
-        frame = pipeline.render_frame(pipeline.prepare(scene, field.sample()), scene, camera).rgba
+        frame = pipeline.render_frame(prepare(scene, field.sample()), scene, camera).rgba
         same = reference.render(field, scene, camera, quadrature="slices").rgba
         assert same[..., 3].min() > 0.3
         np.testing.assert_allclose(frame, same, rtol=2e-7, atol=2e-7 * np.abs(same).max())
@@ -182,7 +185,7 @@ def test_standard_samples_each_voxel_slice_once_whatever_the_sampling_distance()
     volume = VolumeSpec(shape=shape, spacing=spacing, boundary="periodic")
     scenes = {method: Scene(volume=volume, transfer_function=TF, render=RenderSpec(
         method=method, mode="composite", sampling_distance=0.3, precision="float64")) for method in ("standard", "fourier")}
-    frame = pipeline.render_frame(pipeline.prepare(scenes["standard"], field.sample()), scenes["standard"], camera).rgba
+    frame = pipeline.render_frame(prepare(scenes["standard"], field.sample()), scenes["standard"], camera).rgba
     same = reference.render(field, scenes["standard"], camera, quadrature="slices").rgba
     finer = reference.render(field, scenes["fourier"], camera, quadrature="slices").rgba
     assert relative_rms(frame, same) < 1e-7
@@ -229,7 +232,7 @@ def test_pipeline_frame_with_a_warp_is_bounded_by_the_warp():
     for shading in (False, True):
         for oversampling in (1.0, 2.0):
             scene = cosine_scene("composite", 0.5, shading=shading, warp_oversampling=oversampling)
-            frame = pipeline.render_frame(pipeline.prepare(scene, COSINES.sample()), scene, camera).rgba
+            frame = pipeline.render_frame(prepare(scene, COSINES.sample()), scene, camera).rgba
             same = reference.render(COSINES, scene, camera, quadrature="slices").rgba
             errors[shading, oversampling] = relative_rms(frame[smooth], same[smooth])
     measured = {(False, 1.0): 1.7e-3, (False, 2.0): 4.9e-4, (True, 1.0): 1.10e-2, (True, 2.0): 4.6e-3}
@@ -262,7 +265,7 @@ def test_ml_shaded_composite_error_against_the_analytic_field(ml_volume):
         scene = Scene(volume=VolumeSpec(shape=(41, 41, 41), boundary="mirror"),
                       render=RenderSpec(method=method, mode="composite", sampling_distance=0.5, shading=True),
                       transfer_function=ML_TF)
-        frame = pipeline.render_frame(pipeline.prepare(scene, ml_volume), scene, camera).rgba
+        frame = pipeline.render_frame(prepare(scene, ml_volume), scene, camera).rgba
         if method == "fourier":
             converged = reference.render(ML, scene, camera, fine_distance=1 / 16).rgba
             same = reference.render(ML, scene, camera, quadrature="slices").rgba
@@ -314,7 +317,7 @@ def test_ml_iso_depth_and_normals_against_the_pipeline(ml_volume):
     scene = Scene(volume=VolumeSpec(shape=(41, 41, 41), boundary="mirror"),
                   render=RenderSpec(mode="iso", iso_value=0.5, sampling_distance=0.25))
     camera = CameraSpec(azimuth=0, elevation=90, zoom=1.5, size=(60, 60))
-    frame = pipeline.render_frame(pipeline.prepare(scene, ml_volume), scene, camera)
+    frame = pipeline.render_frame(prepare(scene, ml_volume), scene, camera)
     ref = reference.render(ML, scene, camera, quadrature="slices")
     both = (frame.rgba[..., 3] >= 1) & (ref.rgba[..., 3] >= 1)
     assert both.sum() > 3000
@@ -329,11 +332,11 @@ def test_ml_iso_depth_and_normals_against_the_pipeline(ml_volume):
 
 
 def test_rays_quadrature_is_the_ray_casters_sampling():
-    """fdrender.raycast samples t = m sampling_distance; the 'rays' reference samples the same t on the exact
+    """fdrender.verify.raycast samples t = m sampling_distance; the 'rays' reference samples the same t on the exact
     field, so their MIPs differ by the ray caster's tricubic error alone. Measured relative RMS at sampling
     distance 0.5: 7.2e-5 against 'rays', 8.6e-4 against 'slices' and 9.2e-4 against 'converged' (a
     maximum of samples depends on where the samples are)."""
-    from fdrender import raycast
+    from fdrender.verify import raycast
 
     shape, spacing = (32, 32, 28), (1.0, 0.9, 1.15)
     field = reference.GaussianBlobs((((0.0, 0.0, 0.0), 3.45, 1.0), ((2.0, 0.5, -2.0), 3.45, 0.6)))

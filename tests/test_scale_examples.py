@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from fdrender import image
-from fdrender.scene import load_scene
+from fdrender.io import image
+from fdrender.run.load import load_scene
 
 REPO = Path(__file__).resolve().parent.parent
 EXAMPLE = REPO / "examples" / "scale"

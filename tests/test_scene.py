@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 
 from fdrender.errors import FdrenderWarning, SceneError
+from fdrender.run.load import load_scene, parse_scene
 from fdrender.scene import (
     CameraSpec,
     LightingSpec,
@@ -16,8 +17,6 @@ from fdrender.scene import (
     Scene,
     TFPoint,
     TransferFunction,
-    load_scene,
-    parse_scene,
     split_override,
 )
 

@@ -2,11 +2,12 @@
 
 import numpy as np
 import pytest
-
 from cli_support import run
-from fdrender import image, phantoms, pipeline
-from fdrender.scene import (CameraSpec, LightingSpec, LightSpec, RenderSpec, Scene, TFPoint, TransferFunction,
-                            VolumeSpec)
+
+from fdrender.io import image, phantoms
+from fdrender.renderer import pipeline
+from fdrender.run.prepare import prepare
+from fdrender.scene import CameraSpec, LightingSpec, LightSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 
 SHAPE = (32, 32, 32)
 CENTRE = (0.6, -0.4, 0.3)
@@ -22,7 +23,7 @@ ZOOM = 2.0
 def blob():
     volume = phantoms.gaussian_blobs(SHAPE, (1.0, 1.0, 1.0), [(CENTRE, SIGMA, 1.0)])
     scene = Scene(volume=VolumeSpec(shape=SHAPE))
-    return pipeline.prepare(scene, volume)
+    return prepare(scene, volume)
 
 
 DEFAULT_LIGHTING = LightingSpec()  # frozen, so one instance can be every call's default
@@ -86,7 +87,7 @@ def test_gradient_weight_clears_the_flat_inside():
     radius = np.sqrt(x**2 + y**2 + z**2)
     plateau = 0.5 * (1 + np.tanh((10 - radius) / 1.5))
     scene = Scene(volume=VolumeSpec(shape=SHAPE))
-    prepared = pipeline.prepare(scene, plateau)
+    prepared = prepare(scene, plateau)
     flat = TransferFunction(points=(TFPoint(0.0, COLOR, 0.0), TFPoint(0.2, COLOR, 0.05), TFPoint(1.0, COLOR, 0.05)))
     weighted = TransferFunction(points=flat.points, gradient_weight=(0.02, 0.1))
     middle = (SIZE[1] // 2, SIZE[0] // 2)
@@ -159,7 +160,7 @@ def test_iso_frames_have_no_alpha_where_no_surface_is_hit(tmp_path):
     import warnings
 
     from fdrender.errors import FdrenderWarning
-    from fdrender.scene import parse_scene
+    from fdrender.run.load import parse_scene
 
     data = {"volume": {"phantom": "marschner-lobb", "shape": [16, 16, 16]},
             "render": {"mode": "iso", "iso_value": 0.5, "background": [0.0, 0.0, 1.0, 1.0]},
@@ -168,6 +169,6 @@ def test_iso_frames_have_no_alpha_where_no_surface_is_hit(tmp_path):
         warnings.simplefilter("always")
         scene = parse_scene(data)
     assert any("render.background: ignored" in str(w.message) and w.category is FdrenderWarning for w in caught)
-    frame = pipeline.render_frame(pipeline.prepare(scene), scene, scene.frame_camera(0))
+    frame = pipeline.render_frame(prepare(scene), scene, scene.frame_camera(0))
     missed = np.isinf(frame.aovs["Z"])
     assert missed.any() and np.all(frame.rgba[missed] == 0)

@@ -6,7 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 
 SHAPE = (24, 20, 28)
@@ -35,11 +37,11 @@ def test_images_are_identical_at_three_budgets(render, angles):
                   transfer_function=TF)
     camera = CameraSpec(azimuth=angles[0], elevation=angles[1], zoom=2)
     frames, slabs = [], []
-    reference = pipeline.prepare(scene, volume)
+    reference = prepare(scene, volume)
     plan = pipeline.plan_view(reference, scene, camera)
     for extra in (1, 12, 10**6):  # room for about 1, 12 and all of the slices beyond the fixed costs
         fixed, per_slice = pipeline.slab_costs(reference, scene, plan)
-        prepared = pipeline.prepare(scene, volume, memory_limit=fixed + extra * per_slice)
+        prepared = prepare(scene, volume, memory_limit=fixed + extra * per_slice)
         slabs.append(slab_of(prepared, scene, camera))
         frames.append(pipeline.render_frame(prepared, scene, camera))
     assert slabs[0] == 1 and 1 < slabs[1] < len(plan.positions) == slabs[2]
@@ -73,11 +75,11 @@ def test_frames_rendered_from_threads_at_once_are_the_frames_rendered_in_turn():
     (a dask worker with two threads) render one at a time, and come out as rendered in turn."""
     import concurrent.futures
 
-    from fdrender import volume as volume_module
-    from fdrender.scene import load_scene
+    from fdrender.io import volume as volume_module
+    from fdrender.run.load import load_scene
 
     scene = load_scene(Path(__file__).parent.parent / "scenes" / "marschner_lobb.toml", ["camera.zoom=2"])
-    prepared = pipeline.prepare(scene, volume_module.load_volume(scene.volume))
+    prepared = prepare(scene, volume_module.load_volume(scene.volume))
     cameras = [replace(scene.camera, azimuth=azimuth) for azimuth in (0, 35, 70, 125)]
     in_turn = [pipeline.render_frame(prepared, scene, camera).rgba for camera in cameras]
     with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
@@ -89,14 +91,14 @@ def test_frames_rendered_from_threads_at_once_are_the_frames_rendered_in_turn():
 def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thread(monkeypatch):
     import threading
 
-    from fdrender import composite
+    from fdrender.renderer import modes
 
     scene = Scene(volume=VolumeSpec(shape=(24, 24, 24), boundary="periodic"),
                   render=RenderSpec(mode="composite", sampling_distance=0.5),
                   transfer_function=TransferFunction(points=(TFPoint(0.0, (1, 1, 1), 0.1), TFPoint(1.0, (1, 1, 1), 0.1))))
-    prepared = pipeline.prepare(scene, np.full((24, 24, 24), 0.5, np.float32))
+    prepared = prepare(scene, np.full((24, 24, 24), 0.5, np.float32))
     calls = {"n": 0}
-    real_accumulate = composite.accumulate
+    real_accumulate = modes.accumulate
 
     def failing(*args, **kwargs):
         calls["n"] += 1
@@ -104,7 +106,7 @@ def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thr
             raise MemoryError("no room for slice 20")
         return real_accumulate(*args, **kwargs)
 
-    monkeypatch.setattr(composite, "accumulate", failing)
+    monkeypatch.setattr(modes, "accumulate", failing)
     with pytest.raises(MemoryError, match="no room for slice 20"):
         pipeline.render_frame(prepared, scene, CameraSpec(azimuth=30, elevation=20, size=(16, 16)))
     assert not [t for t in threading.enumerate() if t.name.startswith("fdrender-composite")]
@@ -113,25 +115,25 @@ def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thr
 def test_early_termination_in_the_compositing_thread_changes_no_bit(monkeypatch):
     """An opaque volume finishes the image after a few batches; compositing every slice instead (nothing
     ever finished) adds colour x 0 and gives the same bits."""
-    from fdrender import composite
+    from fdrender.renderer import modes
 
     scene = Scene(volume=VolumeSpec(shape=(32, 32, 32), boundary="periodic"),
                   render=RenderSpec(mode="composite", sampling_distance=0.25),
                   transfer_function=TransferFunction(points=(TFPoint(0.0, (1, 0.5, 0.2), 0.999), TFPoint(1.0, (1, 0.5, 0.2), 0.999))))
     volume = np.random.default_rng(5).random((32, 32, 32)).astype(np.float32)
-    prepared = pipeline.prepare(scene, volume)
+    prepared = prepare(scene, volume)
     camera = CameraSpec(azimuth=30, elevation=20, size=(8, 8))  # central rays, all through the thick middle
     batches = {"n": 0}
-    real_finished = composite.finished
+    real_finished = modes.finished
 
     def counted(acc, region):
         batches["n"] += 1
         return real_finished(acc, region)
 
-    monkeypatch.setattr(composite, "finished", counted)
+    monkeypatch.setattr(modes, "finished", counted)
     early = pipeline.render_frame(prepared, scene, camera).rgba
     early_batches = batches["n"]
-    monkeypatch.setattr(composite, "finished", lambda acc, region: False)
+    monkeypatch.setattr(modes, "finished", lambda acc, region: False)
     every = pipeline.render_frame(prepared, scene, camera).rgba
     plan = pipeline.plan_view(prepared, scene, camera)
     assert early_batches < len(plan.positions) / 8  # it did stop early

@@ -7,8 +7,11 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from fdrender import phantoms, pipeline, reference, spatial, view
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, spatial, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import reference
 
 
 @pytest.mark.parametrize("filter", spatial.FILTERS)
@@ -258,7 +261,7 @@ def slow_field(z, y, x, n):
 
 def resample_both_ways(n, filter):
     """(sinc, filter, exact) along axis 0 of slow_field at positions off the samples, negative and past n."""
-    from fdrender import fourier
+    from fdrender.renderer import fourier
 
     z, y, x = np.arange(n)[:, None, None], np.arange(5)[None, :, None], np.arange(7)[None, None, :]
     volume = slow_field(z, y, x, n)
@@ -274,7 +277,7 @@ def resample_both_ways(n, filter):
 def test_spatial_twins_take_the_fourier_operations_positions():
     """Same positions, same layout of results as the fourier twins: on a slowly varying band-limited
     signal sinc is exact, cubic nearly so, and cubic closes in on sinc as h^4."""
-    from fdrender import fourier
+    from fdrender.renderer import fourier
 
     sinc, cubic, exact = resample_both_ways(48, "cubic")
     assert cubic.shape == sinc.shape == (6, 5, 7)
@@ -332,7 +335,7 @@ def test_sinc_wins_on_band_limited_data_and_each_baseline_lands_in_its_band():
     for method in ("fourier",) + spatial.FILTERS:
         scene = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING),
                       render=RenderSpec(mode="xray", sampling_distance=0.25, method=method))
-        frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+        frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
         ref = reference.gaussian_xray(camera, frame.rgba.shape[1::-1], SHAPE, SPACING, BLOBS)
         errors[method] = float(np.sqrt(np.mean((frame.rgba[..., 0] - ref) ** 2)) / np.sqrt(np.mean(ref**2)))
     # measured: fourier 2.8e-7, cubic 1.9e-4, d0c3-4ef 8.1e-4, catmull-rom 1.3e-3, linear 1.7e-2, bspline 3.4e-2
@@ -376,7 +379,7 @@ def render_blob(volume, method, mode, camera):
     extra = {"iso_value": ISO} if mode == "iso" else {}
     scene = Scene(volume=VolumeSpec(shape=BLOB_SHAPE), transfer_function=BLOB_TF,
                   render=RenderSpec(mode=mode, method=method, sampling_distance=0.25, **extra))
-    return pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    return pipeline.render_frame(prepare(scene, volume), scene, camera)
 
 
 @pytest.mark.parametrize("method", spatial.FILTERS)

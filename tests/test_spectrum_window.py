@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fdrender import fourier, spectrum
+from fdrender.renderer import fourier, spectrum
 
 
 @pytest.mark.parametrize("boundary", ["zero", "mirror", "periodic"])

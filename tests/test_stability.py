@@ -10,9 +10,12 @@ import numpy as np
 import pytest
 from cli_support import run
 
-from fdrender import phantoms, pipeline, reference, stability
 from fdrender.errors import SceneError
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline
+from fdrender.run.prepare import prepare
 from fdrender.scene import METHODS, WINDOWS, CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import reference, stability
 
 TF = TransferFunction(points=(TFPoint(0.0, (1.0, 1.0, 1.0), 0.0), TFPoint(1.0, (1.0, 0.5, 0.2), 0.5)))
 
@@ -21,7 +24,7 @@ def render(volume, camera, boundary="zero", **render):
     shape = volume.shape[::-1]
     scene = Scene(volume=VolumeSpec(shape=shape, boundary=boundary), render=RenderSpec(**render),
                   transfer_function=TF)
-    return pipeline.render_frame(pipeline.prepare(scene, volume.astype(np.float32)), scene, camera)
+    return pipeline.render_frame(prepare(scene, volume.astype(np.float32)), scene, camera)
 
 
 @pytest.mark.parametrize("method", METHODS)
@@ -34,7 +37,7 @@ def test_periodic_boundary_never_wraps_content_to_the_opposite_face(angles, meth
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((8.0, 0.0, 0.0), 2.0, 1.0)])
     frame = render(volume, CameraSpec(azimuth=angles[0], elevation=angles[1], size=(60, 60)),
                    boundary="periodic", mode="xray", method=method)
-    from fdrender import view
+    from fdrender.renderer import view
 
     # where each pixel's ray is, along x, where it crosses the blob's depth: far from the blob means
     # near the -x face

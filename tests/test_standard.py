@@ -6,8 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, reference, view
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import reference
 
 TF = TransferFunction(points=(TFPoint(0.0, (0.2, 0.4, 1.0), 0.0), TFPoint(0.5, (1.0, 0.6, 0.2), 0.3),
                               TFPoint(1.0, (1.0, 1.0, 1.0), 0.8)))
@@ -19,7 +22,7 @@ def standard_scene(shape, mode="xray", spacing=(1.0, 1.0, 1.0), boundary="zero",
 
 
 def render(scene, volume, camera):
-    return pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+    return pipeline.render_frame(prepare(scene, volume), scene, camera)
 
 
 def relative_rms(image, ref):
@@ -36,7 +39,7 @@ def test_one_sample_per_voxel_slice_and_per_voxel_in_the_slices(angles):
     plans = []
     for options in ({}, {"sampling_distance": 0.3, "warp_oversampling": 2.0}):
         scene = standard_scene(shape, spacing=(1.0, 0.8, 1.6), **options)
-        plans.append(pipeline.plan_view(pipeline.prepare(scene, volume), scene, camera))
+        plans.append(pipeline.plan_view(prepare(scene, volume), scene, camera))
     plan = plans[0]
     n_k = shape[plan.fact.k]
     order = np.arange(n_k) if plan.fact.front_to_back > 0 else np.arange(n_k)[::-1]
@@ -173,7 +176,7 @@ def constant_scene(alpha, mode, shape):
 def test_constant_volume_integrates_the_exact_path_for_every_step_length(angles):
     """|v'| runs from 1 (axis-aligned) to 1.31 (azimuth 40) and beyond: each slice's sample stands for
     |v'| voxel units (cut to the box), so on the intermediate image the x-ray of 1 is the path length in
-    the box, and the composite's alpha is 1 - (1 - alpha_tf)^length (composite.corrected_opacity),
+    the box, and the composite's alpha is 1 - (1 - alpha_tf)^length (optics.corrected_opacity),
     for every ray, whichever face it leaves by."""
     shape, alpha = (20, 24, 16), 0.05
     camera = CameraSpec(azimuth=angles[0], elevation=angles[1])
@@ -181,7 +184,7 @@ def test_constant_volume_integrates_the_exact_path_for_every_step_length(angles)
     for mode in ("xray", "composite"):
         scene, volume = constant_scene(alpha, mode, shape)
         volume[...] = 1.0
-        prepared = pipeline.prepare(scene, volume)
+        prepared = prepare(scene, volume)
         plan = pipeline.plan_view(prepared, scene, camera)
         images[mode] = pipeline.intermediate_image(prepared, scene, plan)
     fact = plan.fact
@@ -267,9 +270,9 @@ def test_images_do_not_depend_on_the_slab(name):
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((1.0, 0.0, -1.0), 2.5, 1.0)])
     scene = standard_scene(shape, **{"mode": name, **RENDERS[name]})
     camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
-    whole = pipeline.prepare(scene, volume)
+    whole = prepare(scene, volume)
     fixed, per_slice = pipeline.slab_costs(whole, scene, pipeline.plan_view(whole, scene, camera))
-    one = pipeline.prepare(scene, volume, memory_limit=fixed + per_slice)
+    one = prepare(scene, volume, memory_limit=fixed + per_slice)
     seen = []
     sliced = pipeline.render_frame(one, scene, camera, progress=lambda done, total: seen.append(done))
     assert seen[0] == 1  # one slice per pass

@@ -4,7 +4,8 @@ a missing baseline fails, and baselines are written only when asked (issue 8).""
 import pytest
 from cli_support import PHANTOM_VOLUME, scene_text
 
-from fdrender import image, testing
+from fdrender import testing
+from fdrender.io import image
 from fdrender.testing import assert_matches_golden
 
 

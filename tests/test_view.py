@@ -1,10 +1,14 @@
-"""The camera and pixel conventions of DESIGN.md §1, checked against hand-derived expectations."""
+"""The camera and pixel conventions of docs/design.md §1, checked against hand-derived expectations."""
 
 import numpy as np
 import pytest
 
-from fdrender import fft, phantoms, pipeline, reference, view
+from fdrender.backend import fft
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline, view
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
+from fdrender.verify import reference
 
 
 def test_camera_frame_at_azimuth_0_elevation_0():
@@ -71,7 +75,7 @@ def blob_centroid(camera, centre):
     shape, spacing = (32, 32, 32), (1.0, 1.0, 1.0)
     volume = phantoms.gaussian_blobs(shape, spacing, [(centre, 2.0, 1.0)])
     scene = Scene(volume=VolumeSpec(shape=shape), render=RenderSpec(mode="xray", sampling_distance=0.5))
-    image = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera).rgba[..., 0]
+    image = pipeline.render_frame(prepare(scene, volume), scene, camera).rgba[..., 0]
     rows, cols = np.indices(image.shape)
     return (cols * image).sum() / image.sum(), (rows * image).sum() / image.sum(), image.shape
 
@@ -119,7 +123,7 @@ def render_xray(volume, camera, boundary="zero", sampling_distance=1.0, warp_ove
     scene = Scene(volume=VolumeSpec(shape=shape, boundary=boundary),
                   render=RenderSpec(mode="xray", sampling_distance=sampling_distance,
                                     warp_oversampling=warp_oversampling))
-    return pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera).rgba[..., 0]
+    return pipeline.render_frame(prepare(scene, volume), scene, camera).rgba[..., 0]
 
 
 def relative_rms(image, ref):

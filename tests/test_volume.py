@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from fdrender.errors import VolumeError
-from fdrender.phantoms import marschner_lobb
+from fdrender.io.phantoms import marschner_lobb
+from fdrender.io.volume import load_volume
 from fdrender.scene import VolumeSpec
-from fdrender.volume import load_volume
 
 
 def vol(shape_zyx=(3, 4, 5), dtype=np.float32):

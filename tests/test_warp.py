@@ -3,9 +3,12 @@
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, reference
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline
+from fdrender.renderer.warp import MARGIN, warp
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
-from fdrender.warp import MARGIN, warp
+from fdrender.verify import reference
 
 
 def gaussians(sigma):
@@ -46,7 +49,7 @@ def test_d0c3_4ef_warp_reproduces_bicubics_and_reaches_three_pixels():
     """Its 6x6 taps reproduce a product of cubics wherever they stay on the image (rows and columns in
     [2, n - 3)), where Catmull-Rom does not; an impulse reaches exactly 3 pixels, the reach warp_surface
     dilates occlusions by."""
-    from fdrender.warp import _REACH
+    from fdrender.renderer.warp import FILTERS
 
     def bicubic(r, c):
         return (0.5 + 0.1 * r - 0.012 * r**2 + 0.0003 * r**3) * (1 - 0.05 * c + 0.002 * c**2 - 0.00003 * c**3)
@@ -68,7 +71,7 @@ def test_d0c3_4ef_warp_reproduces_bicubics_and_reaches_three_pixels():
     assert np.all(response[far] == 0) and np.abs(response[~far]).max() == pytest.approx(1.0)
     third = (np.abs(grid_r - 20) > 2) & (np.abs(grid_c - 20) < 1)
     assert np.abs(response[third]).max() > 3e-3  # measured 9.5e-3: it does reach the third pixel
-    assert _REACH["d0c3-4ef"] == 3 <= MARGIN
+    assert FILTERS["d0c3-4ef"].reach == 3 <= MARGIN
 
 
 BLOBS_2 = [((0, 0, 0), 2.0, 1.0), ((5, -4, 3), 2.0, 0.7), ((-4, 5, -4), 2.0, 0.5)]
@@ -77,7 +80,7 @@ BLOBS_2 = [((0, 0, 0), 2.0, 1.0), ((5, -4, 3), 2.0, 0.7), ((-4, 5, -4), 2.0, 0.5
 def render_blobs_2(volume, warp_filter, camera, precision="float32"):
     scene = Scene(volume=VolumeSpec(shape=volume.shape), render=RenderSpec(
         mode="xray", sampling_distance=0.25, warp=warp_filter, precision=precision))
-    return pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera).rgba[..., 0]
+    return pipeline.render_frame(prepare(scene, volume), scene, camera).rgba[..., 0]
 
 
 def test_render_with_the_d0c3_4ef_warp_lands_between_catmull_rom_and_the_quintic():
@@ -114,7 +117,7 @@ def test_the_margin_covers_the_d0c3_4ef_warp(monkeypatch):
 
 def test_warp_surface_takes_the_nearest_sample_across_an_occlusion():
     """Two surfaces, depth 3 and 10, meet at column 20: a smooth filter would blend their normals."""
-    from fdrender.warp import warp_surface
+    from fdrender.renderer.warp import warp_surface
 
     depth = np.where(np.arange(40)[None, :] < 20, 3.0, 10.0) * np.ones((40, 1))
     normal_x = np.where(np.arange(40)[None, :] < 20, 1.0, -1.0) * np.ones((40, 1))

@@ -4,8 +4,11 @@ integrals (issue 2, tests 2)."""
 import numpy as np
 import pytest
 
-from fdrender import phantoms, pipeline, reference
+from fdrender.io import phantoms
+from fdrender.renderer import pipeline
+from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
+from fdrender.verify import reference
 
 # A non-cubic volume with anisotropic spacing; every blob has sigma >= 2 voxels along each axis and
 # stays 4 sigma inside the box, where the sampled Gaussian is band-limited to ~1e-9.
@@ -36,7 +39,7 @@ def prepared():
     volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
     scene = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING),
                   render=RenderSpec(mode="xray", sampling_distance=0.25))
-    return scene, pipeline.prepare(scene, volume)
+    return scene, prepare(scene, volume)
 
 
 @pytest.mark.parametrize("view", VIEWS, ids=lambda v: "-".join(f"{k}{v[k]}" for k in v))
@@ -67,7 +70,7 @@ def test_other_boundaries_agree_for_data_that_vanishes_at_the_box(prepared, boun
     volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
     other = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING, boundary=boundary), render=scene.render)
     camera = CameraSpec(azimuth=30, elevation=20)
-    frame = pipeline.render_frame(pipeline.prepare(other, volume), other, camera)
+    frame = pipeline.render_frame(prepare(other, volume), other, camera)
     ref = reference.gaussian_xray(camera, frame.rgba.shape[1::-1], SHAPE, SPACING, BLOBS)
     assert relative_rms(frame.rgba[..., 0], ref) <= 2e-5
 
@@ -77,7 +80,7 @@ def test_float64_is_more_accurate(prepared):
     volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
     precise = Scene(volume=scene.volume, render=RenderSpec(mode="xray", sampling_distance=0.25, precision="float64"))
     camera = CameraSpec(azimuth=45, elevation=0, zoom=1.5)
-    frame = pipeline.render_frame(pipeline.prepare(precise, volume), precise, camera)
+    frame = pipeline.render_frame(prepare(precise, volume), precise, camera)
     ref = reference.gaussian_xray(camera, frame.rgba.shape[1::-1], SHAPE, SPACING, BLOBS)
     assert relative_rms(frame.rgba[..., 0], ref) <= 2e-7
 
@@ -93,7 +96,7 @@ def test_warp_oversampling_removes_the_warp_error_at_zoom_1():
     for oversampling in (1.0, 2.0):
         scene = Scene(volume=VolumeSpec(shape=shape), render=RenderSpec(
             mode="xray", sampling_distance=0.25, warp_oversampling=oversampling))
-        frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
+        frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
         ref = reference.gaussian_xray(camera, frame.rgba.shape[1::-1], shape, spacing, blobs)
         errors.append(relative_rms(frame.rgba[..., 0], ref))
     assert 3e-6 < errors[0] <= 2e-5

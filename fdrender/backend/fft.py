@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+import threading
 import warnings
 from collections import OrderedDict
 
 # pyFFTW's bundled OpenMP spin-waits between calls by default, costing ~8 ms per slice on two cores
-# (DESIGN.md §3); the policy must be set before the library loads.
+# (docs/design.md §3); the policy must be set before the library loads.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
@@ -16,6 +17,11 @@ import pyfftw  # noqa: E402
 import pyfftw.builders  # noqa: E402
 
 from fdrender.errors import FdrenderWarning  # noqa: E402
+
+# FFTW's plans, their buffers (fft_columns hands out a plan's own output) and thread_limit are the
+# process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
+# (a dask worker with two threads did, silently). One at a time, whatever thread asks.
+ONE_AT_A_TIME = threading.RLock()
 
 _PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 

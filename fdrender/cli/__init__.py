@@ -15,12 +15,12 @@ from pathlib import Path
 
 import click
 
-from fdrender.version import __version__
 from fdrender.errors import FdrenderError, OutputError
 from fdrender.run.frames import make_parent as _make_parent
 from fdrender.run.frames import out_of_memory as _out_of_memory
 from fdrender.run.load import load_scene
 from fdrender.scene import Scene, split_override
+from fdrender.version import __version__
 
 
 class _Failure(click.ClickException):

@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.version import __version__
 from fdrender.backend import fft
 from fdrender.errors import FdrenderWarning, VolumeError
-from fdrender.render.spectrum import Spectrum
+from fdrender.renderer.spectrum import Spectrum
 from fdrender.scene import Scene
+from fdrender.version import __version__
 
 FORMAT_VERSION = 1
 # What the stored numbers mean: numpy's unnormalised rfftn over (z, y, x), half spectrum along x.

@@ -6,7 +6,7 @@ returns the voxels as (nz, ny, nx), or the one 3-D volume `index` picks out of 4
 third-party library (pynrrd, nibabel, pydicom, tifffile) is imported only inside its own reader, so
 `import fdrender` and the formats a scene does not use pay nothing for it.
 
-Axes: every reader returns arrays indexed a[z, y, x] (x fastest) and spacing (x, y, z), DESIGN.md §1.
+Axes: every reader returns arrays indexed a[z, y, x] (x fastest) and spacing (x, y, z), docs/design.md §1.
 NIfTI is turned to the closest RAS+ axes (x increasing to the patient's right, y to anterior, z to
 superior), so heads come out upright; the other formats keep their stored axes
 and take only the spacing from their direction vectors (direction cosines and flips are not applied).

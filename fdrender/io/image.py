@@ -15,7 +15,7 @@ from fdrender.errors import FdrenderError, OutputError
 from fdrender.scene import OUTPUT_EXTENSIONS, PNG_BIT_DEPTHS
 
 if TYPE_CHECKING:  # pipeline imports the stages; image only needs the type
-    from fdrender.render.pipeline import Frame
+    from fdrender.renderer.pipeline import Frame
 
 # The extensions and PNG bit depths allowed are scene.OUTPUT_EXTENSIONS and scene.PNG_BIT_DEPTHS, one
 # list for the scene check and for write_frame's own. OIIO picks a writer from the file name's

@@ -138,7 +138,7 @@ def marschner_lobb(
 
 
 def voxel_world_coordinates(shape_xyz: Sequence[int], spacing_xyz: Sequence[float]):
-    """World positions of the voxel centres, as DESIGN.md §1 defines them (volume centred on the origin).
+    """World positions of the voxel centres, as docs/design.md §1 defines them (volume centred on the origin).
 
     Voxel (x, y, z) sits at ((x − (nx−1)/2)·sx, (y − (ny−1)/2)·sy, (z − (nz−1)/2)·sz).
 

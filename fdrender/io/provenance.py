@@ -19,8 +19,8 @@ import os
 from functools import lru_cache
 from pathlib import Path
 
-from fdrender.version import __version__
 from fdrender.scene import CameraSpec, Scene, VolumeSpec
+from fdrender.version import __version__
 
 # The recorded keys that say what a frame shows; `fdrender diff` warns when two files differ in them.
 # ("deterministic" is recorded but not among them: it changes no more than the last bits.)

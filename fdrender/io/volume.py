@@ -145,7 +145,7 @@ def describe(spec: VolumeSpec) -> Description:
     The value range is that of the voxels as rendered (rescaled; NaN and inf left out and counted). 4-D
     data without `spec.index` describes index 0 and says so in `header.shape`.
     """
-    from fdrender.render import spectrum
+    from fdrender.renderer import spectrum
 
     path, fmt = _source(spec)
     if path is None:
@@ -546,3 +546,16 @@ def _shape_text(shape: tuple[int, ...]) -> str:
 
 def _is_int(n) -> bool:
     return isinstance(n, (int, np.integer)) and not isinstance(n, bool)
+
+
+def from_array(data, spec: VolumeSpec, where: str = "array") -> np.ndarray:
+    """A caller's (nz, ny, nx) array (or 4-D with spec.index), checked and converted as load_volume's files are.
+
+    Raises VolumeError naming `where` for what load_volume refuses in a file (not 3-D, empty, not real
+    numbers, non-finite voxels unless spec.nan).
+    """
+    data = np.asarray(data)
+    out = _convert(_select(data, spec, where))
+    if spec.nan is not None and np.shares_memory(out, data):  # volume.nan replaces in place: not in the caller's
+        out = out.copy()
+    return _finite(out, where, spec.nan)

@@ -1,14 +1,14 @@
-"""The only numba importer: compiled per-sample loops of compositing (composite.accumulate's composite
+"""The only numba importer: compiled per-sample loops of compositing (fdrender.renderer.modes: the composite
 and iso modes).
 
-The kernels repeat composite.py's numpy formulas sample by sample, with numpy's rounding: np.interp's
+The kernels repeat the modes' numpy formulas (fdrender.renderer.modes.composite, .iso) sample by sample, with numpy's rounding: np.interp's
 segment and slope in float64, cast to the precision; the gradient weight and the blend in the
 precision; the shading in float64. The opacity correction stays numpy's own: its SIMD log1p and expm1
 are ~15x faster than scalar ones. composite's numpy code is the reference they are tested against
 (tests/test_composite.py).
 
 Serial on purpose (no parallel=True): numba's threading layers spin-wait like OpenMP and would fight
-FFTW's threads on two cores (DESIGN.md §3), so no threading layer is ever started. cache=True keeps the
+FFTW's threads on two cores (docs/design.md §3), so no threading layer is ever started. cache=True keeps the
 compiled code on disk (see _jit), so only the first run anywhere pays the compile.
 """
 
@@ -87,7 +87,7 @@ def _at(x, j, xs, values, slopes):
 
 @_jit
 def opacity(values, xs, table, slopes, gradient, weighted, weight_lo, weight_span, voxel_unit, out):
-    """composite.classify's opacity of the samples `values` (n_i, n_j), times the gradient weight
+    """optics.classify's opacity of the samples `values` (n_i, n_j), times the gradient weight
     clip((|gradient| voxel_unit - lo) / span, 0, 1) where weighted, into `out`. The weight is computed in
     the gradient's type, as numpy does (lo, span and voxel_unit come in it), then cast to the values'."""
     zero, one = gradient.dtype.type(0), gradient.dtype.type(1)
@@ -110,7 +110,7 @@ def opacity(values, xs, table, slopes, gradient, weighted, weight_lo, weight_spa
 def blend(color, transmittance, top, left, values, alpha, xs, table, slopes, floor):
     """The unshaded over operator, front to back, on the window [top:, left:] of the intermediate image:
     colour += classify's colour x (T alpha); T *= 1 - alpha; T below `floor` flushed to 0 (denormals).
-    The same operations as composite.accumulate's numpy ones, bit for bit, but only where they change
+    The same operations as the composite mode's numpy ones, bit for bit, but only where they change
     something (alpha > 0 on a ray not yet opaque; elsewhere numpy adds colour x 0): these samples one at
     a time beat a vectorized pass over all of them (S2: 28 % of the samples)."""
     zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
@@ -148,7 +148,7 @@ def _power(base, exponent, whole):
 
 @_jit
 def largest_gradient(gradient):
-    """max |gradient| over the window, in float64 (composite.shade's reference for a flat sample)."""
+    """max |gradient| over the window, in float64 (optics.shade's reference for a flat sample)."""
     largest = 0.0
     for i in range(gradient.shape[1]):
         g0, g1, g2 = gradient[0, i], gradient[1, i], gradient[2, i]
@@ -163,7 +163,7 @@ def largest_gradient(gradient):
 def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slopes, floor, gradient,
                  flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular, shininess,
                  whole_shininess, zero_glint):
-    """blend with composite.shade's Blinn-Phong colour: normals -gradient / |gradient| turned towards
+    """blend with optics.shade's Blinn-Phong colour: normals -gradient / |gradient| turned towards
     the eye, ambient + diffuse max(0, N.L) per light times the colour, plus specular max(0, N.H)^shininess;
     samples with |gradient| <= flat_below keep their colour. In float64, cast to the precision, as shade.
     Like blend, only the samples that add something."""
@@ -212,7 +212,7 @@ def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slop
 
 @_jit
 def hermite_root(d0, d1, m0, m1):
-    """composite._hermite_root for one ray: the linear estimate, then six Newton steps kept in the bracket."""
+    """modes.iso._hermite_root for one ray: the linear estimate, then six Newton steps kept in the bracket."""
     u = d0 / (1.0 if d0 == d1 else d0 - d1)
     u = min(max(u, 0.0), 1.0) if not np.isnan(u) else u
     lo, hi = 0.0, 1.0
@@ -233,7 +233,7 @@ def hermite_root(d0, d1, m0, m1):
 @_jit
 def find_crossings(value, gradient_before, last_k, hit, hit_k, hit_gradient, top, left, values, gradient, k,
                    iso, iso_compared, step):
-    """composite._find_crossings on the window [top:, left:]: the first crossing of the iso value between
+    """modes.iso._find_crossings on the window [top:, left:]: the first crossing of the iso value between
     each ray's last sample and this one, on the cubic Hermite curve (the caller then makes this sample
     the last: numpy's copies are faster than a loop's).
 

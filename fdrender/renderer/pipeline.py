@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
-import threading
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -13,8 +12,8 @@ import numpy as np
 from fdrender.backend import determinism, fft
 from fdrender.config import available_memory, format_size
 from fdrender.errors import ResourceError
-from fdrender.render import composite, fourier, spatial, spectrum, view
-from fdrender.render.warp import MARGIN, warp, warp_surface
+from fdrender.renderer import fourier, methods, modes, optics, spectrum, view
+from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
 # Per-frame work is done a batch of slices at a time so peak memory stays bounded whatever the
@@ -25,19 +24,7 @@ MAX_DEFAULT_SIZE = 16384
 # What the per-pixel arrays of a frame cost: ray origins, base-plane coordinates, warp coordinates
 # and output (float64 in scipy), the RGBA frame.
 _BYTES_PER_PIXEL = 160
-# A jump in the surface's depth (voxels along k) between neighbouring intermediate samples that is an
-# occlusion, not a steep surface: a smooth surface's depth changes by its slope times a sample (<= 1 voxel)
-_OCCLUSION_JUMP = 2.0
-# Classic shear-warp (method "standard", Lacroute & Levoy 1994) interpolates bilinearly in the slices and
-# in the final warp, and its gradients are central differences at the voxels (as VolPack's), interpolated
-# like the values. Catmull-Rom's derivative at a sample is exactly that difference, (v[n+1] - v[n-1]) / 2.
-_STANDARD_FILTER = "linear"
-_CENTRAL_DIFFERENCE = "catmull-rom"
 
-# FFTW's plans, their buffers (fft.fft_columns hands out a plan's own output) and fft.thread_limit are the
-# process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
-# (a dask worker with two threads did, silently). One at a time, whatever thread asks.
-ONE_AT_A_TIME = threading.RLock()
 
 
 @dataclass(frozen=True)
@@ -118,7 +105,7 @@ def intermediate_origins(plan: ViewPlan) -> np.ndarray:
 
 
 def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
-    """Factorize the view and lay out its slices and intermediate image (DESIGN.md §2, step 3)."""
+    """Factorize the view and lay out its slices and intermediate image (docs/design.md §2, step 3)."""
     spec, spacing, render = prepared.spectrum, prepared.spacing, scene.render
     shape_xyz = spec.shape[::-1]
     size = camera.size or view.default_size(shape_xyz, spacing, camera.zoom)
@@ -132,7 +119,7 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
     n_k = shape_xyz[fact.k]
     k_ref = (n_k - 1) / 2
     base = view.base_plane(fact, origins, k_ref)
-    standard = render.method == "standard"  # the voxel slices themselves, whatever the scene's sampling
+    standard = methods.get(render.method).voxel_slices  # the voxel slices themselves, whatever the scene's sampling
     sampling_distance = fact.step_length if standard else render.sampling_distance
     positions, cells, dk = view.ray_samples(n_k, fact.step_length, sampling_distance)
     if fact.front_to_back < 0:
@@ -150,47 +137,38 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
 
 def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                  progress: Callable[[int, int], None] | None = None) -> Frame:
-    """Render one view of the prepared volume (DESIGN.md §2, steps 3-9); frames of one process render one at
+    """Render one view of the prepared volume (docs/design.md §2, steps 3-9); frames of one process render one at
     a time (their FFT plans are shared)."""
-    with ONE_AT_A_TIME:
+    with fft.ONE_AT_A_TIME:
         return _render_frame(prepared, scene, camera, progress)
 
 
 def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                   progress: Callable[[int, int], None] | None) -> Frame:
     render = scene.render
+    mode = modes.get(render.mode)
     plan = plan_view(prepared, scene, camera)
     width, height = plan.size
     if plan.grids is None:
-        count = {"composite": 4, "iso": 5}.get(render.mode, 1)
-        channels = np.zeros((count, height, width), dtype=np.float32)
+        channels = np.zeros((mode.channels, height, width), dtype=np.float32)
     else:
         grid_i, grid_j = plan.grids
         intermediate = intermediate_image(prepared, scene, plan, progress)
         rows, cols = (plan.base[0] - grid_i.start) / grid_i.delta, (plan.base[1] - grid_j.start) / grid_j.delta
-        # classic shear-warp zooms in this warp, bilinearly
-        warp_filter = _STANDARD_FILTER if render.method == "standard" else render.warp
-        if render.mode == "iso":  # the hit mask is a step: linear, which cannot ring, antialiases its edge
-            channels = np.concatenate([warp(intermediate[:1], rows, cols, "linear"),
-                                       warp_surface(intermediate[1:], rows, cols, warp_filter, _OCCLUSION_JUMP,
-                                                    intermediate[0] > 0)])
-        else:
-            channels = warp(intermediate, rows, cols, warp_filter)
-    if render.mode == "iso":
-        tf = scene.transfer_function
-        color = tuple(composite.classify(np.array([render.iso_value]), tf)[0][:, 0]) if tf.points else (1.0, 1.0, 1.0)
-        rgba, aovs = composite.iso_frame(channels, plan.origins[..., plan.fact.k], plan.fact.direction[plan.fact.k],
-                                         _lights(scene, plan), color)
-        return Frame(rgba=rgba, mode=render.mode, aovs=aovs)
-    coverage = view.box_coverage(plan.origins, plan.fact.direction, prepared.spectrum.shape[::-1])
-    return Frame(rgba=composite.frame_rgba(channels, render.mode, coverage, render.background), mode=render.mode)
+        channels = mode.warp(intermediate, rows, cols, methods.get(render.method).warp_filter(render))
+
+    def coverage() -> np.ndarray:
+        return view.box_coverage(plan.origins, plan.fact.direction, prepared.spectrum.shape[::-1])
+
+    rgba, aovs = mode.frame(channels, scene, plan, _lights(scene, plan), coverage)
+    return Frame(rgba=rgba, mode=render.mode, aovs=aovs)
 
 
 def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                        progress: Callable[[int, int], None] | None = None) -> np.ndarray:
     """Resample along k, zoom, shear and composite every slice, a batch at a time (steps 4-8).
 
-    Returns the intermediate image's channels (see composite.finish), on plan.grids.
+    Returns the intermediate image's channels (see Mode.finish), on plan.grids.
     """
     spec, render, fact = prepared.spectrum, scene.render, plan.fact
     grid_i, grid_j = plan.grids
@@ -198,7 +176,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     k_array = 2 - fact.k
     n_i, n_j = spec.padded_shape[2 - fact.i], spec.padded_shape[2 - fact.j]
     gradients = needs_gradients(scene)
-    acc = composite.new_accumulator(
+    acc = modes.new_accumulator(
         render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
         scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
         iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing)
@@ -216,7 +194,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     grid_origin = positions[0] + spec.offset[k_array]
     grid_step = plan.dk if fact.front_to_back > 0 else -plan.dk
     padded_k = spec.padded_shape[k_array]
-    chunk = fourier.resample_chunk(padded_k) if render.method == "fourier" and padded_k >= fourier.CZT_MIN_LENGTH else 1
+    method = methods.get(render.method)
+    chunk = method.resample_chunk(padded_k)
     if chunk <= slab < total:
         slab = slab // chunk * chunk
     step = fourier.SLICES_PER_CALL
@@ -224,7 +203,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 
     def composite_batch(first_index: int, batch, real, by_axis, gradient_type) -> bool:
         """Composite one batch of zoomed slices, in order; False once nothing later can change the image."""
-        if composite.finished(acc, remaining[first_index]):
+        if modes.finished(acc, remaining[first_index]):
             return False
         for s, (wi, wj) in enumerate(batch):
             if wi.stop > wi.first and wj.stop > wj.first:
@@ -236,7 +215,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                     for axis in range(3):
                         np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
                 weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
-                composite.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
+                modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
                                      weights, gradient, positions[index])
         return True
 
@@ -248,9 +227,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 break
             ks = positions[start:start + slab] + spec.offset[k_array]
             grid = (grid_origin, grid_step, start)
-            slices = _resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=False)
+            slices = method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=False)
             # the derivative theorem along k changes the kernel of the resampling
-            along_k = (_resample_along_k(spec, render.method, k_array, ks, n_j, grid, derivative=True)
+            along_k = (method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=True)
                        if gradients else None)
             for first in range(0, len(ks), step):
                 if compositor.finished:
@@ -258,24 +237,24 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 batch = windows[start + first:start + min(len(ks), first + step)]
                 shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
                 unit = slice(first, first + step)
-                zoomed = render.method, (n_i, n_j), (grid_i.m, grid_j.m), shifts
+                zoomed = (n_i, n_j), (grid_i.m, grid_j.m), shifts
                 # the transforms take every core while the compositing thread waits for work, and leave it
                 # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); FFTW's
                 # thread count changes no bits
                 with fft.thread_limit(cores if compositor.idle else cores - 1):
-                    real = _zoom_shift(slices[unit], *zoomed)
+                    real = method.zoom_shift(slices[unit], *zoomed)
                     by_axis, gradient_type = None, None
                     if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
-                        by_axis = {fact.i: _zoom_shift(slices[unit], *zoomed, derivative=0),
-                                   fact.j: _zoom_shift(slices[unit], *zoomed, derivative=1),
-                                   fact.k: _zoom_shift(along_k[unit], *zoomed)}
+                        by_axis = {fact.i: method.zoom_shift(slices[unit], *zoomed, derivative=0),
+                                   fact.j: method.zoom_shift(slices[unit], *zoomed, derivative=1),
+                                   fact.k: method.zoom_shift(along_k[unit], *zoomed)}
                         # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
                         gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
                                                          for axis in range(3)))
                 compositor.submit(start + first, batch, real, by_axis, gradient_type)
             if progress is not None:
                 progress(min(total, start + slab), total)
-    return composite.finish(acc)
+    return modes.finish(acc)
 
 
 class _Compositor:
@@ -323,15 +302,13 @@ class _Compositor:
 
 
 def needs_gradients(scene: Scene) -> bool:
-    """Gradients cost three more slice streams: only iso, shading and gradient-weighted opacity pay them."""
-    render = scene.render
-    return render.mode == "iso" or (render.mode == "composite" and (
-        render.shading or scene.transfer_function.gradient_weight is not None))
+    """Gradients cost three more slice streams: only the modes that shade or weigh by them pay."""
+    return modes.get(scene.render.mode).needs_gradients(scene)
 
 
-def _lights(scene: Scene, plan: ViewPlan) -> composite.Lights | None:
-    if scene.render.mode == "iso" or (scene.render.mode == "composite" and scene.render.shading):
-        return composite.frame_lights(scene.lighting, plan.forward)
+def _lights(scene: Scene, plan: ViewPlan) -> optics.Lights | None:
+    if modes.get(scene.render.mode).needs_lights(scene):
+        return optics.frame_lights(scene.lighting, plan.forward)
     return None
 
 
@@ -351,34 +328,6 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
                                         + real_size * (1 + 2 * streams) * grid_i.m * grid_j.m)
     images = real_size * grid_i.count * grid_j.count * (8 + 4 * streams) + plan.size[0] * plan.size[1] * _BYTES_PER_PIXEL
     return zoomed + images, complex_size * 3 * n_i * n_j * (2 if streams > 1 else 1)
-
-
-def _resample_along_k(spec, method: str, k_array: int, ks: np.ndarray, n_j: int, grid: tuple[float, float, int],
-                      derivative: bool):
-    """The slab's slices (or their k derivatives) (step 4): half spectra along j for 'fourier', real
-    slices for the spatial filters; for 'standard' (ks whole voxels) the voxel slices, and their
-    central differences. grid : (origin, step, first): ks are samples first.. of origin + index step."""
-    if method == "standard":
-        return spatial.spatial_resample_axis(spec.data, k_array, ks,
-                                             _CENTRAL_DIFFERENCE if derivative else _STANDARD_FILTER, derivative)
-    if method != "fourier":
-        return spatial.spatial_resample_axis(spec.data, k_array, ks, method, derivative)
-    # half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y) spectra)
-    return fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array], half=(k_array == 2),
-                                         derivative=derivative, grid=grid, columns=n_j // 2 + 1)
-
-
-def _zoom_shift(slices, method: str, n, out_shape, shifts, derivative=None) -> np.ndarray:
-    """Zoom and shift a batch of slices to the intermediate grid (steps 5-7), by `method`."""
-    if method == "standard":  # bilinear; a derivative: the central differences at the voxels, bilinear
-        if derivative is not None:
-            axis, at_voxels = 1 + derivative, np.arange(slices.shape[1 + derivative])
-            slices = np.moveaxis(spatial.spatial_resample_axis(slices, axis, at_voxels, _CENTRAL_DIFFERENCE,
-                                                               derivative=True), 0, axis)
-        return spatial.spatial_zoom_shift(slices, out_shape, shifts, _STANDARD_FILTER)
-    if method != "fourier":
-        return spatial.spatial_zoom_shift(slices, out_shape, shifts, method, derivative)
-    return fourier.fourier_zoom_shift(slices, n, out_shape, shifts, derivative)
 
 
 def _taps(rows_i: np.ndarray, rows_j: np.ndarray):

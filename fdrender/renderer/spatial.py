@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from fractions import Fraction
 
 import numpy as np
-from scipy import ndimage
 
 FILTERS = ("linear", "catmull-rom", "bspline", "cubic", "d0c3-4ef")
 
@@ -91,6 +90,8 @@ def prefilter(extended: np.ndarray, filter: str) -> np.ndarray:
     B-spline interpolates the samples), else the samples themselves."""
     if filter != "cubic":
         return extended
+    from scipy import ndimage  # noqa: PLC0415 - only 'cubic' prefilters; scipy loads with the first frame
+
     return ndimage.spline_filter(extended, order=3, mode="grid-wrap", output=extended.dtype)
 
 

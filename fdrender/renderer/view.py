@@ -1,4 +1,4 @@
-"""The camera as DESIGN.md §1 defines it, and its shear-warp factorization (Lacroute) in index space.
+"""The camera as docs/design.md §1 defines it, and its shear-warp factorization (Lacroute) in index space.
 
 Vectors here are (x, y, z); `index` coordinates are continuous voxel indices of the original volume,
 whose voxel centre (x, y, z) sits at world ((x - (nx-1)/2) sx, ...). The volume's box is

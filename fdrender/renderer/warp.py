@@ -1,26 +1,72 @@
 """The final 2D warp: resample the intermediate image at the final pixels' positions.
 
-The warp filter bounds the accuracy of the whole pipeline (DESIGN.md §2): on features 3 pixels wide a
+The warp filter bounds the accuracy of the whole pipeline (docs/design.md §2): on features 3 pixels wide a
 Catmull-Rom warp costs ~1e-3 relative error, the paper's D0 C3 4EF ~4e-4, the quintic B-spline ~1e-6, so
 'bspline5' is the default.
 """
 
 from __future__ import annotations
 
-import numpy as np
-from scipy import ndimage
+from collections.abc import Callable
+from dataclasses import dataclass
 
-from fdrender.render.spatial import kernel_taps
+import numpy as np
+
+from fdrender.renderer.spatial import kernel_taps
+from fdrender.scene import WARP_FILTERS as NAMES
+from fdrender.scene.vocabulary import Entry
 
 # Samples of margin the intermediate image keeps around what the final image needs: the quintic
 # spline's prefilter is recursive and its boundary effect decays as 0.43^n (1e-6 at 16 samples). The
-# local filters need their reach (_REACH below, at most 3), well inside it.
+# local filters need their reach (WarpFilter.reach, at most 3), well inside it.
 MARGIN = 16
 
-_SPLINE_ORDERS = {"bspline5": 5, "bspline3": 3, "linear": 1}
+
+@dataclass(frozen=True)
+class WarpFilter:
+    """One render.warp filter: how it samples a 2D image at fractional (rows, cols), zero outside, and how far
+    it carries a jump, in samples either side (its kernel's support; see warp_surface)."""
+
+    name: str
+    summary: str
+    reach: int
+    sample: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
-def _separable(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str) -> np.ndarray:
+FILTERS: dict[str, WarpFilter] = {}
+
+
+def register(name: str, summary: str, reach: int, position: float):
+    """Decorator: the function sample(image, rows, cols) is the warp filter `name`, a value render.warp accepts."""
+
+    def add(sample):
+        FILTERS[name] = WarpFilter(name, summary, reach, sample)
+        NAMES.add(Entry(name, summary, position))
+        return sample
+
+    return add
+
+
+def _spline(order: int):
+    def sample(image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        from scipy import ndimage  # noqa: PLC0415 - loads with the first frame, not when a scene is read
+
+        return ndimage.map_coordinates(image.astype(np.float64), [rows, cols], order=order, mode="constant",
+                                       cval=0.0, prefilter=order > 1)
+
+    return sample
+
+
+# The splines' prefilter rings further than their reach (0.43^n for the quintic), but a wider reach measured
+# worse: near a silhouette the surface is steep enough to count as a jump, and the nearest sample's depth is
+# then up to half a sample's slope off (0.09 against 0.04 voxel units on a Gaussian sphere; rho_ml gained 1 degree).
+register("bspline5", "the interpolating quintic B-spline (prefiltered): ~1e-6 on features 3 pixels wide; the default",
+         reach=3, position=1)(_spline(5))
+register("bspline3", "the interpolating cubic B-spline (prefiltered)", reach=2, position=2)(_spline(3))
+register("linear", "bilinear (cannot ring; classic shear-warp's warp)", reach=1, position=5)(_spline(1))
+
+
+def _separable(filter: str, image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """Separable interpolation of a 2D image by one of spatial.kernel_taps' filters (4x4 Catmull-Rom, 6x6
     D0 C3 4EF); zero outside the image."""
     r0, c0 = np.floor(rows), np.floor(cols)
@@ -38,31 +84,24 @@ def _separable(image: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: st
     return out
 
 
+register("catmull-rom", "Catmull-Rom, 4x4 taps: ~1e-3 on features 3 pixels wide", reach=2,
+         position=3)(lambda image, rows, cols: _separable("catmull-rom", image, rows, cols))
+register("d0c3-4ef", "Moller et al.'s D0 C3 4EF, 6x6 taps (the paper's warp filter): ~4e-4", reach=3,
+         position=4)(lambda image, rows, cols: _separable("d0c3-4ef", image, rows, cols))
+
+
 def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str = "bspline5") -> np.ndarray:
     """Sample (C, G_i, G_j) intermediate channels at fractional (rows, cols) of shape (H, W).
 
-    filter : {'bspline5', 'bspline3', 'catmull-rom', 'd0c3-4ef', 'linear'}
-        'bspline5' and 'bspline3' are the interpolating quintic and cubic B-splines (prefiltered);
-        'd0c3-4ef' is spatial.kernel_taps' D0 C3 4EF kernel (6x6 taps, the paper's warp filter).
+    filter : a name in FILTERS (render.warp's vocabulary)
 
     Returns (C, H, W) in the channels' dtype.
     """
     out = np.empty((channels.shape[0],) + rows.shape, dtype=channels.dtype)
+    sample = FILTERS[filter].sample
     for c, image in enumerate(channels):
-        if filter in ("catmull-rom", "d0c3-4ef"):
-            out[c] = _separable(image, rows, cols, filter)
-        else:
-            order = _SPLINE_ORDERS[filter]
-            out[c] = ndimage.map_coordinates(image.astype(np.float64), [rows, cols], order=order,
-                                             mode="constant", cval=0.0, prefilter=order > 1)
+        out[c] = sample(image, rows, cols)
     return out
-
-
-# How far each filter carries a jump, in samples either side: its kernel's support. The splines'
-# prefilter rings further (0.43^n for the quintic), but a wider reach measured worse: near a silhouette
-# the surface is steep enough to count as a jump, and the nearest sample's depth is then up to half a
-# sample's slope off (0.09 against 0.04 voxel units on a Gaussian sphere; rho_ml gained 1 degree).
-_REACH = {"bspline5": 3, "bspline3": 2, "catmull-rom": 2, "d0c3-4ef": 3, "linear": 1}
 
 
 def warp_surface(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str, jump: float,
@@ -86,7 +125,9 @@ def warp_surface(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filte
     steps[:, 1:] |= across
     if not steps.any():
         return smooth
-    reach = _REACH[filter]
+    from scipy import ndimage  # noqa: PLC0415
+
+    reach = FILTERS[filter].reach
     edges = ndimage.binary_dilation(steps, structure=np.ones((2 * reach + 1, 2 * reach + 1), dtype=bool))
     r = np.clip(np.rint(rows).astype(np.int64), 0, depth.shape[0] - 1)
     c = np.clip(np.rint(cols).astype(np.int64), 0, depth.shape[1] - 1)

@@ -111,7 +111,7 @@ def _prepared_for(job: _Job):
     """The worker's prepared volume for `job`, mapped from the shared cache the first time; (it, mapped now)."""
     from fdrender.config import default_memory_limit  # noqa: PLC0415
     from fdrender.io.cache import SpectrumCache  # noqa: PLC0415
-    from fdrender.render import pipeline  # noqa: PLC0415 - runs on the worker
+    from fdrender.renderer import pipeline  # noqa: PLC0415 - runs on the worker
     from fdrender.run.prepare import prepare  # noqa: PLC0415
 
     # the cache key covers the spectrum, not what prepare does beyond it: the method picks the

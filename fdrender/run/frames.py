@@ -77,8 +77,8 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
     hash it records is the one this scene records for that frame, provenance.scene_hash, and the version it
     records is this one: the hash does not cover the code, so an upgrade renders the orbit again rather
     than mixing frames of two versions); else why it must be rendered."""
-    from fdrender.version import __version__
     from fdrender.io import image, provenance
+    from fdrender.version import __version__
 
     path = output_path(scene, frame)
     if not path.exists():
@@ -109,7 +109,7 @@ def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, p
     path : where to write it; None: the frame's output path (output_path).
     """
     from fdrender.io import image, provenance
-    from fdrender.render import pipeline
+    from fdrender.renderer import pipeline
 
     camera = scene.frame_camera(frame)
     with out_of_memory(scene):

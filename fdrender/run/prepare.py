@@ -9,8 +9,8 @@ from fdrender.errors import VolumeError
 from fdrender.io import cache as cache_module
 from fdrender.io import volume as volume_module
 from fdrender.io.cache import SpectrumCache
-from fdrender.render import spatial, spectrum
-from fdrender.render.pipeline import ONE_AT_A_TIME, Prepared, check_memory
+from fdrender.renderer import methods, spectrum
+from fdrender.renderer.pipeline import Prepared, check_memory
 from fdrender.scene import Scene
 
 # A spectrum's DC bin is the sum of all voxels; keep it (and what compositing adds up) finite.
@@ -41,7 +41,7 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
     it in memory.
     """
     limit = memory_limit if memory_limit is not None else default_memory_limit()
-    if cache is None or scene.render.method != "fourier":  # spatial baselines: the extended volume, cheap
+    if cache is None or not methods.get(scene.render.method).cached:  # spatial baselines: the extended volume, cheap
         return Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
     material = cache_module.key_material(scene)
     key = cache_module.key_of(material)
@@ -70,13 +70,4 @@ def _compute(scene: Scene, volume: np.ndarray | None, limit: int):
         raise VolumeError(
             f"{scene.volume.path or scene.volume.phantom}: values up to {largest:.3g} over {volume.size} voxels "
             f"would overflow float32 spectra (set render.precision = \"float64\", or rescale the data)")
-    method = scene.render.method
-    window = {"window": scene.volume.window, "window_alpha": scene.volume.window_alpha}
-    if method == "fourier":
-        with ONE_AT_A_TIME:
-            return spectrum.compute_spectrum(volume, scene.volume.boundary, scene.render.precision,
-                                             scene.volume.pad_value, **window)
-    extended, offset = spectrum.preprocess(np.asarray(volume, dtype=scene.render.precision), scene.volume.boundary,
-                                           scene.volume.pad_value, **window)
-    return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), method),
-                                padded_shape=extended.shape, offset=offset, shape=volume.shape)
+    return methods.get(scene.render.method).prepare(volume, scene.volume, scene.render.precision)

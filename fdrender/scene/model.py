@@ -11,15 +11,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-# Per-axis tuples (shape, spacing, target) are in (x, y, z) order, as DESIGN.md §1 promises.
+from fdrender.scene.vocabulary import Vocabulary
+
+# Per-axis tuples (shape, spacing, target) are in (x, y, z) order, as docs/design.md §1 promises.
 
 BOUNDARIES = ("zero", "periodic", "mirror")
-MODES = ("composite", "mip", "xray", "iso")
-# "fourier" and its spatial twins (fdrender.render.spatial) share every stage; "standard" is classic shear-warp
-METHODS = ("fourier", "linear", "catmull-rom", "bspline", "cubic", "d0c3-4ef", "standard")
+# Filled by the renderer's registries (fdrender.renderer.methods, .modes, .warp): what can render a scene
+METHODS = Vocabulary("render.method")
+MODES = Vocabulary("render.mode")
+WARP_FILTERS = Vocabulary("render.warp")
 PRECISIONS = ("float32", "float64")
-WARP_FILTERS = ("bspline5", "bspline3", "catmull-rom", "d0c3-4ef", "linear")
-WINDOWS = ("none", "hann", "hamming", "tukey")  # spectral windows against ringing: fdrender.render.spectrum
+WINDOWS = ("none", "hann", "hamming", "tukey")  # spectral windows against ringing: fdrender.renderer.spectrum
 PHANTOMS = ("marschner-lobb",)
 OUTPUT_EXTENSIONS = (".exr", ".png")
 PNG_BIT_DEPTHS = (8, 16)

@@ -74,17 +74,29 @@ def load_scene(path: Path, overrides: Sequence[str] = (), *, header_spacing: Hea
         raise SceneError(f"{path}: invalid TOML: {err}") from err
     report = _Report(str(path))
     overridden = _apply_overrides(data, overrides, report)
-    return _parse(data, path, report, overridden, header_spacing)
+    return _parse(data, path, report, overridden, header_spacing, False)
 
 
 def parse_scene(data: dict, source: Path | None = None, *, overridden: Collection[str] = (),
-                header_spacing: HeaderSpacing | None = None) -> Scene:
+                header_spacing: HeaderSpacing | None = None, voxels_given: bool = False) -> Scene:
     """Validate the TOML-shaped dict `data` (as read from the scene file `source`) into a Scene.
 
     `overridden` names the dotted keys that came from the command line: their messages say so, and a
     relative ``volume.path`` among them is taken relative to the current directory, not the scene's.
+    voxels_given : the caller holds the voxels (an array): the scene names neither volume.path nor
+    volume.phantom.
     """
-    return _parse(data, source, _Report("<scene>" if source is None else str(source)), set(overridden), header_spacing)
+    return _parse(data, source, _Report("<scene>" if source is None else str(source)), set(overridden), header_spacing,
+                  voxels_given)
+
+
+def parse_camera(table: dict, source: str = "<camera>") -> CameraSpec:
+    """Validate a TOML-shaped [camera] table alone (a camera for a scene already read); SceneError lists every
+    problem, named `source`."""
+    report = _Report(source)
+    camera = _camera(report, table)
+    report.raise_if_any()
+    return camera
 
 
 # --- problems ------------------------------------------------------------------------------------
@@ -374,7 +386,8 @@ def _build(report: _Report, prefix: str, table: dict, cls: type, converters: dic
     return cls(**kwargs)
 
 
-def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpacing | None) -> VolumeSpec:
+def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpacing | None,
+            voxels_given: bool) -> VolumeSpec:
     spec = _build(report, "volume", table, VolumeSpec, {
         "path": _input_path(base),
         "phantom": _choice(PHANTOMS),
@@ -390,7 +403,12 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         "index": _integer(0),
         "nan": _nan,
     })
-    if "path" in table and "phantom" in table:
+    if voxels_given:
+        for key in ("path", "phantom"):
+            if key in table:
+                report.add(f"volume.{key}", "the voxels are given as an array", table[key],
+                           f"no volume.{key} with an array")
+    elif "path" in table and "phantom" in table:
         report.add("volume", "both path and phantom given", expected="exactly one of volume.path, volume.phantom")
     elif "path" not in table and "phantom" not in table:
         report.add("volume", "no volume given", expected='volume.path = "<file>" or volume.phantom = "marschner-lobb"')
@@ -587,7 +605,7 @@ _SECTION_KEYS = {  # for "did you mean camera.zoom?" when a key is written outsi
 
 
 def _parse(data: dict, source: Path | None, report: _Report, overridden: Collection[str],
-           header_spacing: HeaderSpacing | None) -> Scene:
+           header_spacing: HeaderSpacing | None, voxels_given: bool) -> Scene:
     report.overridden = overridden
     tables = {}
     for name, value in data.items():
@@ -607,7 +625,7 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
 
     scene = Scene(
         source=source,
-        volume=_volume(report, tables.get("volume", {}), base, header_spacing),
+        volume=_volume(report, tables.get("volume", {}), base, header_spacing, voxels_given),
         camera=_camera(report, tables.get("camera", {})),
         render=_render(report, tables.get("render", {})),
         transfer_function=_transfer_function(report, tables.get("transfer_function", {}), base_of("transfer_function")),
@@ -645,12 +663,12 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
             if key.split(".")[1] in table and key not in report.bad:
                 # mip and xray frames hold raw values; iso frames have A = 0 where no surface is hit
                 report.warn(key, f'ignored with render.mode = "{mode}" (it applies to composite only)')
-    # classic shear-warp samples each voxel slice once and warps bilinearly: these keys change nothing there
-    if "render.method" not in report.bad and scene.render.method == "standard":
-        for name in ("sampling_distance", "warp", "warp_oversampling"):
-            if name in render and f"render.{name}" not in report.bad:
-                report.warn(f"render.{name}", 'ignored with render.method = "standard" (it samples each voxel '
-                                              "slice once and warps bilinearly)")
+    # keys a method ignores (classic shear-warp's sampling and warp) change nothing: a warning
+    if "render.method" not in report.bad:
+        method = METHODS.entry(scene.render.method)
+        for key in method.ignores:
+            if key.split(".")[1] in render and key not in report.bad:
+                report.warn(key, f'ignored with render.method = "{method.name}" ({method.ignores_because})')
     has_frame = "{frame" in str(scene.output.path).replace("{{", "")
     if scene.orbit.frames > 1 and not has_frame and "output.path" not in report.bad:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",

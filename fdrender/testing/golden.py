@@ -80,7 +80,7 @@ def compare_files(result: Path, expected: Path, rule: compare.Rule | None = None
 def write_difference(path: Path, compared: FileComparison) -> float:
     """Write the amplified difference image of a comparison (any fdrender output format); returns its gain."""
     from fdrender.io import image  # noqa: PLC0415
-    from fdrender.render import pipeline  # noqa: PLC0415
+    from fdrender.renderer import pipeline  # noqa: PLC0415
 
     picture, gain = compare.difference_image(compared.result_pixels, compared.expected_pixels, compared.channels)
     image.write_frame(Path(path), pipeline.Frame(rgba=picture, mode="composite"), bit_depth=8)

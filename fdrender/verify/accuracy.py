@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.io import phantoms
-from fdrender.render import pipeline
+from fdrender.renderer import pipeline
 from fdrender.run.prepare import prepare
 from fdrender.scene import (
     METHODS,

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.io.phantoms import marschner_lobb_field, marschner_lobb_gradient
-from fdrender.render import fourier, pipeline, spatial, view
+from fdrender.renderer import fourier, pipeline, spatial, view
 from fdrender.run.prepare import prepare
 from fdrender.scene import METHODS as METHODS_3D
 from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec

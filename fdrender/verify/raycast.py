@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from fdrender.render import composite, spectrum, view
-from fdrender.render.pipeline import Frame
+from fdrender.renderer import modes, optics, spectrum, view
+from fdrender.renderer.pipeline import Frame
 from fdrender.scene import CameraSpec, Scene
 from fdrender.verify import reference
 
@@ -19,7 +19,7 @@ _PAD = 12
 
 
 def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
-    """Render one view of the (z, y, x) volume by marching every pixel's ray (DESIGN.md §1).
+    """Render one view of the (z, y, x) volume by marching every pixel's ray (docs/design.md §1).
 
     mode : {'composite', 'mip', 'xray'}; no shading or gradient-weighted opacity. Samples lie at
     t = m * sampling_distance (voxel units) from the image plane through the target; each stands for the
@@ -64,8 +64,8 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
         elif render.mode == "mip":
             value[live] = np.maximum(value[live], samples)
         else:
-            rgb, opacity = composite.classify(samples, tf)
-            alpha = composite.corrected_opacity(opacity, share[live] * render.sampling_distance)
+            rgb, opacity = optics.classify(samples, tf)
+            alpha = optics.corrected_opacity(opacity, share[live] * render.sampling_distance)
             color[:, live] += rgb * (transmittance[live] * alpha)
             transmittance[live] *= 1 - alpha
     width, height = size
@@ -74,7 +74,7 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
     else:
         channels = np.where(np.isfinite(value), value, 0)[None]
     channels = channels.reshape(-1, height, width)
-    return Frame(rgba=composite.frame_rgba(channels, render.mode, hit.reshape(height, width), render.background),
+    return Frame(rgba=modes.get(render.mode).rgba(channels, hit.reshape(height, width), render.background),
                  mode=render.mode)
 
 

@@ -10,8 +10,8 @@ import numpy as np
 from scipy.special import ndtr
 
 from fdrender.io import phantoms
-from fdrender.render import composite, view
-from fdrender.render.pipeline import Frame
+from fdrender.renderer import optics, view
+from fdrender.renderer.pipeline import Frame
 from fdrender.scene import CameraSpec, Scene
 
 Blob = tuple[Sequence[float], float, float]  # (centre (x, y, z) world, sigma world, amplitude)
@@ -36,7 +36,7 @@ _GOLDEN_STEPS = 60
 
 
 class Field(Protocol):
-    """An analytic scalar field in world space (DESIGN.md §1): value and gradient at points (..., 3).
+    """An analytic scalar field in world space (docs/design.md §1): value and gradient at points (..., 3).
 
     A field may also offer `line_integral(origins, forward, t0, t1)`: the world-length integral of the
     value along P + t f from t0 to t1, in closed form; and `breaks(origins, forward)`: (R, B) t where the
@@ -55,7 +55,7 @@ def _xyz(points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def sample(field: Field, shape_xyz, spacing) -> np.ndarray:
-    """The (nz, ny, nx) volume of the field's values at the voxel centres (DESIGN.md §1), float64."""
+    """The (nz, ny, nx) volume of the field's values at the voxel centres (docs/design.md §1), float64."""
     X, Y, Z = phantoms.voxel_world_coordinates(shape_xyz, spacing)
     X, Y, Z = np.broadcast_arrays(X, Y, Z)
     return np.ascontiguousarray(field.value(np.stack([X, Y, Z], axis=-1)))
@@ -234,7 +234,7 @@ def gaussian_xray(camera: CameraSpec, size: tuple[int, int], shape_xyz, spacing,
 def render(field: Field, scene: Scene, camera: CameraSpec, *, quadrature: str = "converged",
            shape_xyz=None, fine_distance: float = FINE_DISTANCE, closed_form: bool = True) -> Frame:
     """The frame `scene` would show of the analytic field from `camera`: same pixels, modes and conventions
-    as pipeline.render_frame (DESIGN.md §1), but float64 and free of resampling error.
+    as pipeline.render_frame (docs/design.md §1), but float64 and free of resampling error.
 
     Parameters
     ----------
@@ -257,7 +257,7 @@ def render(field: Field, scene: Scene, camera: CameraSpec, *, quadrature: str = 
     -------
     Frame with float64 rgba (premultiplied composite over the background; the raw value in R, G, B and
     the box coverage in A for mip and xray; iso: shaded, A = 1 where a surface is hit, 0 elsewhere, and
-    the AOVs Z and N.X, N.Y, N.Z as composite.iso_frame defines them).
+    the AOVs Z and N.X, N.Y, N.Z as modes.iso.iso_frame defines them).
     """
     spacing = tuple(float(s) for s in scene.volume.spacing)
     shape_xyz = _box_shape(field, scene, shape_xyz)
@@ -290,7 +290,7 @@ def trace(field: Field, scene: Scene, origins: np.ndarray, forward: np.ndarray, 
 
     Returns
     -------
-    (channels, covered): float64 channels (C, ...) as composite.finish lays them out (composite: 4,
+    (channels, covered): float64 channels (C, ...) as fdrender.renderer.modes (finish) lay them out (composite: 4,
     premultiplied RGBA without the background; mip, xray: 1, the value, 0 outside the box; iso: 5, the hit
     (0 or 1), Z (world t of the hit, +inf without one) and the world gradient there), and the rays that
     cross the box (...).
@@ -449,7 +449,7 @@ class _Rays:
         gradients are evaluated only where a sample is visible."""
         scene = self.scene
         tf, render = scene.transfer_function, scene.render
-        lights = composite.frame_lights(scene.lighting, self.forward) if render.shading else None
+        lights = optics.frame_lights(scene.lighting, self.forward) if render.shading else None
         needs_gradient = render.shading or tf.gradient_weight is not None
         color, transmittance = np.zeros((3, len(t))), np.ones(len(t))
         for start in range(0, t.shape[1], _BLOCK):
@@ -459,7 +459,7 @@ class _Rays:
             block = np.s_[start:start + _BLOCK]
             points = self.points(origins[live], t[live, block])
             length = path[live, block]
-            rgb, opacity = composite.classify(self.field.value(points), tf)
+            rgb, opacity = optics.classify(self.field.value(points), tf)
             opacity = np.where(length > 0, opacity, 0.0)
             if needs_gradient:
                 seen = opacity > 0
@@ -469,8 +469,8 @@ class _Rays:
                     magnitude = np.sqrt(np.sum(gradient**2, axis=0)) * self.h
                     opacity[seen] *= np.clip((magnitude - lo) / (hi - lo), 0, 1)
                 if lights is not None:
-                    rgb[:, seen] = composite.shade(rgb[:, seen], gradient, lights)
-            alpha = composite.corrected_opacity(opacity, length)
+                    rgb[:, seen] = optics.shade(rgb[:, seen], gradient, lights)
+            alpha = optics.corrected_opacity(opacity, length)
             through = np.cumprod(1 - alpha, axis=1)
             before = transmittance[live, None] * np.concatenate([np.ones((len(live), 1)), through[:, :-1]], axis=1)
             color[:, live] += np.sum(rgb * (alpha * before), axis=2)
@@ -517,7 +517,7 @@ class _Rays:
 
 
 def _frame(channels: np.ndarray, covered: np.ndarray, scene: Scene, forward: np.ndarray) -> Frame:
-    """The float64 Frame of the channels, by the rules of composite.frame_rgba and composite.iso_frame."""
+    """The float64 Frame of the channels, by the rules of the modes (Mode.rgba, modes.iso.iso_frame)."""
     mode, render = scene.render.mode, scene.render
     rgba = np.zeros(channels.shape[1:] + (4,))
     if mode == "composite":
@@ -532,13 +532,13 @@ def _frame(channels: np.ndarray, covered: np.ndarray, scene: Scene, forward: np.
         rgba[..., 3] = covered
         return Frame(rgba=rgba, mode=mode)
     tf = scene.transfer_function
-    color = composite.classify(np.array([render.iso_value]), tf)[0][:, 0] if tf.points else np.ones(3)
+    color = optics.classify(np.array([render.iso_value]), tf)[0][:, 0] if tf.points else np.ones(3)
     hit = channels[0] > 0
     gradient = channels[2:5]
     norm = np.sqrt(np.sum(gradient**2, axis=0))
     normal = np.where(norm > 0, -gradient / np.where(norm > 0, norm, 1), 0)
     base = np.broadcast_to(np.asarray(color, dtype=np.float64)[:, None, None], gradient.shape)
-    shaded = np.clip(composite.shade(base, gradient, composite.frame_lights(scene.lighting, forward)), 0, 1)
+    shaded = np.clip(optics.shade(base, gradient, optics.frame_lights(scene.lighting, forward)), 0, 1)
     rgba[..., :3] = np.where(hit[..., None], np.moveaxis(shaded, 0, -1), 0)
     rgba[..., 3] = hit
     aovs = {"Z": np.where(hit, channels[1], np.inf)}

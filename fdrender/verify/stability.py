@@ -14,7 +14,7 @@ import numpy as np
 
 from fdrender.errors import FdrenderError
 from fdrender.io import phantoms
-from fdrender.render import pipeline, view
+from fdrender.renderer import pipeline, view
 from fdrender.run.prepare import prepare
 from fdrender.scene import METHODS, WINDOWS, CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 from fdrender.verify import reference

@@ -1,0 +1,46 @@
+"""render.method = "fourier": the band-limited (sinc) interpolant, resampled in the frequency domain."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fdrender.renderer.methods import Method, register
+
+
+class Fourier(Method):
+    name = "fourier"
+    summary = "the band-limited (sinc) interpolant, resampled in the frequency domain (the paper's method)"
+    position = 1
+    cached = True
+
+    def prepare(self, volume, spec, precision):
+        # pyfftw loads when a spectrum is computed, not when a scene names the method
+        from fdrender.backend import fft  # noqa: PLC0415
+        from fdrender.renderer import spectrum  # noqa: PLC0415
+
+        with fft.ONE_AT_A_TIME:
+            return spectrum.compute_spectrum(volume, spec.boundary, precision, spec.pad_value, window=spec.window,
+                                             window_alpha=spec.window_alpha)
+
+    def resample_chunk(self, padded_k: int) -> int:
+        # from CZT_MIN_LENGTH on, the uniform grid of a frame's slices is resampled by chirp-z transforms in
+        # chunks aligned to the grid
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        return fourier.resample_chunk(padded_k) if padded_k >= fourier.CZT_MIN_LENGTH else 1
+
+    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
+        """Half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y)
+        spectra)."""
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        return fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array], half=(k_array == 2),
+                                             derivative=derivative, grid=grid, columns=n_j // 2 + 1)
+
+    def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        return fourier.fourier_zoom_shift(slices, n, out_shape, shifts, derivative)
+
+
+register(Fourier())

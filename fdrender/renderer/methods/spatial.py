@@ -1,0 +1,41 @@
+"""render.method = one of the spatial filters (fdrender.renderer.spatial.FILTERS): the baselines sinc is measured against."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fdrender.renderer import spatial
+from fdrender.renderer.methods import Method, register
+
+SUMMARIES = {
+    "linear": "trilinear interpolation (D0 C0), in the same pipeline as fourier",
+    "catmull-rom": "Catmull-Rom cubic interpolation (D0 C1 3EF)",
+    "bspline": "the approximating cubic B-spline (C2, smoothing: it does not interpolate)",
+    "cubic": "the interpolating cubic B-spline (prefiltered coefficients)",
+    "d0c3-4ef": "Moller et al.'s D0 C3 4EF filter, derived from its definition (the paper's warp filter)",
+}
+
+
+class SpatialFilter(Method):
+    """One of spatial.kernel_taps' filters, sampling the extended volume (or its B-spline coefficients)."""
+
+    def __init__(self, name: str, position: float):
+        self.name, self.summary, self.position = name, SUMMARIES[name], position
+
+    def prepare(self, volume, spec, precision):
+        from fdrender.renderer import spectrum  # noqa: PLC0415
+
+        extended, offset = spectrum.preprocess(np.asarray(volume, dtype=precision), spec.boundary, spec.pad_value,
+                                               window=spec.window, window_alpha=spec.window_alpha)
+        return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), self.name),
+                                    padded_shape=extended.shape, offset=offset, shape=volume.shape)
+
+    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
+        return spatial.spatial_resample_axis(spec.data, k_array, ks, self.name, derivative)
+
+    def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
+        return spatial.spatial_zoom_shift(slices, out_shape, shifts, self.name, derivative)
+
+
+for _position, _name in enumerate(spatial.FILTERS, start=2):
+    register(SpatialFilter(_name, _position))

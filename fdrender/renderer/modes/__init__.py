@@ -1,0 +1,192 @@
+"""render.mode: one class per mode, each registered by name; the intermediate image a mode composites into.
+
+A mode owns what the slices add to each ray (`accumulate`), when nothing more can change the image
+(`finished`), the intermediate image's channels (`finish`), how they are warped, and the final frame.
+The pipeline asks only this interface; a new mode is one module here that registers itself.
+"""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from fdrender.renderer import optics
+from fdrender.scene import MODES as NAMES
+from fdrender.scene import Scene, TransferFunction
+from fdrender.scene.vocabulary import Entry
+
+
+@dataclass
+class Accumulator:
+    """The intermediate image being composited, front to back, one slice after another.
+
+    composite: `color` (3, G_i, G_j) premultiplied and `transmittance` (G_i, G_j).
+    mip: `value` holds the maximum (-inf where no sample fell). xray: `value` holds the line integral.
+    iso: the last sample of each ray (`value`, `gradient`, its k in `last_k`, NaN before the first) and
+    the first crossing found (`hit`, its k in `hit_k`, the gradient there in `hit_gradient`).
+    compiled: composite and iso through fdrender.renderer.kernels (True), numpy's formulas (False), or numpy
+    until the kernels pay for their start-up (None; see kernels_pay).
+    """
+
+    mode: str
+    sampling_distance: float
+    tf: TransferFunction | None
+    lights: optics.Lights | None = None
+    voxel_unit: float = 1.0
+    iso_value: float = 0.0
+    step: np.ndarray | None = None  # world displacement along a ray per unit of k
+    value: np.ndarray | None = None
+    color: np.ndarray | None = None
+    transmittance: np.ndarray | None = None
+    gradient: np.ndarray | None = None
+    last_k: np.ndarray | None = None
+    hit: np.ndarray | None = None
+    hit_k: np.ndarray | None = None
+    hit_gradient: np.ndarray | None = None
+    compiled: bool | None = None
+
+
+class Mode:
+    """What the pipeline asks of a mode (the defaults are those of a mode that writes one value per ray)."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str]
+    position: ClassVar[float]  # where listings and the docs put it
+    channels: ClassVar[int] = 1  # of the intermediate image (see finish)
+
+    def needs_gradients(self, scene: Scene) -> bool:
+        """Gradients cost three more slice streams: only modes that shade or weigh by them pay."""
+        return False
+
+    def needs_lights(self, scene: Scene) -> bool:
+        return False
+
+    def start(self, acc: Accumulator, shape: tuple[int, int], dtype) -> None:
+        """Give `acc` the empty arrays this mode accumulates into."""
+        raise NotImplementedError
+
+    def accumulate(self, acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, path,
+                   gradient: np.ndarray | None, k: float) -> None:
+        """Add one slice's samples at [rows, cols]; path: the voxel units of ray each sample stands for."""
+        raise NotImplementedError
+
+    def finished(self, acc: Accumulator, region: tuple[slice, slice]) -> bool:
+        """Whether nothing later slices add in `region` can change the image."""
+        return False
+
+    def finish(self, acc: Accumulator) -> np.ndarray:
+        """The intermediate image's channels (self.channels, G_i, G_j)."""
+        return acc.value[None]
+
+    def warp(self, intermediate: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str) -> np.ndarray:
+        """The channels at the final pixels' positions in the intermediate image."""
+        from fdrender.renderer.warp import warp  # noqa: PLC0415 - scipy loads with the first frame, not the scene
+
+        return warp(intermediate, rows, cols, filter)
+
+    def rgba(self, channels: np.ndarray, coverage: np.ndarray,
+             background: tuple[float, float, float, float]) -> np.ndarray:
+        """The final (H, W, 4) float32 frame: the value in R, G, B and the box coverage in A, the value 0
+        where no ray crosses the box."""
+        rgba = np.zeros(channels.shape[1:] + (4,), dtype=np.float32)
+        rgba[..., :3] = np.where(coverage, channels[0], 0)[..., None]
+        rgba[..., 3] = coverage
+        return rgba
+
+    def frame(self, channels: np.ndarray, scene: Scene, plan, lights: optics.Lights | None,
+              coverage) -> tuple[np.ndarray, dict]:
+        """(rgba, AOVs) of the final frame; coverage() is the share of each pixel's ray inside the box."""
+        return self.rgba(channels, coverage(), scene.render.background), {}
+
+
+MODES: dict[str, Mode] = {}
+
+
+def register(cls: type[Mode]) -> type[Mode]:
+    """Class decorator: make `cls` the mode named cls.name, and a value render.mode accepts."""
+    MODES[cls.name] = cls()
+    NAMES.add(Entry(cls.name, cls.summary, cls.position))
+    return cls
+
+
+def get(name: str) -> Mode:
+    return MODES[name]
+
+
+def new_accumulator(mode: str, shape: tuple[int, int], dtype, sampling_distance: float,
+                    tf: TransferFunction | None = None, compiled: bool | None = None, **shading) -> Accumulator:
+    """An empty intermediate image for `mode` (a name in MODES).
+
+    compiled : {None, True, False} composite and iso with the compiled kernels once they pay for their
+    start-up in this process (None), always (True), or never (False); see kernels_pay.
+    shading : lights, voxel_unit, iso_value, step (see Accumulator) where the mode uses them.
+    """
+    acc = Accumulator(mode=mode, sampling_distance=sampling_distance, tf=tf, compiled=compiled, **shading)
+    MODES[mode].start(acc, shape, dtype)
+    return acc
+
+
+def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, weights,
+               gradient: np.ndarray | None = None, k: float = 0.0) -> None:
+    """Add one slice's samples `values` at intermediate pixels [rows, cols].
+
+    weights : the share of a sample's interval each ray spends in the box (1 inside; less where the
+    ray enters or leaves), a scalar or an array of the values' shape.
+    gradient : (3, ...) world gradient of the samples, where shading, gradient-weighted opacity or the
+    iso mode need it. k : the slice's position along k (iso).
+    """
+    path = np.asarray(weights, dtype=values.dtype) * values.dtype.type(acc.sampling_distance)
+    MODES[acc.mode].accumulate(acc, values, rows, cols, path, gradient, k)
+
+
+def finished(acc: Accumulator, region: tuple[slice, slice]) -> bool:
+    return MODES[acc.mode].finished(acc, region)
+
+
+def finish(acc: Accumulator) -> np.ndarray:
+    return MODES[acc.mode].finish(acc)
+
+
+# numba's import and first dispatch cost a process ~0.6 s (with its cache warm; measured on the 2-core
+# machine), more than a small frame spends compositing: the default scene's frame composites 11M samples,
+# 0.35 s with numpy. So a process composites with numpy until it has done that much numpy work, then loads
+# the kernels and keeps them (ski rental: never more than the start-up lost against the better choice).
+# The work is estimated from sample counts, so where the switch falls is deterministic.
+_KERNELS_START_UP = 0.6  # seconds
+_NUMPY_SECONDS_PER_SAMPLE = {"composite": 35e-9, "shaded": 150e-9, "iso": 10e-9}  # measured, rounded
+_numpy_seconds = 0.0  # numpy compositing done by this process before the kernels were loaded
+_compiled_kernels = None
+
+
+def kernels_pay(acc: Accumulator, samples: int) -> bool:
+    """Whether these samples go through the compiled kernels (see _KERNELS_START_UP); False counts them as
+    numpy work. The kernels repeat the modes' numpy formulas (their reference) sample by sample with the
+    same bits (tests/test_composite.py): 3-6x faster unshaded, 8-9x shaded, 2-3x iso."""
+    global _numpy_seconds
+    if acc.compiled is not None:
+        return acc.compiled
+    if _compiled_kernels is not None or _numpy_seconds >= _KERNELS_START_UP:
+        return True
+    kind = "shaded" if acc.mode == "composite" and acc.lights is not None else acc.mode
+    _numpy_seconds += samples * _NUMPY_SECONDS_PER_SAMPLE[kind]
+    return False
+
+
+def compiled_kernels():
+    """fdrender.renderer.kernels, imported on first use: numba takes ~0.2 s to import (and ~0.3 s more to
+    start on the first call), and only frames that composite or find surfaces need it."""
+    global _compiled_kernels
+    if _compiled_kernels is None:
+        from fdrender.renderer import kernels  # noqa: PLC0415
+
+        _compiled_kernels = kernels
+    return _compiled_kernels
+
+
+# every module of this package is a mode that registers itself
+for _module in pkgutil.iter_modules(__path__):
+    importlib.import_module(f"{__name__}.{_module.name}")

@@ -1,0 +1,97 @@
+"""render.mode = "composite": emission-absorption front to back with the transfer function (and shading)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fdrender.renderer import modes, optics
+from fdrender.scene import Scene
+
+# Below this transmittance (2^-24, float32's resolution next to 1) a ray is opaque.
+_OPAQUE = 2.0**-24
+
+
+@modes.register
+class Composite(modes.Mode):
+    name = "composite"
+    summary = "emission-absorption with the transfer function, shaded when render.shading; premultiplied RGBA"
+    position = 1
+    channels = 4
+
+    def needs_gradients(self, scene: Scene) -> bool:
+        return scene.render.shading or scene.transfer_function.gradient_weight is not None
+
+    def needs_lights(self, scene: Scene) -> bool:
+        return scene.render.shading
+
+    def start(self, acc, shape, dtype) -> None:
+        acc.color = np.zeros((3,) + shape, dtype=dtype)
+        acc.transmittance = np.ones(shape, dtype=dtype)
+
+    def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
+        if modes.kernels_pay(acc, values.size):
+            _composite_compiled(acc, values, gradient, rows, cols, path)
+            return
+        color, opacity = optics.classify(values, acc.tf)
+        if acc.tf.gradient_weight is not None:
+            lo, hi = acc.tf.gradient_weight
+            magnitude = np.sqrt(np.sum(gradient**2, axis=0)) * acc.voxel_unit  # value per voxel unit
+            opacity = opacity * np.clip((magnitude - lo) / (hi - lo), 0, 1).astype(opacity.dtype)
+        if acc.lights is not None:
+            color = optics.shade(color, gradient, acc.lights)
+        alpha = optics.corrected_opacity(opacity, path)
+        transmittance = acc.transmittance[rows, cols]
+        acc.color[:, rows, cols] += color * (transmittance * alpha)
+        transmittance *= 1 - alpha
+        transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
+
+    def finished(self, acc, region) -> bool:
+        """Every ray is opaque: what lies behind adds less than float32 resolves."""
+        transmittance = acc.transmittance[region]
+        return transmittance.size == 0 or float(transmittance.max()) < _OPAQUE
+
+    def finish(self, acc) -> np.ndarray:
+        """Premultiplied RGBA (4, ...)."""
+        return np.concatenate([acc.color, (1 - acc.transmittance)[None]])
+
+    def rgba(self, channels, coverage, background) -> np.ndarray:
+        """Premultiplied RGBA (alpha in [0, 1], colour in [0, alpha], as the warp filter may overshoot) over
+        the premultiplied background."""
+        rgba = np.zeros(channels.shape[1:] + (4,), dtype=np.float32)
+        alpha = np.clip(channels[3], 0, 1)
+        rgba[..., 3] = alpha
+        rgba[..., :3] = np.clip(np.moveaxis(channels[:3], 0, -1), 0, alpha[..., None])
+        back = np.asarray(background, dtype=np.float32)
+        rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
+        return rgba
+
+
+def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
+    """The composite mode in three passes over the window: the opacity (compiled), its correction (numpy's
+    SIMD log1p and expm1, ~15x faster than scalar ones) and the blend (compiled; shaded where lit)."""
+    kernels, dtype = modes.compiled_kernels(), values.dtype.type
+    values = np.ascontiguousarray(values)
+    tables = optics.tf_tables(acc.tf)
+    weighted, lights = acc.tf.gradient_weight is not None, acc.lights
+    # the gradient keeps its type (float64 beside float32 values, where the spacing is a numpy float64),
+    # and the weight is computed in it, as numpy's promotion has it
+    gradient = np.ascontiguousarray(gradient) if weighted or lights is not None else values[None]
+    lo, hi = acc.tf.gradient_weight if weighted else (0.0, 1.0)
+    in_gradient = gradient.dtype.type
+    opacity = np.empty_like(values)
+    kernels.opacity(values, *tables, gradient, weighted, in_gradient(lo), in_gradient(hi - lo),
+                    in_gradient(acc.voxel_unit), opacity)
+    alpha = optics.corrected_opacity(opacity, path)
+    top, left = rows.indices(acc.transmittance.shape[0])[0], cols.indices(acc.transmittance.shape[1])[0]
+    if lights is None:
+        kernels.blend(acc.color, acc.transmittance, top, left, values, alpha, *tables, dtype(optics.TRANSMITTANCE_FLOOR))
+        return
+    flat_below = 1e-12 * max(float(kernels.largest_gradient(gradient)), 1e-300)  # as shade decides flatness
+    shininess = float(lights.shininess)
+    with np.errstate(divide="ignore"):
+        zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
+    kernels.blend_shaded(acc.color, acc.transmittance, top, left, values, alpha, *tables,
+                         dtype(optics.TRANSMITTANCE_FLOOR), gradient, flat_below, lights.eye, lights.directions,
+                         lights.colors, lights.halfway, float(lights.ambient), float(lights.diffuse),
+                         float(lights.specular), shininess, shininess.is_integer() and 0 <= shininess <= 2**16,
+                         float(zero_glint))
