@@ -165,6 +165,10 @@ def _scene_of(volume, camera, transfer_function, lighting, keys: dict) -> tuple[
         return load.parse_scene(_pruned(data)), None
     from fdrender.io.volume import from_array  # noqa: PLC0415
 
+    layout = sorted(set(data["volume"]) & {"shape", "dtype", "byte_order", "array"})
+    if layout:
+        raise TypeError(f"render() of an array got {', '.join(layout)}, which describe a file's layout "
+                        "(an array has its own shape and dtype)")
     scene = load.parse_scene(_pruned(data), voxels_given=True)
     voxels = from_array(volume, scene.volume)
     return dataclasses.replace(scene, volume=dataclasses.replace(scene.volume, shape=voxels.shape[::-1])), voxels

@@ -14,9 +14,11 @@ def load_scene(path: Path, overrides: Sequence[str] = ()) -> Scene:
     return parse.load_scene(path, overrides, header_spacing=_header_spacing)
 
 
-def parse_scene(data: dict, source: Path | None = None, *, overridden: Collection[str] = ()) -> Scene:
+def parse_scene(data: dict, source: Path | None = None, *, overridden: Collection[str] = (),
+                voxels_given: bool = False) -> Scene:
     """Validate a TOML-shaped dict (fdrender.scene.parse.parse_scene), with the header's spacing as default."""
-    return parse.parse_scene(data, source, overridden=overridden, header_spacing=_header_spacing)
+    return parse.parse_scene(data, source, overridden=overridden, header_spacing=_header_spacing,
+                             voxels_given=voxels_given)
 
 
 def _header_spacing(spec: VolumeSpec) -> tuple[float, float, float] | None:

@@ -19,22 +19,23 @@ SUMMARIES = {
 class SpatialFilter(Method):
     """One of spatial.kernel_taps' filters, sampling the extended volume (or its B-spline coefficients)."""
 
-    def __init__(self, name: str, position: float):
-        self.name, self.summary, self.position = name, SUMMARIES[name], position
+    def __init__(self, filter: str, position: float, name: str | None = None):
+        self.filter, self.position = filter, position
+        self.name, self.summary = name or filter, SUMMARIES[filter]
 
     def prepare(self, volume, spec, precision):
         from fdrender.renderer import spectrum  # noqa: PLC0415
 
         extended, offset = spectrum.preprocess(np.asarray(volume, dtype=precision), spec.boundary, spec.pad_value,
                                                window=spec.window, window_alpha=spec.window_alpha)
-        return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), self.name),
+        return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), self.filter),
                                     padded_shape=extended.shape, offset=offset, shape=volume.shape)
 
     def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
-        return spatial.spatial_resample_axis(spec.data, k_array, ks, self.name, derivative)
+        return spatial.spatial_resample_axis(spec.data, k_array, ks, self.filter, derivative)
 
     def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
-        return spatial.spatial_zoom_shift(slices, out_shape, shifts, self.name, derivative)
+        return spatial.spatial_zoom_shift(slices, out_shape, shifts, self.filter, derivative)
 
 
 for _position, _name in enumerate(spatial.FILTERS, start=2):

@@ -25,7 +25,8 @@ class Standard(SpatialFilter):
     voxel_slices = True
 
     def __init__(self):
-        self.name, self.position = "standard", 100  # after the spatial filters, however many
+        # the samples themselves, as the linear filter takes them; listed after the spatial filters
+        self.filter, self.name, self.position = _FILTER, "standard", 100
 
     def warp_filter(self, render) -> str:
         return _FILTER
