@@ -24,7 +24,8 @@ from fdrender.scene.model import (
     TransferFunction,
     VolumeSpec,
 )
-from fdrender.scene.parse import load_scene, parse_scene, split_override
+from fdrender.scene.overrides import split_override
+from fdrender.scene.parse import load_scene, parse_scene
 
 __all__ = [
     "BOUNDARIES", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
