@@ -53,18 +53,24 @@ class MinimumProjection(modes.Mode):
         return optics.fill_from_nearest(acc.value[None], np.isfinite(acc.value))
 
 
-def test_a_new_mode_is_one_class_that_registers_itself():
+def test_a_new_mode_is_one_class_that_registers_itself(tmp_path):
     """Registered, the mode is a value render.mode accepts and the pipeline renders with; its frame is
-    -mip(-volume) bit for bit (negation is exact in every stage, the warp included)."""
+    -mip(-volume) bit for bit (negation is exact in every stage, the warp included), and PNG output maps
+    its values as it maps mip's (a mode that is not premultiplied holds raw values)."""
     with pytest.raises(fdrender.SceneError, match="render.mode: unknown value"):
         fdrender.render(VOLUME, mode="minip", camera=CAMERA)
     modes.register(MinimumProjection)
     try:
-        minimum = fdrender.render(VOLUME, mode="minip", camera=CAMERA).rgba
-        maximum = fdrender.render(-VOLUME, mode="mip", camera=CAMERA).rgba
+        frame = fdrender.render(VOLUME, mode="minip", camera=CAMERA)
+        minimum, maximum = frame.rgba, fdrender.render(-VOLUME, mode="mip", camera=CAMERA).rgba
         inside = maximum[..., 3] > 0
         assert inside.sum() > 500
         np.testing.assert_array_equal(minimum[..., :3][inside], -maximum[..., :3][inside])
+        from fdrender.io import image
+
+        pixels = image.read_image(frame.write(tmp_path / "minip.png", bit_depth=16))[0]
+        lo, hi = minimum[..., 0][inside].min(), minimum[..., 0][inside].max()
+        np.testing.assert_allclose(pixels[..., 0][inside], (minimum[..., 0][inside] - lo) / (hi - lo), atol=1e-4)
     finally:
         del modes.MODES["minip"]
         MODES.remove("minip")

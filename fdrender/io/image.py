@@ -12,6 +12,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from fdrender.errors import FdrenderError, OutputError
+from fdrender.renderer import modes
 from fdrender.scene import OUTPUT_EXTENSIONS, PNG_BIT_DEPTHS
 
 if TYPE_CHECKING:  # pipeline imports the stages; image only needs the type
@@ -23,8 +24,6 @@ if TYPE_CHECKING:  # pipeline imports the stages; image only needs the type
 # OUTPUT_EXTENSIONS entry), so the temporary file's name ('.x.png.<hex>.tmp.png') cannot change what
 # gets written.
 _OIIO_FORMATS = {".exr": "openexr", ".png": "png"}
-PREMULTIPLIED_MODES = ("composite", "iso")  # RGBA premultiplied by A in the frame
-VALUE_MODES = ("mip", "xray")  # a raw value in R, G, B
 METADATA_PREFIX = "fdrender:"
 _RGBA = ("R", "G", "B", "A")
 
@@ -171,17 +170,17 @@ def _png_pixels(path: Path, frame: Frame, bit_depth: int, value_range) -> tuple[
         )
     rgba = np.asarray(frame.rgba, dtype=np.float64)
     alpha = rgba[..., 3]
-    if frame.mode in PREMULTIPLIED_MODES:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rgb = np.where(alpha[..., None] > 0, rgba[..., :3] / alpha[..., None], 0.0)
-    elif frame.mode in VALUE_MODES:
-        lo, hi = _value_range(path, rgba, value_range)
-        rgb = (rgba[..., :3] - lo) / (hi - lo) if hi > lo else np.zeros_like(rgba[..., :3])
-    else:
+    if frame.mode not in modes.MODES:
         raise OutputError(
             f"{path}: cannot map mode {frame.mode!r} to PNG (got {frame.mode!r}; "
-            f"expected one of {', '.join(PREMULTIPLIED_MODES + VALUE_MODES)})"
+            f"expected one of {', '.join(modes.MODES)})"
         )
+    if modes.get(frame.mode).premultiplied:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            rgb = np.where(alpha[..., None] > 0, rgba[..., :3] / alpha[..., None], 0.0)
+    else:  # a raw value: the range maps to [0, 1]
+        lo, hi = _value_range(path, rgba, value_range)
+        rgb = (rgba[..., :3] - lo) / (hi - lo) if hi > lo else np.zeros_like(rgba[..., :3])
     straight = np.concatenate([rgb, alpha[..., None]], axis=2)
     straight = np.clip(np.nan_to_num(straight, nan=0.0), 0.0, 1.0)
     top = (1 << bit_depth) - 1

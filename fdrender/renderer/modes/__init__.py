@@ -57,6 +57,8 @@ class Mode:
     summary: ClassVar[str]
     position: ClassVar[float]  # where listings and the docs put it
     channels: ClassVar[int] = 1  # of the intermediate image (see finish)
+    # the frame's RGBA is premultiplied colour (PNG divides by A), not a raw value in R, G, B (PNG maps a range)
+    premultiplied: ClassVar[bool] = False
 
     def needs_gradients(self, scene: Scene) -> bool:
         """Gradients cost three more slice streams: only modes that shade or weigh by them pay."""

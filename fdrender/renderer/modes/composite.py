@@ -17,6 +17,7 @@ class Composite(modes.Mode):
     summary = "emission-absorption with the transfer function, shaded when render.shading; premultiplied RGBA"
     position = 1
     channels = 4
+    premultiplied = True
 
     def needs_gradients(self, scene: Scene) -> bool:
         return scene.render.shading or scene.transfer_function.gradient_weight is not None

@@ -18,6 +18,7 @@ class Iso(modes.Mode):
     summary = "the first crossing of render.iso_value along each ray, shaded; EXR adds depth Z and normal N.X/Y/Z"
     position = 4
     channels = 5
+    premultiplied = True
 
     def needs_gradients(self, scene: Scene) -> bool:
         return True
