@@ -1,5 +1,7 @@
-"""Test-wide settings: no test reads or writes the user's spectrum cache; fdrender.testing's plugin
-(--fdrender-regenerate) is loaded whether or not fdrender is installed with its entry point."""
+"""Test-wide settings: a private spectrum cache for every test, and fdrender.testing's pytest plugin.
+
+No test reads or writes the user's spectrum cache; the plugin (--fdrender-regenerate) is loaded whether or
+not fdrender is installed with its entry point."""
 
 import pytest
 

@@ -20,6 +20,7 @@ def quick(tmp_path_factory):
 
 
 def test_cli_writes_the_csv_and_the_chart(quick):
+    """The quick run exits 0 and names both files it wrote, so a user's log says where the results are."""
     out, result = quick
     assert result.exit_code == 0
     assert f"wrote {out / 'accuracy.csv'}" in result.output
@@ -32,6 +33,9 @@ def rows_of(out):
 
 
 def test_csv_has_a_row_per_setting_with_finite_positive_values(quick):
+    """The CSV's header is accuracy.COLUMNS and it has exactly one row per panel, method, sampling distance and zoom
+    of the quick settings ('standard' once per zoom); every time and error is finite and positive, normal errors only
+    for iso and below 90 degrees."""
     out, _ = quick
     rows = rows_of(out)
     assert list(rows[0]) == list(accuracy.COLUMNS)
@@ -53,6 +57,9 @@ def test_csv_has_a_row_per_setting_with_finite_positive_values(quick):
 
 
 def test_fourier_has_the_lowest_xray_error_at_every_setting(quick):
+    """On the x-ray panel, whose reference is the Gaussians' closed-form integral, fourier's error stays below 2e-5,
+    five times below the best spatial filter and a hundred times below 'standard' at every setting (margins from the
+    measured errors in the comment)."""
     out, _ = quick
     by_setting, standard = {}, {}
     for r in rows_of(out):
@@ -86,6 +93,7 @@ def test_ml_panels_measure_the_whole_error_against_the_analytic_field(quick):
 
 
 def test_chart_is_a_png(quick):
+    """The chart carries the PNG signature and is over 30 kB, so panels were drawn rather than an empty canvas saved."""
     out, _ = quick
     data = (out / "accuracy_chart.png").read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
@@ -109,6 +117,8 @@ def test_normal_angles_compare_only_the_same_surface():
 
 
 def test_pareto_front_keeps_only_rows_nothing_beats_on_both():
+    """pareto_front keeps, in order of seconds, the rows no other row beats in both seconds and error: a five-row
+    example worked by hand ('c' is beaten by 'b' and 'd')."""
     def row(method, seconds, error):
         return accuracy.Row(method, 1.0, 1.0, seconds, error)
 

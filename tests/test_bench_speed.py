@@ -1,5 +1,6 @@
-"""The speed benchmark's pieces (bench/speed.py) on tiny scenes: scene sizes, the stage timers, the lower bound,
-the report. No timing is asserted: only that the numbers are there and hang together."""
+"""The speed benchmark's pieces (bench/speed.py) on tiny scenes: sizes, stage timers, lower bound, report.
+
+No timing is asserted: only that the numbers are there and hang together."""
 
 import sys
 from pathlib import Path
@@ -21,6 +22,8 @@ from fdrender import warp as warp_module  # noqa: E402
     ("S3", 128, 1024, 8, 0.1, "iso", True),
 ])
 def test_scenes_have_the_issue_sizes(name, n, size, zoom, sampling, mode, shading):
+    """S1-S3 are the scenes the speed targets are quoted for: volume size, image size, zoom, sampling distance, mode,
+    shading and method as listed by hand, so the benchmark measures what its report claims."""
     spec = speed.SCENES[name]
     scene = spec.scene()
     assert (spec.n, scene.camera.size, scene.camera.zoom) == (n, (size, size), zoom)
@@ -33,6 +36,8 @@ def test_scenes_have_the_issue_sizes(name, n, size, zoom, sampling, mode, shadin
 
 
 def test_volumes_are_cubes_of_the_asked_size(tmp_path):
+    """The scene builders return cubes of the asked size (S1 at 128³; S2's float32 blobs at a smaller n, peak above
+    0.3), so the tests' small n builds the same kind of volume as the benchmark."""
     assert speed.SCENES["S1"].volume(tmp_path).shape == (128, 128, 128)
     blobs = speed.SCENES["S2"].volume(tmp_path, n=24)  # 256³ by default; the builder is the same
     assert blobs.shape == (24, 24, 24) and blobs.dtype == np.float32 and blobs.max() > 0.3
@@ -49,6 +54,8 @@ class _Clock:
 
 
 def test_nested_stages_are_exclusive(monkeypatch):
+    """With a clock that moves only when told, a stage nested in another is taken out of the outer one's time (3 s
+    each, not 6 s and 3 s), so the stages add up to the frame without overlap."""
     clock = _Clock()
     monkeypatch.setattr(speed, "time", clock)
     timer = speed.StageTimer()
@@ -68,6 +75,8 @@ def test_nested_stages_are_exclusive(monkeypatch):
 
 
 def test_instrumented_restores_the_library():
+    """instrumented() installs timed wrappers while open and afterwards puts back every function it patched (compared
+    by identity), so a benchmark leaves the library as it found it."""
     before = [getattr(m, n) for m, n, _ in speed._PATCHES] + [fft.irfft2]
     originals = (pipeline.warp, warp_module.warp, composite.accumulate, pipeline._Compositor._wait)
     with speed.instrumented(speed.StageTimer()):
@@ -79,6 +88,9 @@ def test_instrumented_restores_the_library():
 
 @pytest.mark.parametrize("name, n, size", [("S1", 20, 40), ("S3", 12, 48)])
 def test_split_and_lower_bound_hang_together(tmp_path, name, n, size):
+    """On tiny S1 and S3 orbits every timed stage is reached (above 0), the stages plus 'rest' add up to the frame's
+    seconds, the overlapped compositing stays within the frame, and the FFT lower bound lies between 0 and the frame
+    time."""
     result = speed.measure_fdrender(speed.SCENES[name], 2, tmp_path, n=n, size=size)
     assert len(result["frames"]) == len(result["stages"]) == len(result["lower_bounds"]) == 2
     for seconds, stages, bound, calls in zip(result["frames"], result["stages"], result["lower_bounds"],
@@ -95,6 +107,8 @@ def test_split_and_lower_bound_hang_together(tmp_path, name, n, size):
 
 
 def test_lower_bound_counts_each_call_at_its_shape():
+    """lower_bound sums count times per-call seconds per FFT shape (3 * 0.5 + 2 * 2.0 = 5.5, by hand), and
+    fft_call_seconds measures a positive time for a shape."""
     small, large = ((8, 4, 3), "<c8", (4, 4)), ((8, 8, 5), "<c8", (8, 8))
     assert speed.lower_bound({small: 3, large: 2}, {small: 0.5, large: 2.0}) == 5.5
     per_call = speed.fft_call_seconds([small], repeats=2)
@@ -102,6 +116,8 @@ def test_lower_bound_counts_each_call_at_its_shape():
 
 
 def test_report_says_when_vtk_is_not_available():
+    """From fixed numbers the report says VTK was not available and why, and prints the table rows (median and range,
+    first frame, peak memory, lower bound and ratio, target) exactly as worked by hand."""
     fd = {"scene": "S1", "prepare": 0.1, "first": 2.0, "frames": [1.0, 1.2, 1.1], "lower_bounds": [0.5] * 3,
           "fft_calls": [80] * 3, "peak_rss": 2**29, "threads": 2, "padded_shape": [135] * 3, "slices": 630,
           "intermediate": [358, 328], "fft_shapes": ["270x270 (batch 8)"],

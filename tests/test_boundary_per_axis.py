@@ -10,6 +10,8 @@ SHAPE_XYZ = (24, 22, 20)
 
 
 def test_preprocess_per_axis_is_each_axis_extended_alone():
+    """A per-axis boundary (mirror x, zero y, periodic z) extends each axis as that mode alone would: equal to the
+    extension built by hand with np.pad and a whole-sample mirror, with the same offset and extended_shape."""
     v = np.random.default_rng(1).normal(size=(5, 6, 7))  # (z, y, x)
     extended, offset = spectrum.preprocess(v, ("mirror", "zero", "periodic"), pad_value=-3.0)  # x, y, z
     lo, hi = spectrum._zero_pads(6)
@@ -22,6 +24,8 @@ def test_preprocess_per_axis_is_each_axis_extended_alone():
 
 @pytest.mark.parametrize("mode", ["zero", "mirror", "periodic"])
 def test_one_mode_for_all_axes_is_the_plain_setting(mode):
+    """One mode repeated for the three axes builds bit for bit the extension and offset of the single mode, and the
+    scene parser stores it as the single mode."""
     v = np.random.default_rng(2).normal(size=(4, 5, 6))
     a, offset_a = spectrum.preprocess(v, mode, 1.5)
     b, offset_b = spectrum.preprocess(v, (mode,) * 3, 1.5)
@@ -32,6 +36,8 @@ def test_one_mode_for_all_axes_is_the_plain_setting(mode):
 
 
 def test_scene_spells_boundaries_in_xyz_order():
+    """Scenes list boundaries in (x, y, z) order and axis_boundaries turns them into the arrays' (z, y, x), so the
+    scene's x is the array's last axis."""
     scene = parse_scene({"volume": {"phantom": "marschner-lobb", "shape": [4, 4, 4],
                                     "boundary": ["periodic", "periodic", "zero"]}, "render": {"mode": "mip"}})
     assert scene.volume.boundary == ("periodic", "periodic", "zero")

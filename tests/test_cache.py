@@ -88,6 +88,8 @@ def no_warnings():
 
 
 def test_a_second_prepare_is_a_hit_mapped_read_only_and_equal_to_the_computed_spectrum(cache, loads, no_warnings):
+    """A miss stores one entry of the expected size, a second prepare loads no volume, and both serve a read-only
+    memory map equal byte for byte to the spectrum computed without a cache, with the same layout."""
     scene = make_scene()
     computed = pipeline.prepare(scene).spectrum
     assert loads.count == 1
@@ -154,6 +156,9 @@ MISSES = {
 
 @pytest.mark.parametrize("case", MISSES)
 def test_anything_the_spectrum_depends_on_is_in_the_key(case, tmp_path, cache, loads, no_warnings):
+    """Changing any input the spectrum depends on (voxel bytes, boundary, pad value, raw dtype and byte order, npz
+    member, shape), or the spacing, kept in the key to be safe, changes the key and is a miss whose entry equals a
+    fresh computation: a stale hit would render the wrong volume."""
     before, change = MISSES[case](tmp_path)
     scene_a = make_scene(before)
     key_a = key(scene_a)  # before the change: a file's key is its bytes when read
@@ -169,6 +174,8 @@ def test_anything_the_spectrum_depends_on_is_in_the_key(case, tmp_path, cache, l
 
 
 def test_precision_is_in_the_key(cache, loads, no_warnings):
+    """float32 and float64 scenes get separate keys and entries, of complex64 and complex128 data, so a hit never
+    hands over a spectrum of the other precision."""
     single, double = make_scene(), make_scene(render={"precision": "float64"})
     assert key(single) != key(double)
     a = pipeline.prepare(single, cache=cache).spectrum
@@ -178,6 +185,8 @@ def test_precision_is_in_the_key(cache, loads, no_warnings):
 
 
 def test_the_view_is_not_in_the_key_one_entry_serves_every_view(cache, loads, no_warnings):
+    """Camera, mode, sampling, warp, background, transfer function, output and orbit leave the key unchanged: seven
+    differing scenes render from one entry with one volume load."""
     scenes = [
         make_scene(),
         make_scene(camera={"azimuth": 120.0, "elevation": -40.0, "roll": 15.0, "zoom": 2.0, "size": [20, 10]}),
@@ -199,6 +208,8 @@ def test_the_view_is_not_in_the_key_one_entry_serves_every_view(cache, loads, no
 
 @pytest.mark.parametrize("mode", ["composite", "mip", "xray"])
 def test_a_frame_from_a_hit_is_bitwise_the_frame_without_a_cache(mode, cache, loads):
+    """For each mode, frames rendered from a freshly stored entry and from a later hit are byte-identical to the
+    frame rendered without a cache."""
     scene = make_scene(render={"mode": mode}, camera={"azimuth": 37.0, "elevation": 25.0})
     expected = frame_bytes(pipeline.prepare(scene), scene)
     stored = pipeline.prepare(scene, cache=cache)  # a miss, rendered from the entry just written
@@ -233,6 +244,9 @@ cli.main()
 
 
 def test_four_processes_rendering_at_once_compute_and_store_one_entry(tmp_path):
+    """Four CLI processes started together on one scene compute the spectrum once (the others wait on the key's lock,
+    then hit), leave one entry and no temporary file, write identical frames, and the entry equals an in-process
+    computation."""
     (tmp_path / "scene.toml").write_text(scene_text(PHANTOM_VOLUME))
     (tmp_path / "barrier").mkdir()
     cache_dir = tmp_path / "shared-cache"
@@ -314,6 +328,9 @@ CORRUPTIONS = {
 
 @pytest.mark.parametrize("case", CORRUPTIONS)
 def test_a_corrupted_entry_warns_is_recomputed_and_replaced(case, cache, loads):
+    """Each corruption (truncation, a flipped data or header byte, garbage, an empty file) gives exactly one warning
+    naming the entry and the defect, a recomputed frame equal to the clean one, and a whole replacement that later
+    hits silently."""
     scene = make_scene()
     clean = frame_bytes(pipeline.prepare(scene), scene)
     pipeline.prepare(scene, cache=cache)
@@ -351,6 +368,8 @@ def scene_file(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("how", ["--cache-dir", "FDRENDER_CACHE_DIR"])
 def test_a_cache_folder_that_is_a_file_warns_and_renders_without_it(how, scene_file, tmp_path, monkeypatch):
+    """A cache location that is a regular file, given by option or environment, gives one 'rendering without it'
+    warning; the frame is still written and the file is left untouched."""
     blocker = tmp_path / "not-a-folder"
     blocker.write_bytes(b"x")
     if how == "FDRENDER_CACHE_DIR":
@@ -367,6 +386,7 @@ def test_a_cache_folder_that_is_a_file_warns_and_renders_without_it(how, scene_f
 
 
 def test_a_cache_folder_that_is_a_file_is_silent_with_quiet(scene_file, tmp_path):
+    """With -q the same unusable cache location prints nothing on stderr and the frame is still written."""
     blocker = tmp_path / "not-a-folder"
     blocker.write_bytes(b"x")
     result = run(scene_file, "-q", "--cache-dir", str(blocker))
@@ -376,6 +396,8 @@ def test_a_cache_folder_that_is_a_file_is_silent_with_quiet(scene_file, tmp_path
 
 @pytest.mark.parametrize("quiet", [False, True])
 def test_the_cli_reports_a_corrupted_entry_unless_quiet(quiet, scene_file, tmp_path):
+    """Through the CLI an emptied entry is reported with its path and the reason (nothing with -q), and is rewritten
+    to its full size."""
     assert run(scene_file, "--cache-dir", "c").exit_code == 0
     path = Path("c") / f"{key(make_scene())}.spectrum"
     path.write_bytes(b"")
@@ -422,6 +444,8 @@ class _FillingDisk:
 
 
 def test_a_full_disk_warns_leaves_no_temporary_file_and_renders(cache, loads, monkeypatch):
+    """A disk that fills up after the header page gives one warning, leaves only the lock file (no entry, no .tmp),
+    and the in-memory spectrum renders the same frame as an uncached prepare."""
     disk = _FillingDisk(room=4096)  # the header page fits, the data does not
     monkeypatch.setattr(cache_module, "os", disk)
     scene = make_scene()
@@ -437,6 +461,8 @@ def test_a_full_disk_warns_leaves_no_temporary_file_and_renders(cache, loads, mo
 
 
 def test_a_full_disk_through_the_cli_warns_and_writes_the_frame(scene_file, tmp_path, monkeypatch):
+    """Through the CLI a disk with no room prints the 'No space left on device' warning, writes the frame and leaves
+    nothing but lock files in the cache folder."""
     monkeypatch.setattr(cache_module, "os", _FillingDisk(room=0))
     result = run(scene_file, "--cache-dir", "c")
     assert result.exit_code == 0, result.stderr
@@ -450,6 +476,8 @@ def test_a_full_disk_through_the_cli_warns_and_writes_the_frame(scene_file, tmp_
 
 
 def test_no_cache_writes_nothing(scene_file, tmp_path):
+    """--no-cache writes nothing to the environment's cache nor to a --cache-dir given beside it, and the frame is
+    still rendered."""
     result = run(scene_file, "--no-cache")
     assert result.exit_code == 0, result.stderr
     assert list(Path(os.environ["FDRENDER_CACHE_DIR"]).iterdir()) == []
@@ -459,6 +487,8 @@ def test_no_cache_writes_nothing(scene_file, tmp_path):
 
 
 def test_the_environment_names_the_cache_and_cache_dir_wins_over_it(scene_file, tmp_path):
+    """Without options the entry goes to FDRENDER_CACHE_DIR; --cache-dir puts it in the named folder instead;
+    resolve_directory follows the same rule."""
     from_env = Path(os.environ["FDRENDER_CACHE_DIR"])
     name = f"{key(make_scene(PHANTOM))}.spectrum"
     assert run(scene_file).exit_code == 0
@@ -486,6 +516,9 @@ def _age(path: Path, seconds: float) -> None:
 
 
 def test_cache_info_lists_entries_their_volumes_and_the_total(tmp_path):
+    """`cache info` prints the folder's entry count and total size, then one line per entry, least recently used
+    first, with its size and the volume it was made from (phantom or file, boundary, precision), checked against
+    sizes computed from the layouts."""
     npy = tmp_path / "v.npy"
     np.save(npy, np.ones((12, 12, 12), np.float32))
     phantom, from_file = _fill(tmp_path / "c", make_scene(), make_scene({"path": str(npy), "boundary": "mirror"}))
@@ -504,6 +537,8 @@ def test_cache_info_lists_entries_their_volumes_and_the_total(tmp_path):
 
 
 def test_cache_info_shows_an_unreadable_entry_and_an_empty_cache(tmp_path):
+    """`cache info` reports an empty folder as '0 entries, 0 B' and lists a file that is no spectrum as an unreadable
+    header instead of failing."""
     (tmp_path / "c").mkdir()
     result = run("cache", "info", "--cache-dir", str(tmp_path / "c"))
     assert result.exit_code == 0 and result.stdout == f"{tmp_path / 'c'}: 0 entries, 0 B\n"
@@ -515,6 +550,7 @@ def test_cache_info_shows_an_unreadable_entry_and_an_empty_cache(tmp_path):
 
 
 def test_cache_clear_removes_every_entry(tmp_path):
+    """`cache clear` removes every entry and reports their count and summed size."""
     paths = _fill(tmp_path / "c", make_scene(), make_scene(render={"precision": "float64"}))
     total = sum(p.stat().st_size for p in paths)
     result = run("cache", "clear", "--cache-dir", str(tmp_path / "c"))
@@ -524,6 +560,8 @@ def test_cache_clear_removes_every_entry(tmp_path):
 
 
 def test_cache_clear_older_than_keeps_recent_entries(tmp_path):
+    """`cache clear --older-than 1h` removes the entry last used two hours ago and keeps the one used thirty minutes
+    ago."""
     old, recent = _fill(tmp_path / "c", make_scene(), make_scene(volume={**PHANTOM, "boundary": "periodic"}))
     _age(old, 2 * 3600)
     _age(recent, 30 * 60)
@@ -534,6 +572,8 @@ def test_cache_clear_older_than_keeps_recent_entries(tmp_path):
 
 
 def test_cache_clear_max_size_removes_the_least_recently_used_first(tmp_path, loads):
+    """`cache clear --max-size` removes least recently used entries until the rest fit, counting a hit as a use; a
+    limit one byte smaller removes the next one too."""
     scenes = [make_scene({**PHANTOM, "shape": [12, 12, n]}) for n in (12, 13, 14)]
     paths = _fill(tmp_path / "c", *scenes)
     for path, age in zip(paths, (300, 200, 100), strict=True):
@@ -558,6 +598,8 @@ def test_cache_clear_max_size_removes_the_least_recently_used_first(tmp_path, lo
     ("--max-size", "0", "'0' is not a positive size"),
 ])
 def test_cache_clear_refuses_a_bad_age_or_size(option, value, message, tmp_path):
+    """Ages and sizes that are not valid (words, negative, nan, zero) are usage errors (exit 2) naming the option and
+    the expected form, and nothing is removed."""
     paths = _fill(tmp_path / "c", make_scene())
     result = run("cache", "clear", option, value, "--cache-dir", str(tmp_path / "c"))
     assert result.exit_code == 2
@@ -566,6 +608,8 @@ def test_cache_clear_refuses_a_bad_age_or_size(option, value, message, tmp_path)
 
 
 def test_header_records_what_the_entry_was_made_from(cache):
+    """The entry's JSON header keeps the key material (it hashes back to the entry's key) and the data layout, which
+    `cache info` and corruption checks rely on."""
     scene = make_scene()
     pipeline.prepare(scene, cache=cache)
     raw = cache.path(key(scene)).read_bytes()

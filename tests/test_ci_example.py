@@ -1,6 +1,7 @@
-"""README's "Using fdrender in CI" works as written: its scene and test are the files in examples/ci, its
-`fdrender check` passes, and its pytest run passes, fails on a missing baseline and regenerates only on
---fdrender-regenerate (issue 8)."""
+"""README's "Using fdrender in CI" works as written, on the files in examples/ci.
+
+Its scene and test blocks are those files as they are, its `fdrender check` passes, and its pytest run
+passes, fails on a missing baseline and regenerates only on --fdrender-regenerate."""
 
 import os
 import re
@@ -31,11 +32,15 @@ def blocks(language: str) -> list[str]:
 
 
 def test_readme_shows_the_example_files_as_they_are():
+    """The README's toml and python blocks in "Using fdrender in CI" are byte for byte examples/ci's scene.toml and
+    test_scene.py, so what readers copy is what the next tests run."""
     assert blocks("toml") == [(EXAMPLE / "scene.toml").read_text()]
     assert blocks("python") == [(EXAMPLE / "test_scene.py").read_text()]
 
 
 def test_readme_check_command_passes(monkeypatch, tmp_path):
+    """The README's `fdrender check` line, run as written from the repository root (results moved to a temporary
+    folder), exits 0 and ends with 'pass' against the committed golden."""
     monkeypatch.chdir(REPO)
     (command,) = [line for line in blocks("sh")[0].splitlines() if line.startswith("fdrender check")]
     args = shlex.split(command)[1:]
@@ -55,6 +60,9 @@ def pytest_in(folder: Path, *extra: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.heavy
 def test_readme_pytest_example_passes_fails_and_regenerates(tmp_path):
+    """The README's pytest example passes on a copy of examples/ci, fails with a 'missing baseline' hint once the
+    golden is deleted without writing one, and only --fdrender-regenerate writes it again, with the committed
+    golden's pixels and scene hash."""
     copy = tmp_path / "ci"
     shutil.copytree(EXAMPLE, copy)
     passed = pytest_in(copy)

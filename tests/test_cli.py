@@ -65,6 +65,9 @@ def stages(monkeypatch):
 
 @pytest.mark.parametrize("form", [[], ["render"]])
 def test_plain_and_render_forms_render_one_frame(scene_file, stages, form):
+    """`fdrender scene.toml` and `fdrender render scene.toml` both write one frame (creating its folder) with the
+    scene's bit depth and provenance metadata, and report it on stderr only; the stages are faked, so this checks the
+    CLI's wiring, not pixels."""
     result = run(*form, scene_file)
     assert result.exit_code == 0, result.stderr
     assert Path("out/frame.exr").read_bytes() == b"fake"  # the parent folder was created
@@ -80,6 +83,7 @@ def test_plain_and_render_forms_render_one_frame(scene_file, stages, form):
 
 
 def test_options_may_come_before_the_scene(scene_file, stages):
+    """Options given before the scene file still apply: -o picks the path and -q leaves stderr empty."""
     result = run("-q", "-o", "x/y.png", scene_file)
     assert result.exit_code == 0, result.stderr
     assert [w[0] for w in stages.writes] == [Path("x/y.png")]
@@ -87,6 +91,8 @@ def test_options_may_come_before_the_scene(scene_file, stages):
 
 
 def test_set_and_output_override_the_scene(scene_file, stages):
+    """--set camera.azimuth and output.bit_depth, and -o, reach the renderer and writer instead of the scene file's
+    values."""
     result = run(scene_file, "--set", "camera.azimuth=45", "--set", "output.bit_depth=16", "-o", "a.png")
     assert result.exit_code == 0, result.stderr
     assert stages.cameras[0].azimuth == 45.0
@@ -94,6 +100,8 @@ def test_set_and_output_override_the_scene(scene_file, stages):
 
 
 def test_orbit_renders_every_frame_with_its_camera(tmp_path, monkeypatch, stages):
+    """A 4-frame orbit from azimuth 30 renders azimuths 30, 120, 210 and 300, writes one numbered file per frame with
+    its frame number in the metadata, and -v prints per-frame timing lines."""
     monkeypatch.chdir(tmp_path)
     Path("orbit.toml").write_text(ORBIT)
     result = run("orbit.toml", "-v")
@@ -107,6 +115,8 @@ def test_orbit_renders_every_frame_with_its_camera(tmp_path, monkeypatch, stages
 
 @pytest.mark.parametrize(("frames", "expected"), [("1:3", [1, 2]), ("::2", [0, 2]), ("-1:", [3]), ("2:", [2, 3])])
 def test_frames_selects_a_slice_of_the_orbit(tmp_path, monkeypatch, stages, frames, expected):
+    """--frames follows Python slice semantics on the orbit's frame list (start, stop, step, negative start), checked
+    against the slices written out."""
     monkeypatch.chdir(tmp_path)
     Path("orbit.toml").write_text(ORBIT)
     result = run("orbit.toml", "--frames", frames)
@@ -116,6 +126,8 @@ def test_frames_selects_a_slice_of_the_orbit(tmp_path, monkeypatch, stages, fram
 
 @pytest.mark.parametrize("frames", ["3", "a:b", "1:2:3:4", "0:4:0", "1.5:2"])
 def test_bad_frames_is_a_usage_error(scene_file, stages, frames):
+    """--frames that is not START:STOP[:STEP] of integers with a non-zero step is a usage error (exit 2) and nothing
+    is written."""
     result = run(scene_file, "--frames", frames)
     assert result.exit_code == 2
     assert "Invalid value for '--frames'" in result.stderr
@@ -123,6 +135,8 @@ def test_bad_frames_is_a_usage_error(scene_file, stages, frames):
 
 
 def test_frames_that_select_nothing_is_a_usage_error(scene_file, stages):
+    """A well-formed --frames selecting none of the scene's frames is a usage error that says how many frames there
+    are."""
     result = run(scene_file, "--frames", "5:9")
     assert result.exit_code == 2
     assert "selects none of the 1 frames" in result.stderr
@@ -133,6 +147,8 @@ def test_frames_that_select_nothing_is_a_usage_error(scene_file, stages):
     ("resource", "fdrender: error: needs 90 GiB"),
 ])
 def test_stage_errors_exit_1_without_traceback(scene_file, stages, fail, message):
+    """A VolumeError or ResourceError raised in a stage becomes exit 1 with its message on an 'fdrender: error:' line
+    and no traceback."""
     stages.fail = fail
     result = run(scene_file)
     assert result.exit_code == 1
@@ -141,6 +157,7 @@ def test_stage_errors_exit_1_without_traceback(scene_file, stages, fail, message
 
 
 def test_uncreatable_output_folder_is_an_output_error(scene_file, stages):
+    """An output folder that cannot be created (a file stands in its way) is exit 1 naming the path and the folder."""
     Path("blocker").write_text("a file, not a folder")
     result = run(scene_file, "-o", "blocker/a.exr")
     assert result.exit_code == 1
@@ -148,6 +165,7 @@ def test_uncreatable_output_folder_is_an_output_error(scene_file, stages):
 
 
 def test_quiet_and_verbose_exclude_each_other(scene_file, stages):
+    """-q with -v is a usage error (exit 2) that says they exclude each other."""
     result = run(scene_file, "-q", "-v")
     assert result.exit_code == 2 and "exclude each other" in result.stderr
 
@@ -180,6 +198,9 @@ def _render_bad(tmp_path, monkeypatch, text: str, *args: str):
     ("size = [16, 16]", "size = [16, 16", "scene.toml: invalid TOML: "),
 ])
 def test_scene_problem_exits_1_with_the_message(tmp_path, monkeypatch, old, new, message):
+    """Each kind of scene mistake (unknown key, wrong type, out of range, unsorted points, unknown value, bad
+    extension, missing {frame}, bad TOML) is exit 1 with the one-line '<file>: <key>: <what is wrong>' message and no
+    traceback."""
     assert old in SCENE
     result = _render_bad(tmp_path, monkeypatch, SCENE.replace(old, new))
     assert result.exit_code == 1
@@ -188,12 +209,14 @@ def test_scene_problem_exits_1_with_the_message(tmp_path, monkeypatch, old, new,
 
 
 def test_toml_syntax_error_names_the_line(tmp_path, monkeypatch):
+    """A TOML syntax error is exit 1 naming the file and the line (6) of the mistake."""
     result = _render_bad(tmp_path, monkeypatch, SCENE.replace("zoom", "").replace("size = [16, 16]", "size = = 1"))
     assert result.exit_code == 1
     assert "fdrender: error: scene.toml: invalid TOML:" in result.stderr and "line 6" in result.stderr
 
 
 def test_all_problems_are_reported_at_once(tmp_path, monkeypatch):
+    """Two bad camera values give two error lines in one run, each with the value and the rule, and no other line."""
     text = SCENE.replace("size = [16, 16]", "size = [16, 16]\nzoom = 0\nelevation = 100")
     result = _render_bad(tmp_path, monkeypatch, text)
     assert result.exit_code == 1
@@ -204,6 +227,8 @@ def test_all_problems_are_reported_at_once(tmp_path, monkeypatch):
 
 
 def test_missing_scene_file_exits_1(tmp_path, monkeypatch):
+    """A scene file that does not exist is exit 1 with exactly one message line, for rendering and for validate
+    alike."""
     monkeypatch.chdir(tmp_path)
     for args in (["nope.toml"], ["validate", "nope.toml"]):
         result = run(*args)
@@ -212,12 +237,15 @@ def test_missing_scene_file_exits_1(tmp_path, monkeypatch):
 
 
 def test_bad_set_syntax_is_a_usage_error(scene_file):
+    """A --set without '=' is a usage error (exit 2) that shows the KEY=VALUE form."""
     result = run(scene_file, "--set", "camera.azimuth")
     assert result.exit_code == 2
     assert "Invalid value for '--set': 'camera.azimuth' is not KEY=VALUE" in result.stderr
 
 
 def test_bad_set_value_names_the_command_line(scene_file):
+    """Bad --set values are reported as coming from the 'command line', with the rule and a spelling suggestion, just
+    as a scene file's would be."""
     result = run(scene_file, "--set", "camera.zoom=big", "--set", "camera.zom=2")
     assert result.exit_code == 1
     assert 'fdrender: error: command line: camera.zoom: not a number (got "big"; expected a number in (0, 64])' in result.stderr
@@ -225,6 +253,8 @@ def test_bad_set_value_names_the_command_line(scene_file):
 
 
 def test_bad_output_option_is_checked_like_output_path(scene_file):
+    """-o is checked by the same rule as output.path: an unsupported extension is exit 1 labelled as coming from the
+    command line."""
     result = run(scene_file, "-o", "a.jpeg")
     assert result.exit_code == 1
     assert 'command line: output.path: unsupported file extension (got "a.jpeg";' in result.stderr
@@ -234,6 +264,8 @@ def test_bad_output_option_is_checked_like_output_path(scene_file):
 
 
 def test_validate_loads_the_volume_and_says_ok(scene_file, stages):
+    """validate prints 'ok: <scene>' on stdout when the scene and its volume load, and exits 1 with the volume's
+    message when the volume does not."""
     result = run("validate", scene_file)
     assert result.exit_code == 0, result.stderr
     assert result.stdout == "ok: scene.toml\n"
@@ -243,6 +275,8 @@ def test_validate_loads_the_volume_and_says_ok(scene_file, stages):
 
 
 def test_validate_reports_scene_problems(tmp_path, monkeypatch):
+    """validate reports every scene problem (a missing volume and a bad zoom) with the scene file's name, and exits
+    1."""
     monkeypatch.chdir(tmp_path)
     Path("s.toml").write_text("[camera]\nzoom = 0\n")
     result = run("validate", "s.toml", "--set", "render.mode=mip")
@@ -252,6 +286,8 @@ def test_validate_reports_scene_problems(tmp_path, monkeypatch):
 
 
 def test_help_and_version():
+    """--help lists the commands, render --help shows the --frames syntax, and --version prints the package's
+    version."""
     result = run("--help")
     assert result.exit_code == 0 and "render" in result.stdout and "validate" in result.stdout
     result = run("render", "--help")
@@ -261,17 +297,21 @@ def test_help_and_version():
 
 
 def test_unknown_option_is_a_usage_error(scene_file):
+    """An unknown option is a usage error (exit 2) naming the option and showing render's usage."""
     result = run(scene_file, "--zoom", "2")
     assert result.exit_code == 2 and "--zoom" in result.stderr and "Usage: fdrender render" in result.stderr
 
 
 def test_validate_with_the_real_volume_reader(scene_file):
+    """validate with the real volume reader accepts a phantom whose shape comes from --set."""
     result = run("validate", scene_file, "--set", "volume.shape=[6,5,4]")
     assert result.exit_code == 0, result.stderr
     assert result.stdout == "ok: scene.toml\n"
 
 
 def test_importing_the_cli_loads_no_numerics():
+    """Importing fdrender.cli in a fresh interpreter loads none of numpy, pyfftw or OpenImageIO, so --help and scene
+    errors stay fast."""
     # --help and scene errors must not pay for numpy, pyfftw or OpenImageIO
     import subprocess
     import sys
@@ -285,6 +325,8 @@ def test_importing_the_cli_loads_no_numerics():
 
 
 def test_render_a_tiny_phantom_end_to_end(tmp_path, monkeypatch):
+    """The real stages write a 16x16 RGBA EXR with the scene's metadata, leave no temporary files, and draw
+    something: alpha is above 0 and at most 1."""
     monkeypatch.chdir(tmp_path)
     Path("scene.toml").write_text(SCENE)
     result = run("scene.toml", "-o", "img/tiny.exr")
@@ -300,6 +342,8 @@ def test_render_a_tiny_phantom_end_to_end(tmp_path, monkeypatch):
 
 
 def test_progress_bar_only_on_a_terminal_with_several_frames(monkeypatch):
+    """The frame progress bar is shown only when stderr is a terminal, showing is asked for and there is more than
+    one frame; otherwise a null context."""
     import contextlib
     import io
     import sys
@@ -319,6 +363,8 @@ def test_progress_bar_only_on_a_terminal_with_several_frames(monkeypatch):
 
 
 def test_cache_and_memory_options_reach_prepare(scene_file, stages, tmp_path):
+    """--cache-dir and --memory-limit reach prepare as a cache in that folder and a byte count (3GiB = 3 * 2**30),
+    and --no-cache passes no cache."""
     run(scene_file, "-q", "--cache-dir", str(tmp_path / "c"), "--memory-limit", "3GiB")
     assert stages.cache.directory == tmp_path / "c" and stages.memory_limit == 3 * 2**30
     run(scene_file, "-q", "--no-cache")
@@ -327,6 +373,7 @@ def test_cache_and_memory_options_reach_prepare(scene_file, stages, tmp_path):
 
 @pytest.mark.parametrize("limit", ["lots", "-1GiB", "0", "4 parsecs"])
 def test_bad_memory_limit_is_a_usage_error(scene_file, stages, limit):
+    """A --memory-limit that is not a positive size is a usage error (exit 2) naming the option."""
     result = run(scene_file, "--memory-limit", limit)
     assert result.exit_code == 2 and "--memory-limit" in result.stderr
 
@@ -335,7 +382,9 @@ def test_bad_memory_limit_is_a_usage_error(scene_file, stages, limit):
 
 
 def test_bench_stability_exits_1_with_a_summary_when_a_case_fails(tmp_path, monkeypatch):
-    """The cases faked: one passes, one is refused (a clear message is an answer), one fails."""
+    """`bench stability` exits 1 when a case fails, with a pass/fail/refused count and the failure listed in
+    stability.md, and 0 when none does; the cases faked: one passes, one is refused (a clear message is an
+    answer), one fails."""
     from fdrender import stability
 
     outcomes = [stability.Outcome("zoom", "fourier", "zoom 1", "rms", 1e-7, 1e-4, "pass", "", 0.1),

@@ -1,4 +1,4 @@
-"""fdrender diff, check and info from the command line: exit codes, messages, artifacts, the metadata round trip (issue 8)."""
+"""fdrender diff, check and info from the command line: exit codes, messages, artifacts, the metadata round trip."""
 
 import json
 
@@ -32,6 +32,9 @@ def pair(tmp_path, offset=0.0):
 
 
 def test_diff_exit_codes(tmp_path):
+    """diff exits 0 on identical images and 1 when one value is 0.01 off, printing the failing RMS (0.00144, worked
+    from one value in 48) and max against the default limits; --rms, --max, --pixels and --threshold loosen or
+    tighten the verdict as their arithmetic says."""
     a, b = pair(tmp_path, offset=0.01)
     same = run("diff", str(b), str(b))
     assert same.exit_code == 0 and same.output.splitlines()[-1] == "pass"
@@ -45,6 +48,8 @@ def test_diff_exit_codes(tmp_path):
 
 
 def test_diff_of_files_that_cannot_be_compared(tmp_path):
+    """A missing file and an unsupported --diff-image extension are usage errors (exit 2); an unreadable file and
+    images of different sizes are exit 1 with the reason, so a comparison that cannot be made never passes."""
     a, b = pair(tmp_path)
     missing = run("diff", str(a), str(tmp_path / "none.exr"))
     assert missing.exit_code == 2 and "does not exist" in missing.stderr
@@ -59,6 +64,8 @@ def test_diff_of_files_that_cannot_be_compared(tmp_path):
 
 
 def test_diff_writes_the_difference_image_and_report(tmp_path):
+    """--diff-image writes a PNG where only the one differing pixel is lit, amplified to 1, and --report writes JSON
+    with the verdict, the gain (100 = 1 / 0.01) and the channel's max difference."""
     a, b = pair(tmp_path, offset=0.01)
     result = run("diff", str(a), str(b), "--diff-image", str(tmp_path / "out" / "d.png"),
                  "--report", str(tmp_path / "out" / "r.json"))
@@ -72,6 +79,8 @@ def test_diff_writes_the_difference_image_and_report(tmp_path):
 
 
 def test_diff_warns_when_recorded_settings_differ(tmp_path):
+    """Images recorded with different settings (zoom 2 vs 3) are compared with a warning naming the setting, not a
+    failure; an image without fdrender metadata is said to record none."""
     rgba = np.full((4, 4, 4), 0.5, np.float32)
     a = write(tmp_path / "a.exr", rgba, metadata={"mode": "composite", "zoom": "2", "version": "0.1.0"})
     b = write(tmp_path / "b.exr", rgba, metadata={"mode": "composite", "zoom": "3", "version": "0.1.0"})
@@ -83,6 +92,8 @@ def test_diff_warns_when_recorded_settings_differ(tmp_path):
 
 
 def test_metadata_round_trip_through_info(scene):
+    """info on a rendered EXR prints the recorded settings and a scene hash equal to provenance.scene_hash of the
+    loaded scene; --json is read_metadata's dictionary; a PNG of another scene records a different hash."""
     rendered = run("render", str(scene), "-q", "--set", "camera.zoom=1.5", "--set", 'render.mode="mip"',
                    "--deterministic", "-o", "out/mip.exr")
     assert rendered.exit_code == 0, rendered.stderr
@@ -101,17 +112,22 @@ def test_metadata_round_trip_through_info(scene):
 
 
 def test_info_of_other_files(scene, tmp_path):
+    """info says when an EXR carries no fdrender metadata, describes a volume file by its shape instead, and refuses
+    --json for a volume (exit 2)."""
     write(tmp_path / "bare.exr", np.zeros((2, 2, 4)))
     assert run("info", str(tmp_path / "bare.exr")).output == f"{tmp_path / 'bare.exr'}: no fdrender metadata (not written by fdrender)\n"
     volume = tmp_path / "v.npy"
     np.save(volume, np.zeros((2, 2, 2)))
-    result = run("info", str(volume))  # a volume is described by issue 7's half of the command
+    result = run("info", str(volume))  # a volume file: info describes the volume, not image metadata
     assert result.exit_code == 0 and "shape     2 x 2 x 2 (x, y, z)" in result.output
     result = run("info", str(volume), "--json")
     assert result.exit_code == 2 and "--json describes images only" in result.stderr
 
 
 def test_check_missing_regenerate_pass_fail(scene, tmp_path):
+    """check without a golden fails saying where the render went and how to regenerate; --regenerate writes a
+    deterministic golden; the same scene then passes; a changed azimuth fails, warns which settings differ, and
+    leaves result, expected, diff and report in --results."""
     golden = tmp_path / "golden" / "g.exr"
     missing = run("check", str(scene), "--golden", str(golden))
     assert missing.exit_code == 1
@@ -134,6 +150,8 @@ def test_check_missing_regenerate_pass_fail(scene, tmp_path):
 
 
 def test_check_usage_errors(scene, tmp_path):
+    """check refuses (exit 2) an unsupported golden extension, a frame the scene does not have, and --regenerate with
+    --fast."""
     assert run("check", str(scene), "--golden", "g.tif").exit_code == 2
     frame = run("check", str(scene), "--golden", "g.exr", "--frame", "1")
     assert frame.exit_code == 2 and "1 is not a frame of the scene's 1" in frame.stderr

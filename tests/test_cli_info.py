@@ -18,6 +18,8 @@ def write_nifti(path, shape_xyz=(6, 5, 4), zooms=(0.5, 0.5, 2.0), extra=()):
 
 
 def test_info_prints_the_facts(tmp_path):
+    """info on a NIfTI volume prints its format, shape and spacing in (x, y, z), dtype, value range and the size of
+    its cached half spectrum, computed here from spectrum.extended_shape."""
     write_nifti(tmp_path / "v.nii.gz")
     result = run("info", str(tmp_path / "v.nii.gz"))
     assert result.exit_code == 0, result.stderr
@@ -31,6 +33,8 @@ def test_info_prints_the_facts(tmp_path):
 
 
 def test_info_4d_names_the_index(tmp_path):
+    """info on 4-D NIfTI with --index 2 says which of the 3 volumes it describes and shows that volume's value range
+    (-98 .. 259, from the data's arange)."""
     write_nifti(tmp_path / "t.nii", extra=(3,))
     result = run("info", str(tmp_path / "t.nii"), "--index", "2")
     assert result.exit_code == 0, result.stderr
@@ -38,6 +42,8 @@ def test_info_4d_names_the_index(tmp_path):
 
 
 def test_info_refuses_bad_files_and_images(tmp_path):
+    """A truncated NRRD and an unreadable PNG are exit 1 with a message naming the file and the problem, and no
+    traceback."""
     (tmp_path / "bad.nrrd").write_text("NRRD0004\ntype: short\ndimension: 3\nsizes: 100 100 100\nencoding: raw\n"
                                        "endian: little\n\n" + "x" * 10)
     result = run("info", str(tmp_path / "bad.nrrd"))
@@ -51,6 +57,8 @@ def test_info_refuses_bad_files_and_images(tmp_path):
 
 
 def test_scene_with_4d_volume_needs_index(tmp_path):
+    """A scene on 4-D data without volume.index is exit 1 naming the key and the data's shape, and writes nothing;
+    with --set volume.index=1 it renders (exit 0)."""
     write_nifti(tmp_path / "t.nii", extra=(3,))
     scene = tmp_path / "s.toml"
     scene.write_text('[volume]\npath = "t.nii"\n[render]\nmode = "mip"\n[camera]\nsize = [8, 8]\n'
@@ -64,6 +72,8 @@ def test_scene_with_4d_volume_needs_index(tmp_path):
 
 
 def test_bad_preset_range_and_paraview_messages(tmp_path):
+    """validate names each transfer-function mistake with its key: a misspelt preset (with a suggestion), a range
+    missing or not used by the preset, two sources of points, a ParaView file without opacity points."""
     base = '[volume]\nphantom = "marschner-lobb"\nshape = [8, 8, 8]\n[output]\npath = "o.exr"\n'
     cases = {
         '[transfer_function]\npreset = "ct-bones"\n':

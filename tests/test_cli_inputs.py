@@ -57,12 +57,16 @@ def good_volume(shape=(8, 8, 8)) -> np.ndarray:
 
 
 def test_missing_volume_file(here):
+    """A volume path that does not exist is exit 1 naming the scene's volume.path and the file, with no traceback and
+    no output written."""
     result = render_volume("nope.npy")
     assert_failed(result, "scene.toml: volume.path: file not found:", "nope.npy")
     assert_nothing_written()
 
 
 def test_unreadable_volume(here, monkeypatch):
+    """A volume file the process may not open (open patched to deny, since root ignores chmod) is exit 1 saying it
+    cannot be read and why, and writes nothing."""
     np.save("v.npy", good_volume())
     target = (here / "v.npy").resolve()
 
@@ -115,6 +119,8 @@ def _inf_npy():
     (_inf_npy, "v.npy: non-finite voxels (got 0 NaN and 1 infinite of 512, the first at x=5, y=0, z=0;"),
 ], ids=["truncated", "text", "pickled", "2d", "empty", "nan", "inf"])
 def test_bad_npy(here, make, fragment):
+    """Each broken .npy (truncated, text, pickled objects, 2-D, empty, NaN, infinity) is exit 1 with a message giving
+    the file's whole path, what is wrong and where (the first non-finite voxel's x, y, z), and writes nothing."""
     make()
     result = render_volume("v.npy")
     assert_failed(result, "fdrender: error: ", fragment)
@@ -123,6 +129,7 @@ def test_bad_npy(here, make, fragment):
 
 
 def test_pickled_data_is_never_unpickled(here, monkeypatch):
+    """An object .npy is refused without pickle.load or pickle.loads being called, so a volume file cannot run code."""
     _pickled_npy()
     monkeypatch.setattr(pickle, "load", lambda *a, **k: pytest.fail("unpickled"))
     monkeypatch.setattr(pickle, "loads", lambda *a, **k: pytest.fail("unpickled"))
@@ -130,6 +137,8 @@ def test_pickled_data_is_never_unpickled(here, monkeypatch):
 
 
 def test_raw_of_the_wrong_size(here):
+    """A raw file whose size is not shape times dtype size is exit 1 with the sizes got and expected
+    (100 vs 64 = 4×4×4 × 1 bytes), and writes nothing."""
     Path("v.raw").write_bytes(bytes(100))
     Path("scene.toml").write_text(SCENE.format(volume="v.raw").replace(
         'path = "v.raw"', 'path = "v.raw"\nshape = [4, 4, 4]\ndtype = "uint8"'))
@@ -140,6 +149,7 @@ def test_raw_of_the_wrong_size(here):
 
 
 def test_npz_with_two_arrays_and_no_array_key(here):
+    """An .npz of two arrays without volume.array is exit 1 listing the members and how to choose one."""
     np.savez("v.npz", density=good_volume(), mask=good_volume())
     result = render_volume("v.npz")
     assert_failed(result, "v.npz: cannot tell which array to render (got 2 arrays: 'density', 'mask'; "
@@ -148,6 +158,7 @@ def test_npz_with_two_arrays_and_no_array_key(here):
 
 
 def test_npz_member_errors_name_the_member(here):
+    """A problem with the chosen .npz member (here 2-D) names the member in the message."""
     np.savez("v.npz", density=np.zeros((4, 4), np.float32))
     result = render_volume("v.npz", "--set", "volume.array=density")
     assert_failed(result, "v.npz: array 'density': not a 3-D volume")
@@ -155,6 +166,8 @@ def test_npz_member_errors_name_the_member(here):
 
 
 def test_a_good_npy_renders(here):
+    """The same scene with a valid .npy renders and writes only frame.exr, so the failures above come from the
+    volumes, not the scene."""
     # the same scene with a good volume: the failures above are the volume's, not the scene's
     np.save("v.npy", good_volume())
     result = render_volume("v.npy")
@@ -171,6 +184,7 @@ def render_phantom(text: str = PHANTOM, *args: str):
 
 
 def test_toml_syntax_error_names_the_line(here):
+    """A TOML syntax error through the real stages is exit 1 naming the file and line 7, and writes nothing."""
     result = render_phantom(PHANTOM.replace("size = [16, 16]", "size = [16, 16]\nzoom = = 2"))
     assert_failed(result, "fdrender: error: scene.toml: invalid TOML:", "line 7")
     assert_nothing_written()
@@ -191,16 +205,20 @@ def test_toml_syntax_error_names_the_line(here):
     (["-o", "out/frame.jpg"], 'command line: output.path: unsupported file extension (got "out/frame.jpg";'),
 ], ids=["type", "zoom", "sampling", "size", "opacity", "unsorted", "mode", "method", "boundary", "jpg"])
 def test_bad_value_on_the_command_line(here, args, fragment):
+    """Each bad --set or -o value (type, range, unsorted points, unknown mode, method or boundary, unsupported
+    extension) is exit 1 labelled 'command line' with the key and rule, and writes nothing."""
     assert_failed(render_phantom(PHANTOM, *args), f"fdrender: error: {fragment}")
     assert_nothing_written()
 
 
 def test_unknown_section_in_the_scene_file(here):
+    """A misspelt section in the scene file is exit 1 with the closest section name suggested."""
     result = render_phantom(PHANTOM + "\n[rendr]\nmode = \"mip\"\n")
     assert_failed(result, 'fdrender: error: scene.toml: rendr: unknown section, did you mean "render"?')
 
 
 def test_wrong_type_in_the_scene_file(here):
+    """A string where a number is expected is exit 1 naming the key and the value got."""
     result = render_phantom(PHANTOM.replace("size = [16, 16]", 'size = [16, 16]\nazimuth = "north"'))
     assert_failed(result, 'fdrender: error: scene.toml: camera.azimuth: not a number (got "north";')
 
@@ -210,6 +228,7 @@ def test_wrong_type_in_the_scene_file(here):
     (["--set", "novalue"], "Invalid value for '--set': 'novalue' is not KEY=VALUE"),
 ])
 def test_bad_command_line_syntax_exits_2(here, args, fragment):
+    """Malformed --frames and --set are usage errors (exit 2) that show the expected form, and nothing is written."""
     assert_failed(render_phantom(PHANTOM, *args), fragment, exit_code=2)
     assert_nothing_written()
 
@@ -218,6 +237,8 @@ def test_bad_command_line_syntax_exits_2(here, args, fragment):
 
 
 def test_scene_beyond_the_memory_is_refused(here):
+    """A volume whose spectrum needs more than --memory-limit is refused before rendering, with the need, the limit
+    and the ways out (smaller volume, periodic boundary, a higher limit), and nothing is written."""
     result = render_phantom(PHANTOM.replace("[12, 12, 12]", "[32, 32, 32]"), "--memory-limit", "1MiB")
     assert_failed(result, "fdrender: error: scene.toml: computing the spectrum of the volume needs about ",
                   "but the limit is 1.0 MiB", "use a smaller volume", 'volume.boundary = "periodic"',
@@ -226,6 +247,8 @@ def test_scene_beyond_the_memory_is_refused(here):
 
 
 def test_view_beyond_the_memory_names_zoom(here):
+    """A view whose intermediate image and slice batch exceed the limit (zoom 64 on 12³ in 10 MiB) is refused naming
+    camera.zoom and camera.size as the remedy."""
     # the spectrum of 12^3 fits in 10 MiB; zoom 64 makes every slice's zoomed copy some 30 MiB
     result = render_phantom(PHANTOM, "--set", "camera.zoom=64", "--memory-limit", "10MiB")
     assert_failed(result, "scene.toml: the intermediate image and one batch of slices of this view needs about ",
@@ -234,6 +257,8 @@ def test_view_beyond_the_memory_names_zoom(here):
 
 
 def test_huge_phantom_is_refused_before_it_is_generated(here, monkeypatch):
+    """A 2000³ phantom is refused in under 0.5 s without generating it, and the estimate it prints lies between 2 and
+    32 float32 copies of the volume."""
     monkeypatch.setattr(fdrender.volume.phantoms, "marschner_lobb",
                         lambda shape: pytest.fail("the phantom was generated"))
     started = time.perf_counter()
@@ -248,6 +273,8 @@ def test_huge_phantom_is_refused_before_it_is_generated(here, monkeypatch):
 
 
 def test_huge_npy_is_refused_from_its_header(here, monkeypatch):
+    """A 2000³ .npy is judged from its header alone: with only the header present it is reported truncated, and were
+    it whole it is refused for memory, in both cases without reading a voxel."""
     # only the header of a 2000^3 float32 .npy: refused as truncated, before any voxel is read
     header = io.BytesIO()
     np.lib.format.write_array_header_1_0(header, {"descr": "<f4", "fortran_order": False,
@@ -264,6 +291,8 @@ def test_huge_npy_is_refused_from_its_header(here, monkeypatch):
 
 
 def test_out_of_memory_while_rendering_is_an_error(here, monkeypatch):
+    """A MemoryError while rendering becomes exit 1 'out of memory' with numpy's message (or a generic one when it
+    has none) and the zoom/size remedy, and nothing is written."""
     def render_frame(*args, **kwargs):
         raise MemoryError("Unable to allocate 1.00 TiB for an array with shape (512, 1024, 1024)")
 
@@ -280,6 +309,8 @@ def test_out_of_memory_while_rendering_is_an_error(here, monkeypatch):
 
 
 def test_volume_shape_matches_load_volume(here):
+    """volume_shape gives the (z, y, x) shape load_volume gives, for a phantom, an .npy and a big-endian raw file,
+    without the voxels; for an .npz it returns None."""
     np.save("v.npy", good_volume((3, 4, 5)))
     np.asfortranarray(good_volume((3, 4, 5))).astype(">i2").tofile("v.raw")
     np.savez("v.npz", good_volume((3, 4, 5)))
@@ -294,6 +325,8 @@ def test_volume_shape_matches_load_volume(here):
 
 
 def test_volume_shape_reports_what_load_volume_reports(here):
+    """For a 2-D .npy, a raw file of the wrong size, a missing file and a too-thin phantom, volume_shape raises the
+    same VolumeError message as load_volume."""
     np.save("v.npy", np.zeros((4, 4), np.float32))
     Path("v.raw").write_bytes(bytes(10))
     for spec in (VolumeSpec(path=here / "v.npy"), VolumeSpec(path=here / "v.raw", shape=(2, 2, 2), dtype="uint8"),
@@ -309,6 +342,7 @@ def test_volume_shape_reports_what_load_volume_reports(here):
 
 
 def test_no_progress_text_when_stderr_is_not_a_terminal(here):
+    """When stderr is not a terminal the only stderr line is 'wrote ... in ...': no progress bar text lands in logs."""
     result = render_phantom()
     assert result.exit_code == 0, result.stderr
     assert result.stderr.startswith("wrote out/frame.exr in ") and result.stderr.count("\n") == 1
@@ -321,6 +355,8 @@ class Terminal(io.StringIO):
 
 
 def test_slice_progress_bar_on_a_terminal(monkeypatch):
+    """The slice progress bar draws up to 100% on a terminal, and is None when not asked for or when stderr is not a
+    terminal."""
     from fdrender import cli as cli_module
 
     terminal = Terminal()
@@ -337,6 +373,8 @@ def test_slice_progress_bar_on_a_terminal(monkeypatch):
 
 
 def test_single_frame_on_a_terminal_shows_the_slices(here, monkeypatch):
+    """A single frame rendered with a terminal stderr passes a progress callback to render_frame and shows the bar to
+    100%; with -q it passes None and prints nothing."""
     seen = []
     real = pipeline.render_frame
 
@@ -367,6 +405,8 @@ ORBIT = PHANTOM.replace('path = "out/frame.exr"', 'path = "out/{frame:03d}.exr"'
 
 @pytest.mark.parametrize(("args", "expected"), [([], [0, 1, 2]), (["--frames", "1:3"], [1, 2])])
 def test_orbit_writes_every_frame_with_its_azimuth(here, args, expected):
+    """An orbit writes the selected frames only, each with its frame number and azimuth 10 + 100 f / 3 in the
+    metadata and something drawn."""
     from fdrender.image import read_image
 
     Path("scene.toml").write_text(ORBIT.replace("size = [16, 16]", "size = [16, 16]\nazimuth = 10"))
@@ -381,6 +421,7 @@ def test_orbit_writes_every_frame_with_its_azimuth(here, args, expected):
 
 
 def test_unknown_section_from_the_command_line_is_labelled_so(tmp_path):
+    """A misspelt section in --set is reported as from the 'command line', with the closest section suggested."""
     scene = tmp_path / "scene.toml"
     scene.write_text('[volume]\nphantom = "marschner-lobb"\nshape = [8, 8, 8]\n[output]\npath = "a.exr"\n')
     result = run(str(scene), "--set", "camra.zoom=2")
@@ -388,6 +429,8 @@ def test_unknown_section_from_the_command_line_is_labelled_so(tmp_path):
 
 
 def test_values_that_would_overflow_float32_are_refused(here):
+    """Voxels near 1e37 are refused because their float32 spectrum would overflow, and the message suggests float64
+    precision."""
     np.save("v.npy", np.full((8, 8, 8), 1e37, dtype=np.float32))
     result = render_volume("v.npy")
     assert_failed(result, "would overflow float32 spectra", 'render.precision = "float64"')
@@ -395,6 +438,8 @@ def test_values_that_would_overflow_float32_are_refused(here):
 
 
 def test_a_default_image_beyond_the_size_limit_is_refused(here):
+    """A default image size (200³ at zoom 64) beyond 16384 pixels is refused naming camera.zoom and suggesting
+    camera.size."""
     Path("scene.toml").write_text(PHANTOM.replace("size = [16, 16]\n", "zoom = 64\n").replace(
         "shape = [12, 12, 12]", "shape = [200, 200, 200]"))
     result = run("scene.toml")
@@ -404,11 +449,13 @@ def test_a_default_image_beyond_the_size_limit_is_refused(here):
 
 @pytest.mark.parametrize("limit", ["x", "0.5", "lots"])
 def test_a_memory_limit_that_is_no_size_is_a_usage_error(here, limit):
+    """--memory-limit values that are not a size ('x', '0.5', 'lots') are usage errors (exit 2)."""
     result = render_phantom(PHANTOM, "--memory-limit", limit)
     assert_failed(result, "Invalid value for '--memory-limit'", exit_code=2)
 
 
 def test_cache_commands_on_a_file_say_it_is_not_a_directory(here):
+    """cache info and cache clear on a regular file are exit 1 saying the cache directory is not a directory."""
     Path("blocker").write_text("not a folder")
     for command in ("info", "clear"):
         result = run("cache", command, "--cache-dir", "blocker")
@@ -416,6 +463,8 @@ def test_cache_commands_on_a_file_say_it_is_not_a_directory(here):
 
 
 def test_every_command_prints_warnings_as_fdrender_lines(here):
+    """A warning raised during validate (background ignored in x-ray mode) is printed as an 'fdrender: warning:'
+    line, not as a Python warning with its class name."""
     Path("scene.toml").write_text(PHANTOM.replace('[output]', '[render]\nmode = "xray"\nbackground = [0, 0, 0, 1]\n\n[output]'))
     result = run("validate", "scene.toml")
     assert result.exit_code == 0

@@ -1,5 +1,7 @@
-"""Orbits on a dask cluster of two worker processes: the same bits as the plain loop, the spectrum computed
-once, a killed worker costing only its frames, --skip-existing by scene hash, --scheduler, the messages.
+"""Orbits on a dask cluster of two worker processes: the plain loop's frames, resumable, robust to failures.
+
+The same bits as the plain loop, the spectrum computed once, a killed worker costing only its frames,
+--skip-existing by scene hash, --scheduler, the messages.
 
 Every cluster is closed by a context manager (workers and nannies end with it) and every test that waits
 on one runs under an alarm, so a failing test neither hangs nor leaves processes behind.
@@ -89,6 +91,9 @@ def pixels(path: Path) -> np.ndarray:
 
 
 def test_threads_are_shared_out_between_the_workers(two_workers):
+    """threads_per_worker divides the cores among the workers (at least one each), and each of the two worker
+    processes, separate from this one, runs its FFTs and BLAS on one thread, so workers do not oversubscribe the
+    machine."""
     assert cluster.threads_per_worker(1, cores=2) == 2
     assert cluster.threads_per_worker(2, cores=2) == 1
     assert cluster.threads_per_worker(3, cores=2) == 1
@@ -106,6 +111,9 @@ def test_threads_are_shared_out_between_the_workers(two_workers):
 
 def test_scheduler_orbit_equals_the_plain_loop_bit_for_bit_and_computes_the_spectrum_once(
         tmp_path, monkeypatch, two_workers, alarm):
+    """An 8-frame orbit through --scheduler on two workers computes the spectrum once (the workers map the cached
+    entry) and writes frames bit-identical to the plain loop's, with the same frame numbers and scene hashes; both
+    workers take part."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=8)
     computed = []
@@ -135,6 +143,8 @@ def test_scheduler_orbit_equals_the_plain_loop_bit_for_bit_and_computes_the_spec
 
 
 def test_each_worker_maps_the_spectrum_once_not_per_frame(tmp_path, two_workers, alarm):
+    """Over a 10-frame orbit each worker that rendered frames maps the scene's cached spectrum exactly once, at its
+    first frame of the scene, not once per frame."""
     scene = frames.with_absolute_output(load_scene(write_scene(tmp_path, frames_count=10, out=str(tmp_path / "o"))))
     summary = Summary(requested=10, workers="2 workers")
     cluster.render_orbit(two_workers, scene, list(range(10)), cache=SpectrumCache(tmp_path / "cache"),
@@ -147,6 +157,8 @@ def test_each_worker_maps_the_spectrum_once_not_per_frame(tmp_path, two_workers,
 
 
 def test_workers_option_starts_and_stops_a_local_cluster(tmp_path, monkeypatch, alarm):
+    """--workers 2 renders the whole orbit on a local cluster of two workers and, when done, leaves no child process
+    of this one behind."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=4)
     before = set(_children())
@@ -172,6 +184,8 @@ def _children() -> list[int]:
 
 
 def test_a_killed_worker_costs_only_its_frames(tmp_path, monkeypatch, alarm):
+    """SIGKILL of a busy worker mid-orbit loses no frame: every frame is written once, the rerun is counted and
+    reported, no temporary is left, and the frames equal the plain loop's bit for bit."""
     # frames of ~0.1-0.3 s, so a worker is surely busy when the first frame comes back
     scene_path = write_scene(tmp_path, frames_count=12, n=32, size=96, sampling=0.5, out=str(tmp_path / "out"))
     scene = load_scene(scene_path)
@@ -209,6 +223,9 @@ def test_a_killed_worker_costs_only_its_frames(tmp_path, monkeypatch, alarm):
 
 
 def test_skip_existing_resumes_an_interrupted_orbit_by_scene_hash(tmp_path, monkeypatch, two_workers, alarm):
+    """--skip-existing keeps a frame recorded with this scene's hash untouched, renders again one of another scene
+    and one without metadata, saying why, and a second run finds nothing to render; every frame ends with its
+    camera's scene hash."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=6)
     first = run("scene.toml", "--frames", "0:3")  # the orbit was interrupted after three frames
@@ -239,6 +256,8 @@ def test_skip_existing_resumes_an_interrupted_orbit_by_scene_hash(tmp_path, monk
 
 
 def test_skip_existing_in_the_plain_loop(tmp_path, monkeypatch):
+    """Without a cluster, --skip-existing skips the two frames already written for the scene and renders only frames
+    0 and 3."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=4)
     assert run("scene.toml", "--frames", "1:3").exit_code == 0
@@ -250,6 +269,8 @@ def test_skip_existing_in_the_plain_loop(tmp_path, monkeypatch):
 
 
 def test_a_worker_without_the_shared_cache_says_what_is_wrong(tmp_path):
+    """A worker whose cache folder lacks the client's entry raises a ClusterError naming the folder and the key, and
+    asking for a --cache-dir every worker shares."""
     scene = load_scene(write_scene(tmp_path))
     job = cluster._Job(scene=scene, frame=0, cache_dir=str(tmp_path / "elsewhere"), cache_key="0" * 32,
                        deterministic=False, memory_limit=None)
@@ -261,6 +282,8 @@ def test_a_worker_without_the_shared_cache_says_what_is_wrong(tmp_path):
 
 
 def test_cluster_command_line_errors(tmp_path, monkeypatch):
+    """--workers with --scheduler, --scheduler with --no-cache and --workers 0 are usage errors (exit 2); an
+    unreachable scheduler and a missing dask are exit 1 with the expected remedy, and nothing is written."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path)
     both = run("scene.toml", "--workers", "2", "--scheduler", "tcp://127.0.0.1:1")
@@ -285,6 +308,8 @@ def test_cluster_command_line_errors(tmp_path, monkeypatch):
 
 
 def test_a_failing_frame_does_not_stop_the_others_and_the_run_lists_it(tmp_path, monkeypatch, two_workers, alarm):
+    """One frame that cannot be written (a folder in its place) is reported with its path, the other five are
+    written, and the run ends exit 1 with '5 of 6 frames, 1 failed'."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=6)
     Path("out/f_02.exr").mkdir(parents=True)  # frame 2 cannot be written there
@@ -337,6 +362,8 @@ def test_a_cluster_started_as_the_readme_says_renders_through_scheduler(tmp_path
 
 
 def test_a_scheduler_without_workers_is_an_error_not_a_wait(tmp_path, monkeypatch, alarm):
+    """A scheduler with no workers is exit 1 within the connect timeout, saying it has none and how to start one,
+    instead of waiting forever; nothing is written."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path)
     monkeypatch.setattr(cluster, "CONNECT_SECONDS", 1.0)
@@ -415,6 +442,9 @@ def test_a_scheduler_that_cannot_count_the_reruns_still_gives_the_summary(tmp_pa
 
 def test_a_connection_lost_mid_orbit_lists_the_frames_not_back_and_the_summary(tmp_path, monkeypatch, two_workers,
                                                                               alarm):
+    """A scheduler stream closed after two frames lists each of the four missing frames, one message naming the
+    address, the error and --skip-existing as the way to resume, and a summary line of 2 of 6 with the rerun count
+    unknown; exit 1, no traceback."""
     monkeypatch.chdir(tmp_path)
     write_scene(tmp_path, frames_count=6)
     real = distributed.as_completed
@@ -490,6 +520,8 @@ def test_the_run_removes_its_own_leftover_temporaries_of_every_frame_and_no_othe
 
 
 def test_a_worker_of_several_threads_says_once_that_its_frames_are_serialised(tmp_path, monkeypatch):
+    """A worker of 4 threads logs one WARNING, on its first frame and not per frame (none for a one-thread worker),
+    that its frames are serialised and workers should run --nthreads 1."""
     import logging
     import types
 

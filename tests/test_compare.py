@@ -18,6 +18,9 @@ def images(shape=(10, 20)):
 
 
 def test_numbers_of_a_known_difference():
+    """For planted differences (half of R off by 0.01, one B pixel by 0.25) RMS, max, share over the threshold and
+    PSNR equal the hand-computed values (0.01 / sqrt(2), 0.25 / sqrt(200), ...), identical G has PSNR inf, and the
+    failures are listed in order."""
     result, expected = images()
     result[:5, :, 0] += 0.01  # half the pixels of R, 0.01 off
     result[0, 0, 2] -= 0.25  # one pixel of B
@@ -36,6 +39,8 @@ def test_numbers_of_a_known_difference():
 
 
 def test_rule_limits_apply_each_and_none_drops_one():
+    """Each of a Rule's limits (rms, max, pixels) can fail a comparison on its own, None disables a limit, a higher
+    threshold stops small differences counting, and identical images pass even all-zero limits."""
     result, expected = images()
     result[:5, :, 0] += 0.01
     passes = compare.Rule(rms=0.008, max=0.011, pixels=0.5)
@@ -47,6 +52,8 @@ def test_rule_limits_apply_each_and_none_drops_one():
 
 
 def test_infinities_must_match():
+    """Depths of +inf (no hit) compare equal to +inf; a finite value or -inf against +inf counts as a mismatched
+    pixel that fails even with rms and max disabled, while RMS is taken over pixels finite in both."""
     channels = RGBA + ["Z"]
     expected = np.ones((4, 4, 5), dtype=np.float32)
     expected[0, :, 4] = np.inf  # no hit: depth +inf
@@ -61,6 +68,8 @@ def test_infinities_must_match():
 
 
 def test_images_that_cannot_be_compared():
+    """Images with different channel names or sizes raise ComparisonError naming what differs, instead of being
+    compared."""
     result, expected = images()
     with pytest.raises(compare.ComparisonError, match=r"channels differ \(got R, G, B, A; expected R, G, B, Z\)"):
         compare.compare_images(result, RGBA, expected, ["R", "G", "B", "Z"])
@@ -69,6 +78,8 @@ def test_images_that_cannot_be_compared():
 
 
 def test_difference_image_amplifies_the_largest_difference_to_one():
+    """The difference image scales the largest difference to 1 (gain 1 / 0.004), keeps alpha at 1, shows a colour
+    channel's difference in that channel and an alpha difference in all three colours at its share of the gain."""
     result, expected = images()
     result[2, 3, 1] += 0.004
     result[5, 6, 3] -= 0.002  # alpha shows in all three colours
@@ -81,6 +92,8 @@ def test_difference_image_amplifies_the_largest_difference_to_one():
 
 
 def test_report_is_json_with_null_for_identical_psnr(tmp_path):
+    """The written report is valid JSON: the infinite PSNR of identical channels becomes null, and the verdict, rule
+    and differing settings survive the round trip."""
     result, expected = images()
     c = compare.compare_images(result, RGBA, expected, RGBA)
     data = compare.report(c, tmp_path / "a.exr", tmp_path / "b.exr", settings_differ={"mode": ("iso", "mip")})

@@ -1,4 +1,4 @@
-"""Compositing against closed forms (issue 2, tests 3)."""
+"""Compositing against closed forms, and the compiled kernels against the numpy formulas they repeat."""
 
 import numpy as np
 import pytest
@@ -60,6 +60,8 @@ def test_an_opaque_transfer_function_gives_a_finite_image(compiled, monkeypatch)
 
 
 def test_background_is_composited_under():
+    """The background shows unchanged outside the volume and under a constant slab with its transmittance 0.9^L
+    (L = 40 voxels), checked against the closed-form colour."""
     scene, volume = constant_scene(0.1, 0.5)
     scene = Scene(volume=scene.volume, transfer_function=scene.transfer_function,
                   render=RenderSpec(mode="composite", sampling_distance=0.5, background=(0.0, 0.0, 1.0, 1.0)))
@@ -71,6 +73,8 @@ def test_background_is_composited_under():
 
 
 def test_mip_of_a_constant_is_the_constant_and_outside_is_uncovered():
+    """MIP of a constant 0.5 volume is 0.5 with full coverage on a central ray, and zero colour and coverage outside
+    the box."""
     scene, volume = constant_scene(0.1, 0.5, mode="mip")
     camera = CameraSpec(azimuth=10, elevation=10, size=(90, 90))
     frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
@@ -79,6 +83,8 @@ def test_mip_of_a_constant_is_the_constant_and_outside_is_uncovered():
 
 
 def test_xray_of_a_constant_is_value_times_path_length():
+    """The x-ray of a constant 0.5 along an axis is 0.5 times the 40-voxel path, at a sampling distance (0.37) that
+    does not divide it."""
     scene, volume = constant_scene(0.1, 0.37, mode="xray")
     camera = CameraSpec(azimuth=0, elevation=0, size=(9, 9))
     frame = pipeline.render_frame(pipeline.prepare(scene, volume), scene, camera)
@@ -252,6 +258,8 @@ def test_compiled_composite_of_opaque_rays():
 @pytest.mark.parametrize("dtype, gradient_dtype", TYPES)
 @pytest.mark.parametrize("iso_value", [0.5, 0.1])  # 0.1 is not a float32: compared in the precision
 def test_compiled_iso_crossings_agree_with_numpy(dtype, gradient_dtype, iso_value):
+    """The compiled iso kernel finds the same hits as numpy (some but not all rays hit), crossing positions within
+    1e-12 and gradients within float rounding, and the rest of the accumulator bit for bit."""
     slices = kernel_slices(dtype, count=6, gradient_dtype=gradient_dtype)
     reference = accumulated("iso", dtype, False, slices, iso_value=iso_value)
     compiled = accumulated("iso", dtype, True, slices, iso_value=iso_value)
@@ -264,6 +272,8 @@ def test_compiled_iso_crossings_agree_with_numpy(dtype, gradient_dtype, iso_valu
 
 
 def test_compiled_hermite_root_is_numpys():
+    """The compiled Hermite root agrees with numpy's within 1e-15 on random curves, roots at an end and curves
+    without a change of sign included."""
     from fdrender import kernels
 
     rng = np.random.default_rng(5)
@@ -276,6 +286,8 @@ def test_compiled_hermite_root_is_numpys():
 
 
 def test_compiled_classification_is_np_interp():
+    """The compiled transfer-function lookup is np.interp bit for bit: at, just below and above every point, far
+    outside, at NaN, at random values, and for a single point."""
     from fdrender import kernels
 
     for points in (KERNEL_TF, KERNEL_TF[1:2]):  # and a single point: every value takes it

@@ -1,5 +1,7 @@
-"""Deterministic mode (issue 8): separate processes give byte-identical EXR and PNG files whatever the
-thread and planner environment, and the choices inside one process do not change the bits."""
+"""Deterministic mode: the same bits whatever the process, its threads and its FFT planner.
+
+Separate processes give byte-identical EXR and PNG files whatever the thread and planner environment, and
+the choices inside one process do not change the bits."""
 
 import os
 import subprocess
@@ -46,6 +48,9 @@ def render_in_process(args, env, cwd):
 
 @pytest.mark.heavy
 def test_repeated_renders_are_byte_identical_files(tmp_path):
+    """With --deterministic, separate processes under different BLAS and FFTW thread counts and planners write
+    byte-identical files (a thin x-ray EXR, a shaded PNG, an iso EXR); outside deterministic mode the thread count
+    alone was measured to change the thin x-ray's bits."""
     (tmp_path / "thin.toml").write_text(THIN_SCENE)
     outputs = []
     for run, env in enumerate(ENVIRONMENTS):
@@ -63,6 +68,8 @@ def test_repeated_renders_are_byte_identical_files(tmp_path):
 
 
 def test_estimate_plans_ignore_a_measuring_planners_wisdom():
+    """Deterministic mode plans with FFTW_ESTIMATE and gives the same bits after measured wisdom for the size was
+    left in the process, then puts the previous planner back."""
     spectra = np.random.default_rng(0).standard_normal((8, 180, 91)).astype(np.complex64)
     # copies: a c2r transform may overwrite an input it can use in place
     with determinism.deterministic():
@@ -83,6 +90,8 @@ def test_estimate_plans_ignore_a_measuring_planners_wisdom():
 @pytest.mark.parametrize("overrides", [["render.shading=true"], ['render.mode="iso"', "render.iso_value=0.5"],
                                        ["camera.elevation=90", "camera.roll=30"]])
 def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatch):
+    """Shaded, iso and top-down frames of the default scene are bit-identical whether numpy or the compiled kernels
+    composite them: which one runs depends on the process's history, so the bits must not."""
     # which one runs depends on the process's history (sample counts), so they must agree to the bit
     scene = load_scene(DEFAULT_SCENE, ["camera.zoom=2", *overrides])
     prepared = pipeline.prepare(scene, volume.load_volume(scene.volume))
@@ -96,6 +105,8 @@ def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatc
 
 
 def test_blas_thread_limit_caps_and_never_raises_the_count():
+    """blas_thread_limit(1) sets BLAS to one thread and restores the count after; inside deterministic mode a higher
+    limit never raises the one thread."""
     from threadpoolctl import threadpool_info
 
     def blas_threads():

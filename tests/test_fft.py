@@ -8,6 +8,8 @@ from fdrender.cache import SpectrumCache
 
 
 def test_next_fast_length_is_the_smallest_7_smooth_length():
+    """next_fast_length(n) is the smallest length >= n whose only prime factors are 2, 3, 5 and 7, checked by brute
+    force for n below 600."""
     def smooth(m):
         for p in (2, 3, 5, 7):
             while m % p == 0:
@@ -20,12 +22,16 @@ def test_next_fast_length_is_the_smallest_7_smooth_length():
 
 
 def test_plan_cache_keeps_only_the_recent_plans():
+    """After transforms of twice as many sizes as the plan cache holds, it holds exactly _MAX_PLANS plans, so memory
+    stays bounded across many views."""
     for n in range(8, 8 + 2 * fft._MAX_PLANS):
         fft.irfft2(np.zeros((1, n, n // 2 + 1), np.complex64), (n, n))
     assert len(fft._plans) == fft._MAX_PLANS
 
 
 def test_wisdom_round_trips_and_rejects_garbage():
+    """Exported FFTW wisdom imports again, while a truncated copy and arbitrary bytes are refused (restore_wisdom
+    returns False) rather than raising."""
     blob = fft.wisdom()
     assert fft.restore_wisdom(blob)
     assert not fft.restore_wisdom(blob[:-1])
@@ -33,6 +39,8 @@ def test_wisdom_round_trips_and_rejects_garbage():
 
 
 def test_wisdom_is_kept_in_the_cache_directory(tmp_path):
+    """The cache keeps the process's wisdom byte for byte in its folder and reads it back; a garbage wisdom file
+    warns 'malformed FFTW wisdom' and is removed."""
     cache = SpectrumCache(tmp_path)
     fft.irfft2(np.zeros((1, 30, 16), np.complex64), (30, 30))
     cache.keep_wisdom()

@@ -32,6 +32,8 @@ def error_of(spec) -> str:
 
 
 def test_nrrd_axes_spacing_and_values(tmp_path):
+    """An NRRD written by pynrrd comes back as the same (z, y, x) array, every voxel distinct so a swapped axis
+    shows, with its format, shape and space-direction spacing in the header."""
     import nrrd
 
     a = ramp()
@@ -45,6 +47,8 @@ def test_nrrd_axes_spacing_and_values(tmp_path):
 
 
 def test_nrrd_detached_header_and_truncation(tmp_path):
+    """A detached .nhdr header reads its raw data file with the given spacings; a data file 8 bytes short is refused
+    with the byte counts got and expected (232 vs 240)."""
     a = ramp((3, 4, 5), np.float32)
     (tmp_path / "v.raw").write_bytes(a.astype("<f4").tobytes())
     text = ("NRRD0004\ntype: float\ndimension: 3\nsizes: 5 4 3\nspacings: 1 1 3\nencoding: raw\n"
@@ -60,6 +64,8 @@ def test_nrrd_detached_header_and_truncation(tmp_path):
 
 
 def test_nrrd_4d_needs_an_index(tmp_path):
+    """A vector NRRD (channel axis first) is refused without volume.index, naming its 4-D shape; index 1 gives the
+    second channel as (z, y, x), and the spacing comes from the three spatial directions."""
     import nrrd
 
     data = np.stack([ramp((3, 4, 5)), -ramp((3, 4, 5))])  # (channel, z, y, x)
@@ -77,6 +83,8 @@ def test_nrrd_4d_needs_an_index(tmp_path):
 
 
 def test_nifti_is_turned_to_ras_with_its_spacing(tmp_path):
+    """A NIfTI whose affine flips x and swaps j and k is turned to RAS+: shape, spacing and every voxel match the
+    hand-made permutation of the distinct-valued ramp, and the header names the orientation."""
     import nibabel
 
     a = ramp((4, 5, 6)).transpose(2, 1, 0)  # nibabel's (i, j, k) array
@@ -94,6 +102,8 @@ def test_nifti_is_turned_to_ras_with_its_spacing(tmp_path):
 
 
 def test_nifti_rescale_slope_and_truncation(tmp_path):
+    """A NIfTI's scale slope and intercept are applied (float32 result equal to ramp * 0.5 - 1024), and a file 10
+    bytes short, plain or gzipped, is refused as truncated."""
     import nibabel
 
     a = ramp((3, 4, 5)).transpose(2, 1, 0)
@@ -113,6 +123,8 @@ def test_nifti_rescale_slope_and_truncation(tmp_path):
 
 
 def test_nifti_4d_index(tmp_path):
+    """A 4-D NIfTI series is refused without an index, naming its shape and volume count; index 2 gives the third
+    volume exactly, and index 3 is out of range with the valid range given."""
     import nibabel
 
     series = np.stack([ramp((3, 4, 5)) + 1000 * t for t in range(3)], axis=-1).transpose(2, 1, 0, 3)
@@ -161,6 +173,9 @@ def write_dicom_series(folder, slices_hu, spacing_xy=(0.7, 0.6), positions=None,
 
 
 def test_dicom_series_order_spacing_and_hounsfield(tmp_path):
+    """A CT series written in shuffled file order loads ordered by slice position, with pixel spacing and position
+    step as spacing, and values rescaled to Hounsfield units exactly; a single file is refused with a hint to name
+    the folder."""
     hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000  # even, so (hu + 1024) / 2 is exact
     write_dicom_series(tmp_path / "ct", list(hu))
     spec = VolumeSpec(path=tmp_path / "ct")
@@ -173,6 +188,8 @@ def test_dicom_series_order_spacing_and_hounsfield(tmp_path):
 
 
 def test_dicom_without_geometry_is_ordered_by_instance_and_spaced_by_thickness(tmp_path):
+    """Without position and orientation tags the slices are ordered by InstanceNumber and spaced by SliceThickness (3
+    mm, not the instance step of 1)."""
     hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000
     write_dicom_series(tmp_path / "ct", list(hu), thickness=3.0)
     header = read_header(VolumeSpec(path=tmp_path / "ct"))
@@ -181,6 +198,8 @@ def test_dicom_without_geometry_is_ordered_by_instance_and_spaced_by_thickness(t
 
 
 def test_dicom_uneven_slices_are_refused(tmp_path):
+    """Slices at uneven positions (steps of 2.5 and 5 mm) are refused with the range of steps, instead of being
+    rendered as if even."""
     hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000
     write_dicom_series(tmp_path / "ct", list(hu), positions=[0.0, 2.5, 5.0, 10.0])
     assert "DICOM slices unevenly spaced (got steps from 2.5 to 5 mm" in error_of(VolumeSpec(path=tmp_path / "ct"))
@@ -199,6 +218,8 @@ def metaimage(tmp_path, name, body: bytes, a, extra="", data_file="LOCAL", msb=F
 
 
 def test_metaimage_local_detached_big_endian_compressed(tmp_path):
+    """MetaImage with local, detached, big-endian and zlib-compressed data all load the same array and spacing;
+    truncated data and an unsupported element type are refused by name."""
     import zlib
 
     a = ramp((3, 4, 5))
@@ -225,6 +246,8 @@ def test_metaimage_local_detached_big_endian_compressed(tmp_path):
 
 
 def test_tiff_stack_spacing_and_channels(tmp_path):
+    """An ImageJ TIFF stack loads with its XY resolution and Z spacing; a two-channel hyperstack needs an index and
+    index 1 gives the second channel; a single page or one RGB page is refused as not a stack."""
     import tifffile
 
     a = ramp((4, 5, 6), np.uint16)
@@ -260,6 +283,8 @@ def write_inv3(path, a, spacing, size=None):
 
 
 def test_inv3_project(tmp_path):
+    """An InVesalius .inv3 project loads its matrix and spacing; a matrix.dat 20 bytes short is refused with the byte
+    counts."""
     a = ramp((3, 4, 5)) - 1024
     write_inv3(tmp_path / "p.inv3", a, (0.9, 0.9, 1.5))
     spec = VolumeSpec(path=tmp_path / "p.inv3")
@@ -281,6 +306,8 @@ def write_den(path, a, order="<", length=None):
 
 @pytest.mark.parametrize("order", ["<", ">"])
 def test_den_file_either_byte_order(tmp_path, order):
+    """A VolPack .den file loads the same voxels in either byte order; a header whose map_length disagrees with its
+    dimensions is refused, quoting both."""
     a = ramp((3, 4, 5), np.uint8)
     write_den(tmp_path / "v.den", a, order)
     assert len(read_header(VolumeSpec(path=tmp_path / "v.den")).shape) == 3
@@ -293,6 +320,8 @@ def test_den_file_either_byte_order(tmp_path, order):
 
 
 def test_reader_chosen_by_content(tmp_path):
+    """The reader is chosen by the file's content: an NRRD without an extension loads, and an NRRD named .nii is
+    refused saying what it really is."""
     import nrrd
 
     a = ramp()
@@ -304,6 +333,8 @@ def test_reader_chosen_by_content(tmp_path):
 
 
 def test_huge_header_is_refused_before_reading(tmp_path, monkeypatch):
+    """A volume larger than the available memory is refused from its header with a ResourceError, without the voxel
+    reader being called; volume_shape still answers from the header alone."""
     import nrrd
 
     a = ramp((3, 4, 5))
@@ -321,6 +352,8 @@ def test_huge_header_is_refused_before_reading(tmp_path, monkeypatch):
 
 
 def test_nan_is_replaced_when_the_scene_says_so(tmp_path):
+    """Non-finite voxels are refused by default; volume.nan = -1000 replaces NaN and infinity with -1000 and leaves
+    the other voxels as they are; 'error' keeps the refusal."""
     a = ramp().astype(np.float32)
     a[1, 2, 3], a[0, 0, 0] = np.nan, np.inf
     np.save(tmp_path / "n.npy", a)
@@ -334,6 +367,8 @@ def test_nan_is_replaced_when_the_scene_says_so(tmp_path):
 
 
 def test_scene_takes_the_spacing_from_the_header_unless_it_sets_one(tmp_path):
+    """The scene takes a file's spacing from its header unless volume.spacing is given; a format without spacing
+    (.npy) gets 1, 1, 1."""
     import nrrd
 
     nrrd.write(str(tmp_path / "v.nrrd"), ramp(), {"spacings": [0.5, 0.5, 2.0]}, index_order="C")
@@ -346,6 +381,8 @@ def test_scene_takes_the_spacing_from_the_header_unless_it_sets_one(tmp_path):
 
 
 def test_description_reports_range_memory_and_non_finite(tmp_path):
+    """describe reports shape, value range (0 to 345 for the ramp) ignoring NaN, the non-finite count, and spectrum
+    bytes equal to the half spectrum of the extended shape."""
     from fdrender import spectrum
 
     a = ramp((4, 5, 6)).astype(np.float32)
@@ -359,6 +396,7 @@ def test_description_reports_range_memory_and_non_finite(tmp_path):
 
 
 def test_header_missing_a_required_field_is_named(tmp_path):
+    """An NRRD header without 'sizes' is refused with a message naming the file, the format and the missing field."""
     (tmp_path / "v.nrrd").write_text("NRRD0004\ntype: short\ndimension: 3\nencoding: raw\n\n")
     msg = error_of(VolumeSpec(path=tmp_path / "v.nrrd"))
     assert msg.startswith(f"{tmp_path / 'v.nrrd'}: ") and "NRRD" in msg and "sizes" in msg

@@ -1,4 +1,4 @@
-"""The theorems on band-limited signals, where sinc reconstruction is exact (issue 2, tests 1)."""
+"""The theorems on band-limited signals, where sinc reconstruction is exact."""
 
 import numpy as np
 import pytest
@@ -43,6 +43,8 @@ def relative_max_error(got, want):
 @pytest.mark.parametrize("m", [1, 7, 24])  # output size = n + m - 1 ... n + 23
 @pytest.mark.parametrize("shift", [0.0, 0.37, -0.81])
 def test_shift_and_zoom_1d_reproduce_the_signal(n, m, shift):
+    """Zooming and shifting a random trigonometric polynomial (every frequency the grid carries, odd and even
+    lengths) in the frequency domain gives the analytic polynomial at the new positions to 1e-12."""
     rng = np.random.default_rng(n * 100 + m)
     f = trig_signal(n, rng)
     size = n + m - 1
@@ -141,6 +143,7 @@ def test_minify_2d_low_passes_shifts_and_differentiates(shape, out_shape, deriva
 
 
 def test_zoom_refuses_an_empty_output():
+    """An output of zero samples on an axis raises ValueError instead of returning an empty array."""
     with pytest.raises(ValueError, match="at least one sample"):
         fourier.fourier_zoom_shift(np.zeros((1, 8, 5), np.complex64), (8, 8), (0, 8), np.zeros((1, 2)))
 
@@ -203,6 +206,8 @@ def trig_signal_with_derivative(n: int, rng: np.random.Generator):
 @pytest.mark.parametrize("out_extra", [(0, 0), (1, 1), (18, 29)])
 @pytest.mark.parametrize("axis", [0, 1])
 def test_derivative_theorem_in_the_slice_matches_the_analytic_derivative(shape, out_extra, axis):
+    """Multiplying the slice spectrum by i w (the derivative theorem) while zooming and shifting gives the analytic
+    derivative of a trigonometric polynomial along either axis, to float32 precision."""
     rng = np.random.default_rng(sum(shape) + axis)
     (n_i, n_j), (m_i, m_j) = shape, (shape[0] + out_extra[0], shape[1] + out_extra[1])
     fi, fj = trig_signal_with_derivative(n_i, rng), trig_signal_with_derivative(n_j, rng)
@@ -218,6 +223,8 @@ def test_derivative_theorem_in_the_slice_matches_the_analytic_derivative(shape, 
 @pytest.mark.parametrize("shape", [(14, 9, 12), (15, 10, 11)])
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_derivative_along_k_matches_the_analytic_derivative(shape, axis):
+    """Resampling along any axis with derivative=True gives the analytic derivative along that axis at arbitrary
+    positions, the half-spectrum axis included, to float32 precision."""
     rng = np.random.default_rng(axis + 7 * shape[0])
     fs = [trig_signal_with_derivative(n, rng) for n in shape]
     grid = np.meshgrid(*(np.arange(n) for n in shape), indexing="ij")
@@ -309,6 +316,8 @@ def test_chirp_z_values_do_not_depend_on_the_batch(axis, tmp_path, chirp_z):
 
 
 def test_chirp_z_refuses_positions_off_its_grid(chirp_z):
+    """A position that is not a sample of the grid passed to the chirp-z path raises ValueError, so the fast path
+    never returns values for the wrong positions."""
     spectrum = np.zeros((48, 48, 25), np.complex64)
     with pytest.raises(ValueError, match="not samples 2.. of the grid"):
         fourier.fourier_resample_axis(spectrum, 0, np.array([1.0, 2.5]), 48, grid=(0.0, 0.5, 2))

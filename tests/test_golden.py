@@ -1,4 +1,4 @@
-"""Golden images of the default scene, through fdrender.testing as users' suites use it (issue 2, tests 5; issue 8).
+"""Golden images of the default scene, through fdrender.testing as users' suites use it.
 
 Baselines live in tests/baseline_images/golden/ and are written only on request:
 `.venv/bin/pytest tests/test_golden.py --fdrender-regenerate` (or FDRENDER_REGENERATE_GOLDEN=1). A missing
@@ -33,4 +33,7 @@ CASES = {
 @pytest.mark.filterwarnings("ignore:.*ignored with render.mode")
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_default_scene_matches_golden(name):
+    """Each mode and view of the default scene renders within fdrender.testing's default tolerance (RMS 2e-5, max
+    5e-4 per channel) of its committed golden EXR: a check of the whole pipeline against recorded frames, made the
+    way users' suites make it."""
     assert_matches_golden(DEFAULT_SCENE, BASELINES / f"{name}.exr", overrides=CASES[name], results_dir=RESULTS)

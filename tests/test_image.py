@@ -35,6 +35,8 @@ def leftovers(folder):
 
 
 def test_exr_round_trip_rgba_aovs_metadata_exact(tmp_path):
+    """An EXR keeps RGBA (negative, HDR and below-half-range values) and every AOV bit for bit as float32, prefixes
+    metadata keys with 'fdrender:' once, compresses with zip, and leaves no temporary file."""
     rng = np.random.default_rng(7)
     h, w = 6, 9
     rgba = rng.normal(0.0, 3.0, (h, w, 4)).astype(np.float32)  # HDR and negative values survive too
@@ -58,6 +60,7 @@ def test_exr_round_trip_rgba_aovs_metadata_exact(tmp_path):
 
 
 def test_exr_extension_is_case_insensitive(tmp_path):
+    """A path ending in .EXR is written and read back as an EXR with the same pixels."""
     frame = composite_frame()
     write_frame(tmp_path / "F.EXR", frame)
     pixels, channels, _ = read_image(tmp_path / "F.EXR")
@@ -70,6 +73,8 @@ def test_exr_extension_is_case_insensitive(tmp_path):
 
 @pytest.mark.parametrize("bits", [8, 16])
 def test_png_composite_is_straight_alpha(tmp_path, bits):
+    """A composite frame's premultiplied colour is written to PNG as straight colour (divided by alpha, clipped,
+    rounded) at 8 and 16 bits, a pixel of alpha 0 as colour 0 rather than NaN, and the metadata as a text chunk."""
     frame = composite_frame()
     write_frame(tmp_path / "c.png", frame, bit_depth=bits, metadata={"scene": "s.toml"})
     pixels, channels, meta = read_image(tmp_path / "c.png")
@@ -85,6 +90,8 @@ def test_png_composite_is_straight_alpha(tmp_path, bits):
 
 
 def test_png_8_bit_known_values(tmp_path):
+    """Two pixels worked by hand: premultiplied (0.25, 0.1, 0.6) at alpha 0.5 becomes (128, 51, 255, 128), and
+    out-of-range values clip to 0 and 255."""
     # premultiplied (0.25, 0.1, 0.6) at A = 0.5 -> straight (0.5, 0.2, 1.2 -> clipped 1.0)
     rgba = np.array([[[0.25, 0.1, 0.6, 0.5], [2.0, -1.0, 0.0, 1.0]]], dtype=np.float32)
     write_frame(tmp_path / "k.png", Frame(rgba=rgba, mode="composite"))
@@ -94,6 +101,7 @@ def test_png_8_bit_known_values(tmp_path):
 
 
 def test_png_16_bit_keeps_more_levels(tmp_path):
+    """A 1000-step ramp written at 16 bits keeps all 1000 levels, each the rounded value times 65535."""
     ramp = np.linspace(0, 1, 1000, dtype=np.float32)[None, :]
     write_frame(tmp_path / "r.png", value_frame(ramp), bit_depth=16, value_range=(0.0, 1.0))
     pixels, _, _ = read_image(tmp_path / "r.png")
@@ -103,6 +111,8 @@ def test_png_16_bit_keeps_more_levels(tmp_path):
 
 @pytest.mark.parametrize("mode", ["mip", "xray"])
 def test_png_value_range_mapping(tmp_path, mode):
+    """For MIP and x-ray frames, value_range (0, 3) maps values linearly to grey (1.5 -> 128) and clips below and
+    above, with alpha 1."""
     values = [[-1.0, 0.0, 1.5, 3.0, 10.0]]
     write_frame(tmp_path / "v.png", value_frame(values, mode), value_range=(0.0, 3.0))
     pixels, _, _ = read_image(tmp_path / "v.png")
@@ -112,6 +122,8 @@ def test_png_value_range_mapping(tmp_path, mode):
 
 
 def test_png_auto_range_uses_covered_pixels_only(tmp_path):
+    """Without value_range the grey scale spans the covered pixels only: a value of 100 where alpha is 0 does not set
+    the range."""
     values = [[100.0, 2.0, 4.0, 6.0]]
     alpha = [[0.0, 1.0, 1.0, 1.0]]  # the 100 lies outside the volume's box: it must not set the range
     write_frame(tmp_path / "a.png", value_frame(values, "mip", alpha), bit_depth=16)
@@ -121,12 +133,16 @@ def test_png_auto_range_uses_covered_pixels_only(tmp_path):
 
 
 def test_png_constant_image_is_zero(tmp_path):
+    """A constant x-ray image, whose automatic range is empty, is written as black with alpha 1 instead of dividing
+    by zero."""
     write_frame(tmp_path / "z.png", value_frame(np.full((2, 3), 5.0), "xray"))
     pixels, _, _ = read_image(tmp_path / "z.png")
     assert np.all(pixels[..., :3] == 0.0) and np.all(pixels[..., 3] == 1.0)
 
 
 def test_png_bad_options(tmp_path):
+    """A bit depth other than 8 or 16, an empty value range and a mode with no PNG mapping raise OutputError saying
+    what was given, and no file is left."""
     frame = value_frame(np.zeros((2, 2)))
     with pytest.raises(OutputError, match=r"invalid PNG bit depth \(got 12; expected 8 or 16\)"):
         write_frame(tmp_path / "b.png", frame, bit_depth=12)
@@ -138,6 +154,8 @@ def test_png_bad_options(tmp_path):
 
 
 def test_bad_frames(tmp_path):
+    """Writing a frame that is not RGBA, an AOV of another size, or an AOV named like a colour channel raises
+    OutputError naming the problem."""
     with pytest.raises(OutputError, match=r"not an RGBA image \(got rgba of shape \(2, 2, 3\)"):
         write_frame(tmp_path / "f.exr", Frame(rgba=np.zeros((2, 2, 3), np.float32), mode="composite"))
     with pytest.raises(OutputError, match=r"AOV 'Z' does not match the image \(got shape \(3, 2\)"):
@@ -152,6 +170,8 @@ def test_bad_frames(tmp_path):
 
 
 def test_unknown_extension(tmp_path):
+    """An unknown image extension is refused with the path, the extension and the supported ones, and nothing is
+    written."""
     with pytest.raises(OutputError) as info:
         write_frame(tmp_path / "f.tiff", composite_frame())
     msg = str(info.value)
@@ -161,6 +181,8 @@ def test_unknown_extension(tmp_path):
 
 
 def test_missing_folder(tmp_path):
+    """Writing into a folder that does not exist raises OutputError naming the path and saying the folder does not
+    exist."""
     target = tmp_path / "no" / "such" / "f.exr"
     with pytest.raises(OutputError, match="does not exist") as info:
         write_frame(target, composite_frame())
@@ -168,12 +190,14 @@ def test_missing_folder(tmp_path):
 
 
 def test_parent_is_a_file(tmp_path):
+    """Writing below a regular file raises OutputError saying it is not a folder."""
     (tmp_path / "file").write_text("x")
     with pytest.raises(OutputError, match="is not a folder"):
         write_frame(tmp_path / "file" / "f.png", composite_frame())
 
 
 def test_destination_is_a_folder(tmp_path):
+    """Writing to a path that is a folder raises OutputError saying it is a folder."""
     (tmp_path / "out.exr").mkdir()
     with pytest.raises(OutputError, match="it is a folder"):
         write_frame(tmp_path / "out.exr", composite_frame())
@@ -181,6 +205,8 @@ def test_destination_is_a_folder(tmp_path):
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root writes anywhere")
 def test_unwritable_folder(tmp_path):
+    """Writing into a read-only folder (for users other than root) raises OutputError saying it is not writable and
+    leaves the folder empty."""
     folder = tmp_path / "ro"
     folder.mkdir()
     folder.chmod(0o555)
@@ -194,6 +220,8 @@ def test_unwritable_folder(tmp_path):
 
 @pytest.mark.parametrize("name", ["keep.exr", "keep.png"])
 def test_failed_write_leaves_no_temp_and_keeps_old_file(tmp_path, monkeypatch, name):
+    """When the write fails after the temporary file is complete (fsync: disk full), the error says why, the old file
+    keeps its content and no temporary is left, for EXR and PNG."""
     target = tmp_path / name
     target.write_bytes(b"old content")
 
@@ -210,6 +238,8 @@ def test_failed_write_leaves_no_temp_and_keeps_old_file(tmp_path, monkeypatch, n
 
 
 def test_oiio_failure_is_reported_and_cleaned_up(tmp_path, monkeypatch):
+    """An OpenImageIO failure is reported with its message, the half-written temporary is removed and the old file is
+    kept."""
     target = tmp_path / "f.exr"
     target.write_bytes(b"old")
 
@@ -224,6 +254,7 @@ def test_oiio_failure_is_reported_and_cleaned_up(tmp_path, monkeypatch):
 
 
 def test_successful_write_replaces_existing_file(tmp_path):
+    """A successful write replaces an existing file with a valid PNG and leaves nothing else in the folder."""
     target = tmp_path / "f.png"
     target.write_bytes(b"old")
     write_frame(target, composite_frame())
@@ -232,6 +263,7 @@ def test_successful_write_replaces_existing_file(tmp_path):
 
 
 def test_read_missing_image(tmp_path):
+    """Reading an image that does not exist raises an FdrenderError saying it cannot be read."""
     from fdrender.errors import FdrenderError
 
     with pytest.raises(FdrenderError, match="cannot read image"):

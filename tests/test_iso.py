@@ -1,4 +1,4 @@
-"""Iso-surfaces of Gaussian blobs against their analytic spheres: depth and normals (issue 4)."""
+"""Iso-surfaces of Gaussian blobs against their analytic spheres: depth and normals."""
 
 import numpy as np
 import pytest
@@ -71,6 +71,8 @@ def test_iso_without_oversampling_is_still_close(prepared):
 
 
 def test_a_view_that_misses_the_surface_has_no_hits(prepared):
+    """Rays that pass above the iso sphere leave every pixel empty (RGBA 0) and depth +inf, rather than a spurious
+    hit."""
     scene, prep = prepared
     camera = CameraSpec(azimuth=30, elevation=0, size=(20, 20), target=(0.0, 0.0, 19.0))  # rays above it
     frame = pipeline.render_frame(prep, scene, camera)

@@ -1,4 +1,4 @@
-"""The paper's Figure 7 experiment: iso-surface normals of the Marschner–Lobb signal on 41³ (issue 4).
+"""The paper's Figure 7 experiment: iso-surface normals of the Marschner–Lobb signal on 41³.
 
 ρ_ml is sampled on 41³ with spacing 1 (world x = i − 20, so its coordinates are x_ml = world / 20) and
 drawn as the iso-surface 0.5. At each pixel whose ray hits the surface (alpha = 1: silhouette pixels,
@@ -66,6 +66,9 @@ def mirror():
 
 @pytest.mark.parametrize("angles", VIEWS, ids=lambda v: f"az{v[0]}-el{v[1]}")
 def test_mirror_normals_stay_within_what_was_measured(mirror, angles):
+    """For each Figure 7 view with the mirror boundary, over 1000 surface pixels are counted and the mean and
+    95th-percentile angle to the analytic normals stay within the margins of the measured values in MEASURED_MIRROR:
+    a regression guard, not an accuracy claim."""
     scene, prepared = mirror
     mean, p95, counted, *_ = statistics(prepared, scene, *angles)
     assert counted > 1000

@@ -21,6 +21,8 @@ def _trig(rows, cols):
 
 @pytest.mark.parametrize(("factor", "shift"), [(1, 0.3), (3, 0.0), (4, 0.37)])
 def test_band_limited_signal_exact_in_fourier_only(factor, shift):
+    """A periodic signal band-limited at 41 samples, zoomed and shifted, is reproduced to 1e-13 RMS (against its
+    closed form) by the frequency-domain method only; every spatial filter is off by more than 1e-4."""
     samples = _trig(np.arange(N), np.arange(N))
     m = N * factor
     rows, cols = np.arange(m) / factor, (np.arange(m) + shift * factor) / factor
@@ -33,6 +35,8 @@ def test_band_limited_signal_exact_in_fourier_only(factor, shift):
 
 
 def test_masked_rms_counts_only_the_centre():
+    """masked_rms leaves out the border samples: errors just outside the kept square [7, 33] count nothing, one on
+    its edge counts as 1 of 27² samples."""
     positions = np.arange(N, dtype=float)
     reference = np.zeros((N, N))
     result = reference.copy()
@@ -43,6 +47,7 @@ def test_masked_rms_counts_only_the_centre():
 
 
 def test_unknown_method_is_refused():
+    """paper.resample refuses a method name it does not know with a ValueError naming it."""
     with pytest.raises(ValueError, match="unknown method 'sinc'"):
         paper.resample(np.zeros((4, 4)), "sinc", (4, 4), (0.0, 0.0))
 
@@ -66,6 +71,8 @@ def _table(path):
 
 
 def test_cli_writes_csvs_and_charts(written):
+    """`bench paper --quick` writes and names each CSV and PNG chart (PNG signature); each CSV has the method, factor
+    or shift and rms columns, one row per method and setting, all errors finite and in (0, 0.1)."""
     out, output = written
     names = ("paper_fig5.csv", "paper_fig5_output_border.csv", "paper_fig6.csv", "paper_fig5.png", "paper_fig6.png")
     for name in names:
@@ -87,6 +94,9 @@ def _ranked(table, x):
 
 
 def test_figure6_fourier_lowest_at_every_shift(written):
+    """Figure 6 (shifts of a rho_ml slice): the ranking fourier < cubic < d0c3-4ef < catmull-rom < linear < bspline
+    at every shift, d0c3-4ef at 0.6 to 0.95 of Catmull-Rom's error, fourier's error symmetric in s and 1 - s and
+    growing towards half a sample."""
     _, table = _table(written[0] / "paper_fig6.csv")
     for s in paper.SHIFTS:
         assert _ranked(table, s) == ["fourier", "cubic", "d0c3-4ef", "catmull-rom", "linear", "bspline"], s
@@ -99,6 +109,9 @@ def test_figure6_fourier_lowest_at_every_shift(written):
 
 
 def test_figure5_ranking_depends_on_the_mask(written):
+    """Figure 5 (zooms): with 15 input samples masked the cubic B-spline beats the sinc in the smooth centre; with 15
+    output samples masked, as in the paper, fourier is lowest at every factor, below 0.6 of cubic's error, with the
+    full ranking fixed."""
     out = written[0]
     _, inner = _table(out / "paper_fig5.csv")
     _, outer = _table(out / "paper_fig5_output_border.csv")

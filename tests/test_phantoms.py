@@ -21,6 +21,8 @@ from fdrender.phantoms import (
 
 
 def test_ml_field_known_values():
+    """rho_ml at points worked by hand equals the closed form to 1e-15: 0.6 at the origin, 0.2 at z = 1 on the axis,
+    1.0 at r = 1, z = -1, and 0.5 at the origin with f_m and alpha changed."""
     # Origin: r = 0 -> rho_r = cos(2*pi*6) = 1; z = 0 -> sin = 0. rho = (1 + 0.25*2) / 2.5 = 0.6.
     assert marschner_lobb_field(0.0, 0.0, 0.0) == pytest.approx(0.6, abs=1e-15)
     # z = 1: sin(pi/2) = 1 -> rho = 0.25 * 2 / 2.5 = 0.2 on the axis.
@@ -32,6 +34,8 @@ def test_ml_field_known_values():
 
 
 def test_ml_gradient_matches_central_differences():
+    """The analytic rho_ml gradient agrees with central differences within 1e-6 at 500 random points, including on
+    and next to the z axis where x/r is 0/0, and is finite there."""
     rng = np.random.default_rng(1234)
     pts = rng.uniform(-1.0, 1.0, size=(3, 500))
     # Include the z axis (r = 0), where x/r is 0/0 in the naive formula.
@@ -52,12 +56,16 @@ def test_ml_gradient_matches_central_differences():
 
 
 def test_ml_gradient_on_axis_is_zero_in_xy():
+    """At the origin the rho_ml gradient has no x or y component and its z component is the closed form
+    -pi / 2 / 2.5."""
     gx, gy, gz = marschner_lobb_gradient(0.0, 0.0, 0.0)
     assert gx == 0.0 and gy == 0.0
     assert gz == pytest.approx(-np.pi / 2 / 2.5, abs=1e-15)
 
 
 def test_ml_lattice_is_41_cubed_and_spans_minus_one_to_one():
+    """The default rho_ml volume is a C-contiguous float64 41³ lattice from -1 to 1 in steps of 2/40, its centre
+    voxel 0.6 and its corner the field's value at (-1, -1, -1)."""
     vol = marschner_lobb()
     assert vol.shape == (41, 41, 41)
     assert vol.dtype == np.float64 and vol.flags.c_contiguous
@@ -70,6 +78,8 @@ def test_ml_lattice_is_41_cubed_and_spans_minus_one_to_one():
 
 
 def test_ml_shape_is_xyz_order():
+    """A phantom shape is given in (x, y, z) and the array is indexed [z, y, x]: voxel [0, 3, 4] is the field
+    at x = 1, y = 0, z = -1."""
     vol = marschner_lobb((5, 7, 9))
     assert vol.shape == (9, 7, 5)
     # a[z, y, x]: the last index walks x.
@@ -77,11 +87,14 @@ def test_ml_shape_is_xyz_order():
 
 
 def test_ml_rejects_degenerate_axis():
+    """An axis of one sample, where the lattice spacing is undefined, raises ValueError."""
     with pytest.raises(ValueError, match="at least 2 samples|each >= 2"):
         marschner_lobb((1, 5, 5))
 
 
 def test_voxel_world_coordinates_centred_on_origin():
+    """Voxel centres in world space are centred on the origin with the given spacing, per axis, broadcastable as [z,
+    y, x]."""
     X, Y, Z = voxel_world_coordinates((4, 3, 2), (0.5, 2.0, 3.0))
     assert X.shape == (1, 1, 4) and Y.shape == (1, 3, 1) and Z.shape == (2, 1, 1)
     np.testing.assert_array_equal(X.ravel(), [-0.75, -0.25, 0.25, 0.75])
@@ -90,6 +103,8 @@ def test_voxel_world_coordinates_centred_on_origin():
 
 
 def test_gaussian_blobs_value_at_known_voxel():
+    """gaussian_blobs at a voxel worked by hand equals the sum of the blobs' closed forms (a negative amplitude
+    included); one blob at the origin is point-symmetric; no blobs give zero."""
     shape, spacing = (5, 4, 3), (1.0, 0.5, 2.0)
     blobs = [((0.0, 0.0, 0.0), 1.0, 2.0), ((1.0, -0.25, 2.0), 0.5, -1.0)]
     vol = gaussian_blobs(shape, spacing, blobs)
@@ -105,6 +120,7 @@ def test_gaussian_blobs_value_at_known_voxel():
 
 
 def test_gaussian_blobs_rejects_nonpositive_sigma():
+    """A blob of sigma 0 raises ValueError instead of dividing by zero."""
     with pytest.raises(ValueError, match="sigma must be positive"):
         gaussian_blobs((3, 3, 3), (1, 1, 1), [((0, 0, 0), 0.0, 1.0)])
 
@@ -122,6 +138,8 @@ def test_ml_ext_is_the_mirror_boundary_extension_of_the_samples():
 
 
 def test_ml_ext_field_folds_at_the_faces_and_equals_ml_inside():
+    """rho_ml_ext equals rho_ml inside the box, mirrors it at z = 1, repeats with period 4 (period 2 along x and y,
+    where rho_ml is even), and mirror_fold folds coordinates and signs as worked by hand."""
     rng = np.random.default_rng(5)
     x, y, z = rng.uniform(-1, 1, size=(3, 200))
     np.testing.assert_array_equal(marschner_lobb_ext_field(x, y, z), marschner_lobb_field(x, y, z))
@@ -136,6 +154,8 @@ def test_ml_ext_field_folds_at_the_faces_and_equals_ml_inside():
 
 
 def test_ml_ext_gradient_matches_central_differences_beyond_the_faces():
+    """The analytic rho_ml_ext gradient outside the box (|coordinates| from 1.05 to 2.95) agrees with central
+    differences of the folded field within 1e-6."""
     rng = np.random.default_rng(6)
     x, y, z = rng.uniform(1.05, 2.95, size=(3, 100)) * rng.choice([-1, 1], size=(3, 100))
     h = 1e-6
@@ -147,6 +167,8 @@ def test_ml_ext_gradient_matches_central_differences_beyond_the_faces():
 
 
 def test_cosine_sum_samples_the_field_at_the_voxel_centres_and_checks_nyquist():
+    """cosine_sum at a voxel worked by hand is the closed-form sum of cosines at that voxel's centre, its gradient
+    agrees with a central difference, and a term at the Nyquist frequency is refused."""
     shape, spacing = (6, 5, 7), (1.0, 0.5, 2.0)
     terms = [((2, -2, 3), 0.7, 0.4), ((0, 1, 0), -0.3, 0.0)]
     volume = cosine_sum(shape, spacing, terms, offset=1.5)

@@ -1,4 +1,4 @@
-"""fdrender.provenance: what the scene hash covers and what it leaves out (issue 8)."""
+"""fdrender.provenance: what the scene hash covers and what it leaves out."""
 
 import shutil
 
@@ -22,6 +22,8 @@ def npy_scene(folder, data):
 
 
 def test_hash_is_of_the_scene_as_rendered(tmp_path):
+    """The scene hash is a stable 64-digit SHA-256 that ignores defaults spelled out and the output path, but changes
+    with any rendered key, down to a float's last bit."""
     path = npy_scene(tmp_path / "a", np.arange(64, dtype=np.float32).reshape(4, 4, 4))
     base = hash_of(path)
     assert len(base) == 64 and base == hash_of(path)
@@ -36,11 +38,15 @@ def test_hash_is_of_the_scene_as_rendered(tmp_path):
 
 
 def test_orbit_frame_hashes_as_its_camera(tmp_path):
+    """An orbit frame hashes as the single-frame scene with that frame's camera (frame 1 of 4 from azimuth 30 is
+    azimuth 120), so --skip-existing can match frames either way."""
     path = npy_scene(tmp_path, np.zeros((4, 4, 4), np.float32))
     assert hash_of(path, "orbit.frames=4", 'output.path="o{frame}.exr"', frame=1) == hash_of(path, "camera.azimuth=120")
 
 
 def test_volume_counts_by_content_and_relative_path(tmp_path):
+    """A volume file counts in the hash by its bytes and its path relative to the scene: a copy of the folder
+    elsewhere hashes alike, other bytes under the same name do not."""
     data = np.arange(64, dtype=np.float32).reshape(4, 4, 4)
     here = npy_scene(tmp_path / "a", data)
     base = hash_of(here)

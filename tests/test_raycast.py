@@ -1,5 +1,8 @@
-"""The spatial-domain ray caster: against closed-form x-rays, and against the shear-warp pipeline (two
-methods, one answer), which checks the pipeline's geometry independently (issue 5)."""
+"""The spatial-domain ray caster, against closed-form x-rays and against the shear-warp pipeline.
+
+The ray caster marches each pixel's ray through the volume and shares no view code with the shear-warp
+factorization, so agreeing with the pipeline (two methods, one answer) checks the pipeline's geometry
+independently."""
 
 import numpy as np
 import pytest
@@ -54,7 +57,9 @@ def blob_scene(mode, sampling_distance=0.25, shape=SHAPE, spacing=SPACING, bound
 @pytest.mark.parametrize("data", ["isotropic", "anisotropic"])
 @pytest.mark.parametrize("camera_view", VIEWS, ids=view_id)
 def test_xray_of_gaussians_matches_closed_form(data, camera_view):
-    """Measured: 4.0e-5 .. 6.2e-5 isotropic, 3.2e-5 .. 3.9e-5 anisotropic (tricubic on sigma = 3 voxels)."""
+    """The ray caster's x-ray of Gaussian blobs is within 1e-4 relative RMS of their closed-form line integrals,
+    on isotropic and anisotropic grids. Measured: 4.0e-5 .. 6.2e-5 isotropic, 3.2e-5 .. 3.9e-5 anisotropic
+    (tricubic on sigma = 3 voxels)."""
     shape, spacing, blobs = ISOTROPIC if data == "isotropic" else (SHAPE, SPACING, BLOBS)
     for centre, sigma, _ in blobs:
         assert np.all(np.abs(centre) + 4 * sigma <= np.array(shape) * spacing / 2)
@@ -69,6 +74,8 @@ def test_xray_of_gaussians_matches_closed_form(data, camera_view):
 
 @pytest.mark.parametrize("boundary", ["periodic", "mirror"])
 def test_boundaries_agree_for_data_that_vanishes_at_the_box(boundary):
+    """For Gaussians that vanish at the box, the ray caster's periodic and mirror boundaries also match the
+    closed-form x-ray within 1e-4 relative RMS: the boundary changes nothing where the data is zero."""
     camera = CameraSpec(azimuth=30, elevation=20, size=(56, 56))
     frame = raycast.raycast(phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS), blob_scene("xray", boundary=boundary),
                             camera)
@@ -106,6 +113,9 @@ TWO_METHODS = [("xray", 0.25, 1e-4), ("mip", 0.125, 2e-4)]
 @pytest.mark.parametrize("mode, sampling_distance, tolerance", TWO_METHODS)
 @pytest.mark.parametrize("camera_view", SWITCH_VIEWS, ids=view_id)
 def test_ray_caster_and_shear_warp_agree(blob_volume, mode, sampling_distance, tolerance, camera_view):
+    """Two methods, one answer: x-ray and MIP frames from the ray caster and the shear-warp pipeline have identical
+    coverage and agree within the measured tolerances, on both sides of a principal-axis switch and in a steep rolled
+    view."""
     scene = blob_scene(mode, sampling_distance)
     camera = CameraSpec(**{"size": (56, 56), **camera_view})
     cast = raycast.raycast(blob_volume, scene, camera).rgba
@@ -117,8 +127,9 @@ def test_ray_caster_and_shear_warp_agree(blob_volume, mode, sampling_distance, t
 
 @pytest.mark.parametrize("camera_view", SWITCH_VIEWS, ids=view_id)
 def test_ray_caster_and_shear_warp_agree_on_composite(blob_volume, camera_view):
-    """Measured: alpha 5.0e-6 .. 5.6e-6, colour 2.1e-5 .. 2.6e-5 relative RMS (max 3.4e-5), over a
-    half-transparent background."""
+    """Two methods, one answer for composite too: ray caster and shear-warp agree within 2e-5 (alpha) and
+    1e-4 (colour) relative RMS, 2e-4 at most. Measured: alpha 5.0e-6 .. 5.6e-6, colour 2.1e-5 .. 2.6e-5
+    relative RMS (max 3.4e-5), over a half-transparent background."""
     scene = blob_scene("composite", background=(0.1, 0.1, 0.2, 0.5))
     camera = CameraSpec(**{"size": (56, 56), **camera_view})
     cast = raycast.raycast(blob_volume, scene, camera).rgba
@@ -134,6 +145,8 @@ def test_ray_caster_and_shear_warp_agree_on_composite(blob_volume, camera_view):
                                                         {"azimuth": 46, "elevation": 10, "zoom": 2.0, "target": (3, -4, 2)}],
                          ids=view_id)
 def test_a_single_voxel_lands_on_the_same_pixel(boundary, camera_view):
+    """A single bright voxel peaks at the same pixel in the ray caster and the pipeline, within 0.55 pixels of its
+    analytic projection, for zero and periodic boundaries and zoomed, off-centre and top views."""
     shape = (32, 30, 28)
     voxel = np.array((21, 9, 17))
     volume = np.zeros(shape[::-1])
@@ -155,5 +168,6 @@ def test_a_single_voxel_lands_on_the_same_pixel(boundary, camera_view):
 
 
 def test_unsupported_modes_are_refused():
+    """The ray caster refuses iso mode with a ValueError naming it, rather than rendering something else."""
     with pytest.raises(ValueError, match="iso"):
         raycast.raycast(np.zeros((4, 4, 4)), Scene(render=RenderSpec(mode="iso", iso_value=0.5)), CameraSpec())

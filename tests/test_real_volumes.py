@@ -24,6 +24,8 @@ def data_file(name: str) -> Path:
 
 
 def test_invesalius_ct_head():
+    """The InVesalius CT head reads with its header's shape, int16 dtype and spacing; its values lie in the project's
+    recorded scalar range (which a wrong byte order would leave) and the air at its sides is about -1000 HU."""
     spec = VolumeSpec(path=data_file("Cranium.inv3"))
     header = volume.read_header(spec)
     assert header.shape == (108, 256, 256) and header.dtype == np.dtype("<i2")
@@ -35,6 +37,8 @@ def test_invesalius_ct_head():
 
 
 def test_colin27_mri_is_upright_in_ras():
+    """The Colin27 MRI reads as 181 x 217 x 181 at 1 mm, and the anatomy shows RAS+: the head narrows towards the top
+    z slices, and the face reaches further forward along y than the back of the head does backward."""
     spec = VolumeSpec(path=data_file("ch2.nii.gz"))
     header = volume.read_header(spec)
     assert header.shape == (181, 217, 181) and header.spacing == (1.0, 1.0, 1.0)
@@ -50,6 +54,8 @@ def test_colin27_mri_is_upright_in_ras():
 
 
 def test_volpack_brainsmall():
+    """VolPack's brainsmall.den reads as 84 x 128 x 128 with no spacing, max 202; neighbours along x correlate above
+    0.9 (a wrong row length would shear them), and mirroring z, the left-right axis, keeps it most alike."""
     spec = VolumeSpec(path=data_file("brainsmall.den"))
     header = volume.read_header(spec)
     assert header.shape == (84, 128, 128) and header.spacing is None
@@ -70,6 +76,8 @@ def test_volpack_brainsmall():
 @pytest.mark.parametrize("name, data", [("ct_head_bone", "Cranium.inv3"), ("ct_head_skin", "Cranium.inv3"),
                                         ("mri_head", "ch2.nii.gz")])
 def test_example_scenes_render(name, data):
+    """Each example scene on a real scan renders a head that fills 10-70 % of the picture, upright (narrower near the
+    crown than at the middle), on an opaque background, with the spacing taken from the file's header."""
     data_file(data)
     scene = load_scene(ROOT / "scenes" / f"{name}.toml")
     assert scene.volume.spacing != (1.0, 1.0, 1.0) or data == "ch2.nii.gz"  # from the header

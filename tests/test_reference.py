@@ -1,6 +1,7 @@
-"""fdrender.reference: analytic fields and their renders, checked in closed form, against fine numerical
-integrals, and against the pipeline where the pipeline must be exact (band-limited periodic data) or
-where it cannot be (ρ_ml, with the errors measured)."""
+"""fdrender.reference: analytic fields and their renders, checked in closed form and against the pipeline.
+
+The renders are checked in closed form, against fine numerical integrals, and against the pipeline where the
+pipeline must be exact (band-limited periodic data) or where it cannot be (ρ_ml, with the errors measured)."""
 
 import numpy as np
 import pytest
@@ -37,6 +38,9 @@ def cosine_volume():
 
 
 def test_fields_gradients_match_central_differences():
+    """Each analytic field's gradient (Gaussian blobs, the cosine sum, rho_ml and its mirrored extension, beyond the
+    folds too) agrees with central differences of its own values to 1e-8 relative, so the normals the references use
+    are right."""
     rng = np.random.default_rng(7)
     points = rng.uniform(-11, 11, size=(200, 3))
     points[:5] = [[21.0, 3.0, -20.4], [-20.7, 20.2, 0.0], [0.0, 0.0, 20.3], [5.0, -21.0, 1.0], [0, 0, 0]]  # past the folds
@@ -51,6 +55,8 @@ def test_fields_gradients_match_central_differences():
 
 
 def test_sampled_fields_are_the_volumes_the_renderer_is_given():
+    """A field's sample() is reference.sample on its lattice, rho_ml's is phantoms.marschner_lobb exactly, and
+    sampling the same box twice as finely keeps the field the same in world space."""
     np.testing.assert_allclose(COSINES.sample(), reference.sample(COSINES, SHAPE, SPACING), rtol=0, atol=1e-14)
     ml = reference.MarschnerLobb()
     np.testing.assert_allclose(ml.sample(), phantoms.marschner_lobb(), rtol=0, atol=0)
@@ -63,6 +69,8 @@ def test_sampled_fields_are_the_volumes_the_renderer_is_given():
 
 
 def test_cosine_sums_refuse_frequencies_at_or_above_nyquist():
+    """A cosine term at or above the grid's Nyquist frequency, which the samples would alias, and a non-integer
+    frequency, which is not periodic on the box, are refused; one just below is accepted."""
     with pytest.raises(ValueError, match="Nyquist"):
         reference.CosineSum((8, 9, 9), (1, 1, 1), (((4, 0, 0), 1.0, 0.0),))  # 2|k| = n: aliased
     reference.CosineSum((8, 9, 9), (1, 1, 1), (((3, 4, -4), 1.0, 0.0),))  # 2|k| < n: accepted

@@ -1,6 +1,7 @@
-"""README's "Scaling out" works as written: the shell loop, the Slurm array script (run as one array task
-with SLURM_ARRAY_TASK_ID set) and the Dask script of examples/scale render their frames of the orbit, and
-the README quotes their fdrender lines as they are (issue 9)."""
+"""README's "Scaling out" works as written: the scripts of examples/scale render their frames of the orbit.
+
+The shell loop, the Slurm array script (run as one array task with SLURM_ARRAY_TASK_ID set) and the Dask
+script render their frames, and the README quotes their fdrender lines as they are."""
 
 import os
 import re
@@ -50,6 +51,8 @@ def readme_section() -> str:
 
 
 def test_readme_quotes_the_scripts_fdrender_lines():
+    """The README's "Scaling out" section shows loop.sh's and slurm.sh's fdrender commands exactly as the scripts run
+    them, and dask.sh's `--workers 2` line, so copied commands are the tested ones."""
     section = readme_section()
     for name in ("loop.sh", "slurm.sh"):
         text = (EXAMPLE / name).read_text()
@@ -60,6 +63,8 @@ def test_readme_quotes_the_scripts_fdrender_lines():
 
 
 def test_slurm_array_covers_the_orbit_once():
+    """slurm.sh's #SBATCH --array range times PER_TASK covers each frame of the example scene's orbit exactly once,
+    in order."""
     text = (EXAMPLE / "slurm.sh").read_text()
     first, last = map(int, re.search(r"^#SBATCH --array=(\d+)-(\d+)$", text, flags=re.M).groups())
     per_task = int(re.search(r"^PER_TASK=(\d+)$", text, flags=re.M).group(1))
@@ -68,6 +73,8 @@ def test_slurm_array_covers_the_orbit_once():
 
 
 def test_slurm_task_renders_its_frames_and_a_rerun_skips_them(checkout):
+    """Array task 1 renders frames 4-7 into a cache shared beside the checkout (one spectrum entry), and running the
+    task again finds all four frames written for the scene."""
     root, env = checkout
     done = script("slurm.sh", root, env, *SMALL, SLURM_ARRAY_TASK_ID="1")
     assert done.returncode == 0, done.stderr
@@ -79,6 +86,8 @@ def test_slurm_task_renders_its_frames_and_a_rerun_skips_them(checkout):
 
 
 def test_shell_loop_renders_one_frame_per_call(checkout):
+    """loop.sh renders each frame of a 3-frame orbit with one fdrender call per frame, and frames 0, 1 and 2 are
+    written."""
     root, env = checkout
     done = script("loop.sh", root, env, *SMALL, "--set", "orbit.frames=3", FRAMES="3")
     assert done.returncode == 0, done.stderr
@@ -87,6 +96,7 @@ def test_shell_loop_renders_one_frame_per_call(checkout):
 
 @pytest.mark.cluster
 def test_dask_script_renders_the_orbit_on_two_workers(checkout):
+    """dask.sh renders all 12 frames of the orbit on two local workers with no failure."""
     root, env = checkout
     done = script("dask.sh", root, env, *SMALL, "--set", "orbit.frames=12", "--no-cache")
     assert done.returncode == 0, done.stderr

@@ -55,6 +55,8 @@ def write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
 
 
 def test_minimal_scene_takes_the_defaults():
+    """A scene giving only a volume and transfer-function points gets the dataclasses' defaults for camera, render
+    and output, spacing 1, and its points with defaults filled in."""
     scene = parse_scene(scene_dict(), Path("s.toml"))
     assert scene.camera == CameraSpec()
     assert scene.render == RenderSpec()
@@ -64,6 +66,8 @@ def test_minimal_scene_takes_the_defaults():
 
 
 def test_values_are_converted_to_the_dataclass_types():
+    """TOML integers become floats, a 3-colour background becomes opaque RGBA, a single spacing number becomes
+    isotropic, and the output path's {frame} format and the orbit's azimuth step work as written."""
     scene = parse_scene(scene_dict(
         camera={"azimuth": 10, "elevation": -90, "zoom": 64, "size": [16, 8], "target": [1, 2, 3]},
         render={"sampling_distance": 8, "background": [0, 0.5, 1]},
@@ -81,6 +85,8 @@ def test_values_are_converted_to_the_dataclass_types():
 
 
 def test_volume_path_is_relative_to_the_scene_folder(tmp_path):
+    """A relative volume.path is resolved against the scene file's folder, not the current folder, and stored
+    absolute."""
     (tmp_path / "data").mkdir()
     (tmp_path / "data" / "v.npy").write_bytes(b"")
     scene = load_scene(write(tmp_path, '[volume]\npath = "data/v.npy"\n[render]\nmode = "mip"\n'))
@@ -89,11 +95,15 @@ def test_volume_path_is_relative_to_the_scene_folder(tmp_path):
 
 
 def test_mip_needs_no_transfer_function():
+    """A scene in x-ray mode, which has no colour classification, parses without a transfer function and has no
+    points."""
     scene = parse_scene({"volume": {"phantom": "marschner-lobb", "shape": [4, 4, 4]}, "render": {"mode": "xray"}})
     assert scene.transfer_function.points == ()
 
 
 def test_scene_is_frozen():
+    """The parsed Scene and its sections are frozen dataclasses: assigning a field raises AttributeError, so a scene
+    cannot change under a render."""
     scene = parse_scene(scene_dict())
     with pytest.raises(AttributeError):
         scene.camera.zoom = 2  # type: ignore[misc]
@@ -161,22 +171,28 @@ def test_scene_is_frozen():
     ("orbit", "degrees", "360", "orbit.degrees: not a number"),
 ])
 def test_bad_value_is_one_line_with_key_value_and_rule(section, key, value, expected):
+    """Each bad value (out of range, wrong type, wrong length, unknown value, non-finite, bad placeholder) is one
+    's.toml: <key>: <what is wrong> (got <value>; expected <rule>)' line with the text given."""
     line = one_problem(scene_dict(**{section: {key: value}}))
     assert line.startswith("s.toml: ")
     assert expected in line
 
 
 def test_extension_is_case_insensitive_and_literal_braces_are_kept():
+    """An output path ending in .EXR is accepted, and doubled braces stay literal braces when {frame} is filled in."""
     scene = parse_scene(scene_dict(output={"path": "out/{{x}}_{frame}.EXR"}, orbit={"frames": 2}))
     assert scene.output.frame_path(1) == Path("out/{x}_1.EXR")
 
 
 def test_orbit_needs_a_frame_placeholder():
+    """An orbit of several frames whose output path lacks {frame} is refused, since every frame would overwrite the
+    same file."""
     line = one_problem(scene_dict(orbit={"frames": 3}, output={"path": "out/a.exr"}))
     assert 'output.path: no {frame} placeholder with orbit.frames = 3 (got "out/a.exr";' in line
 
 
 def test_composite_needs_transfer_function_points():
+    """Composite mode without transfer-function points is one problem saying the points are required for that mode."""
     data = scene_dict()
     del data["transfer_function"]
     line = one_problem(data)
@@ -184,6 +200,8 @@ def test_composite_needs_transfer_function_points():
 
 
 def test_transfer_function_points_are_checked_one_by_one():
+    """Each bad transfer-function point is reported with its index (bad opacity, short colour, missing value,
+    misspelt key), four lines for four points."""
     lines = problems(scene_dict(transfer_function={"points": [
         {"value": 0, "opacity": 1.5},
         {"value": 1, "color": [1, 1]},
@@ -198,15 +216,19 @@ def test_transfer_function_points_are_checked_one_by_one():
 
 
 def test_unsorted_points_name_the_index():
+    """Points not strictly sorted by value are reported at the first offending index with the value it must exceed."""
     line = one_problem(scene_dict(transfer_function={"points": [{"value": 0}, {"value": 2}, {"value": 2}]}))
     assert "transfer_function.points[2].value: points must be sorted by value (got 2; expected a value > 2" in line
 
 
 def test_empty_points_is_an_error():
+    """An empty points list is one problem, 'no points', instead of an empty classification."""
     assert "transfer_function.points: no points" in one_problem(scene_dict(transfer_function={"points": []}))
 
 
 def test_unknown_keys_and_sections_suggest_a_spelling():
+    """Unknown keys and sections are reported with the nearest valid name, a top-level key that belongs in a section
+    with its dotted path."""
     lines = problems({**scene_dict(camera={"azimth": 3}), "rendr": {}, "zoom": 2})
     assert any('s.toml: camera.azimth: unknown key, did you mean "azimuth"?' in l for l in lines)
     assert any('s.toml: rendr: unknown section, did you mean "render"?' in l for l in lines)
@@ -215,6 +237,8 @@ def test_unknown_keys_and_sections_suggest_a_spelling():
 
 
 def test_volume_needs_exactly_one_source():
+    """A volume with no source, or with both path and phantom, is refused saying exactly one is needed; a phantom
+    without shape is missing its shape."""
     assert "volume: no volume given" in one_problem({"volume": {}, "transfer_function": TF})
     lines = problems(scene_dict(volume={"path": "x.npy"}))
     assert "s.toml: volume: both path and phantom given (expected exactly one of volume.path, volume.phantom)" in lines
@@ -222,22 +246,26 @@ def test_volume_needs_exactly_one_source():
 
 
 def test_spacing_limits_are_inclusive():
+    """Spacings at the limits (1e-6 and 1e6) and at the largest anisotropy allowed are accepted."""
     assert parse_scene(scene_dict(volume={"spacing": [1e-6, 1e-6, 1e-3]})).volume.spacing == (1e-6, 1e-6, 1e-3)
     assert parse_scene(scene_dict(volume={"spacing": 1e6})).volume.spacing == (1e6,) * 3
 
 
 def test_pad_value_defaults_to_zero_and_takes_a_number():
+    """pad_value defaults to 0 and takes a number, such as CT air's -1000."""
     assert parse_scene(scene_dict()).volume.pad_value == 0.0
     assert parse_scene(scene_dict(volume={"pad_value": -1000})).volume.pad_value == -1000.0
 
 
 def test_raw_volume_shape_may_be_one_sample_thick(tmp_path):
+    """A raw volume file may have an axis of one sample; only phantoms need two."""
     (tmp_path / "v.raw").write_bytes(bytes(4))
     data = {"volume": {"path": "v.raw", "shape": [1, 2, 2], "dtype": "uint8"}, "render": {"mode": "mip"}}
     assert parse_scene(data, tmp_path / "s.toml").volume.shape == (1, 2, 2)  # only phantoms need >= 2
 
 
 def test_raw_volume_needs_shape_and_dtype(tmp_path):
+    """A raw file without shape and dtype gets both reported missing; with them (and a byte order) it parses."""
     (tmp_path / "v.raw").write_bytes(bytes(8))
     data = {"volume": {"path": "v.raw"}, "render": {"mode": "mip"}}
     lines = problems(data, tmp_path / "s.toml")
@@ -247,6 +275,8 @@ def test_raw_volume_needs_shape_and_dtype(tmp_path):
 
 
 def test_missing_volume_file_is_reported(tmp_path):
+    """A missing volume file is one line naming the scene file, the key, the resolved path and that paths are
+    relative to the scene's folder."""
     lines = problems({"volume": {"path": "nope.npy"}, "render": {"mode": "mip"}}, tmp_path / "s.toml")
     assert lines == [f's.toml: volume.path: file not found: {tmp_path / "nope.npy"} '
                      "(got \"nope.npy\"; expected an existing file, relative to the scene file's folder)"
@@ -254,12 +284,15 @@ def test_missing_volume_file_is_reported(tmp_path):
 
 
 def test_all_problems_are_reported_at_once():
+    """Three bad values in two sections give three lines in one error, each starting with the file name."""
     lines = problems(scene_dict(camera={"zoom": -1, "roll": "x"}, render={"mode": "nope"}))
     assert len(lines) == 3
     assert all(l.startswith("s.toml: ") for l in lines)
 
 
 def test_a_bad_value_does_not_cause_follow_up_errors():
+    """An invalid mode or output path is reported once, not replaced by a default that then fails a cross-check
+    (missing points, missing {frame})."""
     # an invalid mode or path must not be replaced by its default and then fail a cross-check
     data = scene_dict(render={"mode": 3}, orbit={"frames": 4}, output={"path": "a.jpg"})
     del data["transfer_function"]
@@ -268,6 +301,7 @@ def test_a_bad_value_does_not_cause_follow_up_errors():
 
 
 def test_a_section_must_be_a_table():
+    """A section given as a string is reported as not a table, with the value got."""
     assert 's.toml: camera: not a table (got "x"; expected a [camera] section)' in one_problem({**scene_dict(), "camera": "x"})
 
 
@@ -278,6 +312,7 @@ ISO = {"mode": "iso", "iso_value": 0.5}
 
 
 def test_iso_mode_needs_no_transfer_function():
+    """Iso mode parses without a transfer function; shading keeps the user's value (false)."""
     data = scene_dict(render=ISO)
     del data["transfer_function"]
     scene = parse_scene(data)
@@ -287,6 +322,7 @@ def test_iso_mode_needs_no_transfer_function():
 
 
 def test_iso_mode_takes_a_transfer_function_and_shading():
+    """Iso mode accepts a transfer function and shading, and an integer iso_value becomes a float."""
     scene = parse_scene(scene_dict(render={**ISO, "iso_value": 1, "shading": True}))
     assert isinstance(scene.render.iso_value, float) and scene.render.iso_value == 1.0
     assert scene.render.shading is True
@@ -294,6 +330,7 @@ def test_iso_mode_takes_a_transfer_function_and_shading():
 
 
 def test_iso_mode_needs_an_iso_value():
+    """Iso mode without iso_value is exactly one line saying it is required and what it means."""
     line = one_problem(scene_dict(render={"mode": "iso"}))
     assert line == 's.toml: render.iso_value: missing, required when render.mode = "iso" (expected a number, the value of the surface drawn)'
 
@@ -305,31 +342,38 @@ def test_iso_mode_needs_an_iso_value():
     (True, "render.iso_value: not a number (got true;"),
 ])
 def test_a_bad_iso_value_is_reported_once(value, expected):
+    """A non-finite or non-numeric iso_value (NaN, -inf, a string, a boolean) is reported once with the value got."""
     assert expected in one_problem(scene_dict(render={"mode": "iso", "iso_value": value}))
 
 
 @pytest.mark.parametrize("mode", ["composite", "mip", "xray"])
 def test_iso_value_outside_iso_mode_is_an_error(mode):
+    """iso_value with composite, MIP or x-ray mode is exactly the one line saying it is only used by iso."""
     line = one_problem(scene_dict(render={"mode": mode, "iso_value": 0.5}))
     assert line == f's.toml: render.iso_value: only used by mode = "iso" (got 0.5; expected no iso_value with render.mode = "{mode}")'
 
 
 def test_iso_value_with_the_default_mode_is_an_error():
+    """iso_value without a mode (the default, composite) is reported as only used by iso."""
     assert 'render.iso_value: only used by mode = "iso"' in one_problem(scene_dict(render={"iso_value": 0.5}))
 
 
 @pytest.mark.parametrize("mode", ["mip", "xray"])
 def test_shading_applies_to_composite_only(mode):
+    """shading = true with MIP or x-ray is refused with one exact line; shading = false is accepted."""
     line = one_problem(scene_dict(render={"mode": mode, "shading": True}))
     assert line == f's.toml: render.shading: applies to render.mode = "composite" only (got true; expected shading = false with render.mode = "{mode}")'
     assert parse_scene(scene_dict(render={"mode": mode, "shading": False})).render.shading is False
 
 
 def test_composite_takes_shading():
+    """Composite mode accepts shading = true."""
     assert parse_scene(scene_dict(render={"shading": True})).render.shading is True
 
 
 def test_a_bad_mode_or_shading_does_not_cause_follow_up_errors():
+    """An unknown mode is one problem, with no follow-up about iso_value or shading, and a bad shading or iso_value
+    type is one problem too."""
     # with the mode unknown, neither iso_value nor shading can be judged against it
     line = one_problem(scene_dict(render={"mode": "isso", "iso_value": 0.5, "shading": True}))
     assert line.startswith('s.toml: render.mode: unknown value, did you mean "iso"?')
@@ -340,6 +384,7 @@ def test_a_bad_mode_or_shading_does_not_cause_follow_up_errors():
 
 
 def test_gradient_weight_is_a_range_of_gradient_magnitudes():
+    """gradient_weight defaults to None and becomes a float pair, leaving the points as they are."""
     assert parse_scene(scene_dict()).transfer_function.gradient_weight is None
     tf = parse_scene(scene_dict(transfer_function={"gradient_weight": [0, 2]})).transfer_function
     assert tf.gradient_weight == (0.0, 2.0) and all(isinstance(g, float) for g in tf.gradient_weight)
@@ -347,6 +392,8 @@ def test_gradient_weight_is_a_range_of_gradient_magnitudes():
 
 
 def test_gradient_weight_without_points_still_needs_points_for_composite():
+    """gradient_weight does not stand in for points in composite mode (one 'points: missing'); with MIP it is kept
+    with a warning that it is ignored."""
     lines = problems(scene_dict(transfer_function={"points": None, "gradient_weight": [0, 1]}))
     assert len(lines) == 1 and "transfer_function.points: missing" in lines[0]
     with pytest.warns(FdrenderWarning, match='gradient_weight: ignored with render.mode = "mip"'):
@@ -356,6 +403,8 @@ def test_gradient_weight_without_points_still_needs_points_for_composite():
 
 
 def test_gradient_weight_is_checked_beside_bad_points():
+    """Bad points, an empty gradient_weight range and a misspelt key are all reported, three lines, none hiding
+    another."""
     lines = problems(scene_dict(transfer_function={"points": "x", "gradient_weight": [1, 0], "gradent_weight": 1}))
     assert any("transfer_function.points: not an array of tables" in l for l in lines)
     assert any("transfer_function.gradient_weight: empty range" in l for l in lines)
@@ -364,11 +413,14 @@ def test_gradient_weight_is_checked_beside_bad_points():
 
 
 def test_lighting_defaults_to_the_headlight():
+    """Without a lighting section the scene gets the default LightingSpec and no lights, meaning the headlight."""
     lighting = parse_scene(scene_dict()).lighting
     assert lighting == LightingSpec() and lighting.lights == ()
 
 
 def test_lighting_keys_and_lights_are_converted():
+    """Lighting numbers become floats at their limits, light directions are normalised ((0, 3, 4) -> (0, 0.6, 0.8)),
+    and colour and intensity default to white and 1."""
     lighting = parse_scene(scene_dict(lighting={
         "ambient": 0, "diffuse": 4, "specular": 1, "shininess": 1024,
         "lights": [{"direction": [0, 3, 4]}, {"direction": [-2, 0, 0], "color": [1, 0.5, 0], "intensity": 100}],
@@ -380,6 +432,7 @@ def test_lighting_keys_and_lights_are_converted():
 
 
 def test_light_directions_are_normalised_without_overflow():
+    """Directions of 1e300 and 1e-300 normalise to unit vectors without overflow or underflow."""
     lights = parse_scene(scene_dict(lighting={"lights": [
         {"direction": [1e300, 1e300, 0]}, {"direction": [0, 0, 1e-300]},
     ]})).lighting.lights
@@ -388,11 +441,14 @@ def test_light_directions_are_normalised_without_overflow():
 
 
 def test_lighting_without_shading_is_allowed():
+    """A lighting section in an unshaded MIP scene is accepted and kept, and shading stays off."""
     scene = parse_scene(scene_dict(render={"mode": "mip"}, lighting={"ambient": 0.5, "lights": [{"direction": [0, 0, 1]}]}))
     assert scene.lighting.ambient == 0.5 and scene.render.shading is False
 
 
 def test_light_tables_are_checked_one_by_one():
+    """Each light's problems are reported with its index (zero direction, misspelt key, missing direction, colour or
+    intensity out of range, short direction), seven lines."""
     lines = problems(scene_dict(lighting={"lights": [
         {"direction": [0, 0, 0]},
         {"colour": [1, 0, 0], "direction": [1, 0, 0]},
@@ -412,6 +468,7 @@ def test_light_tables_are_checked_one_by_one():
 
 
 def test_at_most_eight_lights():
+    """Eight lights are accepted; a ninth is refused as too many, and its own problem is still reported."""
     light = {"direction": [0, 0, 1]}
     assert len(parse_scene(scene_dict(lighting={"lights": [light] * 8})).lighting.lights) == 8
     lines = problems(scene_dict(lighting={"lights": [light] * 8 + [{"direction": [0, 0, 0]}]}))
@@ -420,6 +477,8 @@ def test_at_most_eight_lights():
 
 
 def test_unknown_lighting_keys_suggest_a_spelling():
+    """A misspelt lighting key and lighting keys at the top level are reported with the right spelling or section; so
+    is a misspelt 'lighting' section."""
     lines = problems({**scene_dict(lighting={"shinyness": 8}), "ambient": 0.1, "lights": [{}]})
     assert 's.toml: lighting.shinyness: unknown key, did you mean "shininess"? (expected one of: ambient, diffuse, specular, shininess, lights)' in lines
     assert any('s.toml: ambient: unknown section, did you mean "lighting.ambient"?' in l for l in lines)
@@ -430,6 +489,7 @@ def test_unknown_lighting_keys_suggest_a_spelling():
 
 
 def test_a_lighting_section_must_be_a_table():
+    """A lighting section that is a number is one problem, not a table."""
     assert "s.toml: lighting: not a table (got 1; expected a [lighting] section)" in one_problem({**scene_dict(), "lighting": 1})
 
 
@@ -456,6 +516,8 @@ intensity = 0.5
 
 
 def test_iso_scene_file_with_lights(tmp_path):
+    """An iso scene file with a lighting section and two lights parses into the expected LightingSpec, the second
+    direction normalised."""
     scene = load_scene(write(tmp_path, ISO_FILE))
     assert scene.render.mode == "iso" and scene.render.iso_value == 0.5
     assert scene.lighting == LightingSpec(specular=0.5, lights=(
@@ -463,6 +525,8 @@ def test_iso_scene_file_with_lights(tmp_path):
 
 
 def test_iso_and_lighting_overrides(tmp_path):
+    """--set overrides replace iso_value, lighting keys and the whole lights array; bad overrides are blamed on the
+    command line, and a file key left invalid by an overridden mode is blamed on the file."""
     path = write(tmp_path, ISO_FILE)
     scene = load_scene(path, ["render.iso_value=0.25", "lighting.ambient=0", "lighting.lights=[{direction=[0,1,0]}]"])
     assert scene.render.iso_value == 0.25 and scene.lighting.ambient == 0.0
@@ -483,17 +547,20 @@ def test_iso_and_lighting_overrides(tmp_path):
 
 
 def test_toml_syntax_error_names_file_and_line(tmp_path):
+    """A TOML syntax error is a SceneError naming the file and the line (3)."""
     path = write(tmp_path, '[camera]\nzoom = 2\nazimuth = \n')
     with pytest.raises(SceneError, match=r"scene\.toml: invalid TOML: .*line 3"):
         load_scene(path)
 
 
 def test_missing_scene_file_is_a_scene_error(tmp_path):
+    """A scene file that does not exist is a SceneError saying it cannot be read and why."""
     with pytest.raises(SceneError, match=r"nope\.toml: cannot read scene file \(No such file"):
         load_scene(tmp_path / "nope.toml")
 
 
 def test_non_utf8_scene_file_is_a_scene_error(tmp_path):
+    """A scene file that is not UTF-8 is a SceneError saying so, not a UnicodeDecodeError."""
     path = tmp_path / "s.toml"
     path.write_bytes(b"[camera]\nroll = 1 # \xff\n")
     with pytest.raises(SceneError, match="not UTF-8"):
@@ -504,6 +571,8 @@ PHANTOM = '[volume]\nphantom = "marschner-lobb"\nshape = [12, 12, 12]\n[render]\
 
 
 def test_overrides_take_toml_values_or_strings(tmp_path):
+    """--set values are TOML where they parse (numbers, lists, quoted strings) and plain strings otherwise; of
+    several overrides of one key the last wins."""
     scene = load_scene(write(tmp_path, PHANTOM), [
         "camera.azimuth=30", "volume.spacing=[1,1,2]", 'output.path="out/a.png"', "render.mode=xray",
         "output.path=out/b.exr", "orbit.frames = 2", "output.path=o/{frame}.exr",
@@ -515,12 +584,15 @@ def test_overrides_take_toml_values_or_strings(tmp_path):
 
 
 def test_override_beats_the_scene_file(tmp_path):
+    """A --set value replaces the scene file's value for the same key."""
     path = write(tmp_path, PHANTOM + "[camera]\nzoom = 2\n")
     assert load_scene(path).camera.zoom == 2.0
     assert load_scene(path, ["camera.zoom=3"]).camera.zoom == 3.0
 
 
 def test_bad_overrides_are_reported_with_the_file_problems(tmp_path):
+    """Malformed and invalid overrides are reported with the command line as their source, beside the scene file's
+    own problems, five lines in one error."""
     path = write(tmp_path, PHANTOM + "[camera]\nzoom = 0\n")
     with pytest.raises(SceneError) as info:
         load_scene(path, ["camera.roll=abc", "noequals", "volume.phantom.x=1", "camera.elevaton=3"])
@@ -540,16 +612,22 @@ def test_bad_overrides_are_reported_with_the_file_problems(tmp_path):
     ("volume.spacing=[1,1,2]", ("volume", "spacing"), [1, 1, 2]),
 ])
 def test_split_override(item, parts, value):
+    """split_override splits KEY=VALUE into the dotted key's parts and its value, trimming spaces, TOML where it
+    parses and a string otherwise."""
     assert split_override(item) == (parts, value)
 
 
 @pytest.mark.parametrize("item", ["noequals", "=3", "camera.=3", "camera..zoom=3"])
 def test_split_override_refuses_bad_syntax(item):
+    """An item without '=', or with an empty key or key part, is refused with the one message that shows the expected
+    form."""
     with pytest.raises(ValueError, match=r"^not KEY=VALUE \(expected e\.g\. camera\.azimuth=30\)$"):
         split_override(item)
 
 
 def test_overridden_volume_path_is_relative_to_the_current_folder(tmp_path, monkeypatch):
+    """A volume.path given by --set is relative to the current folder, where the user typed it, not to the scene's
+    folder."""
     (tmp_path / "here.npy").write_bytes(b"")
     sub = tmp_path / "scenes"
     sub.mkdir()
@@ -560,12 +638,15 @@ def test_overridden_volume_path_is_relative_to_the_current_folder(tmp_path, monk
 
 @pytest.mark.parametrize("key, value", [("sampling_distance", 0.25), ("warp", "linear"), ("warp_oversampling", 2)])
 def test_standard_method_warns_about_the_keys_it_ignores(key, value):
+    """With method 'standard', setting sampling_distance, warp or warp_oversampling warns that the key is ignored,
+    and the scene still parses."""
     with pytest.warns(FdrenderWarning, match=f'render.{key}: ignored with render.method = "standard"'):
         scene = parse_scene(scene_dict(render={"method": "standard", key: value}))
     assert scene.render.method == "standard"
 
 
 def test_standard_method_alone_does_not_warn():
+    """Method 'standard' with none of the keys it ignores parses without any warning."""
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -1,4 +1,4 @@
-"""Shaded composite renders of a Gaussian blob, gradient-weighted opacity, and the iso mode's files (issue 4)."""
+"""Shaded composite renders of a Gaussian blob, gradient-weighted opacity, and the iso mode's files ."""
 
 import numpy as np
 import pytest
@@ -42,6 +42,8 @@ def straight(rgba):
 
 
 def test_headlight_lights_the_middle_more_than_the_rim(blob):
+    """Under the headlight (ambient 0.2, diffuse 0.7) the shell facing the eye is lit at colour × 0.9, the closed
+    form for a normal towards the light, and clearly brighter than near its rim, where the surface turns away."""
     rgba = shaded(blob, LightingSpec(ambient=0.2, diffuse=0.7, specular=0.0))
     colour = straight(rgba)[..., 0]
     middle = colour[SIZE[1] // 2, SIZE[0] // 2]
@@ -64,6 +66,8 @@ def test_ambient_only_is_colour_times_ambient(blob):
 
 
 def test_a_light_from_plus_x_lights_the_plus_x_side(blob):
+    """A single light from +x, seen from -y (image right is +x), lights the right side of the blob clearly more than
+    the left: light directions are in world axes."""
     # seen from -y, image right is +x
     lighting = LightingSpec(ambient=0.1, diffuse=0.9, specular=0.0, lights=(LightSpec(direction=(1.0, 0.0, 0.0)),))
     colour = straight(shaded(blob, lighting, azimuth=-90, elevation=0))[..., 0]
@@ -73,6 +77,8 @@ def test_a_light_from_plus_x_lights_the_plus_x_side(blob):
 
 
 def test_headlight_specular_highlight_is_at_the_centre(blob):
+    """With specular only, the headlight's highlight on a sphere lies within half a pixel of the image centre, where
+    the normal faces the eye, from an oblique view."""
     rgba = shaded(blob, LightingSpec(ambient=0.0, diffuse=0.0, specular=1.0, shininess=32.0),
                   azimuth=130, elevation=35)
     brightest = np.unravel_index(np.argmax(rgba[..., 0]), rgba.shape[:2])
@@ -130,6 +136,8 @@ def iso_scene(tmp_path, monkeypatch):
 
 
 def test_iso_exr_carries_depth_and_unit_normals(iso_scene):
+    """The iso EXR written through the CLI has Z and unit N.X/N.Y/N.Z channels: depth +inf and colour 0 where the
+    sphere is missed, finite where it is hit."""
     result = run("scene.toml")
     assert result.exit_code == 0, result.output + result.stderr
     pixels, channels, _ = image.read_image(iso_scene / "out" / "iso.exr")
@@ -144,6 +152,7 @@ def test_iso_exr_carries_depth_and_unit_normals(iso_scene):
 
 
 def test_iso_png_is_straight_rgba(iso_scene):
+    """The iso PNG is straight RGBA: colour 0 where alpha is 0, and the opaque lit white surface bright (above 0.5)."""
     result = run("scene.toml", "-o", "out/iso.png")
     assert result.exit_code == 0, result.output + result.stderr
     pixels, channels, _ = image.read_image(iso_scene / "out" / "iso.png")

@@ -1,4 +1,4 @@
-"""Slab-wise rendering: peak memory follows the budget, the images do not (issue 3)."""
+"""Slab-wise rendering: peak memory follows the budget, the images do not."""
 
 from dataclasses import replace
 from pathlib import Path
@@ -29,6 +29,8 @@ RENDERS = {"composite": {}, "xray": {}, "mip": {}, "iso": {"iso_value": 0.5},
 @pytest.mark.parametrize("render", list(RENDERS))
 @pytest.mark.parametrize("angles", [(30, 20), (100, -40), (0, 90)])  # k = x, y and z
 def test_images_are_identical_at_three_budgets(render, angles):
+    """Budgets for 1, about 12 and all slices per pass give bit-identical frames and AOVs in every mode and for k
+    along x, y and z: the memory limit changes how much is resampled at once, not the picture."""
     volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0), ((3, -2, 4), 2.5, 0.6)])
     options = {"mode": render, **RENDERS[render]}
     scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.5, **options),
@@ -87,6 +89,8 @@ def test_frames_rendered_from_threads_at_once_are_the_frames_rendered_in_turn():
 
 
 def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thread(monkeypatch):
+    """An exception raised in the compositing thread at slice 20 propagates to render_frame's caller with its
+    message, and no fdrender-composite thread is left running."""
     import threading
 
     from fdrender import composite

@@ -13,6 +13,8 @@ from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunct
 
 @pytest.mark.parametrize("filter", spatial.FILTERS)
 def test_kernels_reproduce_constants_and_ramps_and_their_derivatives(filter):
+    """Every spatial filter's taps sum to 1 and reproduce a ramp (the first moment is t), and its derivative taps sum
+    to 0 with slope 1, to 1e-14: the least any interpolation kernel must do."""
     t = np.linspace(0, 0.999, 11)
     offsets, weights = spatial.kernel_taps(filter, t)
     _, slopes = spatial.kernel_taps(filter, t, derivative=True)
@@ -24,6 +26,8 @@ def test_kernels_reproduce_constants_and_ramps_and_their_derivatives(filter):
 
 @pytest.mark.parametrize("filter", ["linear", "catmull-rom", "cubic", "d0c3-4ef"])
 def test_interpolating_filters_pass_through_the_samples(filter):
+    """The interpolating filters give the samples back exactly (1e-12) at zero shift in the 2-D twin and at sample
+    positions along one axis, the cubic B-spline on its prefiltered coefficients."""
     rng = np.random.default_rng(3)
     slices = rng.normal(size=(2, 12, 10))
     coefficients = np.stack([spatial.prefilter(plane, filter) for plane in slices])  # 2-D per slice

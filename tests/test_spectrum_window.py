@@ -1,4 +1,4 @@
-"""Spectral windows against ringing (issue 5): their values, what they keep, what they remove."""
+"""Spectral windows against ringing: their values, what they keep, what they remove."""
 
 import numpy as np
 import pytest
@@ -8,6 +8,8 @@ from fdrender import fourier, spectrum
 
 @pytest.mark.parametrize("boundary", ["zero", "mirror", "periodic"])
 def test_window_none_leaves_the_spectrum_and_the_extension_bit_identical(boundary):
+    """window = 'none' (whatever its alpha) gives bit for bit the unwindowed spectrum and extension, for every
+    boundary, so the default changes nothing."""
     volume = np.random.default_rng(3).random((9, 10, 7)).astype(np.float32)
     plain = spectrum.compute_spectrum(volume, boundary)
     none = spectrum.compute_spectrum(volume, boundary, window="none", window_alpha=0.3)
@@ -17,6 +19,8 @@ def test_window_none_leaves_the_spectrum_and_the_extension_bit_identical(boundar
 
 
 def test_window_values_at_dc_nyquist_and_in_tukeys_flat_band():
+    """The window profiles at r = 0, 1/4, 1/2, 3/4 and 1 of Nyquist equal their closed forms (Hann, Hamming, Tukey
+    0.5), and Tukey reduces to 'none' at alpha 0 and to Hann at alpha 1."""
     r = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
     np.testing.assert_allclose(spectrum.window_profile(r, "none"), 1.0)
     np.testing.assert_allclose(spectrum.window_profile(r, "hann"), [1, 0.8535534, 0.5, 0.1464466, 0], atol=1e-7)
@@ -30,6 +34,8 @@ def test_window_values_at_dc_nyquist_and_in_tukeys_flat_band():
 
 @pytest.mark.parametrize("n", [8, 9])
 def test_window_per_bin_is_even_in_f_and_the_half_axis_agrees(n):
+    """The per-bin window is even in frequency, its half-axis form is the first n/2 + 1 bins of the full one, and
+    only an even length reaches Nyquist, where Hann is 0."""
     full = spectrum.spectral_window(n, "hann")
     np.testing.assert_array_equal(full, full[-np.arange(n) % n])  # w(-f) = w(f)
     np.testing.assert_array_equal(spectrum.spectral_window(n, "hann", half=True), full[: n // 2 + 1])
@@ -89,10 +95,13 @@ RINGING = {"none": (0.38, 0.16), "hann": (0.018, 0.0094), "hamming": (0.0095, 0.
 
 @pytest.mark.parametrize("window", ["none", "hann", "hamming", "tukey"])
 def test_windows_reduce_the_ringing_of_a_hard_edged_cube(window):
+    """The over- and undershoot of a hard-edged cube's slice resampled half a sample off the grid match the measured
+    values per window within 5 %, and every window cuts the unwindowed overshoot below 45 % and undershoot below 55
+    %."""
     image = cube_slice_at_half_samples(window)
     overshoot, undershoot = image.max() - 1.0, -image.min()
     want_over, want_under = RINGING[window]
     assert overshoot == pytest.approx(want_over, rel=0.05)
     assert undershoot == pytest.approx(want_under, rel=0.05)
-    if window != "none":  # the point of a window: at most 45% of the unwindowed ringing, either side
+    if window != "none":  # the point of a window: at most 45 % of the unwindowed overshoot, 55 % of its undershoot
         assert overshoot < 0.45 * RINGING["none"][0] and undershoot < 0.55 * RINGING["none"][1]

@@ -1,4 +1,4 @@
-"""Stability where methods fail (issue 5): wrap-around, axis switches, odd shapes, extreme settings.
+"""Stability where methods fail: wrap-around, axis switches, odd shapes, extreme settings.
 
 Every case renders within a stated tolerance or fails with a clear message; none crashes or returns NaN.
 """
@@ -67,6 +67,9 @@ def test_no_popping_when_the_orbit_crosses_a_principal_axis_switch(method):
 @pytest.mark.parametrize("shape", [(1, 64, 64), (64, 1, 64), (2, 2, 2), (7, 11, 13), (3, 64, 64), (17, 5, 3)])
 @pytest.mark.parametrize("mode", ["composite", "xray", "mip"])
 def test_tiny_odd_prime_and_flat_volumes_render_finite_frames(shape, mode):
+    """Volumes one or two samples thick, tiny, or of odd and prime sizes render finite frames with something in view,
+    in every mode and from the top, an oblique rolled view and the side: shapes the FFT and the warp handle by
+    special cases."""
     volume = np.random.default_rng(sum(shape)).random(shape[::-1])
     for camera in (CameraSpec(azimuth=0, elevation=90), CameraSpec(azimuth=33, elevation=-47, roll=12),
                    CameraSpec(azimuth=90, elevation=0)):
@@ -77,6 +80,8 @@ def test_tiny_odd_prime_and_flat_volumes_render_finite_frames(shape, mode):
 
 @pytest.mark.parametrize("zoom", [0.25, 0.5, 20.0])
 def test_extreme_zoom_stays_finite_and_sane(zoom):
+    """At zoom 0.25, 0.5 and 20 the x-ray of a Gaussian stays finite and its peak is the closed-form central line
+    integral sqrt(2 pi) sigma, within 5 % (25 % when minifying, where the low pass takes its share)."""
     volume = phantoms.gaussian_blobs((16, 16, 16), (1, 1, 1), [((0.0, 0.0, 0.0), 2.5, 1.0)])
     frame = render(volume, CameraSpec(azimuth=30, elevation=20, zoom=zoom), mode="xray")
     peak = 1.0 * np.sqrt(2 * np.pi) * 2.5  # the central line integral
@@ -86,6 +91,8 @@ def test_extreme_zoom_stays_finite_and_sane(zoom):
 
 @pytest.mark.parametrize("sampling_distance", [2.0, 1.0, 0.01])
 def test_extreme_sampling_distances_integrate_the_same(sampling_distance):
+    """At sampling distances 2, 1 and 0.01 the central x-ray of a band-limited Gaussian equals its closed-form line
+    integral within 0.2 %: the rectangle rule is exact for it, and a tiny step does not accumulate error."""
     volume = phantoms.gaussian_blobs((16, 16, 16), (1, 1, 1), [((0.0, 0.0, 0.0), 2.5, 1.0)])
     frame = render(volume, CameraSpec(azimuth=30, elevation=20, size=(9, 9)), mode="xray",
                    sampling_distance=sampling_distance)
@@ -95,6 +102,8 @@ def test_extreme_sampling_distances_integrate_the_same(sampling_distance):
 
 @pytest.mark.parametrize("method", METHODS)
 def test_float32_and_float64_agree(method):
+    """For every method, the float32 composite frame agrees with the float64 one within 2e-6, so single precision
+    costs no visible accuracy."""
     volume = phantoms.gaussian_blobs((24, 20, 28), (1, 1, 1), [((1.0, -2.0, 0.5), 3.0, 1.0)])
     camera = CameraSpec(azimuth=70, elevation=-30, roll=10)
     single = render(volume, camera, mode="composite", method=method).rgba
@@ -158,6 +167,8 @@ def test_a_case_that_raises_is_recorded_never_raised():
 
 
 def test_a_frame_with_nan_is_a_failure(monkeypatch):
+    """A render that returns a NaN pixel is recorded as a failure naming how many values are non-finite (1 of 324),
+    never as a pass."""
     real = pipeline.render_frame
 
     def poisoned(*args, **kwargs):
@@ -207,6 +218,9 @@ def quick_report(tmp_path_factory):
 
 
 def test_quick_report_passes_every_case_for_every_method_and_window(quick_report):
+    """`bench stability --quick` writes a CSV of stability.COLUMNS with no failed case: every pass within its stated
+    tolerance, every refusal with a message, each method covering every case and ringing setting; the summary line
+    counts them and the Markdown has a section per case."""
     out, result = quick_report
     with (out / "stability.csv").open(newline="") as file:
         rows = list(csv.DictReader(file))

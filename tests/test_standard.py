@@ -1,5 +1,7 @@
-"""Classic shear-warp (render.method = "standard"): the voxel slices, bilinear in the slices and in the warp,
-opacity corrected for the view's step length |v'|; against closed forms and the other methods."""
+"""Classic shear-warp (render.method = "standard") against closed forms and the other methods.
+
+It samples the voxel slices, bilinear in the slices and in the warp, with opacity corrected for the view's
+step length |v'|."""
 
 import math
 
@@ -50,6 +52,8 @@ def test_one_sample_per_voxel_slice_and_per_voxel_in_the_slices(angles):
 
 
 def test_the_scene_warp_and_sampling_distance_do_not_change_the_frame():
+    """Classic shear-warp ignores the scene's warp filter, sampling distance and warp oversampling: frames with them
+    changed are bit-identical to the plain one."""
     shape = (12, 10, 14)
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((1.0, 0.0, -1.0), 2.5, 1.0)])
     camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
@@ -247,6 +251,8 @@ RENDERS = {"composite": {}, "xray": {}, "mip": {}, "iso": {"iso_value": 0.5},
 @pytest.mark.parametrize("shape", [(7, 11, 13), (17, 5, 3), (1, 16, 16), (2, 2, 2)])
 @pytest.mark.parametrize("name", list(RENDERS))
 def test_every_mode_renders_finite_frames_on_odd_shapes(shape, name):
+    """Classic shear-warp renders finite frames with no NaN AOV on odd, flat and 2-voxel shapes in every mode, and
+    draws something (except iso on volumes too thin for a crossing)."""
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((0.5, -0.5, 0.0), 1.5, 1.0)])
     options = {"mode": name, **RENDERS[name]}
     scene = standard_scene(shape, **options)

@@ -1,5 +1,7 @@
-"""fdrender.testing.assert_matches_golden: a passing check leaves nothing, a failing one its three images,
-a missing baseline fails, and baselines are written only when asked (issue 8)."""
+"""fdrender.testing.assert_matches_golden: what a check leaves behind, and when baselines are written.
+
+A passing check leaves nothing, a failing one its three images, a missing baseline fails, and baselines
+are written only when asked."""
 
 import pytest
 from cli_support import PHANTOM_VOLUME, scene_text
@@ -18,6 +20,8 @@ def scene(tmp_path, monkeypatch):
 
 
 def test_missing_baseline_fails_and_says_how_to_create_it(scene, tmp_path, capsys):
+    """A missing baseline fails the assertion with the path and the --fdrender-regenerate hint, writes no baseline,
+    and leaves the render in the results folder for inspection."""
     baseline = tmp_path / "golden" / "view.exr"
     with pytest.raises(AssertionError, match=r"missing baseline .*view\.exr .*pytest --fdrender-regenerate"):
         assert_matches_golden(scene, baseline, results_dir=tmp_path / "results")
@@ -26,6 +30,8 @@ def test_missing_baseline_fails_and_says_how_to_create_it(scene, tmp_path, capsy
 
 
 def test_regenerate_only_when_asked(scene, tmp_path, monkeypatch):
+    """regenerate=True or the environment variable set writes (and rewrites) the baseline, deterministic; values such
+    as '0', 'false', 'No', ' off ' or empty do not ask for it."""
     baseline = tmp_path / "golden" / "view.exr"
     assert_matches_golden(scene, baseline, regenerate=True)
     written = baseline.read_bytes()
@@ -39,6 +45,7 @@ def test_regenerate_only_when_asked(scene, tmp_path, monkeypatch):
 
 
 def test_pass_leaves_nothing_behind(scene, tmp_path):
+    """A render matching its baseline returns the baseline's path and leaves the results folder empty."""
     baseline = tmp_path / "view.exr"
     assert_matches_golden(scene, baseline, regenerate=True)
     results = tmp_path / "results"
@@ -47,6 +54,9 @@ def test_pass_leaves_nothing_behind(scene, tmp_path):
 
 
 def test_failure_leaves_three_images_and_prints_their_paths(scene, tmp_path, capsys):
+    """A mismatch (azimuth 45 against a baseline at 30) warns which settings differ, fails naming the RMS, and leaves
+    result, expected (the baseline's bytes) and diff images whose paths are in the message and on stdout; a looser
+    rule then passes and clears them."""
     baseline = tmp_path / "view.png"
     assert_matches_golden(scene, baseline, regenerate=True)
     results = tmp_path / "results"

@@ -8,6 +8,8 @@ from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
 
 
 def test_camera_frame_at_azimuth_0_elevation_0():
+    """At azimuth 0 and elevation 0 the camera looks along -x with right +y and up +z, as the convention defines, to
+    1e-15."""
     forward, right, up = view.camera_frame(CameraSpec(azimuth=0, elevation=0, roll=0))
     np.testing.assert_allclose(forward, [-1, 0, 0], atol=1e-15)
     np.testing.assert_allclose(right, [0, 1, 0], atol=1e-15)
@@ -15,6 +17,8 @@ def test_camera_frame_at_azimuth_0_elevation_0():
 
 
 def test_camera_frame_from_above_and_with_roll():
+    """From above, forward is -z, right +y and up -x (u = e × r, defined at the pole); a roll of 90 degrees turns
+    right to +z and up to -y, counter-clockwise."""
     forward, right, up = view.camera_frame(CameraSpec(azimuth=0, elevation=90))
     np.testing.assert_allclose(forward, [0, 0, -1], atol=1e-15)
     np.testing.assert_allclose(right, [0, 1, 0], atol=1e-15)
@@ -25,6 +29,8 @@ def test_camera_frame_from_above_and_with_roll():
 
 
 def test_pixel_origins_follow_the_pixel_convention():
+    """Pixel origins are centred on the target and spaced h / zoom (0.25 here): the top-left and bottom-right pixels
+    of a 5 x 4 image land where the convention puts them, worked by hand."""
     camera = CameraSpec(azimuth=0, elevation=0, zoom=2.0, target=(1.0, 2.0, 3.0))
     origins = view.pixel_origins(camera, (5, 4), (0.5, 1.0, 1.0))
     np.testing.assert_allclose(origins[0, 0], [1.0, 2.0 - 2 * 0.25, 3.0 + 1.5 * 0.25])  # top left
@@ -32,6 +38,8 @@ def test_pixel_origins_follow_the_pixel_convention():
 
 
 def test_ray_samples_are_centred_and_cells_tile_the_box():
+    """Ray samples are evenly spaced by sampling distance / step length, centred on the box, and their cells tile it
+    exactly from -0.5 to n - 0.5 without gaps."""
     positions, cells, dk = view.ray_samples(10, 1.25, 0.7)
     assert dk == pytest.approx(0.7 / 1.25)
     np.testing.assert_allclose(np.diff(positions), dk)
@@ -42,6 +50,8 @@ def test_ray_samples_are_centred_and_cells_tile_the_box():
 
 
 def test_cell_weights_are_the_share_of_the_cell_inside_the_box():
+    """A sample's weight is the share of its cell where the ray is inside the box along both i and j, the overlap of
+    the two intervals (1, 0.75 and 0.5, worked by hand), and 1 where the cell lies wholly inside."""
     cell, dk = (2.0, 3.0), 1.0
     inside_i = np.array([[-np.inf, np.inf], [2.25, np.inf], [-np.inf, 2.5]])
     inside_j = np.array([[-np.inf, np.inf], [2.0, 2.75]])
@@ -88,6 +98,8 @@ def blob_centroid(camera, centre):
     (CameraSpec(azimuth=0, elevation=0, roll=90), (0, 0, 6), (6, 0)),
 ])
 def test_world_directions_land_where_the_convention_says(camera, centre, expect_offset):
+    """A blob offset along a world axis shows up at the image offset the camera convention predicts (image right and
+    up per view, zoom doubling offsets), measured by the x-ray's centroid to 1e-3 pixels."""
     col, row, shape = blob_centroid(camera, centre)
     height, width = shape
     assert col - (width - 1) / 2 == pytest.approx(expect_offset[0], abs=1e-3)
@@ -95,10 +107,12 @@ def test_world_directions_land_where_the_convention_says(camera, centre, expect_
 
 
 def test_default_size_fits_the_box_from_any_direction():
+    """The default image is square: zoom times the box diagonal in voxel units, rounded up, plus a 2-pixel margin;
+    worked by hand, 99 pixels for a 10×20×60 box at zoom 1.5."""
     assert view.default_size((10, 20, 30), (1.0, 1.0, 2.0), 1.5) == (99, 99)  # ceil(1.5 * sqrt(100 + 400 + 3600)) + 2
 
 
-# Minification (issue 5): at zoom < 1 the slice spectra are truncated to the output's band
+# Minification: at zoom < 1 the slice spectra are truncated to the output's band (an ideal low-pass, not aliasing)
 
 
 @pytest.mark.parametrize("sample, m", [
@@ -106,6 +120,9 @@ def test_default_size_fits_the_box_from_any_direction():
     (1.1, 35), (2.0, 18), (4.0, 9), (100.0, 1),  # minifying: m = the fast length >= n' / sample, < n'
 ])
 def test_slice_grid_truncates_only_when_minifying(sample, m):
+    """The slice grid keeps at least the padded length (m > 36) when magnifying or near zoom 1, and truncates to the
+    fast length >= n' / sample when minifying, never coarser than asked, with its start and count following from
+    delta."""
     grid = view.slice_grid(32, 36, 2, sample, (0.0, 31.0), (-0.5, 31.5), 16, fft.next_fast_length)
     assert grid.m == m
     assert grid.delta == pytest.approx(36 / m)

@@ -32,6 +32,8 @@ def load_error(spec) -> str:
      (np.float32, np.float32), (np.float64, np.float64)],
 )
 def test_npy_dtypes(tmp_path, dtype, expected):
+    """.npy volumes of integer and half dtypes load as float32, float32 and float64 keep their type, C-contiguous and
+    equal to the data."""
     a = vol(dtype=dtype)
     np.save(tmp_path / "v.npy", a)
     out = load_volume(VolumeSpec(path=tmp_path / "v.npy"))
@@ -40,6 +42,8 @@ def test_npy_dtypes(tmp_path, dtype, expected):
 
 
 def test_npy_fortran_order_and_big_endian_come_back_c_native(tmp_path):
+    """A Fortran-ordered big-endian .npy (with an upper-case suffix) loads as a writable C-contiguous native float32
+    array with the same values."""
     a = np.asfortranarray(vol()).astype(">f4")
     with open(tmp_path / "f.NPY", "wb") as f:  # suffix is case-insensitive
         np.save(f, a)
@@ -51,6 +55,8 @@ def test_npy_fortran_order_and_big_endian_come_back_c_native(tmp_path):
 
 @pytest.mark.parametrize("byte_order, code", [("little", "<"), ("big", ">")])
 def test_raw_round_trip(tmp_path, byte_order, code):
+    """A raw int16 file of negative values loads exactly in the byte order given; the other byte order gives other
+    numbers, so the option is honoured."""
     a = (vol((2, 3, 4), np.float64) * 1000 - 5000).astype(np.int16)  # negative values too
     (tmp_path / "v.raw").write_bytes(a.astype(code + "i2").tobytes())
     spec = VolumeSpec(path=tmp_path / "v.raw", shape=(4, 3, 2), dtype="int16", byte_order=byte_order)
@@ -64,6 +70,7 @@ def test_raw_round_trip(tmp_path, byte_order, code):
 
 
 def test_raw_float64_big_endian(tmp_path):
+    """A big-endian float64 raw file loads as float64 with the exact values."""
     a = vol((2, 2, 3), np.float64) / 7
     (tmp_path / "d.raw").write_bytes(a.astype(">f8").tobytes())
     out = load_volume(VolumeSpec(path=tmp_path / "d.raw", shape=(3, 2, 2), dtype="float64", byte_order="big"))
@@ -72,6 +79,7 @@ def test_raw_float64_big_endian(tmp_path):
 
 
 def test_npz_member_selection(tmp_path):
+    """A single-array .npz loads its only member; a two-array one loads the member volume.array names."""
     a, b = vol(), vol() * 2
     np.savez(tmp_path / "one.npz", density=a)
     np.testing.assert_array_equal(load_volume(VolumeSpec(path=tmp_path / "one.npz")), a)
@@ -81,6 +89,8 @@ def test_npz_member_selection(tmp_path):
 
 
 def test_phantom_marschner_lobb():
+    """A phantom source loads as phantoms.marschner_lobb of that shape, in [z, y, x] order; without a shape it is
+    refused, as the scene refuses it."""
     out = load_volume(VolumeSpec(phantom="marschner-lobb", shape=(9, 7, 5)))
     assert out.shape == (5, 7, 9) and out.dtype == np.float64
     np.testing.assert_array_equal(out, marschner_lobb((9, 7, 5)))
@@ -92,17 +102,20 @@ def test_phantom_marschner_lobb():
 
 
 def test_missing_file(tmp_path):
+    """A missing volume file is refused with its path and 'not found'."""
     msg = load_error(VolumeSpec(path=tmp_path / "nope.npy"))
     assert str(tmp_path / "nope.npy") in msg and "not found" in msg
 
 
 def test_directory_instead_of_file(tmp_path):
+    """A folder named like a volume file is refused saying it is a directory."""
     (tmp_path / "d.npy").mkdir()
     assert "is a directory" in load_error(VolumeSpec(path=tmp_path / "d.npy"))
 
 
 @pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="root reads any file")
 def test_unreadable_file(tmp_path):
+    """A file without read permission (for users other than root) is refused with 'permission denied'."""
     p = tmp_path / "v.npy"
     np.save(p, vol())
     p.chmod(0)
@@ -113,6 +126,8 @@ def test_unreadable_file(tmp_path):
 
 
 def test_unreadable_file_simulated(tmp_path, monkeypatch):
+    """A failed open (PermissionError, raised by patching open so it works as root too) is refused with the path and
+    'permission denied'."""
     # Also covered where tests run as root (CI containers), by failing the open itself.
     import builtins
 
@@ -131,12 +146,15 @@ def test_unreadable_file_simulated(tmp_path, monkeypatch):
 
 
 def test_unknown_suffix(tmp_path):
+    """A file of an unknown extension is refused naming the extension and the supported formats."""
     (tmp_path / "v.vtk").write_bytes(b"# vtk DataFile Version 3.0\n")
     msg = load_error(VolumeSpec(path=tmp_path / "v.vtk"))
     assert "unknown volume format" in msg and "'.vtk'" in msg and ".npy, .npz, .raw, .nii" in msg
 
 
 def test_truncated_npy(tmp_path):
+    """A .npy 10 bytes short is refused as truncated with the sizes got and expected and the header's shape and
+    dtype."""
     p = tmp_path / "t.npy"
     np.save(p, vol(dtype=np.float32))
     full = p.stat().st_size
@@ -147,6 +165,7 @@ def test_truncated_npy(tmp_path):
 
 
 def test_npy_header_truncated(tmp_path):
+    """A .npy cut inside its header is refused as a damaged header."""
     p = tmp_path / "h.npy"
     np.save(p, vol())
     p.write_bytes(p.read_bytes()[:20])
@@ -154,6 +173,7 @@ def test_npy_header_truncated(tmp_path):
 
 
 def test_not_a_numpy_file(tmp_path):
+    """A text file named .npy is refused as not a numpy file, quoting its first bytes."""
     p = tmp_path / "text.npy"
     p.write_text("hello, world\n")
     msg = load_error(VolumeSpec(path=p))
@@ -161,12 +181,14 @@ def test_not_a_numpy_file(tmp_path):
 
 
 def test_empty_file(tmp_path):
+    """An empty .npy is refused as not a numpy file, saying it is empty."""
     p = tmp_path / "empty.npy"
     p.write_bytes(b"")
     assert "not a numpy .npy file (got an empty file" in load_error(VolumeSpec(path=p))
 
 
 def test_pickle_is_refused(tmp_path):
+    """A pickle named .npy is recognised as pickled Python data and refused, without unpickling."""
     p = tmp_path / "evil.npy"
     p.write_bytes(pickle.dumps({"volume": [1, 2, 3]}))
     msg = load_error(VolumeSpec(path=p))
@@ -174,6 +196,7 @@ def test_pickle_is_refused(tmp_path):
 
 
 def test_object_array_is_refused(tmp_path):
+    """An object-dtype .npy is refused as holding Python objects, which would need pickle."""
     p = tmp_path / "obj.npy"
     a = np.empty((2, 2, 2), dtype=object)
     a[...] = "x"
@@ -183,6 +206,7 @@ def test_object_array_is_refused(tmp_path):
 
 
 def test_npz_saved_as_npy_gets_a_hint(tmp_path):
+    """An .npz archive named .npy is refused with the hint that it is a zip archive, maybe an .npz."""
     p = tmp_path / "arch.npy"
     with open(p, "wb") as f:
         np.savez(f, a=vol())
@@ -201,6 +225,8 @@ def test_npz_saved_as_npy_gets_a_hint(tmp_path):
      (np.zeros((2, 2, 2), dtype=[("a", "f4")]), "non-numeric data")],
 )
 def test_bad_array_content(tmp_path, array, fragment):
+    """Arrays that are not a 3-D numeric volume (2-D, 5-D, 4-D without index, empty, boolean, complex, strings,
+    structured) are refused with the path and what is wrong."""
     p = tmp_path / "bad.npy"
     np.save(p, array)
     msg = load_error(VolumeSpec(path=p))
@@ -208,6 +234,7 @@ def test_bad_array_content(tmp_path, array, fragment):
 
 
 def test_nan_and_inf_are_counted(tmp_path):
+    """Non-finite voxels are refused with the counts of NaN and infinities and the first one's (x, y, z)."""
     a = vol()
     a[0, 1, 2] = np.nan
     a[1, 0, 0] = np.nan
@@ -219,6 +246,7 @@ def test_nan_and_inf_are_counted(tmp_path):
 
 
 def test_float64_overflowing_float32_is_not_silently_inf(tmp_path):
+    """A float64 voxel of 1e300 stays float64 and finite: the loader does not cast to float32 and make it inf."""
     a = vol(dtype=np.float64)
     a[0, 0, 0] = 1e300  # float64 stays float64, so this is a finite, legal voxel
     p = tmp_path / "big.npy"
@@ -227,6 +255,8 @@ def test_float64_overflowing_float32_is_not_silently_inf(tmp_path):
 
 
 def test_raw_size_mismatch(tmp_path):
+    """A raw file whose size disagrees with shape and dtype is refused with the arithmetic (100
+    bytes vs 48 = 4×3×2 × 2 of int16)."""
     p = tmp_path / "v.raw"
     p.write_bytes(b"\0" * 100)
     msg = load_error(VolumeSpec(path=p, shape=(4, 3, 2), dtype="int16"))
@@ -234,6 +264,8 @@ def test_raw_size_mismatch(tmp_path):
 
 
 def test_raw_needs_shape_and_dtype(tmp_path):
+    """A raw file without shape or dtype, with an unknown or complex dtype, or with an invalid byte order is refused
+    naming the key and the rule."""
     p = tmp_path / "v.raw"
     p.write_bytes(b"\0" * 8)
     assert "needs volume.shape" in load_error(VolumeSpec(path=p, dtype="uint8"))
@@ -245,6 +277,7 @@ def test_raw_needs_shape_and_dtype(tmp_path):
 
 
 def test_raw_nan_counted(tmp_path):
+    """Non-finite values in a raw file are counted and located like those of an .npy."""
     a = np.zeros((2, 2, 2), dtype="<f4")
     a[1, 1, 1] = np.inf
     p = tmp_path / "v.raw"
@@ -254,23 +287,27 @@ def test_raw_nan_counted(tmp_path):
 
 
 def test_npz_ambiguous_lists_members(tmp_path):
+    """An .npz of several arrays without volume.array is refused listing the members and naming the key."""
     np.savez(tmp_path / "two.npz", density=vol(), mask=vol())
     msg = load_error(VolumeSpec(path=tmp_path / "two.npz"))
     assert "cannot tell which array" in msg and "got 2 arrays: 'density', 'mask'" in msg and "volume.array" in msg
 
 
 def test_npz_missing_member_lists_members(tmp_path):
+    """A volume.array that names no member is refused listing the members there are."""
     np.savez(tmp_path / "one.npz", density=vol())
     msg = load_error(VolumeSpec(path=tmp_path / "one.npz", array="ct"))
     assert "no array named 'ct' (got arrays: 'density'" in msg
 
 
 def test_npz_empty_archive(tmp_path):
+    """An .npz with no arrays is refused saying it has none."""
     np.savez(tmp_path / "none.npz")
     assert "got 0 arrays: none" in load_error(VolumeSpec(path=tmp_path / "none.npz"))
 
 
 def test_npz_not_a_zip(tmp_path):
+    """An .npy renamed .npz is refused as not an .npz archive."""
     p = tmp_path / "fake.npz"
     np.save(tmp_path / "real.npy", vol())
     p.write_bytes((tmp_path / "real.npy").read_bytes())
@@ -278,6 +315,7 @@ def test_npz_not_a_zip(tmp_path):
 
 
 def test_npz_truncated(tmp_path):
+    """A truncated .npz is refused as a damaged archive."""
     p = tmp_path / "cut.npz"
     np.savez(p, a=vol())
     p.write_bytes(p.read_bytes()[:200])
@@ -285,6 +323,8 @@ def test_npz_truncated(tmp_path):
 
 
 def test_npz_member_content_checked(tmp_path):
+    """The chosen .npz member gets the same content checks as an .npy (non-finite, not 3-D), and the message names
+    the member."""
     a = vol()
     a[0, 0, 0] = np.nan
     np.savez(tmp_path / "m.npz", good=vol(), bad=a, flat=np.zeros(3))
@@ -294,6 +334,7 @@ def test_npz_member_content_checked(tmp_path):
 
 
 def test_npz_object_member_refused(tmp_path):
+    """An .npz member of object dtype is refused as holding Python objects."""
     p = tmp_path / "obj.npz"
     a = np.empty((2, 2, 2), dtype=object)
     with zipfile.ZipFile(p, "w") as zf:
@@ -303,6 +344,8 @@ def test_npz_object_member_refused(tmp_path):
 
 
 def test_source_must_be_exactly_one(tmp_path):
+    """A spec with no source, both a path and a phantom, an unknown phantom or a too-thin phantom shape is refused by
+    the loader itself, not only by the scene parser."""
     assert "no source" in load_error(VolumeSpec())
     assert "both a path and a phantom" in load_error(VolumeSpec(path=tmp_path / "v.npy", phantom="marschner-lobb"))
     assert "unknown phantom (got 'bunny'" in load_error(VolumeSpec(phantom="bunny"))

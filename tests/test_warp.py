@@ -25,6 +25,9 @@ def rotated_grid(degrees=23.0):
     ("bspline5", 5e-7, 3e-6), ("bspline3", 3e-5, 2e-4), ("d0c3-4ef", 2e-4, 8e-4), ("catmull-rom", 5e-4, 2e-3),
     ("linear", 5e-3, 3e-2)])
 def test_warp_error_on_features_three_pixels_wide(filter, low, high):
+    """Each warp filter's relative RMS error on Gaussians 3 pixels wide, sampled on a rotated grid, lies in a band
+    around its measured value (quintic B-spline 1.6e-6 up to linear 1.4e-2), so the default quintic is not what
+    limits the pipeline."""
     f = gaussians(3.0)
     rows, cols = rotated_grid()
     image = f(*np.indices((64, 64)).astype(float))[None]
@@ -34,6 +37,8 @@ def test_warp_error_on_features_three_pixels_wide(filter, low, high):
 
 
 def test_warp_is_exact_at_the_samples_and_zero_outside():
+    """Every warp filter gives the image back at its own sample positions (2e-5, float32) and exactly 0 far outside
+    the image, where nothing was sampled."""
     image = np.random.default_rng(1).normal(size=(2, 40, 40)).astype(np.float32)
     rows, cols = np.meshgrid(np.arange(5, 35.0), np.arange(3, 30.0), indexing="ij")
     for filter in ("bspline5", "bspline3", "catmull-rom", "d0c3-4ef", "linear"):

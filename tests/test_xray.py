@@ -1,5 +1,4 @@
-"""Geometry and accuracy together: x-ray renders of Gaussian blobs against their closed-form line
-integrals (issue 2, tests 2)."""
+"""Geometry and accuracy together: x-ray renders of Gaussian blobs against their closed-form line integrals."""
 
 import numpy as np
 import pytest
@@ -41,6 +40,9 @@ def prepared():
 
 @pytest.mark.parametrize("view", VIEWS, ids=lambda v: "-".join(f"{k}{v[k]}" for k in v))
 def test_xray_of_gaussians_matches_closed_form(prepared, view):
+    """In views that stress the factorization (a 45-degree tie, both poles, roll, zoom in and out), the x-ray of
+    Gaussian blobs on an anisotropic grid matches their closed-form line integrals within 2e-5 relative RMS, and R
+    equals B (grey)."""
     scene, prep = prepared
     camera = CameraSpec(**{"zoom": 1.0, **view})
     frame = pipeline.render_frame(prep, scene, camera)
@@ -52,7 +54,8 @@ def test_xray_of_gaussians_matches_closed_form(prepared, view):
 
 
 def test_xray_off_centre_target_and_explicit_size(prepared):
-    """target moves the image centre; a small image sees only part of the volume."""
+    """target moves the image centre and size sets the image's shape; an image seeing only part of the
+    volume still matches the closed form within 2e-5."""
     scene, prep = prepared
     camera = CameraSpec(azimuth=60, elevation=15, zoom=3.0, size=(40, 30), target=(5.0, -4.0, 3.0))
     frame = pipeline.render_frame(prep, scene, camera)
@@ -63,6 +66,8 @@ def test_xray_off_centre_target_and_explicit_size(prepared):
 
 @pytest.mark.parametrize("boundary", ["periodic", "mirror"])
 def test_other_boundaries_agree_for_data_that_vanishes_at_the_box(prepared, boundary):
+    """With periodic and mirror boundaries the x-ray of blobs that vanish at the box also matches the closed form
+    within 2e-5: the boundary changes nothing where the data is zero."""
     scene, prep = prepared
     volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
     other = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING, boundary=boundary), render=scene.render)
@@ -73,6 +78,8 @@ def test_other_boundaries_agree_for_data_that_vanishes_at_the_box(prepared, boun
 
 
 def test_float64_is_more_accurate(prepared):
+    """In float64 the x-ray at an exact principal-axis tie matches the closed form within 2e-7, a hundred times
+    tighter than float32's bound: float32's error is its rounding, not the method's."""
     scene, _ = prepared
     volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
     precise = Scene(volume=scene.volume, render=RenderSpec(mode="xray", sampling_distance=0.25, precision="float64"))
