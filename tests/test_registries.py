@@ -30,6 +30,8 @@ def test_the_vocabularies_are_the_registries_in_their_listing_order():
 
 
 def test_a_name_registered_twice_is_refused():
+    """A second entry under a taken name raises, naming the key and the name: two plugins cannot silently
+    shadow each other."""
     vocabulary = Vocabulary("render.test")
     vocabulary.add(Entry("a", "the first"))
     with pytest.raises(ValueError, match="render.test: 'a' is registered twice"):
