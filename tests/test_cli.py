@@ -350,7 +350,7 @@ def test_progress_bar_only_on_a_terminal_with_several_frames(monkeypatch):
     import io
     import sys
 
-    from fdrender import cli as cli_module
+    from fdrender.cli import render as cli_module
 
     class Terminal(io.StringIO):
         def isatty(self) -> bool:

@@ -355,8 +355,6 @@ class Terminal(io.StringIO):
 
 
 def test_slice_progress_bar_on_a_terminal(monkeypatch):
-    """The slice progress bar draws up to 100% on a terminal, and is None when not asked for or when stderr is not a
-    terminal."""
     from fdrender import cli as cli_module
 
     terminal = Terminal()
