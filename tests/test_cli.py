@@ -323,6 +323,25 @@ def test_importing_the_cli_loads_no_numerics():
     assert out.strip() == "[]"
 
 
+@pytest.mark.parametrize(("module", "among"), [
+    ("fdrender.cli", {"fdrender.cli.render", "fdrender.cli.golden", "fdrender.cli.bench"}),
+    # what `fdrender render` loads after the scene, before its first frame
+    ("fdrender.run.orbit", {"fdrender.run.frames", "fdrender.scene"}),
+])
+def test_importtime_lists_no_numerics_and_no_dask(module, among):
+    """`python -X importtime -c "import MODULE"` names every module the import loads (`among` are some of
+    them): none of numpy, pyfftw, scipy, OpenImageIO, numba or dask's, so --help and scene errors stay fast."""
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-X", "importtime", "-c", f"import {module}"], capture_output=True,
+                          text=True, check=True)
+    loaded = {line.rsplit("|", 1)[1].strip() for line in done.stderr.splitlines() if line.startswith("import time:")}
+    assert among <= loaded
+    heavy = {"numpy", "pyfftw", "scipy", "OpenImageIO", "numba", "dask", "distributed"}
+    assert sorted(name for name in loaded if name.split(".")[0] in heavy) == []
+
+
 # --- end to end, real stages --------------------------------------------------------------------
 
 
@@ -350,7 +369,7 @@ def test_progress_bar_only_on_a_terminal_with_several_frames(monkeypatch):
     import io
     import sys
 
-    from fdrender.cli import render as cli_module
+    from fdrender.cli import progress as cli_module
 
     class Terminal(io.StringIO):
         def isatty(self) -> bool:

@@ -355,7 +355,7 @@ class Terminal(io.StringIO):
 
 
 def test_slice_progress_bar_on_a_terminal(monkeypatch):
-    from fdrender import cli as cli_module
+    from fdrender.cli import progress as cli_module
 
     terminal = Terminal()
     monkeypatch.setattr(sys, "stderr", terminal)

@@ -7,9 +7,15 @@ from pathlib import Path
 import click
 
 from fdrender.cli.helpers import cache_from, load
-from fdrender.cli.options import cache_dir_opt, memory_opt, no_cache_opt, rule_options, scene_arg, set_opt
+from fdrender.cli.options import (
+    cache_dir_opt,
+    memory_opt,
+    no_cache_opt,
+    rule_options,
+    scene_arg,
+    set_opt,
+)
 from fdrender.errors import OutputError
-from fdrender.run.frames import make_parent, out_of_memory
 
 
 @click.command()
@@ -25,6 +31,7 @@ def diff(ctx: click.Context, result: Path, expected: Path, rms, largest, pixels,
          diff_image: Path | None, report_path: Path | None) -> None:
     """Compare image A with image B per channel: RMS, max, PSNR, share over a threshold. Exit 0: the rule
     holds; 1: it does not (or a file cannot be compared); 2: a bad command line."""
+    from fdrender.run.frames import make_parent  # noqa: PLC0415
     from fdrender.testing import compare, golden  # noqa: PLC0415 - numpy
     if diff_image is not None:  # a bad extension is a usage error, before anything is read
         _image_suffix(diff_image, "--diff-image")
@@ -72,6 +79,7 @@ def check(ctx: click.Context, scene_path: Path, golden_path: Path, overrides: tu
     if frame_index >= scene.orbit.frames:
         raise click.BadParameter(f"{frame_index} is not a frame of the scene's {scene.orbit.frames}",
                                  param_hint="--frame")
+    from fdrender.run.frames import out_of_memory  # noqa: PLC0415
     from fdrender.testing import golden  # noqa: PLC0415 - numpy and the renderer
     cache = None if no_cache else cache_from(cache_dir)
     with out_of_memory(scene):

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from fdrender.run.load import load_scene
-from fdrender.scene import Scene
+if TYPE_CHECKING:
+    from fdrender.scene import Scene
 
 
 class Failure(click.ClickException):
@@ -23,6 +24,8 @@ class Failure(click.ClickException):
 
 def load(scene_path: Path, overrides: tuple[str, ...], output: str | None) -> Scene:
     """The scene with its --set overrides, and -o as one more (validated like output.path)."""
+    from fdrender.run.load import load_scene  # noqa: PLC0415
+
     # json strings are TOML strings
     extra = () if output is None else (f"output.path={json.dumps(output)}",)
     return load_scene(scene_path, (*overrides, *extra))

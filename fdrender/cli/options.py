@@ -1,6 +1,7 @@
 """The options and arguments several commands share, defined once and reused by name (as rasterio's rio does).
 
-Their parsers turn a bad value into a usage error (exit 2) before any command runs.
+Their parsers turn a bad value into a usage error (exit 2) before any command runs. Nothing here, nor in
+the command modules, imports the scene model or the run at import: `fdrender --help` needs neither.
 """
 
 from __future__ import annotations
@@ -10,11 +11,12 @@ from pathlib import Path
 import click
 
 from fdrender.config import DEFAULT_THRESHOLD, MAX_TOLERANCE, RMS_TOLERANCE
-from fdrender.scene import split_override
 
 
 def check_set(ctx: click.Context, param: click.Parameter, values: tuple[str, ...]) -> tuple[str, ...]:
     # The syntax is the scene's (split_override); checking it here makes a bad --set a usage error (exit 2).
+    from fdrender.scene import split_override  # noqa: PLC0415
+
     for item in values:
         try:
             split_override(item)

@@ -1,14 +1,12 @@
-"""`fdrender render`: the scene's frames to their files through fdrender.run.orbit, with progress bars, -v lines and the summary."""
+"""`fdrender render`: the scene's frames to their files through fdrender.run.orbit, and the run's summary."""
 
 from __future__ import annotations
 
-import contextlib
-import sys
 from pathlib import Path
 
 import click
 
-from fdrender.cli.helpers import Failure, cache_from, load, say, show_warnings
+from fdrender.cli.helpers import Failure, cache_from, load, show_warnings
 from fdrender.cli.options import (
     cache_dir_opt,
     frames_opt,
@@ -20,7 +18,6 @@ from fdrender.cli.options import (
     set_opt,
     verbose_opt,
 )
-from fdrender.run import orbit
 
 
 @click.command()
@@ -58,11 +55,19 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
     scene = load(scene_path, overrides, output)
     if not range(scene.orbit.frames)[frames or slice(None)]:
         raise click.BadParameter(f"selects none of the {scene.orbit.frames} frames", param_hint="--frames")
+    from fdrender.cli.progress import Report  # noqa: PLC0415 - the run's modules: not for --help
+    from fdrender.run import orbit  # noqa: PLC0415
+
     on_cluster = workers is not None or scheduler is not None
     summary = orbit.render_to_files(
         scene, frames, cache=None if no_cache else cache_from(cache_dir), deterministic=deterministic,
         skip_existing=skip_existing, memory_limit=memory_limit, workers=workers, scheduler=scheduler,
-        reporter=_Report(quiet=quiet, verbose=verbose, on_cluster=on_cluster))
+        reporter=Report(quiet=quiet, verbose=verbose, on_cluster=on_cluster))
+    _print_summary(summary, quiet=quiet, on_cluster=on_cluster)
+
+
+def _print_summary(summary, *, quiet: bool, on_cluster: bool) -> None:
+    """The run's last lines on stderr; a frame failed on a cluster: each one's error, and exit 1."""
     if len(summary.skipped) == summary.requested:
         if not quiet:
             click.echo(f"nothing to render: all {summary.requested} frames are written for this scene", err=True)
@@ -80,79 +85,3 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
         what = str(written[0]) if len(written) == 1 else f"{len(written)} frames, {written[0]} .. {written[-1]}"
         extra = f" ({len(summary.skipped)} skipped: already written for this scene)" if summary.skipped else ""
         click.echo(f"wrote {what} in {summary.seconds:.2f} s{extra}", err=True)
-
-
-class _Report(orbit.Reporter):
-    """The run's progress on stderr: -v lines, else progress bars where someone watches (see _progress)."""
-
-    def __init__(self, *, quiet: bool, verbose: bool, on_cluster: bool):
-        self.verbose, self.on_cluster = verbose, on_cluster
-        self.bars = not (quiet or verbose)
-        self.bar = None
-        self.count = 0
-
-    def rerender(self, frame: int, reason: str) -> None:
-        say(self.verbose, reason)
-
-    def skipping(self, frames: list[int]) -> None:
-        say(self.verbose, f"skipping {len(frames)} frames already written for this scene")
-
-    def prepared(self, seconds: float) -> None:
-        say(self.verbose, f"prepared in {seconds:.2f} s")
-
-    def connected(self, workers: str, address: str) -> None:
-        say(self.verbose, f"{workers} at {address}")
-
-    @contextlib.contextmanager
-    def rendering(self, frames: list[int], workers: str):
-        self.count = len(frames)
-        label = f"rendering on {workers}" if self.on_cluster else "rendering"
-        with _progress(frames, show=self.bars, label=label) as bar:
-            self.bar = bar
-            try:
-                yield
-            finally:
-                self.bar = None
-
-    def frame(self, frame: int):
-        # a single frame may take minutes: its slices get the bar an orbit's frames would
-        return _slice_progress(show=self.bars and self.count == 1)
-
-    def frame_done(self, frame: int, written, error: str | None) -> None:
-        if self.bar is not None:
-            self.bar.update(1)
-        if written is not None:
-            on = f" on {written.worker}" if self.on_cluster else ""
-            say(self.verbose, f"frame {frame}: {written.seconds:.2f} s{on} -> {written.path}")
-        elif error is not None:
-            say(self.verbose, f"frame {frame}: failed")
-
-
-def _progress(indices, *, show: bool, label: str = "rendering"):
-    """A progress bar over the frames on stderr when someone is watching it and there is more than one frame
-    (None otherwise): its update(1) counts a frame done."""
-    if show and len(indices) > 1 and sys.stderr.isatty():
-        return click.progressbar(length=len(indices), label=label, file=sys.stderr)
-    return contextlib.nullcontext()
-
-
-@contextlib.contextmanager
-def _slice_progress(*, show: bool):
-    """render_frame's progress callback: a bar over the frame's slices when someone watches stderr.
-
-    For a single frame, which may take minutes; an orbit has its per-frame bar instead.
-    """
-    if not (show and sys.stderr.isatty()):
-        yield None
-        return
-    with contextlib.ExitStack() as stack:
-        bar, shown = None, 0
-
-        def progress(done: int, total: int) -> None:
-            nonlocal bar, shown
-            if bar is None:  # the slice count is known once render_frame has planned the view
-                bar = stack.enter_context(click.progressbar(length=total, label="rendering", file=sys.stderr))
-            bar.update(done - shown)
-            shown = done
-
-        yield progress

@@ -1,7 +1,7 @@
 """An orbit's frames as files: which still need rendering (--skip-existing), one frame to its file, the run's summary.
 
 Shared by the plain loop of `fdrender render` and the workers of fdrender.run.cluster, so a frame is rendered
-and recorded the same way wherever it runs. Light to import (no numpy): the CLI imports it for --help.
+and recorded the same way wherever it runs. Light to import (no numpy): fdrender.run.orbit imports it.
 """
 
 from __future__ import annotations

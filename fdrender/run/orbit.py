@@ -1,8 +1,8 @@
 """A scene's orbit rendered to its files: which frames, where (this process or a dask cluster), the cache, the summary.
 
 What `fdrender render` does between reading the scene and printing the summary, callable from Python without
-the command line. Light to import (no numpy; fdrender.run.cluster, and so dask, only for a cluster): the CLI
-imports it for --help.
+the command line. Light to import: numpy, pyfftw and the renderer load once a run has a frame to render,
+fdrender.run.cluster (and so dask) only for a cluster.
 """
 
 from __future__ import annotations
@@ -107,10 +107,22 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
     Raises
     ------
     FdrenderError
-        The scene's volume, memory or output (SceneError, VolumeError, ResourceError, OutputError), or a
-        cluster that cannot be started or reached (ClusterError).
+        What the CLI reports as ``fdrender: error: ...`` (exit 1): the volume (VolumeError), the memory
+        (ResourceError), an output that cannot be written (OutputError), a cluster that cannot be started or
+        reached (ClusterError).
     ValueError
         `frames` selects no frame or one the orbit does not have, or both `workers` and `scheduler` are given.
+
+    Examples
+    --------
+    Frames 0-9 of an orbit, the spectrum from the user's cache (computed and stored the first time):
+
+    >>> from fdrender.io.cache import SpectrumCache, default_directory
+    >>> from fdrender.run import load, orbit
+    >>> scene = load.load_scene(Path("head.toml"))  # doctest: +SKIP
+    >>> summary = orbit.render_to_files(scene, slice(0, 10), cache=SpectrumCache(default_directory()))  # doctest: +SKIP
+    >>> print(summary.line())  # doctest: +SKIP
+    rendered 10 of 10 frames in 4.12 s (2.43 frames/s) on 1 process, 0 failed
     """
     if workers is not None and scheduler is not None:
         raise ValueError("workers and scheduler exclude each other (workers starts a local cluster)")
