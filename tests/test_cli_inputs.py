@@ -355,6 +355,8 @@ class Terminal(io.StringIO):
 
 
 def test_slice_progress_bar_on_a_terminal(monkeypatch):
+    """The slice progress bar draws up to 100% on a terminal, and is None when not asked for or when stderr is not a
+    terminal."""
     from fdrender.cli import progress as cli_module
 
     terminal = Terminal()

@@ -156,6 +156,8 @@ def test_a_frame_that_cannot_be_written_raises_the_error_the_cli_reports(here):
 
 
 def test_an_output_folder_that_cannot_be_made_raises_the_error_the_cli_reports(here):
+    """A file where the output folder should be: render_to_files raises the OutputError whose text the CLI prints,
+    and leaves the file as it was."""
     Path("out").write_text("a file, not a folder")
     message = "out/f_00.exr: cannot create the output folder out (File exists)"
     result = run("scene.toml", "--no-cache")
@@ -173,6 +175,8 @@ def test_an_output_folder_that_cannot_be_made_raises_the_error_the_cli_reports(h
     ({"workers": 2, "scheduler": "tcp://127.0.0.1:1"}, "workers and scheduler exclude each other"),
 ])
 def test_arguments_that_select_nothing_or_contradict_are_refused_before_anything_runs(here, kwargs, message):
+    """An empty or out-of-range frame selection, or both workers and a scheduler, are refused with ValueError
+    before any frame is rendered or folder made."""
     with pytest.raises(ValueError, match=message):
         orbit.render_to_files(load_scene(Path("scene.toml")), **kwargs)
     assert not Path("out").exists()
