@@ -1,4 +1,4 @@
-"""The exceptions fdrender raises; only cli.py turns them into exit codes."""
+"""The exceptions fdrender raises; only the command line (fdrender.cli) turns them into exit codes."""
 
 
 class FdrenderError(Exception):
