@@ -1,10 +1,13 @@
-# Developer and CI entry points. Installs are idempotent: the stamp file is remade only when
-# pyproject.toml (or the venv's interpreter) is newer than the last install.
+# Developer and CI entry points. Installs are idempotent: a stamp file is remade only when pyproject.toml
+# (or the venv's interpreter) is newer than the last install. `make render` installs what rendering needs,
+# `make test` adds the test extras (pytest, matplotlib, dask), each with its own stamp.
 
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+PIP := $(BIN)/python -m pip install --disable-pip-version-check --quiet
 
 .PHONY: venv install render test bench chart data scenes
 
@@ -16,15 +19,20 @@ $(BIN)/python:
 install: $(STAMP)
 
 $(STAMP): pyproject.toml $(BIN)/python
-	$(BIN)/python -m pip install --disable-pip-version-check --quiet -e '.[test]'
+	$(PIP) -e .
+	touch $@
+
+$(TEST_STAMP): pyproject.toml $(BIN)/python
+	$(PIP) -e '.[test]'
 	touch $@
 
 # Renders the example scene to the output.path it names; the CLI creates that file's folder.
 render: install
 	$(BIN)/fdrender scenes/marschner_lobb.toml
+	@echo "fdrender is $(BIN)/fdrender; put it on PATH with: . $(BIN)/activate"
 
 # The real-data tests skip (saying so) where `make data` could not put the scans in data/.
-test: install
+test: $(TEST_STAMP)
 	-@$(MAKE) --no-print-directory data
 	$(BIN)/python -m pytest -q
 
@@ -69,7 +77,7 @@ $(BENCH_STAMP): pyproject.toml $(BIN)/python
 			echo "bench: missing $$missing (VTK renders offscreen with them; install as root)" >&2; \
 		fi; \
 	fi
-	$(BIN)/python -m pip install --disable-pip-version-check --quiet -e '.[test,bench]' && touch $@ \
+	$(PIP) -e '.[test,bench]' && touch $@ \
 		|| echo "bench: could not install the bench extra (vtk); the speed table will say so" >&2
 
 # Benchmarks (not timed tests): a 256^3 orbit as one process per frame, warm cache vs --no-cache, peak
@@ -78,8 +86,9 @@ $(BENCH_STAMP): pyproject.toml $(BIN)/python
 bench: install $(BENCH_STAMP)
 	$(BIN)/python bench/run.py
 
-# The accuracy-against-speed chart, the paper's experiments and the stability report (bench/results/).
-chart: install
+# The accuracy-against-speed chart, the paper's experiments and the stability report (bench/results/);
+# the charts are drawn with matplotlib, which the test extras install.
+chart: $(TEST_STAMP)
 	$(BIN)/fdrender bench accuracy
 	$(BIN)/fdrender bench paper
 	$(BIN)/fdrender bench stability
