@@ -4,5 +4,12 @@
 # fdrender, e.g. --frames 0:4 for the first four, or --set camera.zoom=2.
 set -e
 cd "$(dirname "$0")/.."
-exec "${FDRENDER:-fdrender}" render scenes/ct_head_bone.toml --set orbit.frames=36 \
+# fdrender: $FDRENDER if set, else this checkout's (`make render` puts it in .venv), else the one on PATH
+if [ -z "${FDRENDER:-}" ]; then
+    if [ -x .venv/bin/fdrender ]; then FDRENDER=.venv/bin/fdrender
+    elif command -v fdrender >/dev/null 2>&1; then FDRENDER=fdrender
+    else echo "$0: fdrender not found: run 'make render' in the checkout, or install it (pip install .)" >&2; exit 127
+    fi
+fi
+exec "$FDRENDER" render scenes/ct_head_bone.toml --set orbit.frames=36 \
     -o "out/ct_head_bone/frame_{frame:03d}.png" "$@"

@@ -1,4 +1,4 @@
-"""README's "Using fdrender in CI" works as written: its scene and test are the files in examples/ci, its
+"""docs/ci.md works as written: its scene and test are the files in examples/ci, its
 `fdrender check` passes, and its pytest run passes, fails on a missing baseline and regenerates only on
 --fdrender-regenerate (issue 8)."""
 
@@ -20,22 +20,20 @@ REPO = Path(__file__).parent.parent
 EXAMPLE = REPO / "examples" / "ci"
 
 
-def section() -> str:
-    text = (REPO / "README.md").read_text()
-    start = text.index("## Using fdrender in CI\n")
-    return text[start:text.index("\n## ", start + 1)]
+def page() -> str:
+    return (REPO / "docs" / "ci.md").read_text()
 
 
 def blocks(language: str) -> list[str]:
-    return re.findall(rf"```{language}\n(.*?)```", section(), flags=re.S)
+    return re.findall(rf"```{language}\n(.*?)```", page(), flags=re.S)
 
 
-def test_readme_shows_the_example_files_as_they_are():
+def test_page_shows_the_example_files_as_they_are():
     assert blocks("toml") == [(EXAMPLE / "scene.toml").read_text()]
     assert blocks("python") == [(EXAMPLE / "test_scene.py").read_text()]
 
 
-def test_readme_check_command_passes(monkeypatch, tmp_path):
+def test_page_check_command_passes(monkeypatch, tmp_path):
     monkeypatch.chdir(REPO)
     (command,) = [line for line in blocks("sh")[0].splitlines() if line.startswith("fdrender check")]
     args = shlex.split(command)[1:]
@@ -54,7 +52,7 @@ def pytest_in(folder: Path, *extra: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.heavy
-def test_readme_pytest_example_passes_fails_and_regenerates(tmp_path):
+def test_page_pytest_example_passes_fails_and_regenerates(tmp_path):
     copy = tmp_path / "ci"
     shutil.copytree(EXAMPLE, copy)
     passed = pytest_in(copy)

@@ -297,9 +297,9 @@ def test_a_failing_frame_does_not_stop_the_others_and_the_run_lists_it(tmp_path,
     assert Path("out/f_02.exr").is_dir()
 
 
-def test_a_cluster_started_as_the_readme_says_renders_through_scheduler(tmp_path, monkeypatch, alarm):
-    """`dask scheduler` and `FDRENDER_FFT_THREADS=... dask worker ... --nworkers 2 --nthreads 1`, as README's
-    "Scaling out" starts them (on this machine: a scheduler file instead of a host name)."""
+def test_a_cluster_started_as_the_docs_say_renders_through_scheduler(tmp_path, monkeypatch, alarm):
+    """`dask scheduler` and `FDRENDER_FFT_THREADS=... dask worker ... --nworkers 2 --nthreads 1`, as
+    docs/scaling.md starts them (on this machine: a scheduler file instead of a host name)."""
     dask = Path(sys.executable).with_name("dask")
     if not dask.exists():
         pytest.skip(f"no dask command beside {sys.executable}")

@@ -12,7 +12,7 @@ and where one ring hides another the warp blends the depth and gradient of both 
 pixels per occlusion edge hold a normal of neither. Both are measured here, not hidden: the bounds are
 regressions guards on the mean and 95th percentile, and the boundary comparison is the paper's claim.
 
-`python tests/test_marschner_lobb.py` prints the table of the README and writes docs/ml_angular_error.png.
+`python tests/test_marschner_lobb.py` prints the table of docs/accuracy.md and writes docs/ml_angular_error.png.
 """
 
 from pathlib import Path
@@ -101,7 +101,7 @@ def test_top_view_error_is_the_sampling_of_the_signal(mirror):
     assert counted.sum() > 20000 and angle[counted].mean() < 0.5 * coarse
 
 
-def _table() -> None:  # pragma: no cover - run by hand, prints the README's table
+def _table() -> None:  # pragma: no cover - run by hand, prints docs/accuracy.md's table
     docs = Path(__file__).resolve().parent.parent / "docs"
     rows = []
     for boundary in ("mirror", "zero", "periodic"):

@@ -1,6 +1,6 @@
-"""README's "Scaling out" works as written: the shell loop, the Slurm array script (run as one array task
+"""docs/scaling.md works as written: the shell loop, the Slurm array script (run as one array task
 with SLURM_ARRAY_TASK_ID set) and the Dask script of examples/scale render their frames of the orbit, and
-the README quotes their fdrender lines as they are (issue 9)."""
+the page quotes their fdrender lines as they are (issue 9)."""
 
 import os
 import re
@@ -43,19 +43,17 @@ def frames_in(root: Path) -> list[int]:
     return [int(image.read_metadata(p)["frame"]) for p in found]
 
 
-def readme_section() -> str:
-    text = (REPO / "README.md").read_text()
-    start = text.index("## Scaling out: a shell loop, a Slurm array, a Dask cluster\n")
-    return text[start:text.index("\n## ", start + 1)]
+def page() -> str:
+    return (REPO / "docs" / "scaling.md").read_text()
 
 
-def test_readme_quotes_the_scripts_fdrender_lines():
-    section = readme_section()
+def test_page_quotes_the_scripts_fdrender_lines():
+    section = page()
     for name in ("loop.sh", "slurm.sh"):
         text = (EXAMPLE / name).read_text()
-        command = re.search(r'^ *"\$\{FDRENDER:-fdrender\}".*?(?<!\\)$', text, flags=re.M | re.S).group(0)
-        assert command in section, f"README does not show {name}'s fdrender line as it is"
-    assert '"${FDRENDER:-fdrender}" scene.toml --workers 2' in (EXAMPLE / "dask.sh").read_text()
+        command = re.search(r'^ *"\$FDRENDER".*?(?<!\\)$', text, flags=re.M | re.S).group(0)
+        assert command in section, f"docs/scaling.md does not show {name}'s fdrender line as it is"
+    assert '"$FDRENDER" scene.toml --workers 2' in (EXAMPLE / "dask.sh").read_text()
     assert "fdrender scene.toml --workers 2" in section
 
 

@@ -6,7 +6,14 @@
 # to fdrender, except --workers and --scheduler (they exclude each other: the variable picks one).
 set -e
 cd "$(dirname "$0")"
-if [ -n "${FDRENDER_SCHEDULER:-}" ]; then
-    exec "${FDRENDER:-fdrender}" scene.toml --scheduler "$FDRENDER_SCHEDULER" --skip-existing "$@"
+# fdrender: $FDRENDER if set, else this checkout's (`make render` puts it in .venv), else the one on PATH
+if [ -z "${FDRENDER:-}" ]; then
+    if [ -x ../../.venv/bin/fdrender ]; then FDRENDER=../../.venv/bin/fdrender
+    elif command -v fdrender >/dev/null 2>&1; then FDRENDER=fdrender
+    else echo "$0: fdrender not found: run 'make render' in the checkout, or install it (pip install .)" >&2; exit 127
+    fi
 fi
-exec "${FDRENDER:-fdrender}" scene.toml --workers 2 --skip-existing "$@"
+if [ -n "${FDRENDER_SCHEDULER:-}" ]; then
+    exec "$FDRENDER" scene.toml --scheduler "$FDRENDER_SCHEDULER" --skip-existing "$@"
+fi
+exec "$FDRENDER" scene.toml --workers 2 --skip-existing "$@"

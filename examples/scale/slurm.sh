@@ -12,9 +12,16 @@
 #SBATCH --time=00:30:00
 set -e
 cd "${SLURM_SUBMIT_DIR:-$(dirname "$0")/../..}/examples/scale"
+# fdrender: $FDRENDER if set, else this checkout's (`make render` puts it in .venv), else the one on PATH
+if [ -z "${FDRENDER:-}" ]; then
+    if [ -x ../../.venv/bin/fdrender ]; then FDRENDER=../../.venv/bin/fdrender
+    elif command -v fdrender >/dev/null 2>&1; then FDRENDER=fdrender
+    else echo "$0: fdrender not found: run 'make render' in the checkout, or install it (pip install .)" >&2; exit 127
+    fi
+fi
 PER_TASK=4
 first=$((SLURM_ARRAY_TASK_ID * PER_TASK))
 # FFTW's threads: the cores Slurm gave this task
 export FDRENDER_FFT_THREADS="${SLURM_CPUS_PER_TASK:-2}"
-"${FDRENDER:-fdrender}" scene.toml --frames "$first:$((first + PER_TASK))" --skip-existing \
+"$FDRENDER" scene.toml --frames "$first:$((first + PER_TASK))" --skip-existing \
     --cache-dir "${FDRENDER_CACHE_DIR:-../../.fdrender-cache}" "$@"
