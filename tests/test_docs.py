@@ -108,6 +108,7 @@ def reference():
 
 
 def test_every_section_of_the_model_has_its_page_section(reference):
+    """docs/scene.md has a table for each section of the scene and each array of tables in one, and no other."""
     assert set(reference) == set(SECTIONS)
 
 
@@ -222,6 +223,7 @@ def test_relative_links_resolve_to_files_of_the_repository(page):
 @pytest.mark.xfail(strict=True, reason="docs/formats.md is written on another branch: when it is merged this "
                                        "passes (and fails as strict), and OTHER_BRANCH and this test go")
 def test_pages_of_other_branches_are_here():
+    """The pages linked before they exist here are written on other branches (see OTHER_BRANCH)."""
     assert all((REPO / page).is_file() for page in OTHER_BRANCH)
 
 
