@@ -1,4 +1,4 @@
-"""README's "Using fdrender in CI" works as written, on the files in examples/ci.
+"""docs/ci.md works as written, on the files in examples/ci.
 
 Its scene and test blocks are those files as they are, its `fdrender check` passes, and its pytest run
 passes, fails on a missing baseline and regenerates only on --fdrender-regenerate."""
@@ -21,26 +21,24 @@ REPO = Path(__file__).parent.parent
 EXAMPLE = REPO / "examples" / "ci"
 
 
-def section() -> str:
-    text = (REPO / "README.md").read_text()
-    start = text.index("## Using fdrender in CI\n")
-    return text[start:text.index("\n## ", start + 1)]
+def page() -> str:
+    return (REPO / "docs" / "ci.md").read_text()
 
 
 def blocks(language: str) -> list[str]:
-    return re.findall(rf"```{language}\n(.*?)```", section(), flags=re.S)
+    return re.findall(rf"```{language}\n(.*?)```", page(), flags=re.S)
 
 
-def test_readme_shows_the_example_files_as_they_are():
-    """The README's toml and python blocks in "Using fdrender in CI" are byte for byte examples/ci's scene.toml and
-    test_scene.py, so what readers copy is what the next tests run."""
+def test_page_shows_the_example_files_as_they_are():
+    """docs/ci.md's toml and python blocks are byte for byte examples/ci's scene.toml and test_scene.py, so
+    what readers copy is what the next tests run."""
     assert blocks("toml") == [(EXAMPLE / "scene.toml").read_text()]
     assert blocks("python") == [(EXAMPLE / "test_scene.py").read_text()]
 
 
-def test_readme_check_command_passes(monkeypatch, tmp_path):
-    """The README's `fdrender check` line, run as written from the repository root (results moved to a temporary
-    folder), exits 0 and ends with 'pass' against the committed golden."""
+def test_page_check_command_passes(monkeypatch, tmp_path):
+    """docs/ci.md's `fdrender check` line, run as written from the repository root (results moved to a
+    temporary folder), exits 0 and ends with 'pass' against the committed golden."""
     monkeypatch.chdir(REPO)
     (command,) = [line for line in blocks("sh")[0].splitlines() if line.startswith("fdrender check")]
     args = shlex.split(command)[1:]
@@ -59,10 +57,10 @@ def pytest_in(folder: Path, *extra: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.heavy
-def test_readme_pytest_example_passes_fails_and_regenerates(tmp_path):
-    """The README's pytest example passes on a copy of examples/ci, fails with a 'missing baseline' hint once the
-    golden is deleted without writing one, and only --fdrender-regenerate writes it again, with the committed
-    golden's pixels and scene hash."""
+def test_page_pytest_example_passes_fails_and_regenerates(tmp_path):
+    """docs/ci.md's pytest example passes on a copy of examples/ci, fails with a 'missing baseline' hint once
+    the golden is deleted without writing one, and only --fdrender-regenerate writes it again, with the
+    committed golden's pixels and scene hash."""
     copy = tmp_path / "ci"
     shutil.copytree(EXAMPLE, copy)
     passed = pytest_in(copy)
