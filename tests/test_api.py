@@ -72,6 +72,16 @@ def test_a_scene_renders_from_another_camera_and_its_orbit_frames(tmp_path):
     assert not np.array_equal(orbit[0].rgba, orbit[1].rgba)
 
 
+def test_an_array_turns_in_an_orbit_without_an_output_path():
+    """render_orbit of an array with orbit= returns its frames (no file name needed), each turned by
+    degrees / frames, frame f the same bits as render(..., frame=f)."""
+    volume = phantoms.marschner_lobb((16, 16, 16)).astype(np.float32)
+    keys = dict(mode="mip", orbit={"frames": 4, "degrees": 180}, camera={"size": [20, 20]})
+    frames = list(fdrender.render_orbit(volume, **keys))
+    assert [f.camera.azimuth for f in frames] == [30.0, 75.0, 120.0, 165.0]
+    np.testing.assert_array_equal(frames[2].rgba, fdrender.render(volume, frame=2, **keys).rgba)
+
+
 def test_a_frame_writes_itself_with_fdrender_metadata(blobs, tmp_path):
     """Frame.write picks EXR or PNG by extension and records what made the frame; an array's scene hash
     covers its voxels, so two arrays never share one."""

@@ -156,6 +156,8 @@ def _scene_of(volume, camera, transfer_function, lighting, keys: dict) -> tuple[
     for section, value in (("camera", camera), ("lighting", lighting), ("orbit", orbit)):
         if value is not None:
             data[section] = _table(value)
+    if orbit is not None:  # the frames are returned, not written: a file name only Frame.write would use
+        data["output"].setdefault("path", "frame_{frame:04d}.exr")
     if transfer_function is not None:
         data["transfer_function"] = (_table(transfer_function)
                                      if isinstance(transfer_function, (Mapping, TransferFunction))
