@@ -1,5 +1,6 @@
 """Every volume format from a file the test writes: voxels, axis order, spacing, and refusals before allocating."""
 
+import dataclasses
 import gzip
 import io
 import json
@@ -346,7 +347,7 @@ def test_huge_header_is_refused_before_reading(tmp_path, monkeypatch):
     def never(*args):
         raise AssertionError("the voxels were read")
 
-    monkeypatch.setitem(formats.READERS, "NRRD", (formats.nrrd_header, never))
+    monkeypatch.setitem(formats.FORMATS, "NRRD", dataclasses.replace(formats.FORMATS["NRRD"], read=never))
     with pytest.raises(ResourceError, match=r"v.nrrd: too large to load \(got a NRRD volume of \(3, 4, 5\) int16"):
         load_volume(VolumeSpec(path=tmp_path / "v.nrrd"))
     assert volume_shape(VolumeSpec(path=tmp_path / "v.nrrd")) == (3, 4, 5)  # the shape needs no voxel

@@ -1,8 +1,9 @@
 """Reading volumes (every supported file format, built-in phantoms) into validated, C-contiguous float arrays.
 
 This module owns the numpy formats (.npy, .npz, .raw), choosing a reader for the other formats
-(fdrender.io.formats: NRRD, NIfTI, DICOM, MetaImage, TIFF, InVesalius, VolPack) by content and extension,
-the checks every volume passes (4-D data needs volume.index, memory, NaN/inf) and `describe`.
+(the registry of fdrender.io.formats: NRRD, NIfTI, DICOM, MetaImage, TIFF, InVesalius, VolPack) by
+content and extension, the checks every volume passes (4-D data needs volume.index, memory, NaN/inf)
+and `describe`.
 """
 
 from __future__ import annotations
@@ -25,11 +26,24 @@ from fdrender.io import formats, phantoms
 from fdrender.io.formats import Header
 from fdrender.scene import VolumeSpec
 
+# Their readers need the scene's keys (volume.array; volume.shape, dtype and byte_order), so they are
+# this module's rather than registered formats; no registered format may claim their suffixes.
 NUMPY_SUFFIXES = {".npy": "numpy .npy", ".npz": "numpy .npz", ".raw": "raw"}
-SUFFIXES = (*NUMPY_SUFFIXES, *formats.EXTENSIONS)
 BYTE_ORDERS = {"little": "<", "big": ">"}
 _NPY_MAGIC = b"\x93NUMPY"
 _ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")  # an archive with members; an empty archive
+
+
+def __getattr__(name: str):
+    # SUFFIXES: every suffix a volume file can have, in the order messages list them; computed when asked,
+    # so a format registered after this import is in it
+    if name == "SUFFIXES":
+        return _suffixes()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _suffixes() -> tuple[str, ...]:
+    return (*NUMPY_SUFFIXES, *formats.suffixes())
 
 
 def load_volume(spec: VolumeSpec) -> np.ndarray:
@@ -189,7 +203,8 @@ def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     if not path.exists():
         raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)")
     suffix = path.suffix.lower()
-    by_name = NUMPY_SUFFIXES.get(suffix) or formats.format_of_suffix(path)
+    by_suffix = formats.of_suffix(path)
+    by_name = NUMPY_SUFFIXES.get(suffix) or (by_suffix.name if by_suffix is not None else None)
     try:
         by_content = formats.sniff(path)
     except PermissionError:
@@ -208,7 +223,7 @@ def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     if fmt is None:
         raise VolumeError(
             f"{path}: unknown volume format (got suffix {path.suffix or '(none)'!r}; "
-            f"expected one of {', '.join(SUFFIXES)}, or a folder of DICOM files)"
+            f"expected one of {', '.join(_suffixes())}, or a folder of DICOM files)"
         )
     return path, fmt
 
@@ -225,7 +240,7 @@ def _header(path: Path, fmt: str, spec: VolumeSpec) -> Header:
             _check_raw_size(path, _file_size(fp), shape, dtype)
         return Header(fmt, shape, dtype)
     try:
-        header = formats.READERS[fmt][0](path)
+        header = formats.FORMATS[fmt].header(path)
     except (OSError, EOFError) as err:
         raise VolumeError(f"{path}: cannot be read (got {getattr(err, 'strerror', None) or err}; "
                           f"expected a readable {fmt} file)") from err
@@ -239,7 +254,7 @@ def _header(path: Path, fmt: str, spec: VolumeSpec) -> Header:
 
 def _read_format(path: Path, fmt: str, header: Header, index: int | None) -> np.ndarray:
     try:
-        data = formats.READERS[fmt][1](path, header, index)
+        data = formats.FORMATS[fmt].read(path, header, index)
     except (OSError, EOFError, zlib.error) as err:
         raise VolumeError(f"{path}: cannot be read (got {getattr(err, 'strerror', None) or err}; "
                           f"expected the voxels its header announces)") from err

@@ -1,0 +1,5 @@
+"""`python -m fdrender.io.formats` prints the registered formats as docs/formats.md lists them."""
+
+from fdrender.io.formats import table
+
+print(table(), end="")

@@ -1,0 +1,117 @@
+"""DICOM series (one folder of slice files) through pydicom, sorted along the slice normal and rescaled to
+Hounsfield units for CT."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from fdrender.io.formats._common import Format, Header, Notes, Probe, _fail, _spatial_spacing, register
+
+
+def _slices(folder):
+    """The headers of the folder's DICOM files, sorted along the slice normal, and their positions along it
+    (None where the files have no geometry: then InstanceNumber orders them)."""
+    import pydicom
+
+    files = sorted(p for p in Path(folder).iterdir() if p.is_file())
+    headers = []
+    for file in files:
+        try:
+            headers.append((file, pydicom.dcmread(str(file), stop_before_pixels=True)))
+        except Exception:  # not DICOM (a DICOMDIR's neighbours, README files, ...): skipped
+            continue
+    headers = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
+    if not headers:
+        raise _fail(folder, "no DICOM images in the folder", f"{len(files)} files", "a folder of one DICOM series")
+    series = sorted({str(h.get("SeriesInstanceUID", "")) for _, h in headers})
+    if len(series) > 1:
+        raise _fail(folder, "more than one DICOM series in the folder", ", ".join(series[:4]),
+                    "one series per folder")
+    first = headers[0][1]
+    try:
+        orientation = np.array([float(v) for v in first.ImageOrientationPatient])
+        normal = np.cross(orientation[:3], orientation[3:])
+        positions = [float(np.dot(normal, [float(v) for v in h.ImagePositionPatient])) for _, h in headers]
+    except AttributeError:  # no geometry: InstanceNumber orders them, and says nothing of their spacing
+        positions = [float(h.get("InstanceNumber", i)) for i, (_, h) in enumerate(headers)]
+        order = np.argsort(positions, kind="stable")
+        return [headers[i] for i in order], None
+    order = np.argsort(positions, kind="stable")
+    return [headers[i] for i in order], [positions[i] for i in order]
+
+
+def header(folder) -> Header:
+    if not Path(folder).is_dir():
+        raise _fail(folder, "a single DICOM file", "a file", "volume.path naming the folder that holds its series")
+    slices, positions = _slices(folder)
+    first = slices[0][1]
+    rows, cols = int(first.Rows), int(first.Columns)
+    for file, h in slices:
+        if (int(h.Rows), int(h.Columns)) != (rows, cols):
+            raise _fail(file, "DICOM slice of another size", f"{h.Columns}x{h.Rows}", f"{cols}x{rows} as the first")
+    bits, signed = int(first.BitsAllocated), int(first.get("PixelRepresentation", 0)) == 1
+    dtype = np.dtype(f"{'i' if signed else 'u'}{bits // 8}")
+    if "PixelSpacing" in first:
+        sy, sx = (float(v) for v in first.PixelSpacing)  # (between rows, between columns)
+    else:
+        sy = sx = 1.0
+    if positions is None:  # no ImagePositionPatient: the spacing the headers state
+        thickness = first.get("SpacingBetweenSlices", first.get("SliceThickness", 1.0))
+        positions = list(np.arange(len(slices)) * float(thickness))
+    steps = np.diff(positions)
+    if len(steps) and np.any(steps <= 0):
+        at = int(np.argmin(steps))
+        raise _fail(folder, "two DICOM slices at the same position", f"{slices[at][0].name} and "
+                    f"{slices[at + 1][0].name} at {positions[at]:g}", "one slice per position")
+    if len(steps) and np.ptp(steps) > 0.01 * np.mean(steps):
+        raise _fail(folder, "DICOM slices unevenly spaced", f"steps from {steps.min():g} to {steps.max():g} mm",
+                    "equal slice spacing (a missing slice?)")
+    sz = float(np.mean(steps)) if len(steps) else float(first.get("SliceThickness", 1.0))
+    return Header("DICOM", (len(slices), rows, cols), dtype, _spatial_spacing((sx, sy, sz), folder, "DICOM headers"),
+                  "slices sorted along the slice normal (ImagePositionPatient), rows and columns as stored",
+                  rescaled=True)
+
+
+def read(folder, header: Header, index: int | None) -> np.ndarray:
+    import pydicom
+
+    slices, _ = _slices(folder)
+    out = np.empty(header.shape, dtype=np.float32)
+    for z, (file, h) in enumerate(slices):
+        try:
+            pixels = pydicom.dcmread(str(file)).pixel_array
+        except Exception as err:
+            raise _fail(file, "DICOM pixel data cannot be decoded", err,
+                        "uncompressed pixel data (or an installed pydicom decoder)") from err
+        slope, intercept = float(h.get("RescaleSlope", 1)), float(h.get("RescaleIntercept", 0))
+        out[z] = pixels * slope + intercept  # to Hounsfield units for CT
+    return out
+
+
+def _has_dicom_magic(file: Path) -> bool:
+    with open(file, "rb") as fp:
+        head = fp.read(132)
+    return len(head) == 132 and head[128:132] == b"DICM"
+
+
+def magic(probe: Probe) -> int | None:
+    if probe.is_dir:  # a folder is a series when one of its first files is DICOM
+        return 0 if any(f.is_file() and _has_dicom_magic(f) for f in sorted(probe.path.iterdir())[:64]) else None
+    return 128 if len(probe.head) >= 132 and probe.head[128:132] == b"DICM" else None
+
+
+FORMAT = register(Format(
+    "DICOM", "DICOM series: a folder of one series' slice files (a .dcm file names its folder's series)", (".dcm",),
+    header, read,
+    Notes(signature="`DICM` at byte 128 (of a file among a folder's first 64)",
+          layout="Rows, Columns, BitsAllocated, PixelRepresentation; slices sorted by ImagePositionPatient "
+                 "along the normal (else InstanceNumber); RescaleSlope, RescaleIntercept applied (float32)",
+          spacing="PixelSpacing; z the slices' step (without their positions: SpacingBetweenSlices, "
+                  "else SliceThickness)",
+          stacks="",
+          compression="what pydicom's installed decoders read",
+          data_files="",
+          library="pydicom"),
+    magic=magic))

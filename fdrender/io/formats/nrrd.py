@@ -1,0 +1,137 @@
+"""NRRD (.nrrd, and .nhdr headers with a detached data file) through pynrrd; axes as stored, spacing from
+the space directions."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from fdrender.io.formats._common import (
+    Format,
+    Header,
+    Notes,
+    Probe,
+    _check_gzip,
+    _check_stored,
+    _fail,
+    _spatial_spacing,
+    register,
+)
+
+_TYPES = {
+    "i1": ("signed char", "int8", "int8_t"),
+    "u1": ("uchar", "unsigned char", "uint8", "uint8_t"),
+    "i2": ("short", "short int", "signed short", "signed short int", "int16", "int16_t"),
+    "u2": ("ushort", "unsigned short", "unsigned short int", "uint16", "uint16_t"),
+    "i4": ("int", "signed int", "int32", "int32_t"),
+    "u4": ("uint", "unsigned int", "uint32", "uint32_t"),
+    "i8": ("longlong", "long long", "long long int", "signed long long", "signed long long int", "int64", "int64_t"),
+    "u8": ("ulonglong", "unsigned long long", "unsigned long long int", "uint64", "uint64_t"),
+    "f4": ("float",),
+    "f8": ("double",),
+}
+_DTYPES = {name: code for code, names in _TYPES.items() for name in names}
+_SPATIAL_KINDS = ("domain", "space", "time")
+
+
+def _axes(fields) -> tuple[list[int], list[int]]:
+    """(spatial axes, other axes) of a NRRD, fastest first: an axis without a space direction, or of a
+    non-spatial kind (vector, list, RGB-color, ...), is not spatial."""
+    sizes = [int(n) for n in fields["sizes"]]
+    kinds = list(fields.get("kinds", ["domain"] * len(sizes)))
+    directions = fields.get("space directions")
+    spatial = [i for i in range(len(sizes)) if kinds[i] in _SPATIAL_KINDS
+               and not (directions is not None and np.all(np.isnan(directions[i])))]
+    if len(sizes) == 3:
+        spatial = [0, 1, 2]
+    elif len(sizes) == 4 and len(spatial) == 4:  # nothing says which: the slowest axis is the extra one
+        spatial = [0, 1, 2]
+    return spatial, [i for i in range(len(sizes)) if i not in spatial]
+
+
+def header(path) -> Header:
+    import nrrd
+
+    try:
+        with open(path, "rb") as fp:
+            fields = nrrd.read_header(fp)
+            data_start = fp.tell()
+    except Exception as err:
+        raise _fail(path, "not a readable NRRD header", err, "a NRRD file pynrrd can read") from err
+    kind = str(fields.get("type", "")).strip().lower()
+    if kind not in _DTYPES:
+        raise _fail(path, "unsupported NRRD type", kind or "none", "an integer or float type (not block)")
+    dtype = np.dtype(_DTYPES[kind])
+    if dtype.itemsize > 1:
+        dtype = dtype.newbyteorder(">" if fields.get("endian", "little") == "big" else "<")
+    sizes = [int(n) for n in fields["sizes"]]
+    spatial, extra = _axes(fields)
+    if len(spatial) != 3 or len(extra) > 1:
+        raise _fail(path, "not a 3-D volume", f"sizes {sizes}, kinds {fields.get('kinds')}",
+                    "three spatial axes and at most one more (channels or time, picked by volume.index)")
+    directions = fields.get("space directions")
+    if directions is not None:
+        spacing = [float(np.linalg.norm(directions[i])) for i in spatial]
+    elif "spacings" in fields:
+        spacing = [float(fields["spacings"][i]) for i in spatial]
+    else:
+        spacing = None
+    shape = (*(sizes[i] for i in extra), *(sizes[i] for i in reversed(spatial)))
+    needed = math.prod(sizes) * dtype.itemsize
+    encoding = fields.get("encoding", "raw")
+    data_file = fields.get("data file") or fields.get("datafile")
+    if data_file is not None:
+        target = Path(data_file) if os.path.isabs(data_file) else Path(path).parent / data_file
+        if not target.is_file():
+            raise _fail(path, "the detached data file is missing", str(target), "an existing file")
+        stored_path, stored = target, os.path.getsize(target) - int(fields.get("byte skip", 0))
+    else:
+        stored_path, stored = path, os.path.getsize(path) - data_start
+    if encoding == "raw":
+        _check_stored(path, stored, needed, "NRRD file")
+    elif encoding in ("gzip", "gz") and data_file is not None:
+        _check_gzip(stored_path, needed, "NRRD data file")
+    return Header("NRRD", shape, dtype, None if spacing is None else _spatial_spacing(spacing, path, "NRRD header"),
+                  "x fastest; space directions not applied (axes as stored)")
+
+
+def read(path, header: Header, index: int | None) -> np.ndarray:
+    import nrrd
+
+    try:
+        data, fields = nrrd.read(str(path), index_order="C")
+    except Exception as err:
+        raise _fail(path, "damaged NRRD data", err, "the voxels its header announces") from err
+    _, extra = _axes(fields)
+    if extra:  # C order reverses the file's axes: fastest-first axis a is array axis ndim - 1 - a
+        data = np.moveaxis(data, data.ndim - 1 - extra[0], 0)[index]
+    return data.reshape(header.shape[-3:])
+
+
+def magic(probe: Probe) -> int | None:
+    return 0 if probe.head.startswith(b"NRRD000") else None
+
+
+def detached(path: Path) -> list[Path]:
+    import nrrd
+
+    with open(path, "rb") as fp:
+        fields = nrrd.read_header(fp)
+    name = fields.get("data file") or fields.get("datafile")
+    return [] if name is None else [Path(name) if os.path.isabs(name) else Path(path).parent / name]
+
+
+FORMAT = register(Format(
+    "NRRD", "Nearly Raw Raster Data (Teem, 3D Slicer, ITK): a text header, attached or detached data",
+    (".nrrd", ".nhdr"), header, read,
+    Notes(signature="`NRRD000` at byte 0",
+          layout="sizes, type, endian, kinds; axes as stored (x fastest)",
+          spacing="lengths of the space directions, else spacings",
+          stacks="one non-spatial axis (kind vector, list, RGB-color, ..., or the slowest of four)",
+          compression="what pynrrd reads (raw, gzip, bzip2, ascii, hex)",
+          data_files="`data file` (one file)",
+          library="pynrrd"),
+    magic=magic, detached=detached))
