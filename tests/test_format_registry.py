@@ -24,6 +24,10 @@ SUFFIXES = (".npy", ".npz", ".raw", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd",
             ".den", ".dcm")
 
 
+def names() -> tuple[str, ...]:
+    return tuple(fmt.name for fmt in formats.registered())
+
+
 def claimants(path) -> list[str]:
     """Every registered format whose content test accepts the file, not only the one sniff picks."""
     probe = Probe(path)
@@ -34,9 +38,9 @@ def claimants(path) -> list[str]:
 
 
 def test_each_suffix_names_exactly_one_format_and_the_longest_wins():
-    """A suffix two formats claimed would make the choice depend on registration order; a numpy suffix claimed
-    by a format would never reach it (volume.py reads those itself)."""
-    assert tuple(formats.FORMATS) == BUILT_IN
+    """A suffix two formats claimed would make the choice depend on their order; a numpy suffix claimed by a format
+    would never reach it (volume.py reads those itself). The suffix list in messages is what it was."""
+    assert names() == BUILT_IN
     owners = {}
     for fmt in formats.registered():
         for suffix in fmt.suffixes:
@@ -47,6 +51,20 @@ def test_each_suffix_names_exactly_one_format_and_the_longest_wins():
     assert formats.of_suffix("head.nii.gz").name == "NIfTI" and formats.of_suffix("v.raw.gz") is None
     assert formats.of_suffix("notes.txt") is None and formats.of_suffix("nii") is None
     assert volume.SUFFIXES == SUFFIXES == (*volume.NUMPY_SUFFIXES, *formats.suffixes())
+
+
+def test_every_module_of_the_package_registers_its_format():
+    """A new format is a module in fdrender/io/formats/ and nothing else: importing the package imports each of
+    its modules, and each built-in format is the FORMAT of one of them."""
+    import importlib
+    import pkgutil
+
+    modules = [m.name for m in pkgutil.iter_modules(formats.__path__) if not m.name.startswith("_")]
+    assert len(modules) == len(BUILT_IN)
+    registered_by = {importlib.import_module(f"fdrender.io.formats.{m}").FORMAT.name: m for m in modules}
+    assert sorted(registered_by) == sorted(BUILT_IN)
+    assert all(formats.FORMATS[name] is importlib.import_module(f"fdrender.io.formats.{m}").FORMAT
+               for name, m in registered_by.items())
 
 
 def test_each_format_has_both_readers_and_notes_that_match_what_it_does():
@@ -61,14 +79,16 @@ def test_each_format_has_both_readers_and_notes_that_match_what_it_does():
 
 
 def test_register_refuses_a_taken_name_or_suffix():
+    """A second format under a taken name, or claiming another's suffix, or an upper-case suffix (the lookup
+    lower-cases names, so it could never match) is refused with what is wrong, and the registry stays as it was."""
     nrrd = formats.FORMATS["NRRD"]
     with pytest.raises(ValueError, match="'NRRD' is registered already"):
         formats.register(nrrd)
     with pytest.raises(ValueError, match=r"suffix '\.nhdr' belongs to 'NRRD'"):
-        formats.register(Format("Other", "x", (".nhdr",), nrrd.header, nrrd.read, nrrd.notes))
+        formats.register(Format("Other", "x", (".nhdr",), 99, nrrd.header, nrrd.read, nrrd.notes))
     with pytest.raises(ValueError, match=r"suffix '\.NHDR' is not a lower-case"):
-        formats.register(Format("Other", "x", (".NHDR",), nrrd.header, nrrd.read, nrrd.notes))
-    assert tuple(formats.FORMATS) == BUILT_IN  # nothing half-registered
+        formats.register(Format("Other", "x", (".NHDR",), 99, nrrd.header, nrrd.read, nrrd.notes))
+    assert names() == BUILT_IN and len(formats.FORMATS) == len(BUILT_IN)  # nothing half-registered
 
 
 def written_files(tmp_path) -> dict[str, list[Path]]:
@@ -166,7 +186,7 @@ def toy_read(path, header: Header, index) -> np.ndarray:
 
 TOY = Format(
     "Toy", "a made-up format: a line of sizes, then uint8 voxels or the name of the file that holds them",
-    (".toyvol",), toy_header, toy_read,
+    (".toyvol",), 1000, toy_header, toy_read,
     Notes(signature="`TOYVOL` at byte 0", layout="the first line", spacing="always (1, 1, 2)", stacks="",
           compression="", data_files="the first line's fifth word", library=""),
     magic=lambda probe: 0 if probe.head.startswith(b"TOYVOL ") else None,
@@ -219,7 +239,7 @@ def test_a_format_registered_from_outside_loads_like_a_built_in(tmp_path, toy):
     assert cache.key_material(detached) != before
 
     formats.unregister("Toy")
-    assert tuple(formats.FORMATS) == BUILT_IN and volume.SUFFIXES == SUFFIXES
+    assert names() == BUILT_IN and volume.SUFFIXES == SUFFIXES
     assert error_of(spec) == (f"{spec.path}: unknown volume format (got suffix '.toyvol'; expected one of "
                               f"{', '.join(SUFFIXES)}, or a folder of DICOM files)")
     assert formats.sniff(tmp_path / "noext") is None and formats.detached_files(tmp_path / "h.toyvol") == []

@@ -8,7 +8,8 @@ import struct
 
 import numpy as np
 
-from fdrender.io.formats._common import Format, Header, Notes, _check_stored, _fail, register
+from fdrender.io.formats import Format, Header, Notes, register
+from fdrender.io.formats._checks import _check_stored, _fail
 
 _HEADER = 62
 
@@ -42,7 +43,7 @@ def read(path, header: Header, index: int | None) -> np.ndarray:
 
 FORMAT = register(Format(
     "VolPack .den", "VolPack density files (Lacroute's shear-warp library): uint8 voxels after a short header",
-    (".den",), header, read,
+    (".den",), 60, header, read,
     Notes(signature="",
           layout="map_len (x, y, z), map_version's byte order; uint8",
           spacing="none: set `volume.spacing`",

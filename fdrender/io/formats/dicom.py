@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.io.formats._common import Format, Header, Notes, Probe, _fail, _spatial_spacing, register
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _fail, _spatial_spacing
 
 
 def _slices(folder):
@@ -104,7 +105,7 @@ def magic(probe: Probe) -> int | None:
 
 FORMAT = register(Format(
     "DICOM", "DICOM series: a folder of one series' slice files (a .dcm file names its folder's series)", (".dcm",),
-    header, read,
+    70, header, read,
     Notes(signature="`DICM` at byte 128 (of a file among a folder's first 64)",
           layout="Rows, Columns, BitsAllocated, PixelRepresentation; slices sorted by ImagePositionPatient "
                  "along the normal (else InstanceNumber); RescaleSlope, RescaleIntercept applied (float32)",

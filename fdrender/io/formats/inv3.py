@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from fdrender.io.formats._common import Format, Header, Notes, Probe, _check_stored, _fail, _spatial_spacing, register
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _check_stored, _fail, _spatial_spacing
 
 if TYPE_CHECKING:
     import tarfile
@@ -73,7 +74,7 @@ def magic(probe: Probe) -> int | None:
 
 FORMAT = register(Format(
     "InVesalius", "InVesalius 3 projects: a gzip tar of main.plist and the raw matrix it describes", (".inv3",),
-    header, read,
+    50, header, read,
     Notes(signature="a tar archive (`ustar` at byte 257) inside gzip",
           layout="main.plist's matrix dtype and shape (numpy's z, y, x)",
           spacing="main.plist's spacing (else 1, 1, 1)",

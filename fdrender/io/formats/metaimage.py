@@ -9,7 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.io.formats._common import Format, Header, Notes, Probe, _check_stored, _fail, _spatial_spacing, register
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _check_stored, _fail, _spatial_spacing
 
 _TYPES = {
     "MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2", "MET_UINT": "u4",
@@ -142,7 +143,7 @@ def detached(path: Path) -> list[Path]:
 
 FORMAT = register(Format(
     "MetaImage", "ITK MetaImage: a text header, voxels after it (.mha) or in the file it names (.mhd)",
-    (".mhd", ".mha"), header, read,
+    (".mhd", ".mha"), 30, header, read,
     Notes(signature="a first key of ObjectType, NDims, Comment, ObjectSubType or TransformType",
           layout="NDims, DimSize, ElementType, ElementByteOrderMSB, ElementNumberOfChannels; axes as stored",
           spacing="ElementSpacing, else ElementSize",

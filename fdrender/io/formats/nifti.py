@@ -11,17 +11,8 @@ import os
 
 import numpy as np
 
-from fdrender.io.formats._common import (
-    Format,
-    Header,
-    Notes,
-    Probe,
-    _check_gzip,
-    _check_stored,
-    _fail,
-    _spatial_spacing,
-    register,
-)
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _check_gzip, _check_stored, _fail, _spatial_spacing
 
 
 def _image(path):
@@ -88,7 +79,7 @@ def magic(probe: Probe) -> int | None:
 
 FORMAT = register(Format(
     "NIfTI", "NIfTI-1 images (neuroimaging), one file, optionally gzip-compressed", (".nii", ".nii.gz"),
-    header, read,
+    10, header, read,
     Notes(signature="`n+1` or `ni1` at byte 344 (`n+1` inside gzip)",
           layout="dim, datatype; turned to RAS+ by the affine; scl_slope, scl_inter applied (float32)",
           spacing="pixdim, along the turned axes",

@@ -9,17 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.io.formats._common import (
-    Format,
-    Header,
-    Notes,
-    Probe,
-    _check_gzip,
-    _check_stored,
-    _fail,
-    _spatial_spacing,
-    register,
-)
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _check_gzip, _check_stored, _fail, _spatial_spacing
 
 _TYPES = {
     "i1": ("signed char", "int8", "int8_t"),
@@ -126,7 +117,7 @@ def detached(path: Path) -> list[Path]:
 
 FORMAT = register(Format(
     "NRRD", "Nearly Raw Raster Data (Teem, 3D Slicer, ITK): a text header, attached or detached data",
-    (".nrrd", ".nhdr"), header, read,
+    (".nrrd", ".nhdr"), 20, header, read,
     Notes(signature="`NRRD000` at byte 0",
           layout="sizes, type, endian, kinds; axes as stored (x fastest)",
           spacing="lengths of the space directions, else spacings",

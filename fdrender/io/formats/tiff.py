@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from fdrender.io.formats._common import Format, Header, Notes, Probe, _fail, register
+from fdrender.io.formats import Format, Header, Notes, Probe, register
+from fdrender.io.formats._checks import _fail
 
 _SPATIAL = {"Z", "Q", "I", "Y", "X"}  # Q and I: tifffile's names for pages of unknown meaning
 
@@ -78,7 +79,7 @@ def magic(probe: Probe) -> int | None:
 
 FORMAT = register(Format(
     "TIFF", "multi-page TIFF stacks (microscopy, ImageJ hyperstacks), one page per z slice", (".tif", ".tiff"),
-    header, read,
+    40, header, read,
     Notes(signature="`II*`, `MM*` (or BigTIFF's `II+`, `MM+`) at byte 0",
           layout="the first series' shape, axes and type",
           spacing="XResolution, YResolution; z from ImageJ's spacing, else x's",
