@@ -200,10 +200,6 @@ def relative_links(page: Path) -> list[str]:
     return [t for t in targets if not re.match(r"^[a-z]+:", t)]
 
 
-# written on another branch at the same time as this page: remove this mark when it is merged
-OTHER_BRANCH = {"docs/formats.md"}
-
-
 @pytest.mark.parametrize("page", pages(), ids=lambda p: str(p.relative_to(REPO)))
 def test_relative_links_resolve_to_files_of_the_repository(page):
     """Every relative link (and image) names a file in the repository; an anchor names a heading there."""
@@ -211,20 +207,11 @@ def test_relative_links_resolve_to_files_of_the_repository(page):
     for target in relative_links(page):
         path, _, anchor = target.partition("#")
         resolved = (page.parent / path).resolve() if path else page
-        if str(resolved.relative_to(REPO)) in OTHER_BRANCH and not resolved.exists():
-            continue
         if not resolved.is_file() or REPO not in resolved.parents:
             missing.append(target)
         elif anchor and resolved.suffix == ".md" and anchor not in heading_anchors(resolved):
             missing.append(target)
     assert missing == [], f"{page.relative_to(REPO)}: links to nothing"
-
-
-@pytest.mark.xfail(strict=True, reason="docs/formats.md is written on another branch: when it is merged this "
-                                       "passes (and fails as strict), and OTHER_BRANCH and this test go")
-def test_pages_of_other_branches_are_here():
-    """The pages linked before they exist here are written on other branches (see OTHER_BRANCH)."""
-    assert all((REPO / page).is_file() for page in OTHER_BRANCH)
 
 
 def design_sections() -> set[str]:
