@@ -2,6 +2,7 @@
 
 from fdrender.scene.model import (
     BOUNDARIES,
+    INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
     MODES,
@@ -28,7 +29,7 @@ from fdrender.scene.overrides import split_override
 from fdrender.scene.parse import load_scene, parse_scene
 
 __all__ = [
-    "BOUNDARIES", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
+    "BOUNDARIES", "INTEGRATIONS", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
     "SPACING_MAX_RATIO", "SPACING_RANGE", "WARP_FILTERS", "WINDOWS", "CameraSpec", "LightSpec", "LightingSpec",
     "OrbitSpec", "OutputSpec", "RenderSpec", "Scene", "TFPoint", "TransferFunction", "VolumeSpec", "load_scene",
     "parse_scene", "split_override",

@@ -25,6 +25,9 @@ WINDOWS = ("none", "hann", "hamming", "tukey")  # spectral windows against ringi
 PHANTOMS = ("marschner-lobb",)
 OUTPUT_EXTENSIONS = (".exr", ".png")
 PNG_BIT_DEPTHS = (8, 16)
+# how composite classifies the ray between samples: "point" the transfer function at each sample,
+# "preintegrated" each segment between two samples with the scalar linear along it (fdrender.renderer.optics)
+INTEGRATIONS = ("point", "preintegrated")
 MAX_LIGHTS = 8
 # Voxel spacing outside this box, or more anisotropic than this, makes the resampling grids absurd
 # (1e300 never finishes, 1e-300 divides by zero far from here), so the scene refuses it up front.
@@ -95,6 +98,7 @@ class TransferFunction:
     # [lo, hi] gradient magnitudes (value per voxel unit): opacity is scaled by a ramp from 0 at lo to 1 at
     # hi, so only surfaces show in noisy data; None: no weighting
     gradient_weight: tuple[float, float] | None = None
+    integration: str = "point"  # one of INTEGRATIONS
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _vector,
 )
 from fdrender.scene.model import (
+    INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
     MODES,
@@ -215,9 +216,19 @@ _TF_SOURCES = ("points", "preset", "paraview")
 
 
 def _transfer_function(report: _Report, table: dict, base: Path) -> TransferFunction:
+    report.unknown_keys("transfer_function", table,
+                        ("points", "gradient_weight", "preset", "range", "paraview", "integration"))
+    tf = _transfer_function_points(report, table, base)
+    if "integration" in table:
+        integration = report.convert("transfer_function.integration", table["integration"], _choice(INTEGRATIONS))
+        if integration is not _NOTHING:
+            tf = replace(tf, integration=integration)
+    return tf
+
+
+def _transfer_function_points(report: _Report, table: dict, base: Path) -> TransferFunction:
     from fdrender.scene import presets  # plain data and json: no numpy
 
-    report.unknown_keys("transfer_function", table, ("points", "gradient_weight", "preset", "range", "paraview"))
     weight = None
     if "gradient_weight" in table:
         weight = report.convert("transfer_function.gradient_weight", table["gradient_weight"], _gradient_weight)
@@ -405,9 +416,15 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
         # iso is always shaded, so shading = true is accepted there and changes nothing
         report.add("render.shading", 'applies to render.mode = "composite" only', True,
                    f'shading = false with render.mode = "{mode}"')
+    if (scene.transfer_function.integration == "preintegrated" and scene.transfer_function.gradient_weight is not None
+            and "transfer_function.gradient_weight" not in report.bad):
+        # a segment's table integrates a function of the scalar alone; the weight is a function of the gradient
+        report.add("transfer_function.integration", "preintegrated cannot weigh opacity by the gradient",
+                   "preintegrated", 'integration = "point" with gradient_weight, or no gradient_weight')
     # valid but without effect: a warning, so that `--set render.mode=...` on a composite scene still works
     if mode not in (None, "composite"):
-        for key, table in (("render.background", render), ("transfer_function.gradient_weight", tf)):
+        for key, table in (("render.background", render), ("transfer_function.gradient_weight", tf),
+                           ("transfer_function.integration", tf)):
             if key.split(".")[1] in table and key not in report.bad:
                 # mip and xray frames hold raw values; iso frames have A = 0 where no surface is hit
                 report.warn(key, f'ignored with render.mode = "{mode}" (it applies to composite only)')

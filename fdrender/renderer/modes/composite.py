@@ -27,8 +27,15 @@ class Composite(modes.Mode):
     def start(self, acc, shape, dtype) -> None:
         acc.color = np.zeros((3,) + shape, dtype=dtype)
         acc.transmittance = np.ones(shape, dtype=dtype)
+        if acc.tf.integration == "preintegrated":  # each ray's previous sample: the front of its next segment
+            acc.value = np.full(shape, np.nan, dtype=dtype)
+            if acc.lights is not None:
+                acc.gradient = np.zeros((3,) + shape, dtype=dtype)
 
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
+        if acc.tf.integration == "preintegrated":
+            _composite_segments(acc, values, gradient, rows, cols, path)
+            return
         if modes.kernels_pay(acc, values.size):
             _composite_compiled(acc, values, gradient, rows, cols, path)
             return
@@ -64,6 +71,32 @@ class Composite(modes.Mode):
         back = np.asarray(background, dtype=np.float32)
         rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
         return rgba
+
+
+def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
+    """Pre-integrated compositing (optics.classify_segments): each sample adds the segment from the ray's
+    previous sample to it, of the length the sample stands for (`path`: the sampling distance inside the
+    box, less where the ray enters or leaves it), so that the segments' lengths add up to the point rule's
+    and a constant field composites exactly as it does. A ray's first sample has no previous one: its
+    segment is constant.
+
+    Shaded, the segment's colour is lit with the normal at its middle: the mean of its two ends' gradients
+    (the gradient varies linearly along the segment as the scalar does).
+    """
+    previous = acc.value[rows, cols]
+    first = np.isnan(previous)
+    front = np.where(first, values, previous)
+    color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
+    if acc.lights is not None:
+        before = acc.gradient[:, rows, cols]
+        middle = np.where(first, gradient, (before + gradient) / 2)
+        color = optics.shade(color, middle, acc.lights)
+        acc.gradient[:, rows, cols] = gradient
+    transmittance = acc.transmittance[rows, cols]
+    acc.color[:, rows, cols] += color * (transmittance * alpha)
+    transmittance *= 1 - alpha
+    transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
+    acc.value[rows, cols] = values
 
 
 def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
