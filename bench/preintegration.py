@@ -5,8 +5,8 @@ Two measurements per (peak half-width, sampling distance, integration):
   rays   the exact field sampled along each pixel's own ray, every sampling distance, and composited by
          fdrender.renderer.optics (point: classify + corrected_opacity at each step's midpoint;
          pre-integrated: classify_segments on each step's two ends): the classification error alone.
-  frame  fdrender's frame of the sampled volume (fourier, the default warp_oversampling 1): everything,
-         the resampling and the final warp included.
+  frame  fdrender's frame of the sampled volume (fourier, render.warp_oversampling 1, the default, and 4):
+         everything, the resampling and the final warp included.
 The reference is fdrender.verify.reference.render(quadrature="converged") at fine_distance REFERENCE_FINE;
 its own error is bounded by its difference from the same at twice the step (printed).
 
@@ -58,8 +58,12 @@ def transfer_function(half_width: float, integration: str) -> TransferFunction:
         TFPoint(1.0, (0.1, 0.3, 1.0), 0.0)), integration=integration)
 
 
-def scene_for(half_width: float, distance: float, integration: str) -> Scene:
-    return Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=distance),
+OVERSAMPLING = (1.0, 4.0)
+
+
+def scene_for(half_width: float, distance: float, integration: str, oversampling: float = 1.0) -> Scene:
+    return Scene(volume=VolumeSpec(shape=SHAPE),
+                 render=RenderSpec(sampling_distance=distance, warp_oversampling=oversampling),
                  transfer_function=transfer_function(half_width, integration))
 
 
@@ -114,17 +118,22 @@ def main() -> None:
         print(f"half-width {half_width}: reference at 1/{round(1 / fine)} differs from 1/{round(1 / fine / 2)} by "
               f"{relative_rms(coarser, converged):.1e} ({time.perf_counter() - started:.0f} s)", file=sys.stderr)
         for integration in ("point", "preintegrated"):
-            marched, framed, seconds = [], [], []
-            for distance in DISTANCES:
-                scene = scene_for(half_width, distance, integration)
-                marched.append(relative_rms(march(field, scene, camera, integration), converged))
-                started = time.perf_counter()
-                frame = pipeline.render_frame(prepare(scene, volume), scene, camera).rgba
-                seconds.append(time.perf_counter() - started)
-                framed.append(relative_rms(frame, converged))
+            marched = [relative_rms(march(field, scene_for(half_width, d, integration), camera, integration), converged)
+                       for d in DISTANCES]
             rows.append((half_width, integration, "rays", marched))
-            rows.append((half_width, integration, "frame", framed))
-            print(f"  {integration}: frame seconds " + ", ".join(f"{s:.2f}" for s in seconds), file=sys.stderr)
+            for oversampling in OVERSAMPLING:
+                framed, seconds = [], []
+                for distance in DISTANCES:
+                    scene = scene_for(half_width, distance, integration, oversampling)
+                    prepared = prepare(scene, volume)
+                    pipeline.render_frame(prepared, scene, camera)  # the table and the kernels, once per process
+                    started = time.perf_counter()
+                    frame = pipeline.render_frame(prepared, scene, camera).rgba
+                    seconds.append(time.perf_counter() - started)
+                    framed.append(relative_rms(frame, converged))
+                rows.append((half_width, integration, f"frame, warp_oversampling {oversampling:g}", framed))
+                print(f"  {integration}, warp_oversampling {oversampling:g}: frame seconds "
+                      + ", ".join(f"{s:.2f}" for s in seconds), file=sys.stderr)
     header = "| peak half-width | integration | measured | " + " | ".join(f"s = {d:g}" for d in DISTANCES) + " |"
     print(header)
     print("|" + "---|" * (3 + len(DISTANCES)))

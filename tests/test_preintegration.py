@@ -16,6 +16,7 @@ from fdrender.backend import determinism, fft
 from fdrender.errors import SceneError
 from fdrender.io import phantoms
 from fdrender.renderer import modes, optics, pipeline, view
+from fdrender.renderer.modes import composite as composite_mode
 from fdrender.run.prepare import prepare
 from fdrender.scene import (
     CameraSpec,
@@ -308,3 +309,51 @@ def test_pre_integrated_files_are_byte_identical_across_processes_and_thread_cou
         assert done.returncode == 0, done.stderr
         outputs.append(out.read_bytes())
     assert outputs[0] == outputs[1]
+
+
+@pytest.mark.parametrize("dtype, tolerance", [(np.float32, 0.0), (np.float64, 1e-11)])
+def test_the_compiled_segments_are_numpys_to_a_tolerance(dtype, tolerance):
+    """kernels.classify_segments against optics.classify_segments on random segments (a ray's first sample,
+    equal ends, no path and values beyond the points among them). Its linear interpolation of 1 - alpha_tf
+    rounds differently from np.interp's: measured 1.1e-12 in float64's alpha, nothing in float32 after the
+    cast; the bound is 10x that (float32: the same bits)."""
+    tf = peak(half_width=0.05, opacity=0.9)
+    rng = np.random.default_rng(0)
+    shape = (60, 70)
+    back = rng.uniform(-0.2, 1.2, shape).astype(dtype)
+    previous = (back + rng.normal(0, 0.03, shape)).astype(dtype)
+    previous[::7] = np.nan
+    previous[1::5] = back[1::5]
+    path = np.full(shape, 0.5, dtype=dtype)
+    path[:, :3], path[:, -1] = 0.2, 0
+    acc = modes.new_accumulator("composite", shape, np.dtype(dtype), 0.5, tf)
+    color, alpha = composite_mode._classify_segments_compiled(acc, previous, back, path)
+    front = np.where(np.isnan(previous), back, previous)
+    expected_color, expected_alpha = optics.classify_segments(front, back, path, tf, 0.5)
+    np.testing.assert_allclose(alpha, expected_alpha, rtol=0, atol=tolerance)
+    np.testing.assert_allclose(color, expected_color, rtol=0, atol=tolerance)
+    assert alpha.dtype == color.dtype == dtype
+
+
+@pytest.mark.parametrize("shading", [False, True])
+def test_compiled_and_numpy_frames_agree(shading):
+    """The frame through the kernel against the frame through numpy's formulas: measured the same bits here
+    (float32), asserted within 1e-6, as the kernel does not promise numpy's rounding."""
+    scene, volume = blob_scene(shading)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    prepared = prepare(scene, volume)
+    frames = []
+    for compiled in (False, True):
+        with pytest.MonkeyPatch.context() as patch:
+            patch.setattr(modes, "new_accumulator", _with_compiled(modes.new_accumulator, compiled))
+            frames.append(pipeline.render_frame(prepared, scene, camera).rgba)
+    np.testing.assert_allclose(frames[1], frames[0], rtol=0, atol=1e-6)
+    assert frames[0][..., 3].max() > 0.5
+
+
+def _with_compiled(new_accumulator, compiled):
+    def new(*args, **kwargs):
+        kwargs["compiled"] = compiled
+        return new_accumulator(*args, **kwargs)
+
+    return new

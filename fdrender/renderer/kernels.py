@@ -259,3 +259,112 @@ def find_crossings(value, gradient_before, last_k, hit, hit_k, hit_gradient, top
                 hit_gradient[1, row, col] = a1 + u * (b1 - a1)
                 hit_gradient[2, row, col] = a2 + u * (b2 - a2)
                 hit[row, col] = True
+
+
+@_inline
+def _lerp(x, xs, values):
+    """np.interp(x, xs, values) for x within [xs[0], xs[-1]] (numba's np.interp checks its arrays per call)."""
+    j = _segment(x, xs)
+    if j >= xs.shape[0] - 1:
+        return values[xs.shape[0] - 1]
+    j = 0 if j < 0 else j
+    return values[j] + (values[j + 1] - values[j]) * ((x - xs[j]) / (xs[j + 1] - xs[j]))
+
+
+@_inline
+def _mean_neg_log(b0, b1):
+    """optics._mean_neg_log for one pair."""
+    middle = (b0 + b1) / 2
+    half = (b1 - b0) / 2
+    if abs(half) <= 1e-4 * middle:
+        return -np.log(middle) + (half / middle) ** 2 / 6
+    return 1 - (b1 * np.log(b1) - b0 * np.log(b0)) / (b1 - b0)
+
+
+@_inline
+def _depth(x, xs, beta, cumulative):
+    """optics.Extinction.depth for one value."""
+    n = xs.shape[0]
+    if n == 1:
+        return -np.log(beta[0]) * (x - xs[0])
+    piece = _segment(x, xs)
+    piece = 0 if piece < 0 else (n - 2 if piece > n - 2 else piece)
+    inside = xs[0] if x < xs[0] else (xs[n - 1] if x > xs[n - 1] else x)
+    beta_x = _lerp(inside, xs, beta)
+    within = cumulative[piece] + (inside - xs[piece]) * _mean_neg_log(beta[piece], beta_x)
+    below = x - xs[0] if x < xs[0] else 0.0
+    above = x - xs[n - 1] if x > xs[n - 1] else 0.0
+    return within - np.log(beta[0]) * below - np.log(beta[n - 1]) * above
+
+
+@_inline
+def _runs_at(x, lo, hi, runs, run_slopes, out):
+    """optics.Emission.at for one value, into out (7,)."""
+    count = runs.shape[0]
+    where = (x - lo) * ((count - 1) / (hi - lo))
+    where = 0.0 if where < 0 else (count - 1.0 if where > count - 1 else where)
+    node = int(where)
+    node = count - 2 if node > count - 2 else node
+    frac = where - node
+    below = x - lo if x < lo else 0.0
+    above = x - hi if x > hi else 0.0
+    for c in range(7):
+        out[c] = (runs[node, c] * (1 - frac) + runs[node + 1, c] * frac + run_slopes[0, c] * below
+                  + run_slopes[1, c] * above)
+
+
+@_jit
+def classify_segments(previous, values, path, xs, table, slopes, beta, cumulative, short, lo, hi, runs,
+                      run_slopes, fine_step, correction, color, alpha):
+    """optics.classify_segments of the window's segments from `previous` (NaN: a ray's first sample, a
+    constant segment) to `values`, each path[i, j] voxel units long, into color (3, ...) and alpha: the same
+    formulas in float64 (cast to the precision), but numba's log, expm1 and log1p where numpy's SIMD ones
+    differ in the last bits (tests/test_preintegration.py states the tolerance). The whole window in one pass.
+    correction has shape (3, 0, 0) where the transfer function has one value (every segment constant)."""
+    dtype = values.dtype.type
+    at_front, at_back = np.empty(7), np.empty(7)
+    n = correction.shape[1]
+    for i in range(values.shape[0]):
+        for j in range(values.shape[1]):
+            b = np.float64(values[i, j])
+            f = np.float64(previous[i, j])
+            f = b if np.isnan(f) else f
+            p = np.float64(path[i, j])
+            if f == b or n == 0:
+                opacity = dtype(_interp(b, xs, table[3], slopes[3]))
+                alpha[i, j] = dtype(0) if p == 0 else dtype(-np.expm1(np.log1p(-opacity) * dtype(p)))
+                for c in range(3):
+                    color[c, i, j] = dtype(_interp(b, xs, table[c], slopes[c]))
+                continue
+            if abs(b - f) <= short:
+                middle = (f + b) / 2
+                middle = xs[0] if middle < xs[0] else (xs[-1] if middle > xs[-1] else middle)
+                mean = -np.log(_lerp(middle, xs, beta))
+            else:
+                mean = (_depth(b, xs, beta, cumulative) - _depth(f, xs, beta, cumulative)) / (b - f)
+            alpha[i, j] = dtype(-np.expm1(-p * mean))
+            if abs(b - f) <= short:
+                middle = (f + b) / 2
+                step = fine_step
+                _runs_at(middle - step / 2, lo, hi, runs, run_slopes, at_front)
+                _runs_at(middle + step / 2, lo, hi, runs, run_slopes, at_back)
+            else:
+                step = b - f
+                _runs_at(f, lo, hi, runs, run_slopes, at_front)
+                _runs_at(b, lo, hi, runs, run_slopes, at_back)
+            ds = at_back[0] - at_front[0]
+            scale = (n - 1) / (hi - lo)
+            u = (f - lo) * scale
+            v = (b - lo) * scale
+            u = 0.0 if u < 0 else (n - 1.0 if u > n - 1 else u)
+            v = 0.0 if v < 0 else (n - 1.0 if v > n - 1 else v)
+            i0 = int(u)
+            j0 = int(v)
+            i0 = n - 2 if i0 > n - 2 else i0
+            j0 = n - 2 if j0 > n - 2 else j0
+            fu, fv = u - i0, v - j0
+            for c in range(3):
+                thin = (at_back[1 + c] - at_front[1 + c]) / ds if ds != 0 else (at_back[4 + c] - at_front[4 + c]) / step
+                fix = ((correction[c, i0, j0] * (1 - fu) + correction[c, i0 + 1, j0] * fu) * (1 - fv)
+                       + (correction[c, i0, j0 + 1] * (1 - fu) + correction[c, i0 + 1, j0 + 1] * fu) * fv)
+                color[c, i, j] = dtype(thin + fix)

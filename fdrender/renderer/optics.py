@@ -179,12 +179,17 @@ class Extinction:
     def mean(self, front: np.ndarray, back: np.ndarray) -> np.ndarray:
         """The mean of sigma along the linear segment front..back (sigma at the value where they are equal)."""
         front, back = np.asarray(front, dtype=np.float64), np.asarray(back, dtype=np.float64)
-        span = max(float(self.xs[-1] - self.xs[0]), 1.0) if len(self.xs) > 1 else 1.0
         difference = back - front
-        short = np.abs(difference) <= _SHORT_SEGMENT * span
+        short = np.abs(difference) <= short_segment(self.xs)
         with np.errstate(divide="ignore", invalid="ignore"):
             quotient = (self.depth(back) - self.depth(front)) / difference
         return np.where(short, self.sigma((front + back) / 2), quotient)
+
+
+def short_segment(xs: np.ndarray) -> float:
+    """The value difference below which a segment is short (see _SHORT_SEGMENT)."""
+    span = float(xs[-1] - xs[0])
+    return _SHORT_SEGMENT * (span if span > 0 else 1.0)
 
 
 def _mean_neg_log(b0: np.ndarray, b1: np.ndarray) -> np.ndarray:
@@ -226,6 +231,11 @@ class Emission:
     runs: np.ndarray  # (F, 7): S, Q r g b, R r g b at the grid's nodes
     slopes: np.ndarray  # (2, 7) per unit of x below lo and above hi
 
+    @property
+    def fine_step(self) -> float:
+        """The grid's step in x: a short segment's colour is that of this much around its middle."""
+        return _FINE_STEP * (self.hi - self.lo)
+
     def at(self, x: np.ndarray) -> np.ndarray:
         """(7, ...) the running integrals at x, linear between the grid's nodes."""
         x = np.asarray(x, dtype=np.float64)
@@ -244,7 +254,7 @@ class Emission:
         colour = _thin(self.at(back) - self.at(front), back - front)
         short = np.abs(back - front) <= _SHORT_SEGMENT * (self.hi - self.lo)
         if short.any():
-            step = _FINE_STEP * (self.hi - self.lo)
+            step = self.fine_step
             middle = (front + back) / 2
             colour = np.where(short, _thin(self.at(middle + step / 2) - self.at(middle - step / 2), step), colour)
         return colour

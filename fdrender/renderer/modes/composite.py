@@ -82,12 +82,19 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
 
     Shaded, the segment's colour is lit with the normal at its middle: the mean of its two ends' gradients
     (the gradient varies linearly along the segment as the scalar does).
+
+    The segments are classified by the compiled kernel unless acc.compiled is False (numpy's formulas, its
+    reference): always, not once they pay (kernels_pay), because the two agree to a tolerance, not to the bit,
+    and a frame must not depend on what its process rendered before.
     """
     previous = acc.value[rows, cols]
-    first = np.isnan(previous)
-    front = np.where(first, values, previous)
-    color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
+    if acc.compiled is False:
+        front = np.where(np.isnan(previous), values, previous)
+        color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
+    else:
+        color, alpha = _classify_segments_compiled(acc, previous, values, path)
     if acc.lights is not None:
+        first = np.isnan(previous)
         before = acc.gradient[:, rows, cols]
         middle = np.where(first, gradient, (before + gradient) / 2)
         color = optics.shade(color, middle, acc.lights)
@@ -97,6 +104,29 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
     transmittance *= 1 - alpha
     transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
     acc.value[rows, cols] = values
+
+
+def _classify_segments_compiled(acc: modes.Accumulator, previous, values, path):
+    """optics.classify_segments through kernels.classify_segments: (colour (3, ...), alpha (...))."""
+    tf, distance = acc.tf, acc.sampling_distance
+    xs, table, slopes = optics.tf_tables(tf)
+    extinction = optics.extinction(tf)
+    segments = optics.segment_table(tf, distance)
+    if segments is None:  # one value: every segment is constant
+        lo, hi, runs, run_slopes, fine_step = 0.0, 1.0, np.zeros((2, 7)), np.zeros((2, 7)), 0.0
+        correction = np.zeros((3, 0, 0))
+    else:
+        thin = segments.emission
+        lo, hi, runs, run_slopes, fine_step = thin.lo, thin.hi, thin.runs, thin.slopes, thin.fine_step
+        correction = segments.correction
+    values = np.ascontiguousarray(values)
+    path = np.ascontiguousarray(np.broadcast_to(np.asarray(path, dtype=values.dtype), values.shape))
+    color = np.empty((3,) + values.shape, dtype=values.dtype)
+    alpha = np.empty_like(values)
+    modes.compiled_kernels().classify_segments(
+        np.ascontiguousarray(previous), values, path, xs, table, slopes, extinction.beta, extinction.cumulative,
+        optics.short_segment(xs), lo, hi, runs, run_slopes, fine_step, correction, color, alpha)
+    return color, alpha
 
 
 def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
