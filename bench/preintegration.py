@@ -12,6 +12,7 @@ its own error is bounded by its difference from the same at twice the step (prin
 
     .venv/bin/python bench/preintegration.py            # the table in docs/preintegration.md
     .venv/bin/python bench/preintegration.py --quick    # fewer pixels and a coarser reference, ~1 min
+    .venv/bin/python bench/preintegration.py --costs    # ns per sample of compositing, point and segments
 """
 
 from __future__ import annotations
@@ -101,10 +102,37 @@ def march(field, scene: Scene, camera: CameraSpec, integration: str) -> np.ndarr
     return np.moveaxis(rgba, 0, -1).reshape(camera.size[1], camera.size[0], 4)
 
 
+def sample_costs(repeats: int = 5) -> None:
+    """ns per sample of the composite mode's accumulate, point against pre-integrated, numpy against the
+    kernels, on one 512 x 512 float32 window of blob-like values (the best of `repeats`)."""
+    from fdrender.renderer import modes
+
+    rng = np.random.default_rng(0)
+    shape = (512, 512)
+    slices = [np.clip(0.5 + 0.1 * rng.standard_normal(shape), 0, 1).astype(np.float32) for _ in range(2)]
+    print("| integration | compositing | ns per sample |")
+    print("|---|---|---|")
+    for integration in ("point", "preintegrated"):
+        tf = transfer_function(0.05, integration)
+        for compiled in (False, True):
+            acc = modes.new_accumulator("composite", shape, np.dtype(np.float32), 0.5, tf, compiled=compiled)
+            modes.accumulate(acc, slices[0], slice(None), slice(None), 1.0)  # compiles, builds the table
+            best = np.inf
+            for _ in range(repeats):
+                started = time.perf_counter()
+                modes.accumulate(acc, slices[1], slice(None), slice(None), 1.0)
+                best = min(best, time.perf_counter() - started)
+            print(f"| {integration} | {'compiled' if compiled else 'numpy'} | {best / slices[1].size * 1e9:.0f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a 36x36 image and a reference at 1/128")
+    parser.add_argument("--costs", action="store_true", help="only the ns per sample of compositing")
     args = parser.parse_args()
+    if args.costs:
+        sample_costs()
+        return
     camera, fine = CAMERA, REFERENCE_FINE
     if args.quick:
         camera, fine = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36)), 1 / 128
