@@ -287,6 +287,9 @@ def test_the_scene_key():
                                          r"gradient \(got \"preintegrated\"; expected integration = \"point\" with "
                                          r"gradient_weight, or no gradient_weight\)"):
         parse(base + 'integration = "preintegrated"\ngradient_weight = [0, 1]\n')
+    weighted = TransferFunction(points=peak().points, gradient_weight=(0.0, 1.0), integration="preintegrated")
+    with pytest.raises(SceneError, match="preintegrated cannot weigh opacity by the gradient"):
+        modes.new_accumulator("composite", (2, 2), np.dtype(np.float32), 0.5, weighted)
 
 
 @pytest.mark.heavy

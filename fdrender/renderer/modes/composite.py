@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fdrender.errors import SceneError
 from fdrender.renderer import modes, optics
 from fdrender.scene import Scene
 
@@ -28,6 +29,10 @@ class Composite(modes.Mode):
         acc.color = np.zeros((3,) + shape, dtype=dtype)
         acc.transmittance = np.ones(shape, dtype=dtype)
         if acc.tf.integration == "preintegrated":  # each ray's previous sample: the front of its next segment
+            if acc.tf.gradient_weight is not None:  # as parse_scene refuses it, for scenes built in Python
+                raise SceneError('transfer_function.integration: preintegrated cannot weigh opacity by the gradient '
+                                 '(got "preintegrated"; expected integration = "point" with gradient_weight, or no '
+                                 'gradient_weight)')
             acc.value = np.full(shape, np.nan, dtype=dtype)
             if acc.lights is not None:
                 acc.gradient = np.zeros((3,) + shape, dtype=dtype)
