@@ -360,3 +360,18 @@ def _with_compiled(new_accumulator, compiled):
         return new_accumulator(*args, **kwargs)
 
     return new
+
+
+def test_the_scene_hash_of_point_integration_is_the_hash_before_the_key():
+    """Output files record the scene's hash (resume, goldens): "point", the default, hashes as the scene did
+    before transfer_function.integration existed (the committed CI golden's hash, examples/ci); pre-integrated
+    hashes differently, as its frames differ."""
+    from fdrender.io import image, provenance
+    from fdrender.run.load import load_scene
+
+    example = REPO / "examples" / "ci"
+    recorded = image.read_image(example / "golden" / "scene.exr")[2]["fdrender:scene_hash"]
+    scene = load_scene(example / "scene.toml")
+    assert provenance.scene_hash(scene, scene.frame_camera(0)) == recorded
+    pre = replace(scene, transfer_function=replace(scene.transfer_function, integration="preintegrated"))
+    assert provenance.scene_hash(pre, pre.frame_camera(0)) != recorded
