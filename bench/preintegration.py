@@ -102,7 +102,7 @@ def march(field, scene: Scene, camera: CameraSpec, integration: str) -> np.ndarr
     return np.moveaxis(rgba, 0, -1).reshape(camera.size[1], camera.size[0], 4)
 
 
-def sample_costs(repeats: int = 5) -> None:
+def sample_costs(repeats: int = 20) -> None:
     """ns per sample of the composite mode's accumulate, point against pre-integrated, numpy against the
     kernels, on one 512 x 512 float32 window of blob-like values (the best of `repeats`)."""
     from fdrender.renderer import modes
@@ -115,10 +115,11 @@ def sample_costs(repeats: int = 5) -> None:
     for integration in ("point", "preintegrated"):
         tf = transfer_function(0.05, integration)
         for compiled in (False, True):
-            acc = modes.new_accumulator("composite", shape, np.dtype(np.float32), 0.5, tf, compiled=compiled)
-            modes.accumulate(acc, slices[0], slice(None), slice(None), 1.0)  # compiles, builds the table
             best = np.inf
-            for _ in range(repeats):
+            for _ in range(repeats + 1):  # the first compiles and builds the table
+                # a fresh image each time: rays not yet opaque, and each sample a segment from another value
+                acc = modes.new_accumulator("composite", shape, np.dtype(np.float32), 0.5, tf, compiled=compiled)
+                modes.accumulate(acc, slices[0], slice(None), slice(None), 1.0)
                 started = time.perf_counter()
                 modes.accumulate(acc, slices[1], slice(None), slice(None), 1.0)
                 best = min(best, time.perf_counter() - started)

@@ -272,29 +272,31 @@ def _lerp(x, xs, values):
 
 
 @_inline
-def _mean_neg_log(b0, b1):
-    """optics._mean_neg_log for one pair."""
+def _mean_neg_log(b0, b0_log_b0, b1):
+    """optics._mean_neg_log for one pair, b0 ln b0 given (b0 is a point's: one log less per sample)."""
     middle = (b0 + b1) / 2
     half = (b1 - b0) / 2
     if abs(half) <= 1e-4 * middle:
-        return -np.log(middle) + (half / middle) ** 2 / 6
-    return 1 - (b1 * np.log(b1) - b0 * np.log(b0)) / (b1 - b0)
+        ratio = half / middle
+        return -np.log(middle) + ratio * ratio / 6
+    return 1 - (b1 * np.log(b1) - b0_log_b0) / (b1 - b0)
 
 
 @_inline
-def _depth(x, xs, beta, cumulative):
-    """optics.Extinction.depth for one value."""
+def _depth(x, xs, beta, beta_log_beta, sigma, cumulative):
+    """optics.Extinction.depth for one value; sigma = -ln beta and beta ln beta at the points."""
     n = xs.shape[0]
     if n == 1:
-        return -np.log(beta[0]) * (x - xs[0])
+        return sigma[0] * (x - xs[0])
+    if x <= xs[0]:
+        return sigma[0] * (x - xs[0])
+    if x >= xs[n - 1]:
+        return cumulative[n - 1] + sigma[n - 1] * (x - xs[n - 1])
     piece = _segment(x, xs)
-    piece = 0 if piece < 0 else (n - 2 if piece > n - 2 else piece)
-    inside = xs[0] if x < xs[0] else (xs[n - 1] if x > xs[n - 1] else x)
-    beta_x = _lerp(inside, xs, beta)
-    within = cumulative[piece] + (inside - xs[piece]) * _mean_neg_log(beta[piece], beta_x)
-    below = x - xs[0] if x < xs[0] else 0.0
-    above = x - xs[n - 1] if x > xs[n - 1] else 0.0
-    return within - np.log(beta[0]) * below - np.log(beta[n - 1]) * above
+    if beta[piece] == beta[piece + 1]:  # a constant piece (most of a transfer function): no log
+        return cumulative[piece] + (x - xs[piece]) * sigma[piece]
+    beta_x = beta[piece] + (beta[piece + 1] - beta[piece]) * ((x - xs[piece]) / (xs[piece + 1] - xs[piece]))
+    return cumulative[piece] + (x - xs[piece]) * _mean_neg_log(beta[piece], beta_log_beta[piece], beta_x)
 
 
 @_inline
@@ -316,6 +318,15 @@ def _runs_at(x, lo, hi, runs, run_slopes, out):
 @_jit
 def classify_segments(previous, values, path, xs, table, slopes, beta, cumulative, short, lo, hi, runs,
                       run_slopes, fine_step, correction, color, alpha):
+    sigma = -np.log(beta)
+    beta_log_beta = beta * np.log(beta)
+    return _classify_segments(previous, values, path, xs, table, slopes, beta, beta_log_beta, sigma, cumulative,
+                              short, lo, hi, runs, run_slopes, fine_step, correction, color, alpha)
+
+
+@_jit
+def _classify_segments(previous, values, path, xs, table, slopes, beta, beta_log_beta, sigma, cumulative, short,
+                       lo, hi, runs, run_slopes, fine_step, correction, color, alpha):
     """optics.classify_segments of the window's segments from `previous` (NaN: a ray's first sample, a
     constant segment) to `values`, each path[i, j] voxel units long, into color (3, ...) and alpha: the same
     formulas in float64 (cast to the precision), but numba's log, expm1 and log1p where numpy's SIMD ones
@@ -341,7 +352,8 @@ def classify_segments(previous, values, path, xs, table, slopes, beta, cumulativ
                 middle = xs[0] if middle < xs[0] else (xs[-1] if middle > xs[-1] else middle)
                 mean = -np.log(_lerp(middle, xs, beta))
             else:
-                mean = (_depth(b, xs, beta, cumulative) - _depth(f, xs, beta, cumulative)) / (b - f)
+                mean = (_depth(b, xs, beta, beta_log_beta, sigma, cumulative)
+                        - _depth(f, xs, beta, beta_log_beta, sigma, cumulative)) / (b - f)
             alpha[i, j] = dtype(-np.expm1(-p * mean))
             if abs(b - f) <= short:
                 middle = (f + b) / 2
