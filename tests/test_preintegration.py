@@ -98,8 +98,8 @@ def test_the_front_half_of_a_segment_shows_more_than_its_back(peak_opacity, leng
     """A red rising half then a blue falling half (the colour steps at the peak): each half absorbs
     1 - T = 1 - exp(-length / 2 * depth), and the back half's light passes the front half, so red : blue is
     1 : T from front to back and T : 1 the other way. The table is not symmetric, as physics is not; its
-    opacity is. (Tolerance 2e-4: the running integrals' trapezoid rule smears the colour step over one of its
-    2^14 cells.)"""
+    opacity is. (Measured within 1.1e-4, asserted 2e-4: the running integrals' trapezoid rule smears the
+    colour step over one of its 2^14 cells.)"""
     tf = TransferFunction(points=(TFPoint(0.0, RED, 0.0), TFPoint(0.5, RED, peak_opacity),
                                   TFPoint(0.5 + 1e-9, BLUE, peak_opacity), TFPoint(1.0, BLUE, 0.0)),
                           integration="preintegrated")
@@ -112,7 +112,8 @@ def test_the_front_half_of_a_segment_shows_more_than_its_back(peak_opacity, leng
 
 def test_segment_colour_against_a_brute_force_integral():
     """The colour of segments through the red-white-blue peak, against the emission-absorption integral
-    composited over 2e5 sub-steps: within 5e-3 (the table's sub-segments and bilinear correction)."""
+    composited over 2e5 sub-steps: measured within 3.3e-3 (at (0.505, 0.49): the table's sub-segments and
+    bilinear correction across the peak's top), asserted 5e-3."""
     tf = peak(half_width=0.02, opacity=0.9)
     xs, table, _ = optics.tf_tables(tf)
     for front, back, length in [(0.3, 0.7, 0.5), (0.7, 0.3, 0.5), (0.49, 0.51, 1.0), (0.45, 0.6, 0.25),
@@ -155,9 +156,9 @@ def relative_rms(frame, ref):
 
 def test_segments_converge_to_the_ray_integral_faster_than_points():
     """Band-limited blobs under a triangular opacity peak of half-width 0.05, per-pixel rays, against the
-    converged reference (its own error 3e-5 here: 1/64 against 1/128): measured, point-sampled 3.0e-2 at
-    s = 0.5 and 7.9e-3 at 0.25; pre-integrated 1.9e-3 and 4.9e-4 (second order). Asserted with 1.5x margins,
-    and pre-integrated at s = 0.5 beats point-sampled at s = 0.25 (4x fewer samples)."""
+    converged reference (its own error 2.9e-5 here: 1/64 against 1/128): measured, point-sampled 2.7e-2 at
+    s = 0.5 and 8.0e-3 at 0.25; pre-integrated 2.8e-3 and 7.1e-4 (second order). Asserted with 1.5x margins,
+    and pre-integrated at s = 0.5 beats point-sampled at s = 0.25 (2x fewer samples)."""
     blobs = (((-6.0, 3.0, -2.0), 7.0, 0.9), ((8.0, -5.0, 4.0), 5.0, 0.7), ((0.0, 9.0, 7.0), 4.0, 0.6))
     field = reference.GaussianBlobs(blobs)
     scene = Scene(volume=VolumeSpec(shape=(48, 48, 48)), render=RenderSpec(sampling_distance=1.0),
@@ -170,8 +171,8 @@ def test_segments_converge_to_the_ray_integral_faster_than_points():
         for integration in ("point", "preintegrated"):
             errors[integration, distance] = relative_rms(march_through_the_mode(field, at, camera, integration),
                                                          converged)
-    measured = {("point", 0.5): 3.0e-2, ("point", 0.25): 7.9e-3, ("preintegrated", 0.5): 1.9e-3,
-                ("preintegrated", 0.25): 4.9e-4}
+    measured = {("point", 0.5): 2.7e-2, ("point", 0.25): 8.0e-3, ("preintegrated", 0.5): 2.8e-3,
+                ("preintegrated", 0.25): 7.1e-4}
     for key, error in errors.items():
         assert measured[key] / 1.5 < error < measured[key] * 1.5, (key, error)
     assert errors["preintegrated", 0.5] < errors["point", 0.25]
