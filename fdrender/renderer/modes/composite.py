@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from fdrender.errors import SceneError
 from fdrender.renderer import modes, optics
 from fdrender.scene import Scene
 
@@ -28,8 +29,19 @@ class Composite(modes.Mode):
     def start(self, acc, shape, dtype) -> None:
         acc.color = np.zeros((3,) + shape, dtype=dtype)
         acc.transmittance = np.ones(shape, dtype=dtype)
+        if acc.tf.integration == "preintegrated":  # each ray's previous sample: the front of its next segment
+            if acc.tf.gradient_weight is not None:  # as parse_scene refuses it, for scenes built in Python
+                raise SceneError('transfer_function.integration: preintegrated cannot weigh opacity by the gradient '
+                                 '(got "preintegrated"; expected integration = "point" with gradient_weight, or no '
+                                 'gradient_weight)')
+            acc.value = np.full(shape, np.nan, dtype=dtype)
+            if acc.lights is not None:
+                acc.gradient = np.zeros((3,) + shape, dtype=dtype)
 
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
+        if acc.tf.integration == "preintegrated":
+            _composite_segments(acc, values, gradient, rows, cols, path)
+            return
         if modes.kernels_pay(acc, values.size):
             _composite_compiled(acc, values, gradient, rows, cols, path)
             return
@@ -65,6 +77,62 @@ class Composite(modes.Mode):
         back = np.asarray(background, dtype=np.float32)
         rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
         return rgba
+
+
+def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
+    """Pre-integrated compositing (optics.classify_segments): each sample adds the segment from the ray's
+    previous sample to it, of the length the sample stands for (`path`: the sampling distance inside the
+    box, less where the ray enters or leaves it), so that the segments' lengths add up to the point rule's
+    and a constant field composites exactly as it does. A ray's first sample has no previous one: its
+    segment is constant.
+
+    Shaded, the segment's colour is lit with the normal at its middle: the mean of its two ends' gradients
+    (the gradient varies linearly along the segment as the scalar does).
+
+    The segments are classified by the compiled kernel unless acc.compiled is False (numpy's formulas, its
+    reference): always, not once they pay (kernels_pay), because the two agree to a tolerance, not to the bit,
+    and a frame must not depend on what its process rendered before.
+    """
+    previous = acc.value[rows, cols]
+    if acc.compiled is False:
+        front = np.where(np.isnan(previous), values, previous)
+        color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
+    else:
+        color, alpha = _classify_segments_compiled(acc, previous, values, path)
+    if acc.lights is not None:
+        first = np.isnan(previous)
+        before = acc.gradient[:, rows, cols]
+        middle = np.where(first, gradient, (before + gradient) / 2)
+        color = optics.shade(color, middle, acc.lights)
+        acc.gradient[:, rows, cols] = gradient
+    transmittance = acc.transmittance[rows, cols]
+    acc.color[:, rows, cols] += color * (transmittance * alpha)
+    transmittance *= 1 - alpha
+    transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
+    acc.value[rows, cols] = values
+
+
+def _classify_segments_compiled(acc: modes.Accumulator, previous, values, path):
+    """optics.classify_segments through kernels.classify_segments: (colour (3, ...), alpha (...))."""
+    tf, distance = acc.tf, acc.sampling_distance
+    xs, table, slopes = optics.tf_tables(tf)
+    extinction = optics.extinction(tf)
+    segments = optics.segment_table(tf, distance)
+    if segments is None:  # one value: every segment is constant
+        lo, hi, runs, run_slopes, fine_step = 0.0, 1.0, np.zeros((2, 7)), np.zeros((2, 7)), 0.0
+        correction = np.zeros((3, 0, 0))
+    else:
+        thin = segments.emission
+        lo, hi, runs, run_slopes, fine_step = thin.lo, thin.hi, thin.runs, thin.slopes, thin.fine_step
+        correction = segments.correction
+    values = np.ascontiguousarray(values)
+    path = np.ascontiguousarray(np.broadcast_to(np.asarray(path, dtype=values.dtype), values.shape))
+    color = np.empty((3,) + values.shape, dtype=values.dtype)
+    alpha = np.empty_like(values)
+    modes.compiled_kernels().classify_segments(
+        np.ascontiguousarray(previous), values, path, xs, table, slopes, extinction.beta, extinction.cumulative,
+        optics.short_segment(xs), lo, hi, runs, run_slopes, fine_step, correction, color, alpha)
+    return color, alpha
 
 
 def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
