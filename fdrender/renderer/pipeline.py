@@ -26,7 +26,6 @@ MAX_DEFAULT_SIZE = 16384
 _BYTES_PER_PIXEL = 160
 
 
-
 @dataclass(frozen=True)
 class Frame:
     """One rendered frame.
@@ -52,6 +51,7 @@ class Prepared:
 
 
 def check_memory(need: int, what: str, scene: Scene, helps: str, limit: int) -> None:
+    """Raise ResourceError, saying what would help, if `need` bytes for `what` exceed the memory limit."""
     if need > limit:
         raise ResourceError(
             f"{scene.source or 'scene'}: {what} needs about {format_size(need)} of memory, but the limit is "
@@ -113,7 +113,7 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
         raise ResourceError(f"{scene.source or 'scene'}: camera.zoom: the default image size {size[0]}x{size[1]} "
                             f"exceeds {MAX_DEFAULT_SIZE} pixels (set camera.size, or reduce camera.zoom)")
     check_memory(size[0] * size[1] * _BYTES_PER_PIXEL, f"a {size[0]}x{size[1]} image", scene,
-                  "reduce camera.size or camera.zoom", prepared.memory_limit)
+                 "reduce camera.size or camera.zoom", prepared.memory_limit)
     fact = view.factorize(camera, spacing)
     origins = view.world_to_index(view.pixel_origins(camera, size, spacing), shape_xyz, spacing)
     n_k = shape_xyz[fact.k]
@@ -182,7 +182,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing)
     fixed, per_slice = slab_costs(prepared, scene, plan)
     check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
-                  "reduce camera.zoom or camera.size", prepared.memory_limit)
+                 "reduce camera.zoom or camera.size", prepared.memory_limit)
     windows = list(zip(view.slice_windows(grid_i, fact.slope[0], positions, cells, plan.k_ref),
                        view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref), strict=True))
     total = len(positions)

@@ -29,7 +29,7 @@ def check_scene_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_lim
     if scene.render.precision != "float32":
         helps.append('set render.precision = "float32"')
     check_memory(need, "computing the spectrum of the volume", scene, ", or ".join(helps),
-                  memory_limit if memory_limit is not None else default_memory_limit())
+                 memory_limit if memory_limit is not None else default_memory_limit())
 
 
 def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCache | None = None,
