@@ -358,7 +358,7 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
     vt_any = next((vt for _, vt in results.values() if vt and "version" in vt), {})
     return (
         "Scenes made by the code (nothing downloaded), elevation 20°, orthographic. Frame: median over an orbit "
-        f"of evenly spaced azimuths from {FIRST_AZIMUTH:g}° ({orbit}) after `pipeline.prepare` once (spectrum in "
+        f"of evenly spaced azimuths from {FIRST_AZIMUTH:g}° ({orbit}) after `prepare` (fdrender.run.prepare) once (spectrum in "
         "memory, i.e. the cache warm); the first frame is timed separately and includes FFTW's planning. Peak RSS: "
         "VmHWM of the process that ran the scene (fdrender and VTK each in their own). fdrender: method fourier, "
         f"warp bspline5, float32, boundary zero, {fd_any.get('threads', '?')} FFTW threads.\n\n"

@@ -1,6 +1,6 @@
 """Transfer-function presets (CT in Hounsfield units, MRI on a [0, 1] scale) and ParaView colour-map import.
 
-Both give plain (value, (r, g, b), opacity) tuples, sorted by value, that scene.py turns into TFPoints;
+Both give plain (value, (r, g, b), opacity) tuples, sorted by value, that fdrender.scene.parse turns into TFPoints;
 opacity is per voxel unit of path length (docs/design.md §1), as everywhere in fdrender.
 """
 

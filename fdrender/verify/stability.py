@@ -144,7 +144,7 @@ def tolerance(table: dict[str, float], method: str) -> float:
 
 def frame(volume: np.ndarray, camera: CameraSpec, method: str, boundary: str = "zero", window: str = "none",
           **render) -> np.ndarray:
-    """The (H, W, 4) frame of a (z, y, x) volume through pipeline.prepare and render_frame; NonFinite on NaN/inf."""
+    """The (H, W, 4) frame of a (z, y, x) volume through prepare and render_frame; NonFinite on NaN/inf."""
     scene = Scene(volume=VolumeSpec(shape=volume.shape[::-1], boundary=boundary, window=window),
                   render=RenderSpec(method=method, **render), transfer_function=TF)
     rgba = pipeline.render_frame(prepare(scene, volume), scene, camera).rgba
@@ -493,8 +493,8 @@ def write_markdown(outcomes: list[Outcome], path: Path, settings_name: str, seco
     lines = ["# Stability where methods fail", "",
              f"Written by `fdrender bench stability{' --quick' if settings_name == 'quick' else ''}` "
              f"({settings_name} settings, {seconds:.0f} s): {summary(outcomes)}. Every case renders through "
-             "`pipeline.prepare` and `render_frame`. A case passes when its number is finite and within its "
-             "stated tolerance; an `FdrenderError` is a refusal (its message below), any other exception, NaN "
+             "`fdrender.run.prepare.prepare` and `render_frame`. A case passes when its number is finite and "
+             "within its stated tolerance; an `FdrenderError` is a refusal (its message below), any other exception, NaN "
              "or infinity a failure. The numbers are in stability.csv.", ""]
     for case, text in CASES.items():
         mine = [o for o in outcomes if o.case == case]
