@@ -44,23 +44,16 @@ class Frame(pipeline.Frame):
             output.range, else the frame's own minimum and maximum.
         Returns the path written. Raises OutputError where the file cannot be written.
         """
-        from fdrender.io import image, provenance  # noqa: PLC0415 - OpenImageIO loads when a file is written
-        from fdrender.run import frames  # noqa: PLC0415
+        from fdrender.run import frames  # noqa: PLC0415 - OpenImageIO loads when a file is written
 
-        path = Path(path)
-        output = self.scene.output if self.scene is not None else OutputSpec()
-        metadata = None
-        if self.scene is not None:
-            size = self.rgba.shape[1], self.rgba.shape[0]
-            metadata = provenance.frame_metadata(self.scene, self.frame, self.camera, size, deterministic=False)
-            if self.voxels_digest is not None:  # the scene's volume is an array: its hash covers the voxels too
-                metadata["scene"] = "<array>"
-                metadata["scene_hash"] = hashlib.sha256(
-                    (metadata["scene_hash"] + self.voxels_digest).encode()).hexdigest()
-        frames.make_parent(path)
-        image.write_frame(path, self, bit_depth=bit_depth or output.bit_depth,
-                          value_range=value_range if value_range is not None else output.range, metadata=metadata)
-        return path
+        if self.scene is None:  # a Frame made by hand: no scene to record
+            from fdrender.io import image  # noqa: PLC0415
+
+            frames.make_parent(Path(path))
+            image.write_frame(Path(path), self, bit_depth=bit_depth or OutputSpec().bit_depth, value_range=value_range)
+            return Path(path)
+        return frames.write_to_file(self.scene, self.frame, self.camera, self, path, deterministic=False,
+                                    bit_depth=bit_depth, value_range=value_range, voxels_digest=self.voxels_digest)
 
 
 def render(volume: np.ndarray | Scene | str | Path, *, camera: CameraSpec | Mapping | None = None,
@@ -101,7 +94,7 @@ def render(volume: np.ndarray | Scene | str | Path, *, camera: CameraSpec | Mapp
     from fdrender.run.prepare import prepare  # noqa: PLC0415
 
     prepared = prepare(scene, voxels)
-    return _render(prepared, scene, frame, voxels)
+    return _render(prepared, scene, frame, _digest(voxels))
 
 
 def render_orbit(volume: np.ndarray | Scene | str | Path, *, frames: Sequence[int] | None = None,
@@ -115,17 +108,22 @@ def render_orbit(volume: np.ndarray | Scene | str | Path, *, frames: Sequence[in
     from fdrender.run.prepare import prepare  # noqa: PLC0415
 
     prepared = prepare(scene, voxels)
+    digest = _digest(voxels)
     for index in range(scene.orbit.frames) if frames is None else frames:
-        yield _render(prepared, scene, index, voxels)
+        yield _render(prepared, scene, index, digest)
 
 
-def _render(prepared, scene: Scene, frame: int, voxels: np.ndarray | None) -> Frame:
+def _digest(voxels: np.ndarray | None) -> str | None:
+    """The sha256 of an array's voxels, which its frames' recorded scene hash covers (None: no array)."""
+    return hashlib.sha256(np.ascontiguousarray(voxels).tobytes()).hexdigest() if voxels is not None else None
+
+
+def _render(prepared, scene: Scene, frame: int, digest: str | None) -> Frame:
     from fdrender.run.frames import out_of_memory  # noqa: PLC0415
 
     camera = scene.frame_camera(frame)
     with out_of_memory(scene):
         rendered = pipeline.render_frame(prepared, scene, camera)
-    digest = hashlib.sha256(np.ascontiguousarray(voxels).tobytes()).hexdigest() if voxels is not None else None
     return Frame(rgba=rendered.rgba, mode=rendered.mode, aovs=rendered.aovs, scene=scene, camera=camera, frame=frame,
                  voxels_digest=digest)
 

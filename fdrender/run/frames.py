@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -108,17 +109,35 @@ def render_to_file(scene: Scene, prepared, frame: int, *, deterministic: bool, p
     temporary_tag : names the run in the temporary file's name (see remove_temporaries).
     path : where to write it; None: the frame's output path (output_path).
     """
-    from fdrender.io import image, provenance
     from fdrender.renderer import pipeline
 
     camera = scene.frame_camera(frame)
     with out_of_memory(scene):
         rendered = pipeline.render_frame(prepared, scene, camera, progress=progress)
-    path = output_path(scene, frame) if path is None else Path(path)
+    return write_to_file(scene, frame, camera, rendered, output_path(scene, frame) if path is None else path,
+                         deterministic=deterministic, temporary_tag=temporary_tag)
+
+
+def write_to_file(scene: Scene, frame: int, camera, rendered, path: Path, *, deterministic: bool,
+                  bit_depth: int | None = None, value_range: tuple[float, float] | None = None,
+                  temporary_tag: str | None = None, voxels_digest: str | None = None) -> Path:
+    """Write a rendered frame of `scene` (atomically, its folder made) with the metadata every output records.
+
+    bit_depth, value_range : PNG only; default the scene's output.bit_depth and output.range.
+    voxels_digest : the sha256 of the voxels where the scene's volume is an array (it names no file): the
+    recorded scene hash then covers them, so frames of two arrays never share one.
+    """
+    from fdrender.io import image, provenance
+
+    path = Path(path)
     make_parent(path)
     size = rendered.rgba.shape[1], rendered.rgba.shape[0]
-    image.write_frame(path, rendered, bit_depth=scene.output.bit_depth, value_range=scene.output.range,
-                      metadata=provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic),
+    metadata = provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic)
+    if voxels_digest is not None:
+        metadata["scene"] = "<array>"
+        metadata["scene_hash"] = hashlib.sha256((metadata["scene_hash"] + voxels_digest).encode()).hexdigest()
+    image.write_frame(path, rendered, bit_depth=bit_depth or scene.output.bit_depth,
+                      value_range=value_range if value_range is not None else scene.output.range, metadata=metadata,
                       temporary_tag=temporary_tag)
     return path
 
