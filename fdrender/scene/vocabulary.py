@@ -75,7 +75,7 @@ class Vocabulary(Sequence):
         return name in self._entries
 
     def __eq__(self, other: object) -> bool:
-        return tuple(self) == tuple(other) if isinstance(other, (Sequence, Vocabulary)) else NotImplemented
+        return tuple(self) == tuple(other) if isinstance(other, Sequence) else NotImplemented
 
     __hash__ = None
 
