@@ -155,7 +155,11 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
         grid_i, grid_j = plan.grids
         intermediate = intermediate_image(prepared, scene, plan, progress)
         rows, cols = (plan.base[0] - grid_i.start) / grid_i.delta, (plan.base[1] - grid_j.start) / grid_j.delta
-        channels = mode.warp(intermediate, rows, cols, methods.get(render.method).warp_filter(render))
+        warp_filter = methods.get(render.method).warp_filter(render)
+        if hasattr(mode, "on_final_rays"):  # iso: each pixel's hit solved on its own ray (modes/iso.py)
+            channels = mode.on_final_rays(intermediate, rows, cols, warp_filter, prepared, scene, plan)
+        else:
+            channels = mode.warp(intermediate, rows, cols, warp_filter)
 
     def coverage() -> np.ndarray:
         return view.box_coverage(plan.origins, plan.fact.direction, prepared.spectrum.shape[::-1])
@@ -180,6 +184,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
         scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
         iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing)
+    if hasattr(modes.get(render.mode), "bracket"):  # iso: the slice pass brackets each ray's crossing
+        modes.get(render.mode).bracket(acc, prepared, scene, plan)
     fixed, per_slice = slab_costs(prepared, scene, plan)
     check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
                  "reduce camera.zoom or camera.size", prepared.memory_limit)

@@ -1,10 +1,20 @@
-"""render.mode = "iso": the first crossing of render.iso_value along each ray, shaded, with depth and normal AOVs."""
+"""render.mode = "iso": the first crossing of render.iso_value along each ray, shaded, with depth and normal AOVs.
+
+The slice pass only brackets (value stream only, margins that bound what the interpolant can do between
+samples and between rays); each final pixel's own ray is then solved on the method's interpolant
+(renderer/refine.py): the hit and its normal come from no warp. "standard" keeps classic shear-warp's iso:
+the crossing in the intermediate image, its depth and gradient images warped.
+"""
 
 from __future__ import annotations
 
+import warnings
+import weakref
+from dataclasses import dataclass
+
 import numpy as np
 
-from fdrender.renderer import modes, optics
+from fdrender.renderer import methods, modes, optics, refine
 from fdrender.scene import Scene
 
 # A jump in the surface's depth (voxels along k) between neighbouring intermediate samples that is an
@@ -21,7 +31,25 @@ class Iso(modes.Mode):
     premultiplied = True
 
     def needs_gradients(self, scene: Scene) -> bool:
-        return True
+        """Only classic shear-warp finds its surface in the intermediate image; the others bracket there
+        from the values alone and take the gradient on each pixel's ray, at the hit."""
+        return methods.get(scene.render.method).voxel_slices
+
+    def bracket(self, acc, prepared, scene: Scene, plan) -> None:
+        """Make the slice pass bracket (accumulate without gradients): the margins of this view."""
+        if self.needs_gradients(scene):
+            return
+        evaluator, bounds = _evaluator(prepared, scene)
+        fact = plan.fact
+        step = np.asarray(fact.direction) / fact.direction[fact.k]
+        rounding = _ROUNDING[scene.render.precision] * evaluator.sup()
+        margins = refine.Margins(bounds, step[::-1], 2 - fact.i, 2 - fact.j, rounding)
+        grid_i, grid_j = plan.grids
+        shape = acc.value.shape
+        acc.bracket = _Bracket(
+            margins=margins, dk=plan.dk * fact.front_to_back, near=margins.lateral(grid_i.delta / 2, grid_j.delta / 2),
+            far=margins.lateral(grid_i.delta, grid_j.delta), first=np.full(shape, np.nan),
+            sure=np.full(shape, np.nan), last=np.full(shape, np.nan), side=np.zeros(shape, dtype=np.int8))
 
     def needs_lights(self, scene: Scene) -> bool:
         return True
@@ -35,15 +63,25 @@ class Iso(modes.Mode):
         acc.hit_gradient = np.zeros((3,) + shape, dtype=dtype)
 
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
+        if gradient is None:
+            _bracket(acc, values, rows, cols, k)
+            return
         (_find_crossings_compiled if modes.kernels_pay(acc, values.size) else _find_crossings)(
             acc, values, gradient, rows, cols, k)
 
     def finished(self, acc, region) -> bool:
-        """Every ray has found its surface."""
+        """Every ray has found its surface (bracketing: a crossing that every ray near it must make too)."""
+        if getattr(acc, "bracket", None) is not None:
+            return bool(np.isfinite(acc.bracket.sure[region]).all())
         return bool(acc.hit[region].all())
 
     def finish(self, acc) -> np.ndarray:
-        """(5, ...) coverage, the k of the surface and its gradient (x, y, z)."""
+        """(5, ...) coverage, the k of the surface and its gradient (x, y, z); bracketing: (3, ...) the k
+        of the first sample interval that may hold a crossing, of the first sample past a sure crossing,
+        and of the last interval that may hold one (NaN: none)."""
+        if getattr(acc, "bracket", None) is not None:
+            b = acc.bracket
+            return np.stack([b.first, b.sure, b.last])
         surface = np.concatenate([acc.hit_k[None], acc.hit_gradient]).astype(acc.value.dtype)
         return np.concatenate([acc.hit[None].astype(acc.value.dtype), optics.fill_from_nearest(surface, acc.hit)])
 
@@ -55,11 +93,116 @@ class Iso(modes.Mode):
         return np.concatenate([warp(intermediate[:1], rows, cols, "linear"),
                                warp_surface(intermediate[1:], rows, cols, filter, _OCCLUSION_JUMP, intermediate[0] > 0)])
 
+    def on_final_rays(self, intermediate, rows, cols, filter, prepared, scene: Scene, plan) -> np.ndarray:
+        """The (5, H, W) channels of finish, each pixel's from its own ray P + t f: the bracket from the
+        intermediate rays around it, the crossing solved on the interpolant (docs/design.md §1)."""
+        if self.needs_gradients(scene):
+            return self.warp(intermediate, rows, cols, filter)
+        return _refine(intermediate, rows, cols, prepared, scene, plan)
+
     def frame(self, channels, scene, plan, lights, coverage) -> tuple[np.ndarray, dict]:
         tf = scene.transfer_function
         iso_value = np.array([scene.render.iso_value])
         color = tuple(optics.classify(iso_value, tf)[0][:, 0]) if tf.points else (1.0, 1.0, 1.0)
         return iso_frame(channels, plan.origins[..., plan.fact.k], plan.fact.direction[plan.fact.k], lights, color)
+
+
+# the slice pass's values are float32 or float64 samples of the interpolant: their rounding, relative to
+# the series' l1 norm (a bound on its magnitude), widens every margin
+_ROUNDING = {"float32": 2e-6, "float64": 1e-14}
+
+
+@dataclass
+class _Bracket:
+    """The slice pass's bracketing state (per intermediate ray) and the view's margins."""
+
+    margins: refine.Margins
+    dk: float  # signed: the step from one slice to the next
+    near: float  # how far a pixel's ray strays from its nearest intermediate ray's values
+    far: float  # ... from any of the four around it
+    first: np.ndarray  # k where the first interval that may hold a crossing starts
+    sure: np.ndarray  # k of the first sample past a crossing that the rays around must make too
+    last: np.ndarray  # k where the last interval that may hold a crossing ends
+    side: np.ndarray  # the side of iso the ray starts on, once sure of it (+1, -1; 0 not yet)
+
+
+def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float) -> None:
+    """Record, per intermediate ray, where a crossing may be and where one surely was (see _Bracket).
+
+    An interval between samples may hold a crossing of any ray near it when its chord comes within the
+    margins (along the ray, and to the pixel rays beside it) of iso_value; a sample beyond iso_value by
+    more than the lateral margin on the far side of where the ray started is past a crossing that every
+    pixel ray around it makes too.
+    """
+    b, iso = acc.bracket, acc.iso_value
+    d = values.astype(np.float64) - iso
+    before, last_k = acc.value[rows, cols].astype(np.float64) - iso, acc.last_k[rows, cols]
+    seen = np.isfinite(last_k)
+    span = np.where(seen, k - last_k, b.dk)
+    wide = b.margins.along(span) + b.near
+    lo, hi = np.where(seen, np.minimum(before, d), d), np.where(seen, np.maximum(before, d), d)
+    maybe = (lo - wide <= 0) & (hi + wide >= 0)
+    first, last = b.first[rows, cols], b.last[rows, cols]
+    new = maybe & np.isnan(first)
+    first[new] = (k - span)[new]
+    last[maybe] = k
+    side, sure = b.side[rows, cols], b.sure[rows, cols]
+    past = (side != 0) & (d * side < -b.far) & np.isnan(sure)
+    sure[past] = k
+    known = (side == 0) & (np.abs(d) > b.far)
+    side[known] = np.sign(d[known])
+    acc.value[rows, cols] = values
+    acc.last_k[rows, cols] = k
+
+
+_EVALUATORS: dict = {}  # one entry: the last prepared data's interpolant and its slope bounds
+
+
+def _evaluator(prepared, scene: Scene):
+    """(evaluator, bounds) of the prepared data, kept while that data lives (a frame's bracket and its
+    refinement, and an orbit's frames, share them)."""
+    data = prepared.spectrum
+    key = (scene.render.method, scene.render.precision)
+    cached = _EVALUATORS.get("entry")
+    if cached is not None and cached[0]() is data and cached[1] == key:
+        return cached[2], cached[3]
+    evaluator = refine.evaluator_for(data, methods.get(scene.render.method), scene.render.precision)
+    bounds = evaluator.slope_bounds()
+    _EVALUATORS["entry"] = (weakref.ref(data), key, evaluator, bounds)
+    return evaluator, bounds
+
+
+def _refine(intermediate, rows, cols, prepared, scene: Scene, plan) -> np.ndarray:
+    """Each pixel's ray from the bracket of the four intermediate rays around it to its hit (refine.py)."""
+    evaluator, bounds = _evaluator(prepared, scene)
+    fact = plan.fact
+    step = np.asarray(fact.direction) / fact.direction[fact.k]
+    grid_i, grid_j = plan.grids
+    height, width = rows.shape
+    r0 = np.clip(np.floor(rows).astype(np.int64), 0, grid_i.count - 1)
+    c0 = np.clip(np.floor(cols).astype(np.int64), 0, grid_j.count - 1)
+    r1, c1 = np.minimum(r0 + 1, grid_i.count - 1), np.minimum(c0 + 1, grid_j.count - 1)
+    around = np.stack([intermediate[:, r, c] for r in (r0, r1) for c in (c0, c1)])  # (4, 3, H, W)
+    sign = fact.front_to_back  # s = sign k grows along the rays
+    with warnings.catch_warnings():  # all-NaN neighbourhoods: no candidate
+        warnings.simplefilter("ignore", RuntimeWarning)
+        first = np.nanmin(sign * around[:, 0], axis=0)
+        sure = np.nanmin(sign * around[:, 1], axis=0)
+        last = np.nanmax(sign * around[:, 2], axis=0)
+    shape_xyz = prepared.spectrum.shape[::-1]
+    k_in, k_out = refine.box_span(plan.origins, step, fact.k, shape_xyz)
+    k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
+    candidate = np.isfinite(first) & (k_in < k_out)
+    k_hi = np.where(np.isfinite(sure), sure, last) + plan.dk
+    k_lo = np.maximum(np.where(candidate, first, 0.0) - plan.dk / 2, k_in)
+    k_hi = np.minimum(np.where(candidate, k_hi, 0.0), k_out)
+    candidate &= k_lo < k_hi
+    rounding = _ROUNDING[scene.render.precision] * evaluator.sup()
+    margins = refine.Margins(bounds, step[::-1], 2 - fact.i, 2 - fact.j, rounding + evaluator.eps * evaluator.sup())
+    rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
+    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, candidate.ravel(), k_lo.ravel(),
+                                   k_hi.ravel(), plan.dk, margins.along, prepared.spacing)
+    return channels.reshape(5, height, width)
 
 
 def _find_crossings_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, k: float) -> None:
