@@ -1,4 +1,4 @@
-"""Iso-surfaces of Gaussian blobs against their analytic spheres: depth and normals."""
+"""Iso-surfaces of Gaussian blobs against their analytic spheres: coverage, depth and normals."""
 
 import numpy as np
 import pytest
@@ -25,6 +25,12 @@ def prepared():
     return scene, prepare(scene, volume)
 
 
+def angles_to(rendered, normal):
+    """Degrees between the rendered (float32) and analytic normals, well conditioned near 0."""
+    rendered = rendered.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(rendered, normal), axis=-1), np.sum(rendered * normal, axis=-1)))
+
+
 def sphere(camera, size):
     """Analytic first hit of each pixel's ray with the iso sphere: (t, outward normal, d^2 / r^2)."""
     forward, _, _ = view.camera_frame(camera)
@@ -39,37 +45,36 @@ def sphere(camera, size):
 
 @pytest.mark.parametrize("view_angles", VIEWS, ids=lambda v: "-".join(f"{k}{v[k]}" for k in v))
 def test_depth_and_normals_of_a_gaussian_iso_surface(prepared, view_angles):
-    """Depth within 0.01 voxel units and normals within 0.1 degrees, away from the silhouette: there
-    the surface turns edge-on, depth and normal change without bound across a pixel, and no image
-    (of any renderer) resolves them."""
+    """Every pixel whose ray meets the sphere hits (A = 1, silhouette included) and no other; depth within
+    1e-4 voxel units and normals within 0.002 degrees on every hit (measured: 4.6e-5 and 5.9e-4 at most),
+    each solved on its pixel's own ray. (The warped depth and normals of before: 0.01 and 0.1 degrees, away
+    from the silhouette only.)"""
     scene, prep = prepared
     size = (100, 100)
     camera = CameraSpec(**{"zoom": 3.0, "size": size, "target": tuple(CENTRE), **view_angles})
     frame = pipeline.render_frame(prep, scene, camera)
     t, normal, reach = sphere(camera, size)
-    # coverage: A = 1 on the surface, 0 beyond it
-    assert np.all(frame.rgba[..., 3][reach < 0.9] == 1) and np.all(frame.rgba[..., 3][reach > 1.1] == 0)
-    assert np.all(np.isinf(frame.aovs["Z"][reach > 1.1]))
-    inner = reach < 0.8 ** 2
-    depth_error = np.abs(frame.aovs["Z"] - t)[inner]
+    # the pixels nearest the silhouette: reach 0.994 (hit) and 1.004 (missed)
+    hit = frame.rgba[..., 3] == 1
+    assert np.array_equal(hit, reach < 1) and np.all(frame.rgba[..., 3][~hit] == 0)
+    assert np.all(np.isinf(frame.aovs["Z"][~hit]))
     rendered = np.stack([frame.aovs[name] for name in ("N.X", "N.Y", "N.Z")], axis=-1)
-    angle = np.degrees(np.arccos(np.clip(np.sum(rendered * normal, axis=-1), -1, 1)))[inner]
-    assert depth_error.max() < 0.01
-    assert angle.max() < 0.1
-    np.testing.assert_allclose(np.linalg.norm(rendered[inner], axis=-1), 1, atol=1e-6)
+    assert np.abs(frame.aovs["Z"] - t)[hit].max() < 1e-4
+    assert angles_to(rendered, normal)[hit].max() < 0.002
+    np.testing.assert_allclose(np.linalg.norm(rendered[hit], axis=-1), 1, atol=1e-6)
 
 
 def test_iso_without_oversampling_is_still_close(prepared):
-    """At warp_oversampling 1 the silhouette costs more; the middle of the surface stays accurate."""
+    """warp_oversampling changes the bracket's grid, not the hits: still exact on every pixel."""
     scene, prep = prepared
     scene = Scene(volume=scene.volume, render=RenderSpec(mode="iso", iso_value=ISO, sampling_distance=0.25))
     camera = CameraSpec(azimuth=30, elevation=20, zoom=3.0, size=(100, 100), target=tuple(CENTRE))
     frame = pipeline.render_frame(prep, scene, camera)
     t, normal, reach = sphere(camera, (100, 100))
-    inner = reach < 0.5 ** 2
+    hit = frame.rgba[..., 3] == 1
+    assert np.array_equal(hit, reach < 1)
     rendered = np.stack([frame.aovs[name] for name in ("N.X", "N.Y", "N.Z")], axis=-1)
-    angle = np.degrees(np.arccos(np.clip(np.sum(rendered * normal, axis=-1), -1, 1)))[inner]
-    assert np.abs(frame.aovs["Z"] - t)[inner].max() < 0.01 and angle.max() < 0.1
+    assert np.abs(frame.aovs["Z"] - t)[hit].max() < 1e-4 and angles_to(rendered, normal)[hit].max() < 0.002
 
 
 def test_a_view_that_misses_the_surface_has_no_hits(prepared):
@@ -99,7 +104,8 @@ def anisotropic():
 @pytest.mark.parametrize("view_angles", ANISO_VIEWS, ids=lambda v: "-".join(f"{k}{v[k]}" for k in v))
 def test_depth_and_normals_with_anisotropic_spacing(anisotropic, view_angles):
     """The sphere is round in world space, so Z is in world units (hit = P + Z f) and N in world axes.
-    Measured: depth within 0.0034 world units, normals within 0.035 degrees (inner 80 % of the disc).
+    Every pixel whose ray meets the sphere hits; depth within 1e-4 world units, normals within 0.002 degrees
+    on every hit (warped, before: 0.0034 and 0.035 degrees on the inner 80 % of the disc).
     A depth in voxel units (Z / 0.8) would be off by up to 1.18 here (the hits lie 4.7 in front of the
     target's plane); a gradient per index step, not divided by the spacing, would turn the normals by
     up to 19.5 degrees."""
@@ -115,12 +121,9 @@ def test_depth_and_normals_with_anisotropic_spacing(anisotropic, view_angles):
     t = t_closest - np.sqrt(np.clip(RADIUS**2 - d2, 0, None))
     normal = (origins + t[..., None] * forward - CENTRE) / RADIUS
     reach = d2 / RADIUS**2
-    # coverage: the silhouette measured within reach 0.94..1.06
-    assert np.all(frame.rgba[..., 3][reach < 0.9] == 1) and np.all(frame.rgba[..., 3][reach > 1.1] == 0)
-    assert np.all(np.isinf(frame.aovs["Z"][reach > 1.1]))
-    inner = reach < 0.8 ** 2
+    hit = frame.rgba[..., 3] == 1
+    assert np.array_equal(hit, reach < 1) and np.all(np.isinf(frame.aovs["Z"][~hit]))
     rendered = np.stack([frame.aovs[name] for name in ("N.X", "N.Y", "N.Z")], axis=-1)
-    angle = np.degrees(np.arccos(np.clip(np.sum(rendered * normal, axis=-1), -1, 1)))[inner]
-    assert np.abs(frame.aovs["Z"] - t)[inner].max() < 0.01
-    assert angle.max() < 0.1
-    np.testing.assert_allclose(np.linalg.norm(rendered[inner], axis=-1), 1, atol=1e-6)
+    assert np.abs(frame.aovs["Z"] - t)[hit].max() < 1e-4
+    assert angles_to(rendered, normal)[hit].max() < 0.002
+    np.testing.assert_allclose(np.linalg.norm(rendered[hit], axis=-1), 1, atol=1e-6)

@@ -7,10 +7,9 @@ coordinates, and the rendered normal N is compared with the analytic one, −∇
 
 The errors are not those of a sphere (tests/test_iso.py: 0.1°). ρ_ml is not band-limited at 41³ (its
 rings reach 0.94 of the Nyquist frequency at r = 1), so even the exact sinc interpolant of the samples
-has normals degrees away from the analytic ones where the gradient is small (the crests of the rings);
-and where one ring hides another the warp blends the depth and gradient of both surfaces, so a few
-pixels per occlusion edge hold a normal of neither. Both are measured here, not hidden: the bounds are
-regressions guards on the mean and 95th percentile, and the boundary comparison is the paper's claim.
+has normals degrees away from the analytic ones where the gradient is small (the crests of the rings).
+Each pixel's hit is solved on its own ray (modes/iso.py), so no occlusion edge blends two surfaces. The
+bounds are regression guards on the mean and 95th percentile, and the boundary comparison is the paper's claim.
 
 `python tests/test_marschner_lobb.py` prints the table of docs/accuracy.md and writes docs/ml_angular_error.png.
 """
@@ -32,13 +31,16 @@ from fdrender.verify.paper import normal_errors as angular_errors
 N = paper.FIG7_SIZE
 
 # What tests/test_marschner_lobb.py measured (mean, 95th percentile in degrees) with boundary =
-# "mirror", sampling distance 0.25, zoom 4, warp_oversampling 1; the test allows a margin.
+# "mirror", sampling distance 0.25, zoom 4, warp_oversampling 1, each hit solved on its pixel's ray (before
+# that, with depth and gradient warped: 17.5/86.2, 13.6/60.8, 27.6/102.8, 14.5/71.3); the test allows a margin.
 MEASURED_MIRROR = {
-    (30, 25): (17.5, 86.2),
+    (30, 25): (15.8, 74.7),
     (0, 90): (13.6, 60.8),
-    (45, 0): (27.6, 102.8),
-    (200, -40): (14.5, 71.3),
+    (45, 0): (27.0, 100.2),
+    (200, -40): (13.3, 65.1),
 }
+# the tricubic B-spline ("cubic", its hits solved on its own interpolant the same way) on the pixels both
+# hit, measured: 17.9, 15.7, 28.7, 15.2 against fourier's 15.6, 13.6, 27.3, 13.1
 # a regression must show in the mean; the 95th percentile of the oblique views sits near 100 degrees
 # (occlusion edges, see above), where 1.5x would be no bound at all, so it gets a margin in degrees
 MEAN_MARGIN = 1.25
@@ -79,6 +81,20 @@ def test_mirror_normals_stay_within_what_was_measured(mirror, angles):
     assert mean < MEAN_MARGIN * expected_mean, f"mean {mean:.2f} deg (measured {expected_mean})"
     assert p95 < min(1.5 * expected_p95, expected_p95 + P95_MARGIN_DEGREES), \
         f"95th percentile {p95:.2f} deg (measured {expected_p95})"
+
+
+@pytest.mark.parametrize("angles", [(30, 25), (200, -40)], ids=lambda v: f"az{v[0]}-el{v[1]}")
+def test_mirror_normals_beat_the_tricubic_interpolant(mirror, angles):
+    """On the pixels both hit, the band-limited interpolant's normals are closer to the analytic ones than
+    the tricubic B-spline's (each hit exact on its own interpolant, so the comparison is of interpolants)."""
+    scene, prepared = mirror
+    cubic_scene = paper.ml_iso_scene("cubic", "mirror")
+    cubic = prepare_ml(cubic_scene)
+    *_, angle, counted, _ = statistics(prepared, scene, *angles)
+    *_, cubic_angle, cubic_counted, _ = statistics(cubic, cubic_scene, *angles)
+    both = counted & cubic_counted
+    assert both.sum() > 10000
+    assert angle[both].mean() < 0.95 * cubic_angle[both].mean(), (angle[both].mean(), cubic_angle[both].mean())
 
 
 def test_mirror_extension_beats_zero_padding(mirror):

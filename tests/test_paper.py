@@ -129,7 +129,8 @@ def test_figure5_ranking_depends_on_the_mask(written):
 
 def test_figure7_frequency_domain_best_and_rho_ml_ext_better_than_rho_ml(written):
     """The paper's claims on Figure 7, in the mean angular error of the normals at az 30, el 25 (measured,
-    degrees): mirror (rho_ml_ext) fourier 17.5 < cubic 19.6 < standard 46.3; periodic (rho_ml) fourier 41.7,
+    degrees; iso hits solved on each pixel's ray): mirror (rho_ml_ext) fourier 15.8 < cubic 18.0 < standard 46.3;
+    periodic (rho_ml) fourier 46.8,
     whose false surfaces at the z faces (the jump of the sin term at the wrap) count as hits."""
     out = written[0]
     with open(out / "paper_fig7.csv", newline="") as file:
@@ -138,6 +139,6 @@ def test_figure7_frequency_domain_best_and_rho_ml_ext_better_than_rho_ml(written
     assert set(rows) == {(b, m, 30, 25) for b in ("periodic", "mirror") for m in paper.QUICK_METHODS}
     mirror = {m: rows[("mirror", m, 30, 25)] for m in paper.QUICK_METHODS}
     assert mirror["fourier"] < 0.95 * mirror["cubic"] < 0.5 * mirror["standard"], mirror
-    assert mirror["fourier"] == pytest.approx(17.5, abs=1.5)
+    assert mirror["fourier"] == pytest.approx(15.8, abs=1.0)
     assert rows[("mirror", "fourier", 30, 25)] < 0.5 * rows[("periodic", "fourier", 30, 25)]
     assert (out / "paper_fig7.png").stat().st_size > 10_000

@@ -17,10 +17,12 @@ import numpy as np
 from fdrender.renderer import spatial
 
 # The exact march samples each ray's bracket this many times per round (one transform per round).
-_PER_ROUND = 4
-# An interval whose margin admits a crossing without a sign change is cut in this many pieces once, so a
-# grazing dip deeper than margin / _SUBDIVIDE**2 is found; shallower ones are tangencies, not drawn.
+_PER_ROUND = 8
+# An interval whose margin admits a crossing without a sign change is cut in this many pieces, and so on
+# _DEPTH levels down (the margin shrinks with the square of the length): a grazing dip is found unless it is
+# shallower than margin / 8^(2 _DEPTH) (or the rounding), a tangency.
 _SUBDIVIDE = 8
+_DEPTH = 5
 _NEWTON_STEPS = 40
 # Newton stops when its step is below this (k units; a k unit is at most a few voxels of path).
 _K_TOLERANCE = 1e-9
@@ -53,6 +55,7 @@ class FourierSeries:
                       2 * np.pi * kx / nx)
         self.periods = np.array([nz, ny, nx], dtype=np.float64)
         self._derivatives = {}
+        self._series = None  # the transform's plan, made on first use
 
     def _set(self, which) -> np.ndarray:
         """The coefficients of the value (None), of d/d(axis) (0, 1, 2), or of the derivative along a
@@ -70,10 +73,13 @@ class FourierSeries:
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
         """Each requested set (see _set) at the (M, 3) points, real."""
+        if len(points) == 0:
+            return [np.zeros(0) for _ in sets]
+        if self._series is None:
+            self._series = self._nufft.Series(self.modes, self.eps, self._threads)
         x = 2 * np.pi * points / self.periods
-        plan = self._nufft.Points(self.modes, x, self.eps, self._threads)
         phase = np.exp(1j * self._shift_x * x[:, 2])
-        return [np.real(plan.evaluate(self._set(which)) * phase) for which in sets]
+        return [np.real(v * phase) for v in self._series.evaluate(x, [self._set(which) for which in sets])]
 
     def slope_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(S1 (3,), S2 (3, 3)): sup |d f / d x_a| <= S1[a] and sup |d2 f / d x_a d x_b| <= S2[a, b], from the
@@ -171,6 +177,7 @@ class Margins:
         self.first = float(u @ s1)  # sup |d f / d k|
         self.second = None if s2 is None else float(u @ s2 @ u)  # sup |d2 f / d k2|
         self._s1_i, self._s1_j = float(s1[i_axis]), float(s1[j_axis])
+        self._s2_i, self._s2_j = (None, None) if s2 is None else (float(s2[i_axis, i_axis]), float(s2[j_axis, j_axis]))
         self.rounding = rounding
 
     def along(self, h):
@@ -180,8 +187,14 @@ class Margins:
             bound = np.minimum(bound, self.second * h * h / 8)
         return bound + self.rounding
 
-    def lateral(self, e_i: float, e_j: float) -> float:
-        return self._s1_i * e_i + self._s1_j * e_j + self.rounding
+    def cell(self, e_i: float, e_j: float) -> float:
+        """Between any ray inside a cell of four rays (e_i by e_j apart) and the range of the four's values:
+        the bilinear interpolant stays within that range and departs from f by at most e_i^2 / 8 sup|f_ii| +
+        e_j^2 / 8 sup|f_jj|; without second-derivative bounds, the slope times the distance to the nearest."""
+        bound = self._s1_i * e_i / 2 + self._s1_j * e_j / 2
+        if self._s2_i is not None:
+            bound = min(bound, self._s2_i * e_i * e_i / 8 + self._s2_j * e_j * e_j / 8)
+        return bound + self.rounding
 
 
 def evaluator_for(data, method, precision: str):
@@ -267,22 +280,13 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         first = np.where(flagged.any(axis=1), np.argmax(flagged, axis=1), -1)
         # rays with a near interval first: look inside it
         rows = np.flatnonzero((first >= 0) & ~change[np.arange(len(live)), np.maximum(first, 0)])
-        subfound = np.zeros(len(live), dtype=bool)
         if len(rows):
             f = first[rows]
-            s0, length = starts[rows, f], lengths[rows, f]
-            inner = s0[:, None] + length[:, None] * (np.arange(1, _SUBDIVIDE) / _SUBDIVIDE)[None, :]
-            v_inner = evaluator.evaluate(rays.points(np.repeat(live[rows], _SUBDIVIDE - 1), inner.ravel()),
-                                         [None])[0].reshape(inner.shape) - iso
-            sub = np.concatenate([chain[rows, f, None], v_inner, chain[rows, f + 1, None]], axis=1)
-            sub_k = np.concatenate([s0[:, None], inner, (s0 + length)[:, None]], axis=1)
-            sub_change = (sub[:, :-1] <= 0) != (sub[:, 1:] <= 0)
-            has = sub_change.any(axis=1)
-            g = np.argmax(sub_change, axis=1)
+            has, sub_a, sub_b = _inside(evaluator, rays, iso, live[rows], starts[rows, f], starts[rows, f] + lengths[rows, f],
+                                        chain[rows, f], chain[rows, f + 1], margin, _DEPTH)
             hit = rows[has]
             found[live[hit]] = True
-            a[live[hit]], b[live[hit]] = sub_k[has, g[has]], sub_k[has, g[has] + 1]
-            subfound[hit] = True
+            a[live[hit]], b[live[hit]] = sub_a[has], sub_b[has]
             # rays whose near interval held no crossing go on after it
             miss = rows[~has]
             position[live[miss]] = starts[miss, first[miss]] + lengths[miss, first[miss]]
@@ -296,6 +300,35 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         value[live[plain]] = chain[plain, -1]
         active[live] = ~found[live] & (position[live] < k_hi[live] - 1e-12)
     return found, a, b
+
+
+def _inside(evaluator, rays: Rays, iso: float, ray: np.ndarray, a, b, va, vb, margin, depth: int):
+    """The first sign change inside each interval [a, b] (none at its ends, but its margin admits one):
+    cut in _SUBDIVIDE pieces, each piece with a sign change or a margin that still admits one looked into in
+    order, `depth` levels down. Returns (found, a', b')."""
+    count = len(ray)
+    found, out_a, out_b = np.zeros(count, dtype=bool), np.zeros(count), np.zeros(count)
+    if count == 0 or depth == 0:
+        return found, out_a, out_b
+    cuts = a[:, None] + (b - a)[:, None] * (np.arange(_SUBDIVIDE + 1) / _SUBDIVIDE)[None, :]
+    inner = evaluator.evaluate(rays.points(np.repeat(ray, _SUBDIVIDE - 1), cuts[:, 1:-1].ravel()),
+                               [None])[0].reshape(count, _SUBDIVIDE - 1) - iso
+    v = np.concatenate([va[:, None], inner, vb[:, None]], axis=1)
+    change = (v[:, :-1] <= 0) != (v[:, 1:] <= 0)
+    lo, hi = np.minimum(v[:, :-1], v[:, 1:]), np.maximum(v[:, :-1], v[:, 1:])
+    wide = margin((b - a) / _SUBDIVIDE)[:, None]
+    near = ~change & (lo - wide <= 0) & (hi + wide >= 0)
+    sub_a, sub_b = cuts[:, :-1].copy(), cuts[:, 1:].copy()
+    ri, rj = np.nonzero(near)
+    deeper, da, db = _inside(evaluator, rays, iso, ray[ri], cuts[ri, rj], cuts[ri, rj + 1], v[ri, rj], v[ri, rj + 1],
+                             margin, depth - 1)
+    holds = change.copy()
+    holds[ri[deeper], rj[deeper]] = True
+    sub_a[ri[deeper], rj[deeper]], sub_b[ri[deeper], rj[deeper]] = da[deeper], db[deeper]
+    found = holds.any(axis=1)
+    j = np.argmax(holds, axis=1)
+    out_a, out_b = sub_a[np.arange(count), j], sub_b[np.arange(count), j]
+    return found, out_a, out_b
 
 
 def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -8,7 +8,6 @@ the crossing in the intermediate image, its depth and gradient images warped.
 
 from __future__ import annotations
 
-import warnings
 import weakref
 from dataclasses import dataclass
 
@@ -47,9 +46,10 @@ class Iso(modes.Mode):
         grid_i, grid_j = plan.grids
         shape = acc.value.shape
         acc.bracket = _Bracket(
-            margins=margins, dk=plan.dk * fact.front_to_back, near=margins.lateral(grid_i.delta / 2, grid_j.delta / 2),
-            far=margins.lateral(grid_i.delta, grid_j.delta), first=np.full(shape, np.nan),
-            sure=np.full(shape, np.nan), last=np.full(shape, np.nan), side=np.zeros(shape, dtype=np.int8))
+            margins=margins, dk=plan.dk * fact.front_to_back, cell=margins.cell(grid_i.delta, grid_j.delta),
+            first=np.full(shape, np.nan), sure=np.full(shape, np.nan), last=np.full(shape, np.nan),
+            side=np.zeros(shape, dtype=np.int8), low=np.zeros(shape), high=np.zeros(shape),
+            cell_k=np.full(shape, np.nan))
 
     def needs_lights(self, scene: Scene) -> bool:
         return True
@@ -114,43 +114,63 @@ _ROUNDING = {"float32": 2e-6, "float64": 1e-14}
 
 @dataclass
 class _Bracket:
-    """The slice pass's bracketing state (per intermediate ray) and the view's margins."""
+    """The slice pass's bracketing state, per cell of four intermediate rays ([r, r + 1] x [c, c + 1], kept
+    at [r, c]), and the view's margins. Every final pixel's ray lies in one cell."""
 
     margins: refine.Margins
     dk: float  # signed: the step from one slice to the next
-    near: float  # how far a pixel's ray strays from its nearest intermediate ray's values
-    far: float  # ... from any of the four around it
+    cell: float  # how far a ray inside a cell strays from the range of its four corners' values
     first: np.ndarray  # k where the first interval that may hold a crossing starts
-    sure: np.ndarray  # k of the first sample past a crossing that the rays around must make too
+    sure: np.ndarray  # k of the first sample past a crossing that every ray in the cell makes
     last: np.ndarray  # k where the last interval that may hold a crossing ends
-    side: np.ndarray  # the side of iso the ray starts on, once sure of it (+1, -1; 0 not yet)
+    side: np.ndarray  # the side of iso every ray of the cell starts on, once sure of it (+1, -1; 0 not yet)
+    low: np.ndarray  # the least and greatest of the four corners' values at the last slice (cell_k)
+    high: np.ndarray
+    cell_k: np.ndarray  # the k of that slice (NaN: none yet)
 
 
 def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float) -> None:
-    """Record, per intermediate ray, where a crossing may be and where one surely was (see _Bracket).
+    """Record, per cell, where a crossing of any ray inside may be and where one surely was (see _Bracket).
 
-    An interval between samples may hold a crossing of any ray near it when its chord comes within the
-    margins (along the ray, and to the pixel rays beside it) of iso_value; a sample beyond iso_value by
-    more than the lateral margin on the far side of where the ray started is past a crossing that every
-    pixel ray around it makes too.
+    The interval from the last slice to this one may hold a crossing when the range of the corners' values
+    at both, widened by the margins along a ray and across the cell, holds iso_value. Cells on the window's
+    border (a corner not sampled here: outside the box) may always hold one.
     """
     b, iso = acc.bracket, acc.iso_value
     d = values.astype(np.float64) - iso
-    before, last_k = acc.value[rows, cols].astype(np.float64) - iso, acc.last_k[rows, cols]
-    seen = np.isfinite(last_k)
-    span = np.where(seen, k - last_k, b.dk)
-    wide = b.margins.along(span) + b.near
-    lo, hi = np.where(seen, np.minimum(before, d), d), np.where(seen, np.maximum(before, d), d)
+    low = np.minimum(np.minimum(d[:-1, :-1], d[1:, :-1]), np.minimum(d[:-1, 1:], d[1:, 1:]))
+    high = np.maximum(np.maximum(d[:-1, :-1], d[1:, :-1]), np.maximum(d[:-1, 1:], d[1:, 1:]))
+    r0, c0 = rows.start, cols.start
+    inner = (slice(r0, r0 + low.shape[0]), slice(c0, c0 + low.shape[1]))
+    before_k = b.cell_k[inner]
+    seen = np.isfinite(before_k)
+    span = np.where(seen, k - before_k, b.dk)
+    lo = np.where(seen, np.minimum(b.low[inner], low), low)
+    hi = np.where(seen, np.maximum(b.high[inner], high), high)
+    wide = b.margins.along(span) + b.cell
     maybe = (lo - wide <= 0) & (hi + wide >= 0)
-    first, last = b.first[rows, cols], b.last[rows, cols]
+    first, last = b.first[inner], b.last[inner]
     new = maybe & np.isnan(first)
     first[new] = (k - span)[new]
     last[maybe] = k
-    side, sure = b.side[rows, cols], b.sure[rows, cols]
-    past = (side != 0) & (d * side < -b.far) & np.isnan(sure)
-    sure[past] = k
-    known = (side == 0) & (np.abs(d) > b.far)
-    side[known] = np.sign(d[known])
+    side, sure = b.side[inner], b.sure[inner]
+    past = ((side > 0) & (high < -b.cell)) | ((side < 0) & (low > b.cell))
+    sure[past & np.isnan(sure)] = k
+    side[(side == 0) & (low > b.cell)] = 1
+    side[(side == 0) & (high < -b.cell)] = -1
+    b.low[inner], b.high[inner], b.cell_k[inner] = low, high, k
+    # the border cells: the row and column before the window, and its last row and column
+    g_i, g_j = b.first.shape
+    stop_r, stop_c = r0 + d.shape[0], c0 + d.shape[1]
+    for border in ((slice(max(r0 - 1, 0), r0), slice(max(c0 - 1, 0), stop_c)),
+                   (slice(stop_r - 1, stop_r), slice(max(c0 - 1, 0), stop_c)),
+                   (slice(max(r0 - 1, 0), stop_r), slice(max(c0 - 1, 0), c0)),
+                   (slice(max(r0 - 1, 0), stop_r), slice(stop_c - 1, stop_c))):
+        edge = b.first[border]
+        edge[np.isnan(edge)] = k - b.dk
+        b.last[border] = k
+        b.cell_k[border] = np.nan
+    del g_i, g_j
     acc.value[rows, cols] = values
     acc.last_k[rows, cols] = k
 
@@ -179,16 +199,10 @@ def _refine(intermediate, rows, cols, prepared, scene: Scene, plan) -> np.ndarra
     step = np.asarray(fact.direction) / fact.direction[fact.k]
     grid_i, grid_j = plan.grids
     height, width = rows.shape
-    r0 = np.clip(np.floor(rows).astype(np.int64), 0, grid_i.count - 1)
-    c0 = np.clip(np.floor(cols).astype(np.int64), 0, grid_j.count - 1)
-    r1, c1 = np.minimum(r0 + 1, grid_i.count - 1), np.minimum(c0 + 1, grid_j.count - 1)
-    around = np.stack([intermediate[:, r, c] for r in (r0, r1) for c in (c0, c1)])  # (4, 3, H, W)
+    r0 = np.clip(np.floor(rows).astype(np.int64), 0, grid_i.count - 2)
+    c0 = np.clip(np.floor(cols).astype(np.int64), 0, grid_j.count - 2)
     sign = fact.front_to_back  # s = sign k grows along the rays
-    with warnings.catch_warnings():  # all-NaN neighbourhoods: no candidate
-        warnings.simplefilter("ignore", RuntimeWarning)
-        first = np.nanmin(sign * around[:, 0], axis=0)
-        sure = np.nanmin(sign * around[:, 1], axis=0)
-        last = np.nanmax(sign * around[:, 2], axis=0)
+    first, sure, last = (sign * intermediate[n, r0, c0] for n in range(3))  # the pixel's cell
     shape_xyz = prepared.spectrum.shape[::-1]
     k_in, k_out = refine.box_span(plan.origins, step, fact.k, shape_xyz)
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)

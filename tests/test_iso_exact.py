@@ -1,0 +1,170 @@
+"""Iso hits solved on each pixel's own ray: accurate to float precision on band-limited blobs, on each
+method's own interpolant, and no crossing missed that a dense march of the same ray finds."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from fdrender.errors import FdrenderError
+from fdrender.io import phantoms
+from fdrender.renderer import modes, pipeline, refine, view
+from fdrender.renderer.modes import iso as iso_mode
+from fdrender.run.prepare import prepare
+from fdrender.scene import CameraSpec, RenderSpec, Scene, VolumeSpec
+
+# Overlapping Gaussians, sigma 2-4 voxels of the coarsest axis (band-limited to float precision there)
+BLOBS = [((2.0, -1.5, 0.5), 3.5, 1.0), ((-6.0, 4.0, -2.0), 2.7, 0.9), ((5.0, 6.0, 3.0), 2.6, 0.8),
+         ((-3.0, -7.0, 4.0), 3.0, 1.0)]
+ISO = 0.4
+EXTENT = (48.0, 44.0, 40.0)  # world box: 4 sigma of every blob inside it, whatever the spacing
+SIZE = (150, 130)
+CASES = [((1.0, 1.0, 1.0), (30, 20)), ((1.0, 1.0, 1.0), (135, -35)), ((1.0, 1.0, 1.0), (250, 60)),
+         ((1.0, 0.8, 1.3), (30, 20)), ((1.0, 0.8, 1.3), (135, -35)), ((0.9, 1.0, 1.3), (300, 10))]
+
+
+def field(points):
+    """The blobs' analytic value and gradient at world points (..., 3)."""
+    value, gradient = np.zeros(points.shape[:-1]), np.zeros(points.shape)
+    for centre, sigma, amplitude in BLOBS:
+        d = points - np.array(centre)
+        e = amplitude * np.exp(-np.sum(d**2, axis=-1) / (2 * sigma * sigma))
+        value += e
+        gradient += -d / sigma**2 * e[..., None]
+    return value, gradient
+
+
+def angle_between(a, b):
+    """Degrees between vectors (..., 3), well conditioned near 0 (arccos of a float32 dot is not)."""
+    a, b = a.astype(np.float64), b.astype(np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1)))
+
+
+def shape_for(spacing):
+    return tuple(int(round(e / s)) for e, s in zip(EXTENT, spacing, strict=True))
+
+
+def blob_frame(spacing, angles, method="fourier", zoom=2.5, size=SIZE):
+    shape = shape_for(spacing)
+    volume = phantoms.gaussian_blobs(shape, spacing, BLOBS)
+    scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing), render=RenderSpec(
+        mode="iso", iso_value=ISO, method=method))  # default sampling distance and warp
+    camera = CameraSpec(azimuth=angles[0], elevation=angles[1], zoom=zoom, size=size)
+    frame = pipeline.render_frame(prepare(scene, volume), scene, camera)
+    hit = frame.rgba[..., 3] > 0
+    points = view.pixel_origins(camera, size, spacing) + np.where(hit, frame.aovs["Z"], 0)[..., None] \
+        * view.camera_frame(camera)[0]
+    return frame, hit, points
+
+
+@pytest.mark.parametrize("spacing, angles", CASES, ids=lambda v: "x".join(str(c) for c in v))
+def test_blob_hits_and_normals_are_exact_on_every_pixel(spacing, angles):
+    """Every pixel that hits, silhouettes included: the hit lies on the analytic surface within 1e-5 voxel
+    on average and its normal within 0.001 degrees (measured: 1.6e-7 to 2.1e-7 voxel, 1.6e-5 to 1.8e-5
+    degrees, p95 at most 4.4e-5 degrees; the float32 samples limit it); A is 0 or 1."""
+    frame, hit, points = blob_frame(spacing, angles)
+    assert hit.sum() > 800
+    value, gradient = field(points)
+    normal = np.stack([frame.aovs[n] for n in ("N.X", "N.Y", "N.Z")], axis=-1)
+    errors = angle_between(normal, -gradient)[hit]
+    distance = (np.abs(value - ISO) / np.linalg.norm(gradient, axis=-1))[hit] / min(spacing)
+    assert errors.mean() <= 0.001, errors.mean()
+    assert distance.mean() <= 1e-5, distance.mean()
+    assert set(np.unique(frame.rgba[..., 3])) <= {0.0, 1.0}
+    assert np.all(np.isinf(frame.aovs["Z"][~hit])) and np.all(frame.aovs["N.X"][~hit] == 0)
+
+
+@pytest.mark.parametrize("method", ["cubic", "catmull-rom", "linear", "d0c3-4ef", "bspline"])
+def test_spatial_methods_hit_their_own_interpolant(method):
+    """A spatial method's hit is a root of its own interpolant (its kernels at the hit: within 1e-6 of the
+    iso value per unit slope) and its normal is that interpolant's gradient there: the accuracy chart then
+    compares interpolants, not warps."""
+    spacing = (1.0, 1.0, 1.0)
+    frame, hit, points = blob_frame(spacing, (30, 20), method, zoom=1.0, size=(60, 52))
+    assert hit.sum() > 100
+    shape = shape_for(spacing)
+    volume = phantoms.gaussian_blobs(shape, spacing, BLOBS)
+    scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing), render=RenderSpec(mode="iso", iso_value=ISO,
+                                                                                      method=method))
+    prepared = prepare(scene, volume)
+    evaluator, _ = iso_mode._evaluator(prepared, scene)
+    index = view.world_to_index(points[hit], shape, spacing)[:, ::-1] + np.array(prepared.spectrum.offset)
+    value, *gradient = evaluator.evaluate(index, [None, 2, 1, 0])
+    gradient = np.stack(gradient, axis=-1)
+    assert np.median(np.abs(value - ISO) / np.linalg.norm(gradient, axis=-1)) < 1e-6
+    normal = np.stack([frame.aovs[n] for n in ("N.X", "N.Y", "N.Z")], axis=-1)[hit]
+    assert np.median(angle_between(normal, -gradient)) < 1e-3
+
+
+def thin_shell(shape, radius, width):
+    """A band-limited shell about 1 voxel thick at iso 0.7: exp(-(r - R)^2 / 2 w^2)."""
+    z, y, x = np.meshgrid(*[np.arange(n) - (n - 1) / 2 for n in shape], indexing="ij")
+    return np.exp(-(np.sqrt(x * x + y * y + z * z) - radius) ** 2 / (2 * width * width))
+
+
+MISS_CASES = [
+    ("shell", dict(azimuth=30, elevation=20)), ("shell", dict(azimuth=0, elevation=89.5)),
+    ("shell", dict(azimuth=45, elevation=0.3)), ("small blobs", dict(azimuth=60, elevation=35)),
+    ("small blobs", dict(azimuth=0.2, elevation=0.1)), ("grazing", dict(azimuth=10, elevation=2)),
+]
+
+
+def miss_volume(kind):
+    if kind == "shell":
+        return thin_shell((24, 24, 24), 7.0, 0.6), 0.7
+    if kind == "small blobs":
+        blobs = [((-4.0, 2.0, 1.0), 1.0, 1.0), ((3.0, -3.0, -2.0), 1.0, 1.0), ((1.0, 5.0, 4.0), 1.1, 1.0)]
+        return phantoms.gaussian_blobs((24, 24, 24), (1.0, 1.0, 1.0), blobs), 0.5
+    # a flat slab seen almost edge-on: rays graze its faces
+    z = np.arange(24) - 11.5
+    return np.broadcast_to(np.exp(-z**2 / (2 * 1.2**2))[:, None, None], (24, 24, 24)).copy(), 0.6
+
+
+@pytest.mark.parametrize("kind, angles", MISS_CASES, ids=lambda v: v if isinstance(v, str) else
+                         "-".join(f"{k}{v[k]}" for k in v))
+def test_no_crossing_missed_that_a_dense_march_finds(kind, angles):
+    """Each pixel's ray marched densely (k steps of 0.02, ~12 per slice interval) on the same interpolant:
+    every first crossing it finds, the render finds too, at the same place (count of misses 0), and the
+    render finds none it lacks."""
+    volume, iso = miss_volume(kind)
+    scene = Scene(volume=VolumeSpec(shape=(24, 24, 24)), render=RenderSpec(mode="iso", iso_value=iso))
+    prepared = prepare(scene, volume)
+    camera = CameraSpec(zoom=1.5, size=(48, 48), **angles)
+    frame = pipeline.render_frame(prepared, scene, camera)
+    plan = pipeline.plan_view(prepared, scene, camera)
+    evaluator, _ = iso_mode._evaluator(prepared, scene)
+    fact = plan.fact
+    step = np.asarray(fact.direction) / fact.direction[fact.k]
+    sign = fact.front_to_back
+    k_in, k_out = refine.box_span(plan.origins, step, fact.k, (24, 24, 24))
+    k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
+    rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
+    inside = np.flatnonzero((k_in < k_out).ravel())
+    found, a, _ = refine.first_crossings(evaluator, rays.subset(inside), iso, k_in.ravel()[inside],
+                                         k_out.ravel()[inside], 0.02, lambda h: np.full_like(h, -np.inf))
+    reference = np.zeros(k_in.size, dtype=bool)
+    reference[inside[found]] = True
+    rendered = frame.rgba[..., 3].ravel() > 0
+    missed = reference & ~rendered
+    assert missed.sum() == 0 and reference.sum() > 20
+    assert not (rendered & ~reference).any()
+    # the same crossing, not a later one: the dense march's interval holds the hit
+    depth = frame.aovs["Z"].ravel()[inside[found]]
+    k_hit = sign * (plan.origins.reshape(-1, 3)[inside[found], fact.k] + depth * fact.direction[fact.k])
+    assert np.all(np.abs(k_hit - a[found] - 0.01) <= 0.011 + 1e-6)
+
+
+def test_iso_slice_pass_takes_no_gradients_except_standard():
+    """The bracket needs the value stream only; classic shear-warp keeps its gradient streams."""
+    mode = modes.get("iso")
+    assert not mode.needs_gradients(Scene(render=RenderSpec(mode="iso", iso_value=0.5)))
+    assert not mode.needs_gradients(Scene(render=RenderSpec(mode="iso", iso_value=0.5, method="cubic")))
+    assert mode.needs_gradients(Scene(render=RenderSpec(mode="iso", iso_value=0.5, method="standard")))
+
+
+def test_a_missing_finufft_is_a_clear_error(monkeypatch):
+    from fdrender.backend import nufft
+
+    monkeypatch.setitem(sys.modules, "finufft", None)
+    with pytest.raises(FdrenderError, match="needs the finufft package"):
+        nufft.Series((4, 4, 3), 1e-7, 1).evaluate(np.zeros((1, 3)), [np.zeros((4, 4, 3))])
