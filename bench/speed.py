@@ -37,6 +37,7 @@ from fdrender.backend import fft
 from fdrender.io import phantoms
 from fdrender.renderer import fourier, modes, pipeline  # noqa: E402
 from fdrender.renderer import warp as warp_module  # noqa: E402
+from fdrender.renderer.modes import iso as iso_mode  # noqa: E402
 from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, LightingSpec, RenderSpec, Scene, TFPoint, TransferFunction  # noqa: E402
 
@@ -160,7 +161,8 @@ class StageTimer:
 # warp.warp through its own module).
 _PATCHES = ((fourier, "fourier_resample_axis", "k-resampling"), (fourier, "fourier_zoom_shift", "phase/zoom"),
             (modes, "accumulate", "compositing"), (pipeline._Compositor, "_wait", "waiting for compositing"),
-            (warp_module, "warp_surface", "warp"), (warp_module, "warp", "warp"))
+            (warp_module, "warp_surface", "warp"), (warp_module, "warp", "warp"),
+            (iso_mode, "_refine", "warp"))  # iso's final stage: each pixel's own ray solved instead of a warp
 
 
 @contextlib.contextmanager
@@ -372,7 +374,7 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "`fourier.fourier_resample_axis` (k-resampling), `fft.irfft2` (2D inverse FFTs), "
         "`fourier.fourier_zoom_shift` less its FFTs (phase/zoom: the spectra padded, phase ramps), "
         "`pipeline._Compositor._wait` (waiting for compositing: the frame's thread idle until the worker has "
-        "composited the previous batch), `warp`/`warp_surface` (the final 2D warp); rest = the frame less those "
+        "composited the previous batch), `warp`/`warp_surface` (the final 2D warp; iso: `modes.iso._refine`, each pixel's hit solved on its own ray); rest = the frame less those "
         "(view planning, `pipeline.intermediate_image`'s bookkeeping, `Mode.finish`, the final RGBA). These "
         "add up to the frame. Compositing (`modes.accumulate`: classification, shading, blending; iso: the "
         "crossings; with the per-slice windows and gradient stacking) runs in a worker thread at the same time, "

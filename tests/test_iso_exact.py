@@ -41,7 +41,7 @@ def angle_between(a, b):
 
 
 def shape_for(spacing):
-    return tuple(int(round(e / s)) for e, s in zip(EXTENT, spacing, strict=True))
+    return tuple(round(e / s) for e, s in zip(EXTENT, spacing, strict=True))
 
 
 def blob_frame(spacing, angles, method="fourier", zoom=2.5, size=SIZE):
@@ -103,9 +103,9 @@ def thin_shell(shape, radius, width):
 
 
 MISS_CASES = [
-    ("shell", dict(azimuth=30, elevation=20)), ("shell", dict(azimuth=0, elevation=89.5)),
-    ("shell", dict(azimuth=45, elevation=0.3)), ("small blobs", dict(azimuth=60, elevation=35)),
-    ("small blobs", dict(azimuth=0.2, elevation=0.1)), ("grazing", dict(azimuth=10, elevation=2)),
+    ("shell", {"azimuth": 30, "elevation": 20}), ("shell", {"azimuth": 0, "elevation": 89.5}),
+    ("shell", {"azimuth": 45, "elevation": 0.3}), ("small blobs", {"azimuth": 60, "elevation": 35}),
+    ("small blobs", {"azimuth": 0.2, "elevation": 0.1}), ("grazing", {"azimuth": 10, "elevation": 2}),
 ]
 
 

@@ -29,7 +29,7 @@ class Series:
     FFT and kernel set-up) is made once and reused; each call spreads its points once for all its sets."""
 
     def __init__(self, modes: tuple[int, int, int], eps: float, threads: int):
-        self._args = dict(n_modes_or_dim=modes, n_trans=1, eps=eps, isign=1, dtype="complex128")
+        self._args = {"n_modes_or_dim": modes, "n_trans": 1, "eps": eps, "isign": 1, "dtype": "complex128"}
         self._threads = threads
         self._plans = {}
 

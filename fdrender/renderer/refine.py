@@ -10,8 +10,6 @@ product on the same extended volume (or its B-spline coefficients).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from fdrender.renderer import spatial
@@ -37,7 +35,7 @@ class FourierSeries:
     """
 
     def __init__(self, spec, precision: str):
-        from fdrender.backend import fft, nufft  # noqa: PLC0415
+        from fdrender.backend import fft, nufft  # noqa: PLC0415 - finufft loads with the first iso frame
 
         self._nufft, self._threads = nufft, fft.THREADS
         self.eps = nufft.EPS[precision]

@@ -160,7 +160,6 @@ def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float)
     side[(side == 0) & (high < -b.cell)] = -1
     b.low[inner], b.high[inner], b.cell_k[inner] = low, high, k
     # the border cells: the row and column before the window, and its last row and column
-    g_i, g_j = b.first.shape
     stop_r, stop_c = r0 + d.shape[0], c0 + d.shape[1]
     for border in ((slice(max(r0 - 1, 0), r0), slice(max(c0 - 1, 0), stop_c)),
                    (slice(stop_r - 1, stop_r), slice(max(c0 - 1, 0), stop_c)),
@@ -170,7 +169,6 @@ def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float)
         edge[np.isnan(edge)] = k - b.dk
         b.last[border] = k
         b.cell_k[border] = np.nan
-    del g_i, g_j
     acc.value[rows, cols] = values
     acc.last_k[rows, cols] = k
 
