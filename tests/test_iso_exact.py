@@ -87,7 +87,7 @@ def test_spatial_methods_hit_their_own_interpolant(method):
     scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing), render=RenderSpec(mode="iso", iso_value=ISO,
                                                                                       method=method))
     prepared = prepare(scene, volume)
-    evaluator, _ = iso_mode._evaluator(prepared, scene)
+    evaluator = iso_mode._evaluator(prepared, scene)
     index = view.world_to_index(points[hit], shape, spacing)[:, ::-1] + np.array(prepared.spectrum.offset)
     value, *gradient = evaluator.evaluate(index, [None, 2, 1, 0])
     gradient = np.stack(gradient, axis=-1)
@@ -132,7 +132,7 @@ def test_no_crossing_missed_that_a_dense_march_finds(kind, angles):
     camera = CameraSpec(zoom=1.5, size=(48, 48), **angles)
     frame = pipeline.render_frame(prepared, scene, camera)
     plan = pipeline.plan_view(prepared, scene, camera)
-    evaluator, _ = iso_mode._evaluator(prepared, scene)
+    evaluator = iso_mode._evaluator(prepared, scene)
     fact = plan.fact
     step = np.asarray(fact.direction) / fact.direction[fact.k]
     sign = fact.front_to_back
@@ -140,8 +140,8 @@ def test_no_crossing_missed_that_a_dense_march_finds(kind, angles):
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
     rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
     inside = np.flatnonzero((k_in < k_out).ravel())
-    found, a, _ = refine.first_crossings(evaluator, rays.subset(inside), iso, k_in.ravel()[inside],
-                                         k_out.ravel()[inside], 0.02, lambda h: np.full_like(h, -np.inf))
+    found, a, *_ = refine.first_crossings(evaluator, rays.subset(inside), iso, k_in.ravel()[inside],
+                                          k_out.ravel()[inside], 0.02)
     reference = np.zeros(k_in.size, dtype=bool)
     reference[inside[found]] = True
     rendered = frame.rgba[..., 3].ravel() > 0
@@ -167,4 +167,4 @@ def test_a_missing_finufft_is_a_clear_error(monkeypatch):
 
     monkeypatch.setitem(sys.modules, "finufft", None)
     with pytest.raises(FdrenderError, match="needs the finufft package"):
-        nufft.Series((4, 4, 3), 1e-7, 1).evaluate(np.zeros((1, 3)), [np.zeros((4, 4, 3))])
+        nufft.Series((4, 4, 3), "float32").evaluate(np.zeros((1, 3)), [np.zeros((4, 4, 3))])

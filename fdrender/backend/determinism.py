@@ -13,6 +13,8 @@ What decides the bits of a frame besides the scene, fdrender's version and the m
   (measured on its earlier complex64 products, 8 x n times n x m: at n = 200 and 270, not at 40-135 or
   400; the same for 2 and 7 threads; the real products that replaced them are BLAS products too).
   Deterministic mode uses one BLAS thread, the count every machine can give.
+- finufft's thread count. The iso mode's scattered-point transforms (backend/nufft.py) come out different
+  in the last digits with one thread than with two; deterministic mode runs them on one.
 - FFTW's thread count does not change the bits (1, 2 and 7 threads gave identical transforms of
   260^2 to 1080^2 slices and a 96x100x128 volume), so FFTW keeps its threads.
 - Compositing: numpy's formulas and the compiled kernels give the same bits (the golden scenes in
@@ -34,10 +36,11 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 
-from fdrender.backend import fft
+from fdrender.backend import fft, nufft
 
 PLANNER = "FFTW_ESTIMATE"
 BLAS_THREADS = 1
+NUFFT_THREADS = 1
 
 
 @contextlib.contextmanager
@@ -50,10 +53,12 @@ def deterministic() -> Iterator[None]:
     from threadpoolctl import threadpool_limits  # noqa: PLC0415 - only deterministic renders pay for it
 
     previous = fft.pin_planner(PLANNER)
+    nufft.pin_threads(NUFFT_THREADS)
     try:
         with threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
             yield
     finally:
+        nufft.pin_threads(None)
         if previous != PLANNER:
             fft.pin_planner(previous)
 

@@ -4,14 +4,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from fdrender.backend import fft
 from fdrender.errors import FdrenderError
 
-# Tolerance of the transform per render.precision: float32 coefficients carry ~1e-7 relative rounding, so
-# asking more of the transform buys nothing; float64 gets what a double transform gives without 2x cost.
-EPS = {"float32": 1e-7, "float64": 1e-12}
-# Below this many points a call is cheaper at upsampling 1.25 on one thread (a small FFT grid) than at 2
-# (measured, 81 x 81 x 41 modes: 10 points 0.02 s against 0.18 s; 2e5 points 0.45 s against 0.26 s).
-_MANY_POINTS = 20_000
+# Per render.precision: the transform's type, tolerance and upsampling factor. float32 scenes' coefficients
+# carry ~1e-7 relative rounding, so 1e-7 of the series' l1 norm loses nothing their samples have. A
+# single-precision transform would be 3x faster but is not enough: finufft narrows its kernel there (to keep
+# its rounding in check), and hits then lie 2.5e-5 voxel off the surface on band-limited blobs, not 2e-7.
+# float64 scenes get 1e-12, which needs factor 2 (at 1.25 finufft's kernel would need more than its 16 taps).
+PRECISION = {"float32": ("complex128", 1e-7, 1.25), "float64": ("complex128", 1e-12, 2.0)}
+EPS = {name: eps for name, (_, eps, _) in PRECISION.items()}
+
+# Threads of every transform; deterministic mode pins one (backend/determinism.py): finufft's result
+# depends on its thread count in the last digits (its FFT of the fine grid and its subproblems).
+_pinned: list[int] = []
+
+
+def pin_threads(threads: int | None) -> None:
+    """Run every transform on `threads` threads from now on (None: as many as FFTW's)."""
+    _pinned[:] = [] if threads is None else [int(threads)]
+
+
+def threads() -> int:
+    return _pinned[0] if _pinned else fft.THREADS
 
 
 def _finufft():
@@ -26,28 +41,26 @@ def _finufft():
 
 class Series:
     """Fourier coefficient sets of one mode shape evaluated at changing point sets: the transform's plan (its
-    FFT and kernel set-up) is made once and reused; each call spreads its points once for all its sets."""
+    kernel set-up) is made once per thread count and reused; each call places its points once for all its
+    sets. Every call pays for an FFT of the whole (upsampled) mode grid, so callers batch their points."""
 
-    def __init__(self, modes: tuple[int, int, int], eps: float, threads: int):
-        self._args = {"n_modes_or_dim": modes, "n_trans": 1, "eps": eps, "isign": 1, "dtype": "complex128"}
-        self._threads = threads
+    def __init__(self, modes: tuple[int, int, int], precision: str):
+        self._dtype, self.eps, self._upsampling = PRECISION[precision]
+        self._real = np.float32 if self._dtype == "complex64" else np.float64
+        self._modes = modes
         self._plans = {}
 
-    def _plan(self, count: int):
-        """finufft picks its upsampling factor by thread count, and its spreading at factor 1.25 differs with
-        the thread count in the last digits; factor 2 does not. So: few points on one thread at 1.25 (a small
-        FFT grid), many on every thread at 2, a choice by point count that keeps a render the same bits
-        whatever the threads (backend/determinism.py)."""
-        few = count < _MANY_POINTS
-        if few not in self._plans:
-            self._plans[few] = _finufft().Plan(2, upsampfac=1.25 if few else 2.0,
-                                               nthreads=1 if few else self._threads, **self._args)
-        return self._plans[few]
+    def _plan(self):
+        count = threads()
+        if count not in self._plans:
+            self._plans[count] = _finufft().Plan(2, self._modes, n_trans=1, eps=self.eps, isign=1, dtype=self._dtype,
+                                                 upsampfac=self._upsampling, nthreads=count)
+        return self._plans[count]
 
     def evaluate(self, points: np.ndarray, coefficient_sets) -> list[np.ndarray]:
         """sum_k c_k exp(+i k . x) at the (M, 3) points x (array axis order, any real value: periodic in 2 pi)
         for each set c, k from -N/2 to (N - 1)/2 per axis (c in that order)."""
         wrapped = np.mod(np.asarray(points, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi
-        plan = self._plan(len(wrapped))
-        plan.setpts(*(np.ascontiguousarray(wrapped[:, a]) for a in range(3)))
-        return [plan.execute(np.ascontiguousarray(c, dtype=np.complex128)) for c in coefficient_sets]
+        plan = self._plan()
+        plan.setpts(*(np.ascontiguousarray(wrapped[:, a], dtype=self._real) for a in range(3)))
+        return [plan.execute(np.ascontiguousarray(c, dtype=self._dtype)) for c in coefficient_sets]

@@ -380,3 +380,86 @@ def _classify_segments(previous, values, path, xs, table, slopes, beta, beta_log
                 fix = ((correction[c, i0, j0] * (1 - fu) + correction[c, i0 + 1, j0] * fu) * (1 - fv)
                        + (correction[c, i0, j0 + 1] * (1 - fu) + correction[c, i0 + 1, j0 + 1] * fu) * fv)
                 color[c, i, j] = dtype(thin + fix)
+
+
+@_inline
+def _may_cross(runs, run_count, gap, p, start, end):
+    """Pixel p's ray may cross in [start, end]: extend its last run, or start a new one after a gap."""
+    m = run_count[p]
+    if m == 0 or (gap[p] and m < runs.shape[1]):
+        runs[p, m, 0], runs[p, m, 1] = start, end
+        run_count[p] = m + 1
+    else:
+        runs[p, m - 1, 1] = end
+    gap[p] = False
+
+
+@_jit
+def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, top, left, values,
+                k, dk, iso, safety, rounding):
+    """modes.iso's bracket for one slice: each final pixel's ray (at intermediate-image coordinates rows,
+    cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
+    within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
+    across the rays standing for h^2 |f''| (times `safety`).
+
+    Along its own estimates a pixel's ray may cross iso between the last slice and this one when they come
+    within that bound of it, widened, where the estimates turn (a difference changes sign: an extremum
+    may lie between), by the chord bound h_k^2 |f_kk| / 8 from their second difference (times `safety`);
+    a turn is seen one interval late, so such a ray may cross from the slice before the last. A pixel a
+    corner of which is not sampled here (the box's edge) may always cross. The intervals where a ray may
+    cross are kept as runs of consecutive ones, `runs[p, m] = (start, end)` (the last run takes in every
+    later one once all are used). Once its estimates have passed to the other side of iso beyond the bound
+    the ray surely crossed (`sure`). `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
+    may cross: the margin the refinement on the ray widens its chords by.
+    """
+    n_i, n_j = values.shape
+    for p in range(rows.shape[0]):
+        if not np.isnan(sure[p]):
+            continue
+        fr, fc = rows[p] - top, cols[p] - left
+        r0, c0 = int(np.floor(fr)), int(np.floor(fc))
+        if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
+            if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
+                _may_cross(runs, run_count, gap, p, k - dk, k)
+            previous[p], before_previous[p] = np.nan, np.nan
+            continue
+        u, v = fr - r0, fc - c0
+        a = np.float64(values[r0, c0]) - iso
+        b = np.float64(values[r0 + 1, c0]) - iso
+        c = np.float64(values[r0, c0 + 1]) - iso
+        e = np.float64(values[r0 + 1, c0 + 1]) - iso
+        estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
+        curve = 0.0  # the largest second difference across the rays at the four corners
+        for rr in (r0, r0 + 1):
+            for cc in (c0, c0 + 1):
+                if 0 < rr < n_i - 1:
+                    curve = max(curve, abs(np.float64(values[rr - 1, cc]) - 2 * np.float64(values[rr, cc])
+                                           + np.float64(values[rr + 1, cc])))
+                if 0 < cc < n_j - 1:
+                    curve = max(curve, abs(np.float64(values[rr, cc - 1]) - 2 * np.float64(values[rr, cc])
+                                           + np.float64(values[rr, cc + 1])))
+        width = safety * 2 * curve / 8 + rounding
+        p1, p2 = previous[p], before_previous[p]
+        if np.isnan(p1):  # the ray's first sample inside the window
+            if abs(estimate) <= width:
+                _may_cross(runs, run_count, gap, p, k - dk, k)
+        else:
+            turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
+            along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
+            wide = width + (safety * along / 8 if turns else 0.0)
+            if min(p1, estimate) - wide <= 0 and max(p1, estimate) + wide >= 0:
+                _may_cross(runs, run_count, gap, p, k - 2 * dk if turns else k - dk, k)
+                if turns:
+                    bend[p] = max(bend[p], safety * along / (dk * dk))
+            else:
+                gap[p] = True
+            if side[p] > 0 and estimate < -width:
+                sure[p] = k
+            elif side[p] < 0 and estimate > width:
+                sure[p] = k
+        if side[p] == 0:
+            if estimate > width:
+                side[p] = 1
+            elif estimate < -width:
+                side[p] = -1
+        before_previous[p], previous[p] = p1, estimate

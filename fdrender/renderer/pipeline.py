@@ -104,8 +104,12 @@ def intermediate_origins(plan: ViewPlan) -> np.ndarray:
     return origins
 
 
-def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
-    """Factorize the view and lay out its slices and intermediate image (docs/design.md §2, step 3)."""
+def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
+              rates: tuple[float, float] | None = None) -> ViewPlan:
+    """Factorize the view and lay out its slices and intermediate image (docs/design.md §2, step 3).
+
+    rates: (samples per voxel unit across the rays, sampling distance along them) of a slice pass that
+    only brackets (iso: Mode.bracket_rates), instead of the image's rate and render.sampling_distance."""
     spec, spacing, render = prepared.spectrum, prepared.spacing, scene.render
     shape_xyz = spec.shape[::-1]
     size = camera.size or view.default_size(shape_xyz, spacing, camera.zoom)
@@ -120,7 +124,8 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
     k_ref = (n_k - 1) / 2
     base = view.base_plane(fact, origins, k_ref)
     standard = methods.get(render.method).voxel_slices  # the voxel slices themselves, whatever the scene's sampling
-    sampling_distance = fact.step_length if standard else render.sampling_distance
+    sampling_distance = fact.step_length if standard else rates[1] if rates else render.sampling_distance
+    lateral = None if standard else rates[0] if rates else camera.zoom * render.warp_oversampling
     positions, cells, dk = view.ray_samples(n_k, fact.step_length, sampling_distance)
     if fact.front_to_back < 0:
         positions, cells = positions[::-1], cells[::-1]
@@ -128,8 +133,7 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
     for axis, along, slope in ((fact.i, base[0], fact.slope[0]), (fact.j, base[1], fact.slope[1])):
         drift = slope * (cells.ravel() - k_ref)
         swept = (-0.5 - drift.max(), shape_xyz[axis] - 0.5 - drift.min())
-        grids.append(_grid(axis, spec, spacing, None if standard else camera.zoom * render.warp_oversampling,
-                           (along.min(), along.max()), swept))
+        grids.append(_grid(axis, spec, spacing, lateral, (along.min(), along.max()), swept))
     return ViewPlan(size=size, fact=fact, origins=origins, base=base, positions=positions, cells=cells, dk=dk,
                     sampling_distance=sampling_distance, k_ref=k_ref, grids=None if None in grids else tuple(grids),
                     forward=view.camera_frame(camera)[0])
@@ -147,7 +151,9 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                   progress: Callable[[int, int], None] | None) -> Frame:
     render = scene.render
     mode = modes.get(render.mode)
-    plan = plan_view(prepared, scene, camera)
+    # iso: the slices only bracket each pixel's crossing, at the data's rate
+    plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera) if hasattr(mode, "bracket_rates")
+                     else None)
     width, height = plan.size
     if plan.grids is None:
         channels = np.zeros((mode.channels, height, width), dtype=np.float32)

@@ -14,16 +14,24 @@ import numpy as np
 
 from fdrender.renderer import spatial
 
-# The exact march samples each ray's bracket this many times per round (one transform per round).
-_PER_ROUND = 8
+# The exact march samples each ray's runs this many times in its first round (one transform per round).
+_PER_ROUND = 4
 # An interval whose margin admits a crossing without a sign change is cut in this many pieces, and so on
 # _DEPTH levels down (the margin shrinks with the square of the length): a grazing dip is found unless it is
-# shallower than margin / 8^(2 _DEPTH) (or the rounding), a tangency.
-_SUBDIVIDE = 8
-_DEPTH = 5
+# shallower than margin / 4^(2 _DEPTH) (or the rounding), a tangency. Four pieces cost 3 samples a level
+# against 8's 7, and the levels take one transform each for all rays.
+_SUBDIVIDE = 4
+_DEPTH = 7
 _NEWTON_STEPS = 40
-# Newton stops when its step is below this (k units; a k unit is at most a few voxels of path).
-_K_TOLERANCE = 1e-9
+# Second differences of samples h apart stand for h^2 |f''| to within a factor 0.57 for any single frequency
+# below the band limit at h <= half a voxel (the sampled peak of 4 sin^2(wh/2) cos(wh/2) against (wh)^2,
+# wh <= pi/2); margins take them SAFETY times, which covers that twice over (modes/iso.py's bracket too).
+SAFETY = 4.0
+# Newton on value and slope stops when its step is below this (k units; a k unit is at most a few voxels of
+# path): that step lands within ~1e-5 (quadratic convergence), where the full gradient is then taken (the
+# normal's error: ~1e-5 rad over a radius of curvature of 1 voxel), and the last step with it lands within
+# ~1e-10, below the float32 samples' limit.
+_POLISH = 3e-3
 
 
 class FourierSeries:
@@ -35,9 +43,9 @@ class FourierSeries:
     """
 
     def __init__(self, spec, precision: str):
-        from fdrender.backend import fft, nufft  # noqa: PLC0415 - finufft loads with the first iso frame
+        from fdrender.backend import nufft  # noqa: PLC0415 - finufft loads with the first iso frame
 
-        self._nufft, self._threads = nufft, fft.THREADS
+        self._nufft, self._precision = nufft, precision
         self.eps = nufft.EPS[precision]
         nz, ny, nx = spec.padded_shape
         data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
@@ -74,19 +82,10 @@ class FourierSeries:
         if len(points) == 0:
             return [np.zeros(0) for _ in sets]
         if self._series is None:
-            self._series = self._nufft.Series(self.modes, self.eps, self._threads)
+            self._series = self._nufft.Series(self.modes, self._precision)
         x = 2 * np.pi * points / self.periods
         phase = np.exp(1j * self._shift_x * x[:, 2])
         return [np.real(v * phase) for v in self._series.evaluate(x, [self._set(which) for which in sets])]
-
-    def slope_bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(S1 (3,), S2 (3, 3)): sup |d f / d x_a| <= S1[a] and sup |d2 f / d x_a d x_b| <= S2[a, b], from the
-        coefficients' l1 norms weighted by |omega| (the series converges absolutely)."""
-        magnitude = np.abs(self.coefficients)
-        w = [np.abs(o).reshape([-1 if a == axis else 1 for a in range(3)]) for axis, o in enumerate(self.omega)]
-        s1 = np.array([float(np.sum(magnitude * w[a])) for a in range(3)])
-        s2 = np.array([[float(np.sum(magnitude * w[a] * w[b])) for b in range(3)] for a in range(3)])
-        return s1, s2
 
     def sup(self) -> float:
         return float(np.sum(np.abs(self.coefficients)))
@@ -146,53 +145,8 @@ class TensorFilter:
                         grads[2] += wz * wy * dx * c
         return value, grads
 
-    def slope_bounds(self) -> tuple[np.ndarray, None]:
-        """(S1 (3,), None): sup |d f / d x_a| <= (max_t sum |w'|) (max_t sum |w|)^2 half the coefficients'
-        range (the derivative weights sum to 0, so only deviations from the mid-range count). No bound on
-        the second derivative: linear's is a kink."""
-        t = np.linspace(0, 1, 1001)
-        _, w = spatial.kernel_taps(self.filter, t)
-        _, dw = spatial.kernel_taps(self.filter, t, derivative=True)
-        total = float(np.max(np.sum(np.abs(w), axis=0)))
-        slope = float(np.max(np.sum(np.abs(dw), axis=0)))
-        half_range = (float(self.data.max()) - float(self.data.min())) / 2
-        return np.full(3, 1.01 * slope * total**2 * half_range), None
-
     def sup(self) -> float:
         return float(np.max(np.abs(self.data)))
-
-
-class Margins:
-    """How far the interpolant can stray from what samples show (Bernstein-type bounds from slope_bounds).
-
-    along(h): between two samples h apart (k units) on one ray, from the linear interpolation of the two;
-    lateral(e): between two parallel rays e apart (index voxels along i and j) at one k.
-    """
-
-    def __init__(self, bounds, step_zyx: np.ndarray, i_axis: int, j_axis: int, rounding: float):
-        s1, s2 = bounds
-        u = np.abs(step_zyx)
-        self.first = float(u @ s1)  # sup |d f / d k|
-        self.second = None if s2 is None else float(u @ s2 @ u)  # sup |d2 f / d k2|
-        self._s1_i, self._s1_j = float(s1[i_axis]), float(s1[j_axis])
-        self._s2_i, self._s2_j = (None, None) if s2 is None else (float(s2[i_axis, i_axis]), float(s2[j_axis, j_axis]))
-        self.rounding = rounding
-
-    def along(self, h):
-        h = np.abs(h)
-        bound = self.first * h / 2
-        if self.second is not None:
-            bound = np.minimum(bound, self.second * h * h / 8)
-        return bound + self.rounding
-
-    def cell(self, e_i: float, e_j: float) -> float:
-        """Between any ray inside a cell of four rays (e_i by e_j apart) and the range of the four's values:
-        the bilinear interpolant stays within that range and departs from f by at most e_i^2 / 8 sup|f_ii| +
-        e_j^2 / 8 sup|f_jj|; without second-derivative bounds, the slope times the distance to the nearest."""
-        bound = self._s1_i * e_i / 2 + self._s1_j * e_j / 2
-        if self._s2_i is not None:
-            bound = min(bound, self._s2_i * e_i * e_i / 8 + self._s2_j * e_j * e_j / 8)
-        return bound + self.rounding
 
 
 def evaluator_for(data, method, precision: str):
@@ -244,106 +198,156 @@ class Rays:
 
 
 def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.ndarray, h: float,
-                    margin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    bend: np.ndarray | None = None, rounding: float = 0.0):
     """The first sign change of value - iso on each ray in [k_lo, k_hi], found by sampling every h.
 
-    margin(h) bounds the interpolant's departure from the chord between samples h apart: an interval
-    without a sign change whose chord comes within the margin of iso is cut in _SUBDIVIDE pieces once.
-    Returns (found (R,) bool, a, b): a sign change of value - iso between k = a and k = b where found.
+    k_lo, k_hi: (R,), or (R, M) for M runs per ray, searched in order (NaN: no such run). bend (R,) bounds
+    each ray's |d2 value / dk2| (None: no bound, sign changes only): an interval without a sign change whose
+    chord comes within bend h^2 / 8 + rounding of iso, next to which the samples' differences turn (an
+    extremum), may hide a dip through it and is cut in _SUBDIVIDE pieces, _DEPTH levels down (_resolve).
+    Rays are sampled in rounds, _PER_ROUND samples each at first and twice as many each round after, so
+    that a frame takes a few transforms of many points (each transform pays for an FFT of the whole
+    spectrum). Returns (found (R,) bool, a, b, value at a, value at b), value meaning value - iso: a sign
+    change between k = a and k = b where found.
     """
-    count = len(k_lo)
+    k_lo, k_hi = np.atleast_2d(np.asarray(k_lo, dtype=np.float64).T).T, np.atleast_2d(np.asarray(k_hi).T).T
+    count, run_total = k_lo.shape
     found = np.zeros(count, dtype=bool)
-    a, b = np.zeros(count), np.zeros(count)
+    a, b, va, vb = np.zeros(count), np.zeros(count), np.zeros(count), np.zeros(count)
     index = np.arange(count)
-    position = k_lo.astype(np.float64).copy()
-    active = position < k_hi
-    if not active.any():
-        return found, a, b
-    value = np.full(count, np.nan)
-    value[active] = evaluator.evaluate(rays.points(index[active], position[active]), [None])[0] - iso
+    margin_on = bend is not None
+    bend = np.zeros(count) if bend is None else np.asarray(bend, dtype=np.float64)
+    run = np.zeros(count, dtype=np.int64)
+    usable = k_lo < k_hi  # NaN: False
+    while True:  # each ray's first usable run
+        skip = (run < run_total) & ~usable[index, np.minimum(run, run_total - 1)]
+        if not skip.any():
+            break
+        run[skip] += 1
+    active = run < run_total
+    safe_run = np.minimum(run, run_total - 1)
+    position, end = k_lo[index, safe_run].copy(), k_hi[index, safe_run].copy()
+    value, before = np.full(count, np.nan), np.full(count, np.nan)  # before: the sample before `value`'s
+    chunk = _PER_ROUND
     while active.any():
         live = index[active]
-        steps = position[live, None] + h * np.arange(1, _PER_ROUND + 1)[None, :]
-        ends = np.minimum(steps, k_hi[live, None])
-        samples = evaluator.evaluate(rays.points(np.repeat(live, _PER_ROUND), ends.ravel()),
-                                     [None])[0].reshape(ends.shape) - iso
-        chain = np.concatenate([value[live, None], samples], axis=1)
+        steps = position[live, None] + h * np.arange(1, chunk + 1)[None, :]
+        ends = np.minimum(steps, end[live, None])
         starts = np.concatenate([position[live, None], ends[:, :-1]], axis=1)
-        lengths = ends - starts
-        real = lengths > 0
+        real = ends - starts > 0  # a prefix of each row: only the samples inside a ray's run are taken
+        rows, cols = np.nonzero(real)
+        fresh = np.flatnonzero(np.isnan(value[live]))  # rays at a run's start: that sample too
+        evaluated = evaluator.evaluate(rays.points(np.concatenate([live[fresh], live[rows]]),
+                                                   np.concatenate([position[live[fresh]], ends[rows, cols]])),
+                                       [None])[0] - iso
+        value[live[fresh]] = evaluated[:len(fresh)]
+        samples = np.full(ends.shape, np.nan)
+        samples[rows, cols] = evaluated[len(fresh):]
+        chain = np.concatenate([value[live, None], samples], axis=1)
         change = real & ((chain[:, :-1] <= 0) != (chain[:, 1:] <= 0))
-        chord_lo, chord_hi = np.minimum(chain[:, :-1], chain[:, 1:]), np.maximum(chain[:, :-1], chain[:, 1:])
-        near = real & ~change & (chord_lo - margin(lengths) <= 0) & (chord_hi + margin(lengths) >= 0)
-        flagged = change | near
-        first = np.where(flagged.any(axis=1), np.argmax(flagged, axis=1), -1)
-        # rays with a near interval first: look inside it
-        rows = np.flatnonzero((first >= 0) & ~change[np.arange(len(live)), np.maximum(first, 0)])
-        if len(rows):
-            f = first[rows]
-            has, sub_a, sub_b = _inside(evaluator, rays, iso, live[rows], starts[rows, f], starts[rows, f] + lengths[rows, f],
-                                        chain[rows, f], chain[rows, f + 1], margin, _DEPTH)
-            hit = rows[has]
-            found[live[hit]] = True
-            a[live[hit]], b[live[hit]] = sub_a[has], sub_b[has]
-            # rays whose near interval held no crossing go on after it
-            miss = rows[~has]
-            position[live[miss]] = starts[miss, first[miss]] + lengths[miss, first[miss]]
-            value[live[miss]] = chain[miss, first[miss] + 1]
-        changed = np.flatnonzero((first >= 0) & ~np.isin(np.arange(len(live)), rows))
-        f = first[changed]
-        found[live[changed]] = True
-        a[live[changed]], b[live[changed]] = starts[changed, f], starts[changed, f] + lengths[changed, f]
-        plain = np.flatnonzero(first < 0)
-        position[live[plain]] = ends[plain, -1]
-        value[live[plain]] = chain[plain, -1]
-        active[live] = ~found[live] & (position[live] < k_hi[live] - 1e-12)
-    return found, a, b
+        if margin_on:
+            # a dip through iso between two samples is an extremum: the differences next to it turn
+            steps_d = np.diff(np.concatenate([before[live, None], chain, np.full((len(live), 1), np.nan)], axis=1))
+            turns = ~((steps_d[:, :-2] * steps_d[:, 1:-1] > 0) & (steps_d[:, 1:-1] * steps_d[:, 2:] > 0))
+            # the curvature the ray's own samples show (second differences at both ends of an interval) counts
+            # too: the bracket's bound is blind where it had no second difference (the box's edge)
+            curve = np.abs(np.diff(steps_d, axis=1))
+            own = SAFETY * np.fmax(curve[:, :-1], curve[:, 1:]) / (h * h)
+            local = np.fmax(bend[live, None], np.nan_to_num(own))
+            near = real & ~change & turns & _near(chain[:, :-1], chain[:, 1:], ends - starts, local, rounding)
+            ray_bend = np.max(np.where(near, local, 0.0), axis=1, initial=0.0)
+        else:
+            near, ray_bend = np.zeros_like(real), bend[live]
+        has, ra, rb, rva, rvb = _resolve(evaluator, rays, iso, live, starts, ends, chain, change, near,
+                                         ray_bend, rounding)
+        hit = live[has]
+        found[hit] = True
+        a[hit], b[hit], va[hit], vb[hit] = ra[has], rb[has], rva[has], rvb[has]
+        taken = np.maximum(real.sum(axis=1), 1)
+        position[live] = ends[np.arange(len(live)), taken - 1]
+        before[live] = chain[np.arange(len(live)), taken - 1]
+        value[live] = chain[np.arange(len(live)), taken]
+        # rays at the end of a run go on at their next usable one
+        over = live[~has & (position[live] >= end[live] - 1e-12)]
+        run[over] += 1
+        while True:
+            skip = over[(run[over] < run_total) & ~usable[over, np.minimum(run[over], run_total - 1)]]
+            if not len(skip):
+                break
+            run[skip] += 1
+        again = over[run[over] < run_total]
+        position[again], end[again] = k_lo[again, run[again]], k_hi[again, run[again]]
+        value[again], before[again] = np.nan, np.nan
+        active[live] = ~has & (run[live] < run_total)
+        chunk *= 2
+    return found, a, b, va, vb
 
 
-def _inside(evaluator, rays: Rays, iso: float, ray: np.ndarray, a, b, va, vb, margin, depth: int):
-    """The first sign change inside each interval [a, b] (none at its ends, but its margin admits one):
-    cut in _SUBDIVIDE pieces, each piece with a sign change or a margin that still admits one looked into in
-    order, `depth` levels down. Returns (found, a', b')."""
-    count = len(ray)
-    found, out_a, out_b = np.zeros(count, dtype=bool), np.zeros(count), np.zeros(count)
-    if count == 0 or depth == 0:
-        return found, out_a, out_b
-    cuts = a[:, None] + (b - a)[:, None] * (np.arange(_SUBDIVIDE + 1) / _SUBDIVIDE)[None, :]
-    inner = evaluator.evaluate(rays.points(np.repeat(ray, _SUBDIVIDE - 1), cuts[:, 1:-1].ravel()),
-                               [None])[0].reshape(count, _SUBDIVIDE - 1) - iso
-    v = np.concatenate([va[:, None], inner, vb[:, None]], axis=1)
-    change = (v[:, :-1] <= 0) != (v[:, 1:] <= 0)
-    lo, hi = np.minimum(v[:, :-1], v[:, 1:]), np.maximum(v[:, :-1], v[:, 1:])
-    wide = margin((b - a) / _SUBDIVIDE)[:, None]
-    near = ~change & (lo - wide <= 0) & (hi + wide >= 0)
-    sub_a, sub_b = cuts[:, :-1].copy(), cuts[:, 1:].copy()
-    ri, rj = np.nonzero(near)
-    deeper, da, db = _inside(evaluator, rays, iso, ray[ri], cuts[ri, rj], cuts[ri, rj + 1], v[ri, rj], v[ri, rj + 1],
-                             margin, depth - 1)
-    holds = change.copy()
-    holds[ri[deeper], rj[deeper]] = True
-    sub_a[ri[deeper], rj[deeper]], sub_b[ri[deeper], rj[deeper]] = da[deeper], db[deeper]
-    found = holds.any(axis=1)
-    j = np.argmax(holds, axis=1)
-    out_a, out_b = sub_a[np.arange(count), j], sub_b[np.arange(count), j]
-    return found, out_a, out_b
+def _near(v0, v1, length, bend, rounding: float) -> np.ndarray:
+    """Where the chord from v0 to v1 (value - iso, `length` apart) comes within the margin of 0."""
+    wide = bend * length * length / 8 + rounding
+    return (np.fmin(v0, v1) - wide <= 0) & (np.fmax(v0, v1) + wide >= 0)
 
 
-def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """k in [a, b] where value - iso = 0 on each ray (a sign change in between): Newton steps on the value and
-    its derivative along the ray, kept inside the shrinking bracket, bisection where a step leaves it."""
-    direction = rays.forward
+def _resolve(evaluator, rays: Rays, iso: float, live, starts, ends, chain, change, near, bend, rounding: float):
+    """Per row of a round, the first interval holding a sign change, near intervals before it looked into:
+    each cut in _SUBDIVIDE pieces (one transform for every row's at once), pieces with a sign change or a
+    margin that still admits one kept, and so on _DEPTH levels down. Returns (found, a, b, va, vb) per row."""
+    count = len(live)
+    rows, cols = np.nonzero(change | near)  # row-major: in each row, in order along the ray
+    ray = rows
+    ia, ib = starts[rows, cols], ends[rows, cols]
+    iva, ivb, ichange = chain[rows, cols], chain[rows, cols + 1], change[rows, cols]
+    for level in range(_DEPTH + 1):
+        first = np.full(count, np.inf)
+        np.minimum.at(first, ray[ichange], ia[ichange])
+        keep_change = ichange & (ia == first[ray])
+        keep_near = ~ichange & (ia < first[ray])
+        if level == _DEPTH or not keep_near.any():
+            break
+        nr, na, nb = ray[keep_near], ia[keep_near], ib[keep_near]
+        cuts = na[:, None] + (nb - na)[:, None] * (np.arange(_SUBDIVIDE + 1) / _SUBDIVIDE)[None, :]
+        inner = evaluator.evaluate(rays.points(live[np.repeat(nr, _SUBDIVIDE - 1)], cuts[:, 1:-1].ravel()),
+                                   [None])[0].reshape(len(nr), _SUBDIVIDE - 1) - iso
+        v = np.concatenate([iva[keep_near, None], inner, ivb[keep_near, None]], axis=1)
+        sub_change = (v[:, :-1] <= 0) != (v[:, 1:] <= 0)
+        sub_near = ~sub_change & _near(v[:, :-1], v[:, 1:], ((nb - na) / _SUBDIVIDE)[:, None], bend[nr, None],
+                                       rounding)
+        pr, pc = np.nonzero(sub_change | sub_near)
+        ray = np.concatenate([ray[keep_change], nr[pr]])
+        ia = np.concatenate([ia[keep_change], cuts[pr, pc]])
+        ib = np.concatenate([ib[keep_change], cuts[pr, pc + 1]])
+        iva = np.concatenate([iva[keep_change], v[pr, pc]])
+        ivb = np.concatenate([ivb[keep_change], v[pr, pc + 1]])
+        ichange = np.concatenate([np.ones(keep_change.sum(), dtype=bool), sub_change[pr, pc]])
+    found = np.zeros(count, dtype=bool)
+    out = [np.zeros(count) for _ in range(4)]
+    picked = np.flatnonzero(keep_change)
+    found[ray[picked]] = True
+    for target, source in zip(out, (ia, ib, iva, ivb), strict=True):
+        target[ray[picked]] = source[picked]
+    return (found, *out)
+
+
+def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: np.ndarray, vb: np.ndarray):
+    """(k, gradient (3, M) in (z, y, x)) where value - iso = 0 on each ray, between a and b (values va and vb
+    there, of opposite signs): from the chord's root, Newton steps on the value and its derivative along
+    the ray kept inside the shrinking bracket (bisection where a step leaves it), until a step is below
+    _POLISH; then one step more from the value and the full gradient, which is the normal's."""
+    direction = np.asarray(rays.forward)
     count = len(a)
     lo, hi = a.astype(np.float64).copy(), b.astype(np.float64).copy()
-    v_lo = evaluator.evaluate(rays.points(np.arange(count), lo), [None])[0] - iso
-    k = (lo + hi) / 2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = np.where(va != vb, a + (b - a) * va / (va - vb), (a + b) / 2)
+    k = np.clip(np.nan_to_num(k, nan=0.0), lo, hi)
+    k = np.where(np.isfinite(va + vb), k, (lo + hi) / 2)
+    rising = va <= 0  # value - iso goes from <= 0 at lo to > 0 at hi
     active = np.ones(count, dtype=bool)
-    rising = v_lo <= 0  # value - iso goes from <= 0 at lo to > 0 at hi
     for _ in range(_NEWTON_STEPS):
         live = np.flatnonzero(active)
         if not len(live):
             break
-        value, slope = evaluator.evaluate(rays.points(live, k[live]), [None, direction])
+        value, slope = evaluator.evaluate(rays.points(live, k[live]), [None, tuple(direction)])
         value -= iso
         below = (value <= 0) == rising[live]
         lo[live] = np.where(below, k[live], lo[live])
@@ -352,26 +356,31 @@ def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray) -> n
             step = k[live] - value / slope
         inside = np.isfinite(step) & (step > lo[live]) & (step < hi[live])
         new = np.where(inside, step, (lo[live] + hi[live]) / 2)
-        done = (np.abs(new - k[live]) < _K_TOLERANCE) | (value == 0) | (hi[live] - lo[live] < _K_TOLERANCE)
+        done = (np.abs(new - k[live]) < _POLISH) | (value == 0) | (hi[live] - lo[live] < _POLISH)
         k[live] = np.where(value == 0, k[live], new)
         active[live] = ~done
-    return k
+    value, *gradient = evaluator.evaluate(rays.points(np.arange(count), k), [None, 0, 1, 2])
+    gradient = np.stack(gradient)
+    slope = direction @ gradient
+    with np.errstate(divide="ignore", invalid="ignore"):
+        step = k - (value - iso) / slope
+    k = np.where(np.isfinite(step) & (step >= lo) & (step <= hi), step, k)
+    return k, gradient
 
 
-def iso_channels(evaluator, rays: Rays, iso: float, candidate: np.ndarray, k_lo: np.ndarray, k_hi: np.ndarray,
-                 h: float, margin, spacing_xyz) -> np.ndarray:
-    """(5, R) coverage (0/1), k of the hit and world gradient (x, y, z) there of the candidate rays; k_lo,
-    k_hi, h in s (k = rays.sign s)."""
+def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.ndarray, h: float,
+                 bend: np.ndarray, rounding: float, spacing_xyz) -> np.ndarray:
+    """(5, R) coverage (0/1), k of the hit and world gradient (x, y, z) there; k_lo, k_hi (R, M) the runs
+    to search, h, bend and rounding as first_crossings takes them, all in s (k = rays.sign s)."""
     count = len(k_lo)
     channels = np.zeros((5, count))
-    rays_index = np.flatnonzero(candidate)
+    rays_index = np.flatnonzero(np.isfinite(k_lo).any(axis=1))
     sub = rays.subset(rays_index)
-    found, a, b = first_crossings(evaluator, sub, iso, k_lo[rays_index], k_hi[rays_index], h, margin)
+    found, a, b, va, vb = first_crossings(evaluator, sub, iso, k_lo[rays_index], k_hi[rays_index], h,
+                                          bend[rays_index], rounding)
     hits = np.flatnonzero(found)
     if len(hits):
-        hit_rays = sub.subset(hits)
-        s = newton(evaluator, hit_rays, iso, a[hits], b[hits])
-        gradient_zyx = evaluator.evaluate(hit_rays.points(np.arange(len(hits)), s), [0, 1, 2])
+        s, gradient_zyx = newton(evaluator, sub.subset(hits), iso, a[hits], b[hits], va[hits], vb[hits])
         target = rays_index[hits]
         channels[0, target] = 1
         channels[1, target] = rays.sign * s

@@ -34,22 +34,32 @@ class Iso(modes.Mode):
         from the values alone and take the gradient on each pixel's ray, at the hit."""
         return methods.get(scene.render.method).voxel_slices
 
+    def bracket_rates(self, scene: Scene, camera) -> tuple[float, float] | None:
+        """(samples per voxel unit across the rays, sampling distance along them) of the bracketing slice
+        pass, or None where the slice pass finds the surface itself ("standard"). The bracket only has to
+        find where each pixel's crossing may be, so it samples at the data's rate, not the image's:
+        _BRACKET_SAMPLING along the rays and, across them, the image's rate held between 1 (no slice is
+        low-passed below its own voxels) and 2 samples per voxel unit."""
+        if self.needs_gradients(scene):
+            return None
+        rate = min(max(camera.zoom * scene.render.warp_oversampling, 1.0), _BRACKET_RATE)
+        return rate, _BRACKET_SAMPLING
+
     def bracket(self, acc, prepared, scene: Scene, plan) -> None:
-        """Make the slice pass bracket (accumulate without gradients): the margins of this view."""
+        """Make the slice pass bracket each final pixel's crossing (accumulate without gradients)."""
         if self.needs_gradients(scene):
             return
-        evaluator, bounds = _evaluator(prepared, scene)
-        fact = plan.fact
-        step = np.asarray(fact.direction) / fact.direction[fact.k]
-        rounding = _ROUNDING[scene.render.precision] * evaluator.sup()
-        margins = refine.Margins(bounds, step[::-1], 2 - fact.i, 2 - fact.j, rounding)
         grid_i, grid_j = plan.grids
-        shape = acc.value.shape
+        rows = ((plan.base[0] - grid_i.start) / grid_i.delta).ravel()
+        cols = ((plan.base[1] - grid_j.start) / grid_j.delta).ravel()
+        count = rows.size
         acc.bracket = _Bracket(
-            margins=margins, dk=plan.dk * fact.front_to_back, cell=margins.cell(grid_i.delta, grid_j.delta),
-            first=np.full(shape, np.nan), sure=np.full(shape, np.nan), last=np.full(shape, np.nan),
-            side=np.zeros(shape, dtype=np.int8), low=np.zeros(shape), high=np.zeros(shape),
-            cell_k=np.full(shape, np.nan))
+            dk=plan.dk * plan.fact.front_to_back, shape=plan.base[0].shape, rows=rows, cols=cols,
+            rounding=_ROUNDING[scene.render.precision] * _evaluator(prepared, scene).sup(),
+            runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
+            gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan),
+            side=np.zeros(count, dtype=np.int8), bend=np.zeros(count),
+            previous=np.full(count, np.nan), before_previous=np.full(count, np.nan))
 
     def needs_lights(self, scene: Scene) -> bool:
         return True
@@ -72,16 +82,20 @@ class Iso(modes.Mode):
     def finished(self, acc, region) -> bool:
         """Every ray has found its surface (bracketing: a crossing that every ray near it must make too)."""
         if getattr(acc, "bracket", None) is not None:
-            return bool(np.isfinite(acc.bracket.sure[region]).all())
+            b, (r, c) = acc.bracket, region
+            inside = (b.rows > r.start - 1) & (b.rows < r.stop) & (b.cols > c.start - 1) & (b.cols < c.stop)
+            return bool(np.isfinite(b.sure[inside]).all())
         return bool(acc.hit[region].all())
 
     def finish(self, acc) -> np.ndarray:
-        """(5, ...) coverage, the k of the surface and its gradient (x, y, z); bracketing: (3, ...) the k
-        of the first sample interval that may hold a crossing, of the first sample past a sure crossing,
-        and of the last interval that may hold one (NaN: none)."""
+        """(5, ...) coverage, the k of the surface and its gradient (x, y, z); bracketing: per final pixel
+        (2 + 2 _RUNS, H, W), the k of the first sample past a sure crossing (NaN: none), the curvature bound
+        along k where it may cross, and the start and end k of each run of intervals where it may (NaN: none;
+        see _Bracket)."""
         if getattr(acc, "bracket", None) is not None:
             b = acc.bracket
-            return np.stack([b.first, b.sure, b.last])
+            runs = b.runs.transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
+            return np.concatenate([b.sure[None], b.bend[None], runs]).reshape((2 + 2 * _RUNS,) + b.shape)
         surface = np.concatenate([acc.hit_k[None], acc.hit_gradient]).astype(acc.value.dtype)
         return np.concatenate([acc.hit[None].astype(acc.value.dtype), optics.fill_from_nearest(surface, acc.hit)])
 
@@ -98,7 +112,7 @@ class Iso(modes.Mode):
         intermediate rays around it, the crossing solved on the interpolant (docs/design.md §1)."""
         if self.needs_gradients(scene):
             return self.warp(intermediate, rows, cols, filter)
-        return _refine(intermediate, rows, cols, prepared, scene, plan)
+        return _refine(intermediate, prepared, scene, plan)
 
     def frame(self, channels, scene, plan, lights, coverage) -> tuple[np.ndarray, dict]:
         tf = scene.transfer_function
@@ -110,110 +124,78 @@ class Iso(modes.Mode):
 # the slice pass's values are float32 or float64 samples of the interpolant: their rounding, relative to
 # the series' l1 norm (a bound on its magnitude), widens every margin
 _ROUNDING = {"float32": 2e-6, "float64": 1e-14}
+# The bracketing pass: its sampling distance (voxel units) and its most samples per voxel unit across rays,
+# steps at which second differences bound the interpolant between samples (refine.SAFETY). Measured: no
+# crossing missed that a dense march of each pixel's ray finds (tests/test_iso_exact.py).
+_BRACKET_SAMPLING = 0.5
+_BRACKET_RATE = 2.0
+# Runs of intervals where a ray may cross kept apart (the refinement samples none of the gaps between them).
+_RUNS = 4
 
 
 @dataclass
 class _Bracket:
-    """The slice pass's bracketing state, per cell of four intermediate rays ([r, r + 1] x [c, c + 1], kept
-    at [r, c]), and the view's margins. Every final pixel's ray lies in one cell."""
+    """The slice pass's bracketing state, per final pixel (flat), and the pixels' coordinates in the
+    intermediate image (fixed along each ray). See kernels.iso_bracket."""
 
-    margins: refine.Margins
     dk: float  # signed: the step from one slice to the next
-    cell: float  # how far a ray inside a cell strays from the range of its four corners' values
-    first: np.ndarray  # k where the first interval that may hold a crossing starts
-    sure: np.ndarray  # k of the first sample past a crossing that every ray in the cell makes
-    last: np.ndarray  # k where the last interval that may hold a crossing ends
-    side: np.ndarray  # the side of iso every ray of the cell starts on, once sure of it (+1, -1; 0 not yet)
-    low: np.ndarray  # the least and greatest of the four corners' values at the last slice (cell_k)
-    high: np.ndarray
-    cell_k: np.ndarray  # the k of that slice (NaN: none yet)
+    shape: tuple[int, int]  # of the final image
+    rows: np.ndarray
+    cols: np.ndarray
+    rounding: float  # of the samples, in value units
+    runs: np.ndarray  # (pixels, _RUNS, 2): the k where runs of intervals that may hold a crossing start, end
+    run_count: np.ndarray
+    gap: np.ndarray  # an interval that cannot hold one since the last run
+    sure: np.ndarray  # k of the first sample past a sure crossing
+    side: np.ndarray  # the side of iso the ray starts on, once sure of it (+1, -1; 0 not yet)
+    bend: np.ndarray  # the largest |d2 f / dk2| (times refine.SAFETY) where the ray may cross
+    previous: np.ndarray  # the estimate of value - iso at the last slice and the one before (NaN: none)
+    before_previous: np.ndarray
 
 
 def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float) -> None:
-    """Record, per cell, where a crossing of any ray inside may be and where one surely was (see _Bracket).
-
-    The interval from the last slice to this one may hold a crossing when the range of the corners' values
-    at both, widened by the margins along a ray and across the cell, holds iso_value. Cells on the window's
-    border (a corner not sampled here: outside the box) may always hold one.
-    """
-    b, iso = acc.bracket, acc.iso_value
-    d = values.astype(np.float64) - iso
-    low = np.minimum(np.minimum(d[:-1, :-1], d[1:, :-1]), np.minimum(d[:-1, 1:], d[1:, 1:]))
-    high = np.maximum(np.maximum(d[:-1, :-1], d[1:, :-1]), np.maximum(d[:-1, 1:], d[1:, 1:]))
-    r0, c0 = rows.start, cols.start
-    inner = (slice(r0, r0 + low.shape[0]), slice(c0, c0 + low.shape[1]))
-    before_k = b.cell_k[inner]
-    seen = np.isfinite(before_k)
-    span = np.where(seen, k - before_k, b.dk)
-    lo = np.where(seen, np.minimum(b.low[inner], low), low)
-    hi = np.where(seen, np.maximum(b.high[inner], high), high)
-    wide = b.margins.along(span) + b.cell
-    maybe = (lo - wide <= 0) & (hi + wide >= 0)
-    first, last = b.first[inner], b.last[inner]
-    new = maybe & np.isnan(first)
-    first[new] = (k - span)[new]
-    last[maybe] = k
-    side, sure = b.side[inner], b.sure[inner]
-    past = ((side > 0) & (high < -b.cell)) | ((side < 0) & (low > b.cell))
-    sure[past & np.isnan(sure)] = k
-    side[(side == 0) & (low > b.cell)] = 1
-    side[(side == 0) & (high < -b.cell)] = -1
-    b.low[inner], b.high[inner], b.cell_k[inner] = low, high, k
-    # the border cells: the row and column before the window, and its last row and column
-    stop_r, stop_c = r0 + d.shape[0], c0 + d.shape[1]
-    for border in ((slice(max(r0 - 1, 0), r0), slice(max(c0 - 1, 0), stop_c)),
-                   (slice(stop_r - 1, stop_r), slice(max(c0 - 1, 0), stop_c)),
-                   (slice(max(r0 - 1, 0), stop_r), slice(max(c0 - 1, 0), c0)),
-                   (slice(max(r0 - 1, 0), stop_r), slice(stop_c - 1, stop_c))):
-        edge = b.first[border]
-        edge[np.isnan(edge)] = k - b.dk
-        b.last[border] = k
-        b.cell_k[border] = np.nan
-    acc.value[rows, cols] = values
-    acc.last_k[rows, cols] = k
+    """Record, per pixel, where its ray's crossing may be and where one surely was (see _Bracket)."""
+    b = acc.bracket
+    modes.compiled_kernels().iso_bracket(
+        b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous,
+        rows.indices(acc.value.shape[0])[0], cols.indices(acc.value.shape[1])[0], np.ascontiguousarray(values),
+        float(k), float(b.dk), float(acc.iso_value), refine.SAFETY, b.rounding)
 
 
-_EVALUATORS: dict = {}  # one entry: the last prepared data's interpolant and its slope bounds
+_EVALUATORS: dict = {}  # one entry: the last prepared data's interpolant
 
 
 def _evaluator(prepared, scene: Scene):
-    """(evaluator, bounds) of the prepared data, kept while that data lives (a frame's bracket and its
-    refinement, and an orbit's frames, share them)."""
+    """The prepared data's interpolant, kept while that data lives (a frame's bracket and its refinement,
+    and an orbit's frames, share it)."""
     data = prepared.spectrum
     key = (scene.render.method, scene.render.precision)
     cached = _EVALUATORS.get("entry")
     if cached is not None and cached[0]() is data and cached[1] == key:
-        return cached[2], cached[3]
+        return cached[2]
     evaluator = refine.evaluator_for(data, methods.get(scene.render.method), scene.render.precision)
-    bounds = evaluator.slope_bounds()
-    _EVALUATORS["entry"] = (weakref.ref(data), key, evaluator, bounds)
-    return evaluator, bounds
+    _EVALUATORS["entry"] = (weakref.ref(data), key, evaluator)
+    return evaluator
 
 
-def _refine(intermediate, rows, cols, prepared, scene: Scene, plan) -> np.ndarray:
-    """Each pixel's ray from the bracket of the four intermediate rays around it to its hit (refine.py)."""
-    evaluator, bounds = _evaluator(prepared, scene)
+def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
+    """Each pixel's ray from its bracket (finish) to its hit (refine.py)."""
+    evaluator = _evaluator(prepared, scene)
     fact = plan.fact
     step = np.asarray(fact.direction) / fact.direction[fact.k]
-    grid_i, grid_j = plan.grids
-    height, width = rows.shape
-    r0 = np.clip(np.floor(rows).astype(np.int64), 0, grid_i.count - 2)
-    c0 = np.clip(np.floor(cols).astype(np.int64), 0, grid_j.count - 2)
+    height, width = plan.base[0].shape
     sign = fact.front_to_back  # s = sign k grows along the rays
-    first, sure, last = (sign * intermediate[n, r0, c0] for n in range(3))  # the pixel's cell
-    shape_xyz = prepared.spectrum.shape[::-1]
-    k_in, k_out = refine.box_span(plan.origins, step, fact.k, shape_xyz)
+    sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
+    start, end = sign * intermediate[2:].reshape(2, _RUNS, -1)  # (runs, pixels), in s
+    k_in, k_out = refine.box_span(plan.origins, step, fact.k, prepared.spectrum.shape[::-1])
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
-    candidate = np.isfinite(first) & (k_in < k_out)
-    k_hi = np.where(np.isfinite(sure), sure, last) + plan.dk
-    k_lo = np.maximum(np.where(candidate, first, 0.0) - plan.dk / 2, k_in)
-    k_hi = np.minimum(np.where(candidate, k_hi, 0.0), k_out)
-    candidate &= k_lo < k_hi
-    rounding = _ROUNDING[scene.render.precision] * evaluator.sup()
-    margins = refine.Margins(bounds, step[::-1], 2 - fact.i, 2 - fact.j, rounding + evaluator.eps * evaluator.sup())
+    k_lo = np.maximum(start - plan.dk / 2, k_in.ravel())
+    k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out.ravel())
+    k_lo[~(k_lo < k_hi)] = np.nan  # no run, or none inside the box and before the sure crossing
+    rounding = (_ROUNDING[scene.render.precision] + evaluator.eps) * evaluator.sup()
     rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
-    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, candidate.ravel(), k_lo.ravel(),
-                                   k_hi.ravel(), plan.dk, margins.along, prepared.spacing)
+    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo.T, k_hi.T, plan.dk, bend,
+                                   rounding, prepared.spacing)
     return channels.reshape(5, height, width)
 
 
