@@ -163,6 +163,7 @@ def test_iso_slice_pass_takes_no_gradients_except_standard():
 
 
 def test_a_missing_finufft_is_a_clear_error(monkeypatch):
+    """A broken install without finufft gets an FdrenderError naming the package, not an ImportError."""
     from fdrender.backend import nufft
 
     monkeypatch.setitem(sys.modules, "finufft", None)
