@@ -413,6 +413,23 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     may cross: the margin the refinement on the ray widens its chords by.
     """
     n_i, n_j = values.shape
+    # per cell of four rays, the bilinear bound from the largest second difference across the rays at its
+    # corners (computed once per slice: there are several pixels to a cell)
+    curve = np.zeros((n_i, n_j))
+    for i in range(n_i):
+        for j in range(n_j):
+            largest = 0.0
+            if 0 < i < n_i - 1:
+                largest = abs(np.float64(values[i - 1, j]) - 2 * np.float64(values[i, j]) + np.float64(values[i + 1, j]))
+            if 0 < j < n_j - 1:
+                largest = max(largest, abs(np.float64(values[i, j - 1]) - 2 * np.float64(values[i, j])
+                                           + np.float64(values[i, j + 1])))
+            curve[i, j] = largest
+    cell_width = np.empty((max(n_i - 1, 1), max(n_j - 1, 1)))
+    for i in range(n_i - 1):
+        for j in range(n_j - 1):
+            largest = max(max(curve[i, j], curve[i + 1, j]), max(curve[i, j + 1], curve[i + 1, j + 1]))
+            cell_width[i, j] = safety * 2 * largest / 8 + rounding
     for p in range(rows.shape[0]):
         if not np.isnan(sure[p]):
             continue
@@ -429,16 +446,7 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
         c = np.float64(values[r0, c0 + 1]) - iso
         e = np.float64(values[r0 + 1, c0 + 1]) - iso
         estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
-        curve = 0.0  # the largest second difference across the rays at the four corners
-        for rr in (r0, r0 + 1):
-            for cc in (c0, c0 + 1):
-                if 0 < rr < n_i - 1:
-                    curve = max(curve, abs(np.float64(values[rr - 1, cc]) - 2 * np.float64(values[rr, cc])
-                                           + np.float64(values[rr + 1, cc])))
-                if 0 < cc < n_j - 1:
-                    curve = max(curve, abs(np.float64(values[rr, cc - 1]) - 2 * np.float64(values[rr, cc])
-                                           + np.float64(values[rr, cc + 1])))
-        width = safety * 2 * curve / 8 + rounding
+        width = cell_width[r0, c0]
         p1, p2 = previous[p], before_previous[p]
         if np.isnan(p1):  # the ray's first sample inside the window
             if abs(estimate) <= width:

@@ -14,24 +14,37 @@ import numpy as np
 
 from fdrender.renderer import spatial
 
-# The exact march samples each ray's runs this many times in its first round (one transform per round).
+# The exact march samples each ray's runs this many times in its first round, _PER_ROUND * _GROWTH in its
+# second, and all that is left in its third (one transform per round: the few rays that get that far are
+# cheaper sampled whole than in more transforms, each of which pays for an FFT of the spectrum).
 _PER_ROUND = 4
+_GROWTH = 4
+_MOST_POINTS = 4_000_000  # per round: its (rays, samples) arrays stay ~100 MB
 # An interval whose margin admits a crossing without a sign change is cut in this many pieces, and so on
 # _DEPTH levels down (the margin shrinks with the square of the length): a grazing dip is found unless it is
 # shallower than margin / 4^(2 _DEPTH) (or the rounding), a tangency. Four pieces cost 3 samples a level
 # against 8's 7, and the levels take one transform each for all rays.
 _SUBDIVIDE = 4
-_DEPTH = 7
-_NEWTON_STEPS = 40
+_DEPTH = 4
+# Newton steps on value and slope (one transform each, for the rays still unsettled); brackets Newton has
+# not settled by then are cut in _SECTIONS pieces a round, at most _SECTION_ROUNDS rounds (16^3: a
+# half-voxel bracket to ~1e-4 k, from where the last step lands within ~1e-8).
+_NEWTON_STEPS = 2
+# The last step, from the value and the full gradient, is taken again where it moved the hit by more than
+# _NORMAL_TOLERANCE (k units): the normal is the gradient at the hit (a few rays of a thousand, grazing ones).
+_FINAL_STEPS = 3
+_NORMAL_TOLERANCE = 1e-5
+_SECTIONS = 16
+_SECTION_ROUNDS = 3
 # Second differences of samples h apart stand for h^2 |f''| to within a factor 0.57 for any single frequency
 # below the band limit at h <= half a voxel (the sampled peak of 4 sin^2(wh/2) cos(wh/2) against (wh)^2,
 # wh <= pi/2); margins take them SAFETY times, which covers that twice over (modes/iso.py's bracket too).
 SAFETY = 4.0
-# Newton on value and slope stops when its step is below this (k units; a k unit is at most a few voxels of
-# path): that step lands within ~1e-5 (quadratic convergence), where the full gradient is then taken (the
-# normal's error: ~1e-5 rad over a radius of curvature of 1 voxel), and the last step with it lands within
-# ~1e-10, below the float32 samples' limit.
-_POLISH = 3e-3
+# Newton on value and slope has settled when its step is below this (k units; a k unit is at most a few
+# voxels of path): that step lands within ~1e-4 (quadratic convergence), where the full gradient is then
+# taken (measured on blobs: normals within 2e-5 degrees), and the last step with it lands within ~1e-8, below
+# the float32 samples' limit.
+_POLISH = 1e-3
 
 
 class FourierSeries:
@@ -205,15 +218,15 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
     each ray's |d2 value / dk2| (None: no bound, sign changes only): an interval without a sign change whose
     chord comes within bend h^2 / 8 + rounding of iso, next to which the samples' differences turn (an
     extremum), may hide a dip through it and is cut in _SUBDIVIDE pieces, _DEPTH levels down (_resolve).
-    Rays are sampled in rounds, _PER_ROUND samples each at first and twice as many each round after, so
-    that a frame takes a few transforms of many points (each transform pays for an FFT of the whole
-    spectrum). Returns (found (R,) bool, a, b, value at a, value at b), value meaning value - iso: a sign
+    Rays are sampled in three rounds at most (_PER_ROUND), so that a frame takes a few transforms of many
+    points (each transform pays for an FFT of the whole spectrum). Returns (found (R,) bool, a, b, value at a, value at b), value meaning value - iso: a sign
     change between k = a and k = b where found.
     """
     k_lo, k_hi = np.atleast_2d(np.asarray(k_lo, dtype=np.float64).T).T, np.atleast_2d(np.asarray(k_hi).T).T
     count, run_total = k_lo.shape
     found = np.zeros(count, dtype=bool)
     a, b, va, vb = np.zeros(count), np.zeros(count), np.zeros(count), np.zeros(count)
+    vp, vn = np.full(count, np.nan), np.full(count, np.nan)
     index = np.arange(count)
     margin_on = bend is not None
     bend = np.zeros(count) if bend is None else np.asarray(bend, dtype=np.float64)
@@ -228,9 +241,14 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
     safe_run = np.minimum(run, run_total - 1)
     position, end = k_lo[index, safe_run].copy(), k_hi[index, safe_run].copy()
     value, before = np.full(count, np.nan), np.full(count, np.nan)  # before: the sample before `value`'s
-    chunk = _PER_ROUND
+    chunk, round_count = _PER_ROUND, 0
+    longest = int(np.ceil(np.nanmax(np.where(usable, k_hi - k_lo, 0.0), initial=0.0) / h)) + 1
     while active.any():
         live = index[active]
+        round_count += 1
+        if round_count >= 3:  # the last round: every sample left in the ray's run, within _MOST_POINTS
+            chunk = max(chunk, min(int(np.ceil(np.max(end[live] - position[live]) / h)) + 1,
+                                   _MOST_POINTS // len(live)))
         steps = position[live, None] + h * np.arange(1, chunk + 1)[None, :]
         ends = np.minimum(steps, end[live, None])
         starts = np.concatenate([position[live, None], ends[:, :-1]], axis=1)
@@ -263,6 +281,20 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         hit = live[has]
         found[hit] = True
         a[hit], b[hit], va[hit], vb[hit] = ra[has], rb[has], rva[has], rvb[has]
+        # a bracket that is one of the round's own intervals, with equally spaced samples on both sides:
+        # their values too, for the cubic that starts Newton
+        rows_hit = np.flatnonzero(has)
+        lengths = ends - starts
+        at = (starts[rows_hit] == ra[rows_hit, None]) & (ends[rows_hit] == rb[rows_hit, None])
+        col = np.argmax(at, axis=1)
+        step_h = np.abs(lengths - h) <= 1e-9 * h
+        own = at.any(axis=1) & step_h[rows_hit, col]
+        left = np.flatnonzero(own & (col >= 1))
+        left = left[step_h[rows_hit[left], col[left] - 1]]
+        vp[hit[left]] = chain[rows_hit[left], col[left] - 1]
+        right = np.flatnonzero(own & (col + 1 < chunk))
+        right = right[step_h[rows_hit[right], col[right] + 1] & real[rows_hit[right], col[right] + 1]]
+        vn[hit[right]] = chain[rows_hit[right], col[right] + 2]
         taken = np.maximum(real.sum(axis=1), 1)
         position[live] = ends[np.arange(len(live)), taken - 1]
         before[live] = chain[np.arange(len(live)), taken - 1]
@@ -279,8 +311,8 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         position[again], end[again] = k_lo[again, run[again]], k_hi[again, run[again]]
         value[again], before[again] = np.nan, np.nan
         active[live] = ~has & (run[live] < run_total)
-        chunk *= 2
-    return found, a, b, va, vb
+        chunk = min(chunk * _GROWTH, longest) if round_count < 2 else chunk
+    return found, a, b, va, vb, vp, vn
 
 
 def _near(v0, v1, length, bend, rounding: float) -> np.ndarray:
@@ -329,42 +361,100 @@ def _resolve(evaluator, rays: Rays, iso: float, live, starts, ends, chain, chang
     return (found, *out)
 
 
-def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: np.ndarray, vb: np.ndarray):
+def _cubic_root(v0, v1, v2, v3) -> np.ndarray:
+    """u in [0, 1] where the cubic through (-1, v0), (0, v1), (1, v2), (2, v3) crosses zero (v1, v2 of opposite
+    signs; the parabola through the three known where v0 or v3 is NaN, the chord's root where both are):
+    Newton steps on the polynomial, kept in [0, 1]."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = np.clip(np.nan_to_num(v1 / (v1 - v2), nan=0.5), 0.0, 1.0)
+    c1 = -v0 / 3 - v1 / 2 + v2 - v3 / 6
+    c2 = v0 / 2 - v1 + v2 / 2
+    c3 = -v0 / 6 + v1 / 2 - v2 / 2 + v3 / 6
+    after = np.isnan(v0) & np.isfinite(v3)  # through 0, 1, 2
+    c1 = np.where(after, (-3 * v1 + 4 * v2 - v3) / 2, c1)
+    c2 = np.where(after, (v1 - 2 * v2 + v3) / 2, c2)
+    before = np.isfinite(v0) & np.isnan(v3)  # through -1, 0, 1
+    c1 = np.where(before, (v2 - v0) / 2, c1)
+    c2 = np.where(before, (v0 - 2 * v1 + v2) / 2, c2)
+    c3 = np.where(after | before, 0.0, c3)
+    cubic = np.isfinite(c1 + c2 + c3)
+    for _ in range(4):
+        value = v1 + u * (c1 + u * (c2 + u * c3))
+        slope = c1 + u * (2 * c2 + 3 * u * c3)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = u - value / slope
+        u = np.where(cubic & np.isfinite(step), np.clip(step, 0.0, 1.0), u)
+    return u
+
+
+def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: np.ndarray, vb: np.ndarray,
+           v_before=None, v_after=None):
     """(k, gradient (3, M) in (z, y, x)) where value - iso = 0 on each ray, between a and b (values va and vb
-    there, of opposite signs): from the chord's root, Newton steps on the value and its derivative along
-    the ray kept inside the shrinking bracket (bisection where a step leaves it), until a step is below
-    _POLISH; then one step more from the value and the full gradient, which is the normal's."""
+    there, of opposite signs).
+
+    From the root of the cubic through the samples around the bracket (v_before at a - (b - a), v_after at
+    b + (b - a); the chord's where they are NaN or not given), one Newton step on the value and its
+    derivative along the ray, and a second for the rays whose step was not below _POLISH or left the
+    bracket (bisection then). Rays still unsettled have their bracket cut in _SECTIONS at once (one
+    transform for all of them a round, where Newton's stragglers would take a transform each step) until
+    it is below _POLISH / 10, and start from its chord's root. Then one step more for every ray, from the
+    value and the full gradient, which is the normal's (again where the step moved the hit:
+    _NORMAL_TOLERANCE).
+    """
     direction = np.asarray(rays.forward)
     count = len(a)
     lo, hi = a.astype(np.float64).copy(), b.astype(np.float64).copy()
-    with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(va != vb, a + (b - a) * va / (va - vb), (a + b) / 2)
-    k = np.clip(np.nan_to_num(k, nan=0.0), lo, hi)
-    k = np.where(np.isfinite(va + vb), k, (lo + hi) / 2)
+    v_lo, v_hi = va.astype(np.float64).copy(), vb.astype(np.float64).copy()
+    nan = np.full(count, np.nan)
+    u = _cubic_root(nan if v_before is None else v_before, va, vb, nan if v_after is None else v_after)
+    k = np.where(np.isfinite(va + vb), a + (b - a) * u, (lo + hi) / 2)
     rising = va <= 0  # value - iso goes from <= 0 at lo to > 0 at hi
-    active = np.ones(count, dtype=bool)
+    settled = np.zeros(count, dtype=bool)
     for _ in range(_NEWTON_STEPS):
-        live = np.flatnonzero(active)
+        live = np.flatnonzero(~settled)
         if not len(live):
             break
         value, slope = evaluator.evaluate(rays.points(live, k[live]), [None, tuple(direction)])
         value -= iso
         below = (value <= 0) == rising[live]
-        lo[live] = np.where(below, k[live], lo[live])
-        hi[live] = np.where(below, hi[live], k[live])
+        lo[live], v_lo[live] = np.where(below, k[live], lo[live]), np.where(below, value, v_lo[live])
+        hi[live], v_hi[live] = np.where(below, hi[live], k[live]), np.where(below, v_hi[live], value)
         with np.errstate(divide="ignore", invalid="ignore"):
             step = k[live] - value / slope
         inside = np.isfinite(step) & (step > lo[live]) & (step < hi[live])
-        new = np.where(inside, step, (lo[live] + hi[live]) / 2)
-        done = (np.abs(new - k[live]) < _POLISH) | (value == 0) | (hi[live] - lo[live] < _POLISH)
-        k[live] = np.where(value == 0, k[live], new)
-        active[live] = ~done
-    value, *gradient = evaluator.evaluate(rays.points(np.arange(count), k), [None, 0, 1, 2])
-    gradient = np.stack(gradient)
-    slope = direction @ gradient
+        settled[live] = (inside & (np.abs(step - k[live]) < _POLISH)) | (value == 0)
+        k[live] = np.where(value == 0, k[live], np.where(inside, step, (lo[live] + hi[live]) / 2))
+    for _ in range(_SECTION_ROUNDS):
+        left = np.flatnonzero(~settled & (hi - lo >= _POLISH / 10))
+        if not len(left):
+            break
+        cuts = lo[left, None] + (hi - lo)[left, None] * (np.arange(1, _SECTIONS) / _SECTIONS)[None, :]
+        inner = evaluator.evaluate(rays.points(np.repeat(left, _SECTIONS - 1), cuts.ravel()),
+                                   [None])[0].reshape(cuts.shape) - iso
+        ends = np.concatenate([lo[left, None], cuts, hi[left, None]], axis=1)
+        values = np.concatenate([v_lo[left, None], inner, v_hi[left, None]], axis=1)
+        piece = np.argmax((values[:, :-1] <= 0) != (values[:, 1:] <= 0), axis=1)
+        pick = np.arange(len(left))
+        lo[left], hi[left] = ends[pick, piece], ends[pick, piece + 1]
+        v_lo[left], v_hi[left] = values[pick, piece], values[pick, piece + 1]
+    unsettled = ~settled
     with np.errstate(divide="ignore", invalid="ignore"):
-        step = k - (value - iso) / slope
-    k = np.where(np.isfinite(step) & (step >= lo) & (step <= hi), step, k)
+        chord = lo + (hi - lo) * v_lo / (v_lo - v_hi)
+    k = np.where(unsettled, np.where(np.isfinite(chord), np.clip(chord, lo, hi), (lo + hi) / 2), k)
+    gradient = np.zeros((3, count))
+    pending = np.arange(count)
+    for _ in range(_FINAL_STEPS):
+        value, *at = evaluator.evaluate(rays.points(pending, k[pending]), [None, 0, 1, 2])
+        gradient[:, pending] = np.stack(at)
+        slope = direction @ gradient[:, pending]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            step = k[pending] - (value - iso) / slope
+        step = np.where(np.isfinite(step) & (step >= lo[pending]) & (step <= hi[pending]), step, k[pending])
+        moved = np.abs(step - k[pending]) > _NORMAL_TOLERANCE
+        k[pending] = step
+        pending = pending[moved]  # its gradient was taken too far from the hit: again, at the hit
+        if not len(pending):
+            break
     return k, gradient
 
 
@@ -376,11 +466,12 @@ def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.n
     channels = np.zeros((5, count))
     rays_index = np.flatnonzero(np.isfinite(k_lo).any(axis=1))
     sub = rays.subset(rays_index)
-    found, a, b, va, vb = first_crossings(evaluator, sub, iso, k_lo[rays_index], k_hi[rays_index], h,
-                                          bend[rays_index], rounding)
+    found, a, b, va, vb, vp, vn = first_crossings(evaluator, sub, iso, k_lo[rays_index], k_hi[rays_index], h,
+                                                  bend[rays_index], rounding)
     hits = np.flatnonzero(found)
     if len(hits):
-        s, gradient_zyx = newton(evaluator, sub.subset(hits), iso, a[hits], b[hits], va[hits], vb[hits])
+        s, gradient_zyx = newton(evaluator, sub.subset(hits), iso, a[hits], b[hits], va[hits], vb[hits], vp[hits],
+                                 vn[hits])
         target = rays_index[hits]
         channels[0, target] = 1
         channels[1, target] = rays.sign * s
