@@ -17,8 +17,8 @@ from fdrender.renderer import spatial
 # The exact march samples each ray's runs this many times in its first round, _PER_ROUND * _GROWTH in its
 # second, and all that is left in its third (one transform per round: the few rays that get that far are
 # cheaper sampled whole than in more transforms, each of which pays for an FFT of the spectrum).
-_PER_ROUND = 4
-_GROWTH = 4
+_PER_ROUND = 3
+_GROWTH = 2
 _MOST_POINTS = 4_000_000  # per round: its (rays, samples) arrays stay ~100 MB
 # An interval whose margin admits a crossing without a sign change is cut in this many pieces, and so on
 # _DEPTH levels down (the margin shrinks with the square of the length): a grazing dip is found unless it is
