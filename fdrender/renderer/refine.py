@@ -26,25 +26,23 @@ _MOST_POINTS = 4_000_000  # per round: its (rays, samples) arrays stay ~100 MB
 # against 8's 7, and the levels take one transform each for all rays.
 _SUBDIVIDE = 4
 _DEPTH = 4
-# Newton steps on value and slope (one transform each, for the rays still unsettled); brackets Newton has
-# not settled by then are cut in _SECTIONS pieces a round, at most _SECTION_ROUNDS rounds (16^3: a
-# half-voxel bracket to ~1e-4 k, from where the last step lands within ~1e-8).
-_NEWTON_STEPS = 2
-# The last step, from the value and the full gradient, is taken again where it moved the hit by more than
-# _NORMAL_TOLERANCE (k units): the normal is the gradient at the hit (a few rays of a thousand, grazing ones).
-_FINAL_STEPS = 3
-_NORMAL_TOLERANCE = 1e-5
-_SECTIONS = 16
-_SECTION_ROUNDS = 3
 # Second differences of samples h apart stand for h^2 |f''| to within a factor 0.57 for any single frequency
 # below the band limit at h <= half a voxel (the sampled peak of 4 sin^2(wh/2) cos(wh/2) against (wh)^2,
 # wh <= pi/2); margins take them SAFETY times, which covers that twice over (modes/iso.py's bracket too).
 SAFETY = 4.0
-# Newton on value and slope has settled when its step is below this (k units; a k unit is at most a few
-# voxels of path): that step lands within ~1e-4 (quadratic convergence), where the full gradient is then
-# taken (measured on blobs: normals within 2e-5 degrees), and the last step with it lands within ~1e-8, below
-# the float32 samples' limit.
+# Newton steps on value and slope (one transform each, for the rays still unsettled). A ray has settled when
+# its step is below _POLISH (k units; a k unit is at most a few voxels of path): that step lands within
+# ~1e-6 (quadratic convergence). Brackets not settled by then are cut in _SECTIONS pieces a round, at most
+# _SECTION_ROUNDS rounds, down to _POLISH / 10 (16^3: a half-voxel bracket to ~1e-4 k).
+_NEWTON_STEPS = 2
 _POLISH = 1e-3
+_SECTIONS = 16
+_SECTION_ROUNDS = 3
+# The last step, from the value and the full gradient, is taken again where it moved the hit by more than
+# _NORMAL_TOLERANCE (k units), so that the normal is the gradient at the hit (a few rays in a thousand, grazing
+# ones); measured on blobs: normals within 2e-5 degrees, hits within 2e-7 voxel.
+_FINAL_STEPS = 3
+_NORMAL_TOLERANCE = 1e-5
 
 
 class FourierSeries:
