@@ -452,6 +452,10 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
             if abs(estimate) <= width:
                 _may_cross(runs, run_count, gap, p, k - dk, k)
         else:
+            if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
+                # the second sample: the ray may have crossed between the box's face and its first sample,
+                # up to a slice before it, where no sample was; its slope stands for what it did there
+                _may_cross(runs, run_count, gap, p, k - 2 * dk, k - dk)
             turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
             along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
             wide = width + (safety * along / 8 if turns else 0.0)
