@@ -80,7 +80,7 @@ class Iso(modes.Mode):
             acc, values, gradient, rows, cols, k)
 
     def finished(self, acc, region) -> bool:
-        """Every ray has found its surface (bracketing: a crossing that every ray near it must make too)."""
+        """Every ray has found its surface (bracketing: every pixel's ray in the region has surely crossed)."""
         if getattr(acc, "bracket", None) is not None:
             b, (r, c) = acc.bracket, region
             inside = (b.rows > r.start - 1) & (b.rows < r.stop) & (b.cols > c.start - 1) & (b.cols < c.stop)
