@@ -108,14 +108,16 @@ def read_image(path: Path) -> tuple[np.ndarray, list[str], dict]:
     config.attribute("oiio:UnassociatedAlpha", 1)
     inp = oiio.ImageInput.open(str(path), config)
     if inp is None:
-        raise FdrenderError(f"{path}: cannot read image ({_global_error()})")
+        raise FdrenderError(f"{path}: cannot read image ({_first_line(_global_error())})")
     try:
         spec = inp.spec()
         pixels = inp.read_image(oiio.FLOAT)
         if pixels is None or inp.has_error:
-            raise FdrenderError(f"{path}: cannot read image ({inp.geterror() or 'unknown error'})")
+            raise FdrenderError(f"{path}: cannot read image ({_first_line(inp.geterror()) or 'unknown error'})")
         channels = list(spec.channelnames)
         metadata = {attr.name: attr.value for attr in spec.extra_attribs}
+    except MemoryError as err:
+        raise FdrenderError(f"{path}: cannot read image (out of memory for {spec.width}x{spec.height})") from err
     finally:
         inp.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
@@ -141,6 +143,20 @@ def read_metadata(path: Path) -> dict[str, str]:
         return {a.name[len(METADATA_PREFIX):]: str(a.value) for a in attributes if a.name.startswith(METADATA_PREFIX)}
     finally:
         inp.close()
+
+
+def incomplete(path: Path, shape: tuple[int, int, int] | None = None) -> str | None:
+    """Why the image file at `path` does not decode completely (of `shape` (H, W, C) when given), or None.
+
+    Reads every pixel: a PNG cut short by a full disk has a header and metadata that read fine.
+    """
+    try:
+        pixels, _, _ = read_image(path)
+    except FdrenderError as err:
+        return " ".join(str(err).split())
+    if shape is not None and pixels.shape != tuple(shape):
+        return f"got {pixels.shape[1]}x{pixels.shape[0]} with {pixels.shape[2]} channels; expected {shape[1]}x{shape[0]} with {shape[2]}"
+    return None
 
 
 # --- pixels per format ---------------------------------------------------------------------------
@@ -277,6 +293,12 @@ def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, pixels: np.ndarray
         if failure:
             raise OutputError(f"{path}: cannot write: {failure}")
         _fsync_file(tmp)
+        # OIIO's PNG writer does not report a short write (a full disk leaves 8 KiB and a success), so
+        # the file is read back whole before it may replace the old one
+        failure = incomplete(tmp, (spec.height, spec.width, spec.nchannels))
+        if failure:
+            raise OutputError(f"{path}: cannot write: the written file does not read back whole ({failure}; "
+                              "is the disk full?)")
         os.replace(tmp, path)
         done = True
         _fsync_dir(folder)
@@ -326,6 +348,10 @@ def _fsync_dir(folder: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def _first_line(text: str) -> str:
+    return text.strip().splitlines()[0] if text and text.strip() else ""
 
 
 def _global_error() -> str:

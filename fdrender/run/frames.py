@@ -77,7 +77,7 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
     """None when the frame's file already holds this frame of this scene made by this fdrender (the scene
     hash it records is the one this scene records for that frame, provenance.scene_hash, and the version it
     records is this one: the hash does not cover the code, so an upgrade renders the orbit again rather
-    than mixing frames of two versions); else why it must be rendered."""
+    than mixing frames of two versions) and decodes completely; else why it must be rendered."""
     from fdrender.io import image, provenance
     from fdrender.version import __version__
 
@@ -99,6 +99,10 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
     if version != __version__:
         return (f"frame {frame}: {path} was made by another fdrender (version {version or '(none)'}; this is "
                 f"{__version__}), rendering it again")
+    # a frame cut short (a full disk) has a header and metadata that read fine: only one that decodes whole is kept
+    broken = image.incomplete(path)
+    if broken is not None:
+        return f"frame {frame}: {path} does not decode completely, rendering it again ({broken})"
     return None
 
 

@@ -1,0 +1,119 @@
+"""Outputs that cannot lose data: a short write (a full disk) is an error that keeps the old file, --skip-existing
+renders again a frame that does not decode whole, and frame patterns and output paths that would overwrite
+another frame or the volume are refused before anything is rendered."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+from cli_support import run
+
+from fdrender.io import image
+from fdrender.run import frames as frames_module
+from fdrender.run import orbit
+from fdrender.run.load import load_scene
+
+SCENE = """\
+[volume]
+phantom = "marschner-lobb"
+shape = [10, 10, 10]
+
+[camera]
+size = [24, 24]
+
+[[transfer_function.points]]
+value = 0.0
+opacity = 0.0
+[[transfer_function.points]]
+value = 1.0
+opacity = 0.5
+
+[output]
+path = "out/f_{frame:02d}.png"
+
+[orbit]
+frames = 2
+"""
+
+# A PNG of noise over a file size limit: the kernel refuses the bytes past it (EFBIG once SIGXFSZ is ignored),
+# as a full disk refuses them (ENOSPC); OIIO's PNG writer then reports success with a cut file.
+FULL_DISK = textwrap.dedent("""
+    import resource, signal, sys
+    import numpy as np
+    from fdrender.errors import OutputError
+    from fdrender.io.image import write_frame
+    from fdrender.renderer.pipeline import Frame
+    rgba = np.random.default_rng(0).uniform(0, 1, (256, 256, 4)).astype(np.float32)
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    resource.setrlimit(resource.RLIMIT_FSIZE, (8192, 8192))
+    try:
+        write_frame(sys.argv[1], Frame(rgba=rgba, mode="composite"))
+    except OutputError as err:
+        print(err)
+        sys.exit(1)
+""")
+
+
+@pytest.fixture
+def here(tmp_path, monkeypatch):
+    """tmp_path as the current folder, holding scene.toml (two 24x24 PNG frames into out/)."""
+    monkeypatch.chdir(tmp_path)
+    Path("scene.toml").write_text(SCENE)
+    return tmp_path
+
+
+@pytest.mark.parametrize("suffix", [".png", ".exr"])
+def test_a_write_cut_short_by_the_file_system_is_an_error_and_keeps_the_old_file(tmp_path, suffix):
+    """Under an 8 KiB file size limit (the file system refusing bytes as a full disk does) the write fails with
+    an OutputError naming the path; the old frame is left bit for bit and no temporary file stays behind. PNG
+    used to print nothing and leave an 8,192-byte file in the old one's place."""
+    target = tmp_path / f"frame{suffix}"
+    old = b"the previous frame"
+    target.write_bytes(old)
+    done = subprocess.run([sys.executable, "-c", FULL_DISK, str(target)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert done.stdout.startswith(f"{target}: cannot write: ")
+    assert target.read_bytes() == old
+    assert [p.name for p in tmp_path.iterdir()] == [target.name]
+
+
+def test_the_cli_exits_1_when_the_written_png_does_not_read_back(here, monkeypatch):
+    """A writer that says it succeeded but left a cut file (what OIIO's PNG writer does on a full disk) is caught
+    by reading the file back: exit 1, one error line, the earlier frame kept."""
+    assert run("scene.toml", "--no-cache", "-q").exit_code == 0
+    before = Path("out/f_00.png").read_bytes()
+    real = image._oiio_write
+
+    def cut(tmp, fmt, spec, pixels):
+        failure = real(tmp, fmt, spec, pixels)
+        Path(tmp).write_bytes(Path(tmp).read_bytes()[:200])
+        return failure
+
+    monkeypatch.setattr(image, "_oiio_write", cut)
+    result = run("scene.toml", "--no-cache", "-q")
+    assert result.exit_code == 1
+    assert result.stderr.startswith("fdrender: error: out/f_00.png: cannot write: the written file does not read "
+                                    "back whole (")
+    assert result.stderr.endswith("is the disk full?)\n") and result.stderr.count("\n") == 1
+    assert Path("out/f_00.png").read_bytes() == before
+
+
+def test_skip_existing_renders_again_a_frame_that_does_not_decode_whole(here):
+    """A PNG cut in its pixel data keeps a header and metadata that read fine (this scene's hash, this version);
+    --skip-existing must not trust it: it is rendered again, and the other frame, whole, is skipped."""
+    scene = load_scene(Path("scene.toml"))
+    orbit.render_to_files(scene)
+    whole = Path("out/f_01.png").read_bytes()
+    Path("out/f_01.png").write_bytes(whole[:-40])  # the end of the pixel data and IEND
+    assert image.read_metadata(Path("out/f_01.png"))["scene_hash"]  # the header reads, the pixels do not
+    reason = frames_module.reason_to_render(scene, 1)
+    assert reason.startswith("frame 1: out/f_01.png does not decode completely, rendering it again (")
+    summary = orbit.render_to_files(scene, skip_existing=True)
+    assert summary.skipped == [0] and [w.frame for w in summary.written] == [1]
+    assert image.incomplete(Path("out/f_01.png")) is None
+    pixels, _, _ = image.read_image(Path("out/f_01.png"))
+    assert pixels.shape == (24, 24, 4) and pixels[..., 3].max() > 0.1  # a picture again
