@@ -309,8 +309,8 @@ def test_out_of_memory_while_rendering_is_an_error(here, monkeypatch):
 
 
 def test_volume_shape_matches_load_volume(here):
-    """volume_shape gives the (z, y, x) shape load_volume gives, for a phantom, an .npy and a big-endian raw file,
-    without the voxels; for an .npz it returns None."""
+    """volume_shape gives the (z, y, x) shape load_volume gives, for a phantom, an .npy, a big-endian raw file and
+    an .npz (its member's header, inside the archive), without the voxels."""
     np.save("v.npy", good_volume((3, 4, 5)))
     np.asfortranarray(good_volume((3, 4, 5))).astype(">i2").tofile("v.raw")
     np.savez("v.npz", good_volume((3, 4, 5)))
@@ -318,10 +318,10 @@ def test_volume_shape_matches_load_volume(here):
         VolumeSpec(phantom="marschner-lobb", shape=(5, 4, 3)),
         VolumeSpec(path=here / "v.npy"),
         VolumeSpec(path=here / "v.raw", shape=(5, 4, 3), dtype="int16", byte_order="big"),
+        VolumeSpec(path=here / "v.npz"),
     ]
     for spec in specs:
         assert fdrender.io.volume.volume_shape(spec) == fdrender.io.volume.load_volume(spec).shape == (3, 4, 5)
-    assert fdrender.io.volume.volume_shape(VolumeSpec(path=here / "v.npz")) is None
 
 
 def test_volume_shape_reports_what_load_volume_reports(here):

@@ -104,9 +104,9 @@ def _load(spec: VolumeSpec, check_finite: bool) -> np.ndarray:
 def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     """The (nz, ny, nx) shape `load_volume(spec)` returns, found without reading a voxel.
 
-    Phantoms and `.raw` files take it from `spec.shape`, the other formats from their header; `.npz`
-    gives None (its member's header is inside the archive; `load_volume` reports on it). Lets a
-    caller refuse a volume too large for the machine before allocating it.
+    Phantoms and `.raw` files take it from `spec.shape`, the other formats from their header (`.npz`:
+    its member's, inside the archive). Lets a caller refuse a volume too large for the machine before
+    allocating it.
 
     Raises
     ------
@@ -118,7 +118,8 @@ def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     if path is None:
         return _phantom_shape(spec)[::-1]
     if fmt == "numpy .npz":
-        return None
+        header, where = _read_npz(path, spec.array, header_only=True)
+        return _select_shape(header.shape, spec, where)
     return _select_shape(_header(path, fmt, spec).shape, spec, str(path))
 
 
@@ -165,8 +166,7 @@ def describe(spec: VolumeSpec) -> Description:
     if path is None:
         raise VolumeError(f"phantom {spec.phantom!r}: not a file (expected a volume file to describe)")
     if fmt == "numpy .npz":
-        data, _ = _read_npz(path, spec.array)
-        header = Header("numpy .npz", tuple(data.shape), data.dtype)
+        header, _ = _read_npz(path, spec.array, header_only=True)
     else:
         header = _header(path, fmt, spec)
     if spec.index is None and len(header.shape) == 4:
@@ -328,7 +328,12 @@ def _read_npy(path: Path) -> np.ndarray:
         return _read_npy_stream(fp, str(path), size, ".npy file")
 
 
-def _read_npz(path: Path, member: str | None) -> tuple[np.ndarray, str]:
+def _read_npz(path: Path, member: str | None, header_only: bool = False) -> tuple[np.ndarray | Header, str]:
+    """(the member's array, where) of an .npz archive; with header_only, (its Header, where) without the voxels.
+
+    The member's own header is read first and checked against the memory available, so an archive whose
+    member claims more than fits is refused before its data is read.
+    """
     with _open(path) as fp:
         head = fp.read(4)
         if head not in _ZIP_MAGICS:
@@ -363,7 +368,15 @@ def _read_npz(path: Path, member: str | None) -> tuple[np.ndarray, str]:
             info = archive.getinfo(member + ".npy")
             try:
                 with archive.open(info) as stream:
-                    data = _read_npy_stream(stream, where, info.file_size, "archive member")
+                    shape, fortran_order, dtype = _read_npy_header(stream, where, info.file_size, "archive member")
+                    header = Header("numpy .npz", shape, dtype)
+                    if header_only:
+                        return header, where
+                    _check_fits(header, where)
+                    count = math.prod(shape)
+                    data = _read_items(stream, dtype, count, where, "archive member",
+                                       stream.tell() + count * dtype.itemsize)
+                    data = data.reshape(shape, order="F" if fortran_order else "C")
             except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
                 raise VolumeError(
                     f"{where}: damaged archive member (got {err}; expected data written by numpy.savez)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+from pathlib import Path
 
 from fdrender.errors import VolumeError
 
@@ -42,3 +43,78 @@ def _check_gzip(path, needed: int, what: str, offset: int = 0) -> None:
     if size is not None and needed + offset < 2**32:  # beyond 4 GiB the trailer wraps; the reader checks
         _check_stored(path, size - offset, needed, what)
 
+
+
+# A data file (or compressed stream) may exceed what the header needs by a little (padding, a trailer,
+# incompressible data); one much larger is not this volume's, and is refused rather than read.
+_SLACK = 2**20
+
+
+def _check_not_far_larger(path, stored: int, needed: int, what: str) -> None:
+    """A data file far larger than its header's claim is refused before it is read."""
+    if stored > 2 * needed + _SLACK:
+        raise _fail(path, f"{what} is far larger than the header claims", f"{stored} bytes",
+                    f"about {needed} bytes, at most {2 * needed + _SLACK}")
+
+
+def _data_file(path, name: str, what: str) -> Path:
+    """The file a detached header (`path`) names for its voxels, which must lie in the header's folder or
+    below it: not an absolute path, no '..' out of it, no symbolic link leading out of it. A volume sent by
+    someone else must not be a way to read the user's other files."""
+    if os.path.isabs(name) or Path(name).drive:
+        raise _fail(path, f"{what} is an absolute path", repr(name),
+                    "a file name relative to the header's folder, in it or below it")
+    folder = Path(path).parent
+    target = folder / name
+    base = os.path.realpath(folder)
+    resolved = os.path.realpath(target)
+    if os.path.commonpath([base, resolved]) != base:
+        raise _fail(path, f"{what} lies outside the header's folder", f"{name!r}, which is {resolved}",
+                    f"a file in {base} or below it")
+    return target
+
+
+def _inflate(path, fp, kind: str, limit: int, what: str) -> bytes:
+    """The decompressed bytes of the stream `fp` ('zlib', 'gzip' or 'bzip2'), at most `limit` of them.
+
+    Decompression stops at `limit`: data that would inflate past it (a few MB claiming 8^3 voxels and
+    holding a GiB) is refused, not allocated. Fewer bytes are returned as they are (the caller checks).
+    """
+    import bz2
+    import zlib
+
+    def fresh():
+        if kind == "bzip2":
+            return bz2.BZ2Decompressor()
+        return zlib.decompressobj(zlib.MAX_WBITS | (16 if kind == "gzip" else 32))
+
+    out = bytearray()
+    decompressor, pending = fresh(), b""
+    try:
+        while True:
+            if not pending:
+                pending = fp.read(_SLACK)
+                if not pending:
+                    break
+            room = limit + 1 - len(out)
+            if kind == "bzip2":
+                out += decompressor.decompress(pending, max_length=room)
+                pending = b""
+                if decompressor.eof:
+                    pending, decompressor = decompressor.unused_data, fresh()  # another stream may follow
+            else:
+                out += decompressor.decompress(pending, room)
+                pending = decompressor.unconsumed_tail
+                if decompressor.eof:
+                    pending, decompressor = decompressor.unused_data, fresh()  # gzip members may follow
+            if len(out) > limit:
+                raise _fail(path, f"{what} inflates to more than the header claims",
+                            f"more than {limit} bytes", f"{limit} bytes")
+            if kind == "bzip2" and not pending and not decompressor.needs_input:
+                out += decompressor.decompress(b"", max_length=limit + 1 - len(out))
+                if len(out) > limit:
+                    raise _fail(path, f"{what} inflates to more than the header claims",
+                                f"more than {limit} bytes", f"{limit} bytes")
+    except (zlib.error, OSError, EOFError, ValueError) as err:
+        raise _fail(path, f"damaged compressed {what}", err, f"{kind}-compressed voxels") from err
+    return bytes(out)

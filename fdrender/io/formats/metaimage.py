@@ -10,7 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.io.formats import Format, Header, Notes, Probe, register
-from fdrender.io.formats._checks import _check_stored, _fail, _spatial_spacing
+from fdrender.io.formats._checks import (
+    _check_not_far_larger,
+    _check_stored,
+    _data_file,
+    _fail,
+    _inflate,
+    _spatial_spacing,
+)
 
 _TYPES = {
     "MET_UCHAR": "u1", "MET_CHAR": "i1", "MET_USHORT": "u2", "MET_SHORT": "i2", "MET_UINT": "u4",
@@ -76,18 +83,19 @@ def header(path) -> Header:
     if source.upper().startswith("LIST") or "%" in source:
         raise _fail(path, "MetaImage data in several files is not supported", source, "LOCAL or one file name")
     if source.upper() != "LOCAL":
-        target = Path(path).parent / source
+        target = _data_file(path, source, "the MetaImage ElementDataFile")
         if not target.is_file():
             raise _fail(path, "the MetaImage data file is missing", str(target), "an existing file")
         stored = os.path.getsize(target)
     else:
         stored = os.path.getsize(path) - offset
     compressed = fields.get("CompressedData", "False").lower() == "true"
+    header_size = _header_size(path, fields)
     if not compressed:
-        header_size = int(fields.get("HeaderSize", "0"))
         if header_size == -1:  # the data is the file's tail
             header_size = max(stored - needed, 0)
         _check_stored(path, stored - header_size, needed, "MetaImage data")
+    _check_not_far_larger(path, stored - max(header_size, 0), needed, "the MetaImage data")
     shape = tuple(reversed(sizes))
     if channels > 1 and ndims == 3:
         shape = (channels, *shape)
@@ -100,26 +108,37 @@ def header(path) -> Header:
     return Header("MetaImage", shape, dtype, spacing, "x fastest; TransformMatrix not applied (axes as stored)")
 
 
+def _header_size(path, fields) -> int:
+    try:
+        size = int(fields.get("HeaderSize", "0"))
+    except ValueError:
+        raise _fail(path, "MetaImage header: HeaderSize is not an integer", fields["HeaderSize"],
+                    "an integer >= -1") from None
+    if size < -1:
+        raise _fail(path, "MetaImage header: HeaderSize out of range", size, "an integer >= -1")
+    return size
+
+
 def read(path, header: Header, index: int | None) -> np.ndarray:
     fields, offset = _fields(path)
     source = fields["ElementDataFile"]
-    data_path = Path(path) if source.upper() == "LOCAL" else Path(path).parent / source
+    data_path = Path(path) if source.upper() == "LOCAL" else _data_file(path, source, "the MetaImage ElementDataFile")
+    count = math.prod(header.shape)
+    needed = count * header.dtype.itemsize
+    header_size = _header_size(path, fields)
+    # only what the header claims is read (or inflated): never the whole file
     with open(data_path, "rb") as fp:
         if source.upper() == "LOCAL":
             fp.seek(offset)
-        blob = fp.read()
-    count = math.prod(header.shape)
-    if fields.get("CompressedData", "False").lower() == "true":
-        import zlib
-
-        try:
-            blob = zlib.decompress(blob)
-        except zlib.error as err:
-            raise _fail(path, "damaged compressed MetaImage data", err, "zlib-compressed voxels") from err
-        _check_stored(path, len(blob), count * header.dtype.itemsize, "MetaImage data")
-    else:
-        header_size = int(fields.get("HeaderSize", "0"))
-        blob = blob[len(blob) - count * header.dtype.itemsize:] if header_size == -1 else blob[header_size:]
+        if fields.get("CompressedData", "False").lower() == "true":
+            blob = _inflate(path, fp, "zlib", needed, "MetaImage data")
+            _check_stored(path, len(blob), needed, "MetaImage data")
+        else:
+            if header_size == -1:  # the data is the file's tail
+                fp.seek(-needed, os.SEEK_END)
+            else:
+                fp.seek(header_size, os.SEEK_CUR)
+            blob = fp.read(needed)
     data = np.frombuffer(blob, dtype=header.dtype, count=count)
     channels = int(fields.get("ElementNumberOfChannels", "1"))
     if channels > 1 and len(header.shape) == 4:  # channels interleaved, fastest of all
@@ -138,7 +157,7 @@ def magic(probe: Probe) -> int | None:
 
 def detached(path: Path) -> list[Path]:
     source = _fields(path)[0]["ElementDataFile"]
-    return [] if source.upper() == "LOCAL" else [Path(path).parent / source]
+    return [] if source.upper() == "LOCAL" else [_data_file(path, source, "the MetaImage ElementDataFile")]
 
 
 FORMAT = register(Format(
@@ -149,6 +168,6 @@ FORMAT = register(Format(
           spacing="ElementSpacing, else ElementSize",
           stacks="NDims = 4, or ElementNumberOfChannels > 1",
           compression="CompressedData (zlib)",
-          data_files="ElementDataFile (one file; not LIST or a pattern)",
+          data_files="ElementDataFile (one file, in the header's folder or below it; not LIST or a pattern)",
           library=""),
     magic=magic, detached=detached))
