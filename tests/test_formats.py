@@ -403,3 +403,17 @@ def test_header_missing_a_required_field_is_named(tmp_path):
     (tmp_path / "v.nrrd").write_text("NRRD0004\ntype: short\ndimension: 3\nencoding: raw\n\n")
     msg = error_of(VolumeSpec(path=tmp_path / "v.nrrd"))
     assert msg.startswith(f"{tmp_path / 'v.nrrd'}: ") and "NRRD" in msg and "sizes" in msg
+
+
+@pytest.mark.parametrize(("damage", "file"), [("garbage", "IM0001.dcm"), ("truncated", "IM0002.dcm")])
+def test_a_damaged_first_or_last_dicom_slice_fails_the_series_naming_the_file(tmp_path, damage, file):
+    """The file holding the first slice overwritten with garbage, or the last slice's file cut after its preamble:
+    either used to be skipped, leaving an evenly spaced volume one slice short (exit 0). Now the series fails,
+    naming the file; the README beside the slices is still left out without a word."""
+    hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000
+    write_dicom_series(tmp_path / "ct", list(hu))  # IM0001 holds slice 0, IM0002 slice 3
+    target = tmp_path / "ct" / file
+    target.write_bytes(b"not a slice " * 40 if damage == "garbage" else target.read_bytes()[:200])
+    message = error_of(VolumeSpec(path=tmp_path / "ct"))
+    assert message.startswith(f"{target}: a file of the DICOM series cannot be read (got ")
+    assert message.endswith("; expected every DICOM file of the folder readable (replace or remove the damaged file))")

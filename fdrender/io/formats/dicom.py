@@ -21,9 +21,18 @@ def _slices(folder):
     for file in files:
         try:
             headers.append((file, pydicom.dcmread(str(file), stop_before_pixels=True)))
-        except Exception:  # not DICOM (a DICOMDIR's neighbours, README files, ...): skipped
-            continue
-    headers = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
+        except Exception as err:
+            if _meant_as_dicom(file):  # a damaged slice: leaving it out would render a shorter volume, silently
+                raise _fail(file, "a file of the DICOM series cannot be read", err,
+                            "every DICOM file of the folder readable (replace or remove the damaged file)") from err
+            continue  # not DICOM (README files, a DICOMDIR's neighbours, ...): skipped
+    images = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
+    kinds = {_sop_class(h) for _, h in images}
+    for file, h in headers:  # a slice cut short reads as its first elements, without an image
+        if not ("PixelData" in h or hasattr(h, "Rows")) and _sop_class(h) in kinds and _meant_as_dicom(file):
+            raise _fail(file, "a file of the DICOM series cannot be read", "a slice without its image (cut short?)",
+                        "every DICOM file of the folder readable (replace or remove the damaged file)")
+    headers = images
     if not headers:
         raise _fail(folder, "no DICOM images in the folder", f"{len(files)} files", "a folder of one DICOM series")
     series = sorted({str(h.get("SeriesInstanceUID", "")) for _, h in headers})
@@ -86,9 +95,35 @@ def read(folder, header: Header, index: int | None) -> np.ndarray:
         except Exception as err:
             raise _fail(file, "DICOM pixel data cannot be decoded", err,
                         "uncompressed pixel data (or an installed pydicom decoder)") from err
+        if pixels.shape != tuple(header.shape[1:]):
+            raise _fail(file, "DICOM slice of another size", "x".join(map(str, pixels.shape[::-1])),
+                        "x".join(map(str, header.shape[:0:-1])) + " as the series")
         slope, intercept = float(h.get("RescaleSlope", 1)), float(h.get("RescaleIntercept", 0))
         out[z] = pixels * slope + intercept  # to Hounsfield units for CT
     return out
+
+
+def _sop_class(h) -> str:
+    meta = getattr(h, "file_meta", None)
+    return str(h.get("SOPClassUID", "") or (meta.get("MediaStorageSOPClassUID", "") if meta is not None else ""))
+
+
+# names of a DICOM folder's companions that are not slices
+_NOT_SLICES = {"readme", "license", "dicomdir", "lockfile", "version"}
+
+
+def _meant_as_dicom(file: Path) -> bool:
+    """A file a series' folder holds as one of its slices: the DICM signature, a DICOM suffix, or no suffix at
+    all (as scanners write them); not hidden files or a README."""
+    name = file.name.lower()
+    if name.startswith(".") or name in _NOT_SLICES:
+        return False
+    try:
+        if _has_dicom_magic(file):
+            return True
+    except OSError:
+        return True
+    return file.suffix.lower() in (".dcm", ".dicom", ".ima", "")
 
 
 def _has_dicom_magic(file: Path) -> bool:
