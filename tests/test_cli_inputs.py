@@ -470,3 +470,12 @@ def test_every_command_prints_warnings_as_fdrender_lines(here):
     assert result.exit_code == 0
     assert 'fdrender: warning: ' in result.stderr and "render.background: ignored" in result.stderr
     assert "FdrenderWarning" not in result.stderr
+
+
+def test_values_that_would_overflow_float64_are_refused(here):
+    """With render.precision = "float64", voxels near 1e305 (finite, legal float64) used to give a black MIP and
+    exit 0, their spectrum having overflowed; they are refused like float32's, advising to rescale."""
+    np.save("v.npy", np.full((8, 8, 8), 1e305, dtype=np.float64))
+    result = render_volume("v.npy", "--no-cache", "--set", 'render.precision="float64"', "--set", 'render.mode="mip"')
+    assert_failed(result, "would overflow float64 spectra (rescale the data)")
+    assert_nothing_written()

@@ -9,9 +9,11 @@ import sys
 import textwrap
 from pathlib import Path
 
+import numpy as np
 import pytest
 from cli_support import run
 
+from fdrender.errors import OutputError, VolumeError
 from fdrender.io import image
 from fdrender.run import frames as frames_module
 from fdrender.run import orbit
@@ -117,3 +119,69 @@ def test_skip_existing_renders_again_a_frame_that_does_not_decode_whole(here):
     assert image.incomplete(Path("out/f_01.png")) is None
     pixels, _, _ = image.read_image(Path("out/f_01.png"))
     assert pixels.shape == (24, 24, 4) and pixels[..., 3].max() > 0.1  # a picture again
+
+
+def test_a_frame_pattern_that_maps_two_frames_to_one_file_is_refused_before_rendering(here):
+    """{frame:.0e} names frames 10 and 11 alike ('1e+01'): the scene is refused, naming both frames and the file,
+    and nothing is written (it used to report twelve frames written and leave eleven files)."""
+    result = run("scene.toml", "--no-cache", "--set", 'output.path="out/f{frame:.0e}.png"', "--set", "orbit.frames=12")
+    assert result.exit_code == 1
+    assert result.stderr == ('fdrender: error: command line: output.path: frames 10 and 11 map to one file, '
+                             'out/f1e+01.png (got "out/f{frame:.0e}.png"; expected a {frame} format that gives every '
+                             'frame its own name)\n')
+    assert not Path("out").exists()
+
+
+@pytest.mark.parametrize(("pattern", "what"), [
+    ("out/f{frame:c}.png", "a NUL character in the file name"),
+    ("out/f{frame:>9999}.png", "unsupported placeholder format {frame:>9999}"),
+    ("out/f{frame!r}.png", "unsupported placeholder format {frame!r}"),
+    ("out/" + "a" * 300 + "{frame}.png", "a file or folder name of 305 bytes"),
+])
+def test_frame_names_no_file_system_takes_are_one_line_errors(here, pattern, what):
+    """A NUL from {frame:c}, a width of thousands, a conversion, a name over the file system's 255 bytes: each
+    used to fail (or allocate) only when a frame was written, some with a traceback; now the scene check refuses
+    it in one line, exit 1."""
+    result = run("validate", "scene.toml", "--set", f'output.path="{pattern}"')
+    assert result.exit_code == 1
+    assert result.stderr.startswith(f"fdrender: error: command line: output.path: {what} (got ")
+    assert result.stderr.count("\n") == 1
+
+
+def test_an_output_path_that_is_the_volume_or_its_data_file_is_refused(here):
+    """A NRRD volume named v.png (its content names the format) rendered to v.png, and a detached header whose data
+    file is out.exr rendered to out.exr: both refused before rendering, naming the file; the volume is intact."""
+    Path("v.png").write_bytes(b"NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\nencoding: raw\n\n" + bytes(range(64)))
+    before = Path("v.png").read_bytes()
+    Path("scene.toml").write_text(SCENE.replace('phantom = "marschner-lobb"\nshape = [10, 10, 10]', 'path = "v.png"'))
+    result = run("scene.toml", "--no-cache", "--set", "orbit.frames=1", "--set", 'output.path="v.png"')
+    assert result.exit_code == 1
+    assert result.stderr.startswith("fdrender: error: v.png: output.path: frame 0 would overwrite the volume's file ")
+    assert Path("v.png").read_bytes() == before
+
+    Path("out.exr").write_bytes(bytes(64))
+    Path("v.nhdr").write_text("NRRD0004\ntype: uchar\ndimension: 3\nsizes: 4 4 4\nencoding: raw\ndata file: out.exr\n\n")
+    scene = load_scene(Path("scene.toml"), ('volume.path="v.nhdr"', "orbit.frames=1", 'output.path="out.exr"'))
+    with pytest.raises(OutputError, match=r"^out.exr: output.path: frame 0 would overwrite the volume's file .*out.exr"):
+        orbit.render_to_files(scene)
+    assert Path("out.exr").read_bytes() == bytes(64)
+
+
+def test_a_frame_with_non_finite_pixels_is_refused_not_written(here, monkeypatch):
+    """Should an overflow the volume checks did not foresee reach the image, the frame is refused with the count of
+    bad pixels rather than written (as black, once PNG clips it)."""
+    from fdrender.renderer import pipeline
+
+    real = pipeline.render_frame
+
+    def overflowing(*args, **kwargs):
+        frame = real(*args, **kwargs)
+        frame.rgba[0, :, :3] = np.inf  # a row of 24 pixels, 3 channels each
+        return frame
+
+    monkeypatch.setattr(pipeline, "render_frame", overflowing)
+    with pytest.raises(VolumeError) as info:
+        orbit.render_to_files(load_scene(Path("scene.toml")), [0])
+    assert str(info.value) == ("scene.toml: frame 0: the rendered image holds non-finite values (got 72 NaN or "
+                               "infinite of 2304; expected finite pixels: rescale the volume's values)")
+    assert not Path("out/f_00.png").exists()

@@ -12,7 +12,7 @@ import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from fdrender.errors import FdrenderError, OutputError, ResourceError
+from fdrender.errors import FdrenderError, OutputError, ResourceError, VolumeError
 from fdrender.scene import Scene
 
 
@@ -63,6 +63,32 @@ class Summary:
 def output_path(scene: Scene, frame: int) -> Path:
     """The file of `frame` (relative paths to the current directory: see `with_absolute_output`)."""
     return scene.output.frame_path(frame)
+
+
+def check_outputs(scene: Scene, frames: list[int]) -> None:
+    """Refuse, before anything is rendered, a frame whose file is the volume or a file the volume reads (a
+    detached header's data file, a file of a DICOM series): writing it would destroy the input."""
+    import os
+
+    volume = scene.volume.path
+    if volume is None:
+        return
+    from fdrender.io import formats
+
+    volume = Path(volume)
+    inputs = {os.path.realpath(volume): volume}
+    try:
+        others = sorted(p for p in volume.iterdir() if p.is_file()) if volume.is_dir() else formats.detached_files(volume)
+    except OSError:
+        others = []
+    inputs.update({os.path.realpath(p): p for p in others})
+    for frame in frames:
+        path = output_path(scene, frame)
+        hit = inputs.get(os.path.realpath(path))
+        if hit is not None:
+            raise OutputError(
+                f"{path}: output.path: frame {frame} would overwrite the volume's file {hit} (got {path}; expected "
+                "an output path that is not the volume or a file it reads)")
 
 
 def with_absolute_output(scene: Scene) -> Scene:
@@ -131,9 +157,16 @@ def write_to_file(scene: Scene, frame: int, camera, rendered, path: Path, *, det
     voxels_digest : the sha256 of the voxels where the scene's volume is an array (it names no file): the
     recorded scene hash then covers them, so frames of two arrays never share one.
     """
+    import numpy as np
+
     from fdrender.io import image, provenance
 
     path = Path(path)
+    bad = int(rendered.rgba.size - np.count_nonzero(np.isfinite(rendered.rgba)))
+    if bad:  # an overflow the volume's checks did not foresee: refused rather than written as black
+        raise VolumeError(
+            f"{scene.source or 'scene'}: frame {frame}: the rendered image holds non-finite values (got {bad} NaN or "
+            f"infinite of {rendered.rgba.size}; expected finite pixels: rescale the volume's values)")
     make_parent(path)
     size = rendered.rgba.shape[1], rendered.rgba.shape[0]
     metadata = provenance.frame_metadata(scene, frame, camera, size, deterministic=deterministic)

@@ -127,6 +127,7 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
     if workers is not None and scheduler is not None:
         raise ValueError("workers and scheduler exclude each other (workers starts a local cluster)")
     indices = _selected(scene, frames)
+    frames_module.check_outputs(scene, indices)
     reporter = reporter or Reporter()
     started = time.perf_counter()
     todo, skipped = _frames_to_render(scene, indices, skip_existing, reporter)

@@ -13,8 +13,10 @@ from fdrender.renderer import methods, spectrum
 from fdrender.renderer.pipeline import Prepared, check_memory
 from fdrender.scene import Scene
 
-# A spectrum's DC bin is the sum of all voxels; keep it (and what compositing adds up) finite.
-_FLOAT32_SAFE = 1e36
+# A spectrum's DC bin is the sum of all voxels; keep it (and what compositing adds up) finite, with a margin
+# of a few hundred for the resampling's weights and the line integrals (float32's largest is 3.4e38,
+# float64's 1.8e308).
+_SAFE = {"float32": 1e36, "float64": 1e300}
 
 
 def check_scene_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_limit: int | None = None) -> None:
@@ -66,8 +68,12 @@ def _compute(scene: Scene, volume: np.ndarray | None, limit: int):
         if shape is None:  # .npz: the shape is known once loaded
             check_scene_memory(scene, volume.shape, limit)
     largest = float(np.max(np.abs(volume))) if volume.size else 0.0
-    if scene.render.precision == "float32" and largest * volume.size > _FLOAT32_SAFE:
+    precision = scene.render.precision
+    with np.errstate(over="ignore"):
+        total = largest * volume.size
+    if not total <= _SAFE.get(precision, _SAFE["float32"]):
+        advice = 'set render.precision = "float64", or rescale the data' if precision == "float32" else "rescale the data"
         raise VolumeError(
             f"{scene.volume.path or scene.volume.phantom}: values up to {largest:.3g} over {volume.size} voxels "
-            f"would overflow float32 spectra (set render.precision = \"float64\", or rescale the data)")
+            f"would overflow {precision} spectra ({advice})")
     return methods.get(scene.render.method).prepare(volume, scene.volume, scene.render.precision)

@@ -7,6 +7,7 @@ import difflib
 import json
 import math
 import os
+import re
 import string
 import warnings
 from collections.abc import Callable, Collection, Sequence
@@ -256,19 +257,60 @@ def _direction(value: Any) -> tuple[float, float, float]:
 _FRAME_RULE = 'a path whose only placeholder is {frame}, e.g. "out/frame_{frame:04d}.exr"'
 
 
+# What file systems take (Linux's NAME_MAX and PATH_MAX): a longer name fails only when the frame is written.
+_NAME_MAX = 255
+_PATH_MAX = 4096
+# a width or precision of more digits than this would make names (or strings) no file system takes
+_SPEC_DIGITS = re.compile(r"\d{4,}")
+
+
 def _output_path(value: Any) -> Path:
     text = _string(value)
     try:
-        fields = [name for _, name, _, _ in string.Formatter().parse(text) if name is not None]
+        parsed = list(string.Formatter().parse(text))
+        fields = [name for _, name, _, _ in parsed if name is not None]
         bad = [name for name in fields if name != "frame"]
         if bad:
             raise _Invalid(f"unknown placeholder {{{bad[0]}}}", _FRAME_RULE)
+        for _, name, spec, conversion in parsed:
+            if name is not None and (conversion or _SPEC_DIGITS.search(spec or "")):
+                raise _Invalid(f"unsupported placeholder format {{{name}{'!' + conversion if conversion else ''}"
+                               f"{':' + spec if spec else ''}}}", _FRAME_RULE)
         example = text.format(frame=0)
-    except (ValueError, TypeError, IndexError, KeyError) as err:
+    except (ValueError, TypeError, IndexError, KeyError, AttributeError, OverflowError) as err:
         raise _Invalid(f"bad placeholder ({err})", _FRAME_RULE) from None
+    _check_path_length(example)
     if Path(example).suffix.lower() not in OUTPUT_EXTENSIONS:
         raise _Invalid("unsupported file extension", "a file name ending in " + " or ".join(OUTPUT_EXTENSIONS))
     return Path(text)
+
+
+def _check_path_length(name: str) -> None:
+    """Refuse an output name no file system takes, before anything is rendered."""
+    if "\0" in name:
+        raise _Invalid("a NUL character in the file name", "a file name without NUL characters")
+    encoded = os.fsencode(name)
+    longest = max(encoded.split(b"/"), key=len)
+    if len(longest) > _NAME_MAX - 32:  # the temporary file beside it adds '.', a tag and '.tmp<ext>'
+        raise _Invalid(f"a file or folder name of {len(longest)} bytes",
+                       f"names of at most {_NAME_MAX - 32} bytes (the file system takes {_NAME_MAX})")
+    if len(encoded) > _PATH_MAX - 64:
+        raise _Invalid(f"a path of {len(encoded)} bytes", f"at most {_PATH_MAX - 64} bytes")
+
+
+def _frame_pattern_collision(path_pattern: Path, frames: int) -> tuple[int, int, str] | None:
+    """(first frame, second frame, name) of two frames the pattern maps to one file (e.g. {frame:.0e}), or None.
+
+    Also checks every frame's name against the length limits (a wider number is a longer name).
+    """
+    seen: dict[str, int] = {}
+    for frame in range(frames):
+        name = str(path_pattern).format(frame=frame)
+        if name in seen:
+            return seen[name], frame, name
+        seen[name] = frame
+    _check_path_length(max(seen, key=len))
+    return None
 
 
 def _input_path(base: Path):

@@ -20,6 +20,7 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _choice,
     _did_you_mean,
     _direction,
+    _frame_pattern_collision,
     _gradient_weight,
     _input_path,
     _integer,
@@ -438,3 +439,14 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     if scene.orbit.frames > 1 and not has_frame and "output.path" not in report.bad:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",
                    str(scene.output.path), _FRAME_RULE)
+    elif "output.path" not in report.bad and "orbit.frames" not in report.bad:
+        # every frame its own file, checked before a frame is rendered (a {frame:.0e} names 1, 2, 3 alike)
+        try:
+            clash = _frame_pattern_collision(scene.output.path, scene.orbit.frames)
+        except _Invalid as err:
+            report.add("output.path", err.what, str(scene.output.path), err.expected)
+        else:
+            if clash is not None:
+                first, second, name = clash
+                report.add("output.path", f"frames {first} and {second} map to one file, {name}",
+                           str(scene.output.path), "a {frame} format that gives every frame its own name")
