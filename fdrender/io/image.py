@@ -25,6 +25,7 @@ if TYPE_CHECKING:  # pipeline imports the stages; image only needs the type
 # gets written.
 _OIIO_FORMATS = {".exr": "openexr", ".png": "png"}
 METADATA_PREFIX = "fdrender:"
+_NAME_MAX = 255  # bytes in a file name (Linux, macOS)
 _RGBA = ("R", "G", "B", "A")
 
 
@@ -274,6 +275,14 @@ def _metadata_attributes(path: Path, metadata: Mapping[str, object] | None) -> d
 
 def _write_atomic(path: Path, fmt: str, spec: oiio.ImageSpec, pixels: np.ndarray, tag: str | None = None) -> None:
     folder = path.parent
+    try:
+        os.stat(folder)
+        if len(os.fsencode(path.name)) > _NAME_MAX - 32:  # the temporary name adds '.', a tag and '.tmp<ext>'
+            raise OSError(36, "File name too long")
+    except FileNotFoundError:
+        pass  # said below
+    except OSError as err:  # a name longer than the file system takes, a loop of links, ...
+        raise OutputError(f"{path}: cannot write: {err.strerror or err}") from err
     if not folder.exists():
         raise OutputError(f"{path}: cannot write: folder {folder} does not exist (expected an existing folder)")
     if not folder.is_dir():

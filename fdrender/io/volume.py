@@ -171,8 +171,14 @@ def describe(spec: VolumeSpec) -> Description:
         header = _header(path, fmt, spec)
     if spec.index is None and len(header.shape) == 4:
         spec = replace(spec, index=0)
-    data = _load(spec, check_finite=False)
-    finite = np.isfinite(data)
+    _check_fits(header, str(path))
+    try:
+        data = _load(spec, check_finite=False)
+        finite = np.isfinite(data)
+    except MemoryError as err:  # the header fit what was available, the copies did not
+        raise ResourceError(f"{path}: too large to describe (got a {header.format} volume of "
+                            f"{_shape_text(header.shape)} {header.dtype.name}; expected one that fits the "
+                            f"{format_size(available_memory())} of memory available)") from err
     non_finite = int(data.size - np.count_nonzero(finite))
     if non_finite:
         data = data[finite]
@@ -200,8 +206,12 @@ def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     if spec.path is None:
         raise VolumeError("volume: no source (got neither path nor phantom; expected exactly one)")
     path = Path(spec.path)
-    if not path.exists():
-        raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)")
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)") from None
+    except OSError as err:  # a name longer than the file system takes, a loop of links, ...
+        raise VolumeError(f"{path}: cannot be read (got {err.strerror or err}; expected a readable file)") from None
     suffix = path.suffix.lower()
     by_suffix = formats.of_suffix(path)
     by_name = NUMPY_SUFFIXES.get(suffix) or (by_suffix.name if by_suffix is not None else None)

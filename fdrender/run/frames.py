@@ -108,7 +108,9 @@ def reason_to_render(scene: Scene, frame: int) -> str | None:
     from fdrender.version import __version__
 
     path = output_path(scene, frame)
-    if not path.exists():
+    try:
+        path.stat()
+    except OSError:  # missing, or a name no file system takes (write_frame then says why)
         return f"frame {frame}: {path} does not exist"
     try:
         recorded = image.read_metadata(path)

@@ -27,7 +27,7 @@ def split_override(item: str) -> tuple[tuple[str, ...], Any]:
         raise ValueError("not KEY=VALUE (expected e.g. camera.azimuth=30)")
     try:
         value = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # nested too deeply for the parser: a string too
         value = text
     return parts, value
 

@@ -90,6 +90,9 @@ def load_scene(path: Path, overrides: Sequence[str] = (), *, header_spacing: Hea
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: invalid TOML: {err}") from err
+    except RecursionError:  # the parser recurses once per level of arrays and inline tables
+        raise SceneError(f"{path}: invalid TOML: arrays or inline tables nested too deeply for the parser "
+                         "(expected a scene: a few levels)") from None
     report = _Report(str(path))
     overridden = apply_overrides(data, overrides, report)
     return _parse(data, path, report, overridden, header_spacing, False)
@@ -162,8 +165,9 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         report.add("volume", "both path and phantom given", expected="exactly one of volume.path, volume.phantom")
     elif "path" not in table and "phantom" not in table:
         report.add("volume", "no volume given", expected='volume.path = "<file>" or volume.phantom = "marschner-lobb"')
-    if spec.path is not None and not spec.path.exists():
-        report.add("volume.path", f"file not found: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
+    missing = spec.path is not None and _not_there(spec.path)
+    if missing:
+        report.add("volume.path", f"{missing}: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
     is_raw = spec.path is not None and spec.path.suffix.lower() == ".raw"
     if (is_raw or "phantom" in table) and "shape" not in table:
         report.add("volume.shape", "missing", expected="[nx, ny, nz], required for .raw files and phantoms")
@@ -176,7 +180,7 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
                    "[nx, ny, nz], each an integer >= 2 for a phantom")
     if is_raw and "dtype" not in table:
         report.add("volume.dtype", "missing", expected="one of " + ", ".join(_DTYPES) + ", required for .raw files")
-    if (header_spacing is not None and "spacing" not in table and spec.path is not None and spec.path.exists()
+    if (header_spacing is not None and "spacing" not in table and spec.path is not None and not missing
             and "phantom" not in table):
         stated = header_spacing(spec)
         if stated is not None:
@@ -396,6 +400,17 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
     _check_across_sections(report, scene, tables)
     report.raise_if_any()
     return scene
+
+
+def _not_there(path: Path) -> str | None:
+    """Why `path` cannot be a volume file: 'file not found', or the system's reason (a name too long)."""
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return "file not found"
+    except OSError as err:
+        return f"cannot be looked up ({err.strerror or err})"
+    return None
 
 
 def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:

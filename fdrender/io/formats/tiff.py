@@ -48,6 +48,8 @@ def _spacing(tif) -> tuple[float, float, float] | None:
     if "XResolution" not in tags or "YResolution" not in tags:
         return None
     xr, yr = tags["XResolution"].value, tags["YResolution"].value
+    if not (xr[0] and xr[1] and yr[0] and yr[1]):  # a resolution of 0 (or 0 units) states no spacing
+        return None
     sx, sy = xr[1] / xr[0], yr[1] / yr[0]  # resolution is pixels per unit
     meta = tif.imagej_metadata or {}
     sz = float(meta.get("spacing", sx))
