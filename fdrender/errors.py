@@ -25,5 +25,9 @@ class ClusterError(FdrenderError):
     """A cluster cannot be started or reached, or its workers cannot see the shared spectrum."""
 
 
+class CacheError(FdrenderError):
+    """The spectrum cache folder cannot be trusted (another user could write it), as ssh refuses such key files."""
+
+
 class FdrenderWarning(UserWarning):
     """Something the user should know that does not stop the render (the CLI prints it on stderr)."""

@@ -1,11 +1,17 @@
-"""The on-disk spectrum cache: conservative keys, atomic entries, integrity checks, info and clearing.
+"""The on-disk spectrum cache: conservative keys, atomic entries, integrity checks, a trust rule, info and clearing.
 
 An entry is one file, `<key>.spectrum`: a magic string, the length of a JSON header, the header (padded so
 the data is page aligned), then the spectrum's bytes in C order. The header holds the spectrum's layout,
-what the entry was made from and a CRC-32 of the data followed by those two. Entries are written to a
-temporary name, fsynced and renamed, so readers see a whole entry or none; a lock file per key lets
-concurrent processes compute a spectrum once. An entry that fails its checks is reported, removed and
-recomputed, never rendered from.
+what the entry was made from (its key material, which must hash to the entry's key) and a SHA-256 of
+those two and the data. Entries are written to a temporary name, fsynced and renamed, so readers see a
+whole entry or none; a lock file per key lets concurrent processes compute a spectrum once. An entry that
+fails a check is reported, removed and recomputed, never rendered from.
+
+Trust (docs/cache.md): a private cache folder must belong to the user and be writable by nobody else, or
+it is refused (CacheError); a shared one (`shared=True`, $FDRENDER_CACHE_SHARED) trusts the folder's
+group and refuses a folder every user can write. Files are opened with O_NOFOLLOW and must be regular
+files; an entry is memory-mapped only when it belongs to the user and nobody else can write it (so no
+one can truncate it under a render), else it is read into memory.
 """
 
 from __future__ import annotations
@@ -14,34 +20,39 @@ import contextlib
 import hashlib
 import json
 import os
+import socket
+import stat
 import sys
 import tempfile
 import time
 import warnings
-import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from fdrender.backend import fft
-from fdrender.errors import FdrenderWarning, VolumeError
+from fdrender.errors import CacheError, FdrenderWarning, VolumeError
 from fdrender.renderer.spectrum import Spectrum
 from fdrender.scene import Scene
 from fdrender.version import __version__
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: SHA-256 instead of CRC-32, the key material checked against the key
 # What the stored numbers mean: numpy's unnormalised rfftn over (z, y, x), half spectrum along x.
 FFT_CONVENTION = "rfftn-zyx-half-x-unnormalised"
 _MAGIC = b"FDRSPEC\x01"
 _ALIGN = 4096
 _CHUNK = 64 * 2**20
 SUFFIX = ".spectrum"
-_UMASK = os.umask(0)
-os.umask(_UMASK)
-_FILE_MODE = 0o666 & ~_UMASK
+# entries, wisdom and lock files: the user's alone, or readable by the shared folder's group
+_PRIVATE_MODE, _SHARED_MODE = 0o600, 0o640
+# FFTW wisdom is a few KiB of text; a larger file is not one fdrender wrote
+_WISDOM_MAX = 16 * 2**20
+# how long a render waits for another process computing the same spectrum before computing it itself
+LOCK_TIMEOUT = 600.0
 # A temporary file this old belongs to a writer that died (writing even 512^3 takes seconds).
 _STALE_SECONDS = 3600
+_OPEN_FLAGS = os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
 
 
 def default_directory() -> Path:
@@ -113,6 +124,49 @@ def key_of(material: dict) -> str:
     return hashlib.sha256(json.dumps(material, sort_keys=True).encode()).hexdigest()[:32]
 
 
+def shared_from_environment() -> bool:
+    """$FDRENDER_CACHE_SHARED says the cache folder is shared by a trusted group (1, true, yes)."""
+    return os.environ.get("FDRENDER_CACHE_SHARED", "").strip().lower() in ("1", "true", "yes", "on")
+
+
+def _lock_timeout_from_environment() -> float:
+    try:
+        return float(os.environ.get("FDRENDER_CACHE_LOCK_TIMEOUT", LOCK_TIMEOUT))
+    except ValueError:
+        return LOCK_TIMEOUT
+
+
+class _Refused(Exception):
+    """A file of the cache that is not to be read: the reason, for the warning."""
+
+
+def _open_regular(path: Path, *, mine_only: bool):
+    """(binary file, its stat) of `path`, refusing what could hang, mislead or be swapped: a symbolic link
+    (O_NOFOLLOW), a FIFO, device or folder (O_NONBLOCK, then a regular-file check), and with `mine_only`
+    a file another user owns. FileNotFoundError when there is none."""
+    try:
+        fd = os.open(path, _OPEN_FLAGS)
+    except OSError as err:
+        if isinstance(err, FileNotFoundError | NotADirectoryError):
+            raise
+        if os.path.islink(path):
+            raise _Refused("a symbolic link (expected a regular file)") from err
+        raise _Refused(f"cannot be opened ({err.strerror or err})") from err
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise _Refused(f"not a regular file (got mode {stat.filemode(info.st_mode)}; expected a regular file)")
+    if mine_only and info.st_uid != os.geteuid():
+        os.close(fd)
+        raise _Refused(f"owned by another user (got uid {info.st_uid}; expected {os.geteuid()})")
+    return os.fdopen(fd, "rb"), info
+
+
+def _private(info: os.stat_result) -> bool:
+    """The file is the user's and nobody else can write (so truncate) it."""
+    return info.st_uid == os.geteuid() and not info.st_mode & 0o022
+
+
 @dataclass(frozen=True)
 class Entry:
     """One cache entry as `cache info` shows it."""
@@ -128,39 +182,119 @@ def _warn(message: str) -> None:
 
 
 class SpectrumCache:
-    """Spectra on disk in one directory, safe to share between concurrent processes."""
+    """Spectra on disk in one directory, safe to share between concurrent processes.
 
-    def __init__(self, directory: Path):
+    shared : the folder is shared by a trusted group (a cluster's): it may belong to another user and be
+        writable by its group, and files are made readable by the group. None: $FDRENDER_CACHE_SHARED.
+    lock_timeout : seconds to wait for another process's lock on a key before computing without it.
+        None: $FDRENDER_CACHE_LOCK_TIMEOUT, else LOCK_TIMEOUT.
+    """
+
+    def __init__(self, directory: Path, *, shared: bool | None = None, lock_timeout: float | None = None):
         self.directory = Path(directory)
+        self.shared = shared_from_environment() if shared is None else bool(shared)
+        self.lock_timeout = _lock_timeout_from_environment() if lock_timeout is None else float(lock_timeout)
+
+    @property
+    def _mode(self) -> int:
+        return _SHARED_MODE if self.shared else _PRIVATE_MODE
 
     def path(self, key: str) -> Path:
         return self.directory / f"{key}{SUFFIX}"
 
-    def load(self, key: str) -> Spectrum | None:
-        """The entry's spectrum, memory-mapped; None if there is none or it fails its checks."""
+    def check_trusted(self) -> None:
+        """Raise CacheError when the folder could be written by someone the cache must not trust.
+
+        Private (the default): the folder belongs to the user and neither its group nor others may write
+        it. Shared: anyone but every user may write it (its group is trusted). A folder that does not exist
+        yet is fine (it is made the user's, 0700), as is a path that is not a folder (store warns).
+        """
+        try:
+            info = os.stat(self.directory)
+        except OSError:
+            return
+        if not stat.S_ISDIR(info.st_mode):
+            return
+        mode = stat.S_IMODE(info.st_mode)
+        fix = (f"chmod go-w {self.directory}, use a cache folder of your own (--cache-dir), or set "
+               "FDRENDER_CACHE_SHARED=1 if everyone who can write it is trusted")
+        if self.shared:
+            if mode & 0o002:
+                raise CacheError(
+                    f"{self.directory}: the shared spectrum cache folder is writable by every user (got mode "
+                    f"{mode:04o}; expected a folder writable only by its owner and group, e.g. chmod o-w, "
+                    "so that nobody outside the group can plant a spectrum)")
+            return
+        if info.st_uid != os.geteuid():
+            raise CacheError(
+                f"{self.directory}: the spectrum cache folder belongs to another user (got uid {info.st_uid}; "
+                f"expected your own, {os.geteuid()}): its spectra could be anyone's; {fix}")
+        if mode & 0o022:
+            raise CacheError(
+                f"{self.directory}: the spectrum cache folder is writable by other users (got mode {mode:04o}; "
+                f"expected no group or other write permission): they could replace its spectra; {fix}")
+
+    def _make_directory(self) -> None:
+        self.directory.mkdir(parents=True, exist_ok=True, mode=0o770 if self.shared else 0o700)
+
+    def load(self, key: str, material: dict | None = None) -> Spectrum | None:
+        """The entry's spectrum, memory-mapped (read into memory when another user could change the file);
+        None if there is none or it fails a check. `material`, when given, must be the one recorded.
+
+        Raises CacheError when the folder is not to be trusted (check_trusted).
+        """
+        self.check_trusted()
         path = self.path(key)
         try:
             # one open file for the header, the size and the mapping: a concurrent rename cannot
             # pair one entry's header with another's data
-            with open(path, "rb") as f:
+            f, info = _open_regular(path, mine_only=not self.shared)
+            with f:
                 header, data_offset = _header_of(f)
-                layout, material = header["layout"], header["material"]
-                dtype, shape = np.dtype(layout["dtype"]), tuple(int(n) for n in layout["data_shape"])
-                crc = int(header["crc32"])
+                layout, material_recorded = header["layout"], header["material"]
+                dtype = np.dtype(layout["dtype"])
+                shape = tuple(int(n) for n in layout["data_shape"])
+                if dtype.hasobject or any(n < 0 for n in shape):
+                    raise ValueError(f"dtype {dtype}, data_shape {shape}")
+                digest = str(header["sha256"])
                 expected = data_offset + dtype.itemsize * int(np.prod(shape))
-                actual = os.fstat(f.fileno()).st_size
-                if actual != expected:
-                    self._discard(path, f"truncated or overlong ({actual} bytes; expected {expected})")
+                if info.st_size != expected:
+                    self._discard(path, f"truncated or overlong ({info.st_size} bytes; expected {expected})")
                     return None
-                data = np.memmap(f, dtype=dtype, mode="r", offset=data_offset, shape=shape)
+                if _private(info):
+                    data = np.memmap(f, dtype=dtype, mode="r", offset=data_offset, shape=shape)
+                else:  # someone else could truncate a mapped file under the render (SIGBUS): a copy
+                    f.seek(data_offset)
+                    data = np.fromfile(f, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+                    data.flags.writeable = False
+                    if data.size != int(np.prod(shape)):
+                        raise ValueError("data cut short while reading")
         except (FileNotFoundError, NotADirectoryError):  # no entry, or no folder (store says why)
+            return None
+        except _Refused as err:
+            self._discard(path, str(err))
             return None
         except (OSError, ValueError, KeyError, TypeError) as err:
             self._discard(path, f"unreadable header ({err})")
             return None
-        if _checksum(data, layout, material) != crc:
+        if _digest(data, layout, material_recorded) != digest:
             del data
             self._discard(path, "checksum mismatch (corrupted data or header)")
+            return None
+        try:  # a whole entry (its digest matches) whose numbers would crash or misplace the render
+            _check_layout(layout)
+        except (ValueError, TypeError, KeyError) as err:
+            del data
+            self._discard(path, f"inconsistent layout ({err})")
+            return None
+        if not isinstance(material_recorded, dict) or key_of(material_recorded) != key or (
+                material is not None and material_recorded != json.loads(json.dumps(material))):
+            del data
+            self._discard(path, "made from another volume or settings (its key material is not this key's)")
+            return None
+        if dtype != np.dtype(np.complex64 if material_recorded.get("precision") == "float32" else np.complex128):
+            del data
+            self._discard(path, f"inconsistent layout (dtype {dtype} is not the recorded precision's)")
             return None
         with contextlib.suppress(OSError):
             os.utime(path)  # the last use orders `cache clear --max-size`
@@ -173,16 +307,17 @@ class SpectrumCache:
         layout = {"dtype": data.dtype.str, "data_shape": list(data.shape),
                   "padded_shape": list(spectrum.padded_shape), "offset": list(spectrum.offset),
                   "shape": list(spectrum.shape)}
-        header = {"material": material, "created": time.time(), "crc32": _checksum(data, layout, material),
+        header = {"material": material, "created": time.time(), "sha256": _digest(data, layout, material),
                   "layout": layout}
         blob = json.dumps(header).encode()
         prefix = _MAGIC + len(blob).to_bytes(8, "little") + blob
         prefix += b"\0" * (-len(prefix) % _ALIGN)
+        self.check_trusted()
         tmp = None
         try:
-            self.directory.mkdir(parents=True, exist_ok=True)
+            self._make_directory()
             fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".tmp", dir=self.directory)
-            os.fchmod(fd, _FILE_MODE)  # mkstemp's 0600 would keep a shared cache from other users
+            os.fchmod(fd, self._mode)  # 0600, or 0640 for the group of a shared cache: never others' to write
             with os.fdopen(fd, "wb") as f:
                 f.write(prefix)
                 for start in range(0, data.size, max(1, _CHUNK // data.itemsize)):
@@ -203,15 +338,25 @@ class SpectrumCache:
 
     @contextlib.contextmanager
     def lock(self, key: str):
-        """Hold the key's lock file, so concurrent processes compute a spectrum once (best effort)."""
+        """Hold the key's lock file, so concurrent processes compute a spectrum once (best effort).
+
+        The lock file is opened without following a symbolic link and must be a regular file (else the
+        render goes on without it, with a warning); it records who holds it. A lock held longer than
+        `lock_timeout` seconds is given up on with a warning naming its holder, and the spectrum computed.
+        """
+        self.check_trusted()
         handle = None
         try:
             import fcntl
 
-            self.directory.mkdir(parents=True, exist_ok=True)
-            handle = open(self.directory / f".{key}.lock", "a")
-            fcntl.flock(handle, fcntl.LOCK_EX)
+            self._make_directory()
+            handle = self._open_lock(key)
+            if handle is not None and not self._acquire(handle, fcntl, key):
+                handle.close()
+                handle = None
         except (OSError, ImportError):
+            if handle is not None:
+                handle.close()
             handle = None  # read-only or no flock: without a lock, renames still keep entries whole
         try:
             yield
@@ -219,21 +364,61 @@ class SpectrumCache:
             if handle is not None:
                 handle.close()
 
+    def _open_lock(self, key: str):
+        path = self.directory / f".{key}.lock"
+        flags = os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+        try:
+            fd = os.open(path, flags | os.O_RDWR, self._mode)
+        except PermissionError:  # another member's lock in a shared folder: a read-only handle locks too
+            fd = os.open(path, (flags & ~os.O_CREAT) | os.O_RDONLY)
+        except OSError as err:
+            why = "a symbolic link" if os.path.islink(path) else (err.strerror or str(err))
+            _warn(f"{path}: cannot be used as a lock ({why}); computing without the lock")
+            return None
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            os.close(fd)
+            _warn(f"{path}: cannot be used as a lock (not a regular file); computing without the lock")
+            return None
+        return os.fdopen(fd, "r+b" if os.O_RDWR & _access_mode(fd) else "rb")
+
+    def _acquire(self, handle, fcntl, key: str) -> bool:
+        """Lock `handle`, waiting at most lock_timeout seconds; record the holder. False: given up."""
+        deadline = time.monotonic() + self.lock_timeout
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() >= deadline:
+                    holder = _holder(handle)
+                    _warn(f"{self.directory / f'.{key}.lock'}: held by {holder} for more than "
+                          f"{self.lock_timeout:g} s; computing the spectrum without waiting for it")
+                    return False
+                time.sleep(min(0.05, max(0.0, deadline - time.monotonic())))
+        with contextlib.suppress(OSError, ValueError):
+            if handle.writable():
+                handle.seek(0)
+                handle.truncate()
+                handle.write(f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%H:%M:%S')}".encode())
+                handle.flush()
+        return True
+
     def entries(self) -> list[Entry]:
         """Every entry in the directory, oldest use first."""
         found = []
         for path in sorted(self.directory.glob(f"*{SUFFIX}")):
             try:
-                stat = path.stat()
+                info = path.lstat()
             except OSError:
                 continue
             try:
                 material = _read_header(path)[0]["material"]
-            except (OSError, ValueError, KeyError, TypeError):
+            except (OSError, ValueError, KeyError, TypeError, _Refused):
                 material = None
             if not isinstance(material, dict):  # a damaged header must still be listed and cleared
                 material = None
-            found.append(Entry(path=path, size=stat.st_size, modified=stat.st_mtime, material=material))
+            found.append(Entry(path=path, size=info.st_size, modified=info.st_mtime, material=material))
         return sorted(found, key=lambda e: e.modified)
 
     def clear(self, older_than: float | None = None, max_total: int | None = None) -> list[Entry]:
@@ -276,25 +461,44 @@ class SpectrumCache:
         return self.directory / f"fftw-wisdom-{fft.PLANNER_EFFORT.lower()}.bin"
 
     def restore_wisdom(self) -> None:
-        """Give FFTW the plans this machine measured before, so plan time is paid once per machine."""
+        """Give FFTW the plans this machine measured before, so plan time is paid once per machine.
+
+        Only a regular file, not a link, FIFO or device, of at most 16 MiB (the user's own in a private cache).
+        """
+        self.check_trusted()
         try:
-            blob = self.wisdom_path.read_bytes()
+            f, info = _open_regular(self.wisdom_path, mine_only=not self.shared)
+            with f:
+                if info.st_size > _WISDOM_MAX:
+                    raise _Refused(f"too large for FFTW wisdom (got {info.st_size} bytes; expected at most {_WISDOM_MAX})")
+                blob = f.read(_WISDOM_MAX + 1)
+        except _Refused as err:
+            self._discard(self.wisdom_path, str(err), recomputing="the plans")
+            return
         except OSError:
             return
-        if not fft.restore_wisdom(blob):
+        if len(blob) > _WISDOM_MAX or not fft.restore_wisdom(blob):
             self._discard(self.wisdom_path, "malformed FFTW wisdom", recomputing="the plans")
 
     def keep_wisdom(self) -> None:
         """Store FFTW's wisdom if it learnt something (atomically; a failure only costs plan time)."""
         blob = fft.wisdom()
-        with contextlib.suppress(OSError):
-            if self.wisdom_path.read_bytes() == blob:
-                return
+        if len(blob) > _WISDOM_MAX:
+            return
+        with contextlib.suppress(OSError, _Refused):
+            f, _ = _open_regular(self.wisdom_path, mine_only=not self.shared)
+            with f:
+                if f.read(_WISDOM_MAX + 1) == blob:
+                    return
+        try:
+            self.check_trusted()
+        except CacheError:
+            return  # restore_wisdom said so
         tmp = None
         try:
-            self.directory.mkdir(parents=True, exist_ok=True)
+            self._make_directory()
             fd, tmp = tempfile.mkstemp(prefix=".wisdom.", suffix=".tmp", dir=self.directory)
-            os.fchmod(fd, _FILE_MODE)
+            os.fchmod(fd, self._mode)
             with os.fdopen(fd, "wb") as f:
                 f.write(blob)
             os.replace(tmp, self.wisdom_path)
@@ -313,8 +517,48 @@ class SpectrumCache:
 
 
 def _read_header(path: Path) -> tuple[dict, int]:
-    with open(path, "rb") as f:
+    f, _ = _open_regular(path, mine_only=False)
+    with f:
         return _header_of(f)
+
+
+def _access_mode(fd: int) -> int:
+    """The access mode an fd was opened with (O_RDONLY, O_WRONLY or O_RDWR)."""
+    import fcntl
+
+    return fcntl.fcntl(fd, fcntl.F_GETFL) & os.O_ACCMODE
+
+
+def _holder(handle) -> str:
+    """Who holds a lock, as its holder recorded it."""
+    with contextlib.suppress(OSError, ValueError):
+        handle.seek(0)
+        text = handle.read(200).decode("utf-8", "replace").strip()
+        if text:
+            return " ".join(text.split())
+    return "another process (it records no holder)"
+
+
+def _check_layout(layout: dict) -> tuple[np.dtype, tuple[int, ...]]:
+    """(dtype, data shape) of an entry's layout, refusing (ValueError) what would crash or misplace a render: a
+    non-complex type, shapes that are not three positive integers, a half spectrum that is not the padded
+    volume's, the original voxels not inside the padded volume."""
+    dtype = np.dtype(layout["dtype"])
+    if dtype.kind != "c" or not dtype.isnative:
+        raise ValueError(f"dtype {dtype} (expected native complex)")
+    shapes = {name: layout[name] for name in ("data_shape", "padded_shape", "offset", "shape")}
+    for name, values in shapes.items():
+        if not (isinstance(values, list) and len(values) == 3 and all(type(v) is int for v in values)
+                and all(v >= (0 if name == "offset" else 1) for v in values)):
+            raise ValueError(f"{name} {values!r}, expected three integers")
+    pz, py, px = shapes["padded_shape"]
+    if shapes["data_shape"] != [pz, py, px // 2 + 1]:
+        raise ValueError(f"data_shape {shapes['data_shape']} is not the half spectrum of "
+                         f"padded_shape {shapes['padded_shape']}")
+    if any(o + n > p for o, n, p in zip(shapes["offset"], shapes["shape"], shapes["padded_shape"])):
+        raise ValueError(f"offset {shapes['offset']} + shape {shapes['shape']} outside "
+                         f"padded_shape {shapes['padded_shape']}")
+    return dtype, tuple(shapes["data_shape"])
 
 
 def _header_of(f) -> tuple[dict, int]:
@@ -336,16 +580,13 @@ def _header_of(f) -> tuple[dict, int]:
     return header, offset + (-offset % _ALIGN)
 
 
-def _checksum(data: np.ndarray, layout: dict, material: dict) -> int:
-    """CRC-32 of the data, then of the layout and material: a flipped bit in the header's numbers (an
-    offset 2 -> 3 is still valid JSON) would otherwise render misplaced voxels without a warning."""
+def _digest(data: np.ndarray, layout: dict, material: dict) -> str:
+    """SHA-256 of the layout and material, then of the data: a flipped bit in the header's numbers (an offset
+    2 -> 3 is still valid JSON) would otherwise render misplaced voxels without a warning. A cryptographic
+    digest, not a keyed one: it finds damage; who may write an entry is the folder's trust rule."""
     described = json.dumps({"layout": layout, "material": material}, sort_keys=True).encode()
-    return zlib.crc32(described, _crc32(data))
-
-
-def _crc32(data: np.ndarray) -> int:
+    digest = hashlib.sha256(described)
     flat = data.reshape(-1).view(np.uint8)
-    crc = 0
     for start in range(0, flat.size, _CHUNK):
-        crc = zlib.crc32(flat[start:start + _CHUNK], crc)
-    return crc
+        digest.update(flat[start:start + _CHUNK])
+    return digest.hexdigest()

@@ -98,6 +98,7 @@ class _Job:
     deterministic: bool
     memory_limit: int | None
     run_id: str = ""  # in the temporary files' names, so the run removes its own leftovers, not another's
+    cache_shared: bool = False  # the client's cache is a shared one (fdrender.io.cache: its trust rule)
 
 
 # per worker process: the prepared volume of the last scene (a worker renders one orbit's frames in a row)
@@ -126,7 +127,7 @@ def _prepared_for(job: _Job):
     if job.cache_dir is None:
         prepared = prepare(job.scene, memory_limit=limit)
     else:
-        spectrum = SpectrumCache(Path(job.cache_dir)).load(job.cache_key)
+        spectrum = SpectrumCache(Path(job.cache_dir), shared=job.cache_shared).load(job.cache_key)
         if spectrum is None:
             raise ClusterError(
                 f"{job.cache_dir}: the spectrum the client computed is not in this worker's cache (got no entry "
@@ -224,7 +225,8 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
     per_frame = worker_memory_limit if worker_memory_limit is not None else memory_limit
     run_id = os.urandom(4).hex()
     jobs = {f: _Job(scene=scene, frame=f, cache_dir=cache_dir, cache_key=key, deterministic=deterministic,
-                    memory_limit=per_frame, run_id=run_id) for f in frames}
+                    memory_limit=per_frame, run_id=run_id, cache_shared=bool(cache is not None and cache.shared))
+            for f in frames}
     # pure=False: a rerun of the same orbit is new work (the files may have been removed), and the key
     # names the frame for dask's own diagnostics
     futures: dict[object, int] = {}

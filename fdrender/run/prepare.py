@@ -47,13 +47,13 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
         return Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
     material = cache_module.key_material(scene)
     key = cache_module.key_of(material)
-    data = cache.load(key)
+    data = cache.load(key, material)
     if data is None:
         with cache.lock(key):
-            data = cache.load(key)  # another process may have computed it while we waited
+            data = cache.load(key, material)  # another process may have computed it while we waited
             if data is None:
                 computed = _compute(scene, volume, limit)
-                data = (cache.store(key, computed, material) and cache.load(key)) or computed
+                data = (cache.store(key, computed, material) and cache.load(key, material)) or computed
     return Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
 
 
