@@ -455,7 +455,7 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",
                    str(scene.output.path), _FRAME_RULE)
     elif "output.path" not in report.bad and "orbit.frames" not in report.bad:
-        # every frame its own file, checked before a frame is rendered (a {frame:.0e} names 1, 2, 3 alike)
+        # every frame its own file, checked before a frame is rendered ({frame:.0e} names 10 and 11 alike)
         try:
             clash = _frame_pattern_collision(scene.output.path, scene.orbit.frames)
         except _Invalid as err:
