@@ -52,11 +52,12 @@ FULL_DISK = textwrap.dedent("""
     rgba = np.random.default_rng(0).uniform(0, 1, (256, 256, 4)).astype(np.float32)
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     resource.setrlimit(resource.RLIMIT_FSIZE, (8192, 8192))
-    try:
-        write_frame(sys.argv[1], Frame(rgba=rgba, mode="composite"))
-    except OutputError as err:
-        print(err)
-        sys.exit(1)
+    for target in sys.argv[1:]:
+        try:
+            write_frame(target, Frame(rgba=rgba, mode="composite"))
+            print("written")
+        except OutputError as err:
+            print(err)
 """)
 
 
@@ -68,19 +69,21 @@ def here(tmp_path, monkeypatch):
     return tmp_path
 
 
-@pytest.mark.parametrize("suffix", [".png", ".exr"])
-def test_a_write_cut_short_by_the_file_system_is_an_error_and_keeps_the_old_file(tmp_path, suffix):
-    """Under an 8 KiB file size limit (the file system refusing bytes as a full disk does) the write fails with
-    an OutputError naming the path; the old frame is left bit for bit and no temporary file stays behind. PNG
-    used to print nothing and leave an 8,192-byte file in the old one's place."""
-    target = tmp_path / f"frame{suffix}"
-    old = b"the previous frame"
-    target.write_bytes(old)
-    done = subprocess.run([sys.executable, "-c", FULL_DISK, str(target)], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 1, done.stdout + done.stderr
-    assert done.stdout.startswith(f"{target}: cannot write: ")
-    assert target.read_bytes() == old
-    assert [p.name for p in tmp_path.iterdir()] == [target.name]
+def test_a_write_cut_short_by_the_file_system_is_an_error_and_keeps_the_old_file(tmp_path):
+    """Under an 8 KiB file size limit (the file system refusing bytes as a full disk does) a PNG and an EXR write
+    each fail with an OutputError naming the path; the old frames are left bit for bit and no temporary file stays
+    behind. PNG used to print nothing and leave an 8,192-byte file in the old one's place."""
+    targets = [tmp_path / "frame.png", tmp_path / "frame.exr"]
+    for target in targets:
+        target.write_bytes(b"the previous frame")
+    done = subprocess.run([sys.executable, "-c", FULL_DISK, *map(str, targets)], capture_output=True, text=True,
+                          timeout=120)
+    lines = done.stdout.splitlines()
+    assert len(lines) == 2, done.stdout + done.stderr
+    for target, line in zip(targets, lines):
+        assert line.startswith(f"{target}: cannot write: "), line
+        assert target.read_bytes() == b"the previous frame"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(t.name for t in targets)
 
 
 def test_the_cli_exits_1_when_the_written_png_does_not_read_back(here, monkeypatch):
