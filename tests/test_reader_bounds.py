@@ -178,3 +178,21 @@ def test_a_detached_data_file_outside_the_headers_folder_is_refused(tmp_path, ki
     path = detached_header(folder, kind, "data/v.raw")
     np.testing.assert_array_equal(load_volume(VolumeSpec(path=path)).ravel(), np.arange(8))
     assert read_header(VolumeSpec(path=path)).shape == (2, 2, 2)
+
+
+def test_an_invesalius_matrix_far_larger_than_its_plist_claims_is_refused(tmp_path):
+    """An .inv3 whose main.plist claims 8^3 int16 voxels and whose matrix.dat holds 4 MiB (a few KB in the gzip
+    tar) used to be inflated whole; it is refused from the member's size, before its data is read."""
+    import io
+    import plistlib
+    import tarfile
+
+    plist = plistlib.dumps({"matrix": {"dtype": "int16", "filename": "matrix.dat", "shape": [8, 8, 8]}})
+    path = tmp_path / "p.inv3"
+    with tarfile.open(str(path), "w:gz") as tar:
+        for name, data in (("p/main.plist", plist), ("p/matrix.dat", bytes(4 * 2**20))):
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+    assert error_of(VolumeSpec(path=path)) == (f"{path}: the project's matrix.dat is far larger than the header claims "
+                                               f"(got 4194304 bytes; expected about 1024 bytes, at most {2 * 1024 + 2**20})")

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fdrender.io.formats import Format, Header, Notes, Probe, register
-from fdrender.io.formats._checks import _check_stored, _fail, _spatial_spacing
+from fdrender.io.formats._checks import _check_not_far_larger, _check_stored, _fail, _spatial_spacing
 
 if TYPE_CHECKING:
     import tarfile
@@ -56,6 +56,7 @@ def header(path) -> Header:
     if name not in members:
         raise _fail(path, f"no {name} in the InVesalius project", ", ".join(sorted(members)), name)
     _check_stored(path, members[name].size, math.prod(shape) * dtype.itemsize, f"{name}")
+    _check_not_far_larger(path, members[name].size, math.prod(shape) * dtype.itemsize, f"the project's {name}")
     return Header("InVesalius", shape, dtype, _spatial_spacing(plist.get("spacing", (1, 1, 1)), path, "main.plist"),
                   "numpy (z, y, x) as InVesalius stores it", rescaled=False)
 
@@ -63,7 +64,8 @@ def header(path) -> Header:
 def read(path, header: Header, index: int | None) -> np.ndarray:
     with _members(path) as archive:
         plist, members = _plist(path, archive)
-        blob = archive.extractfile(members[plist["matrix"]["filename"]]).read()
+        # only what main.plist claims is inflated, whatever the member's size
+        blob = archive.extractfile(members[plist["matrix"]["filename"]]).read(math.prod(header.shape) * header.dtype.itemsize)
     return np.frombuffer(blob, dtype=header.dtype, count=math.prod(header.shape)).reshape(header.shape)
 
 
