@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import hashlib
 import time
-import zlib
 from pathlib import Path
 
 import numpy as np
@@ -56,7 +55,7 @@ def main(work: Path) -> None:
         ("CLI imports (`import fdrender.cli`, less the above)", cli - interpreter),
         ("numeric stack (`import fdrender.renderer.pipeline, fdrender.io.image`, less the above)", numeric - cli),
         ("prepared (-v): sha256 of the volume file (cache key), about", key),
-        ("prepared (-v): CRC-32 of the cache entry, about", load),
+        ("prepared (-v): SHA-256 of the cache entry, about", load),
         ("prepared (-v): the rest", prepared - key - load),
         ("the rest: scene parsing, exit", wall - frame - numeric - prepared),
     ]
@@ -78,7 +77,7 @@ def main(work: Path) -> None:
 
 def _prepare_parts(volume: Path, entry: Path, repeat: int = 5) -> tuple[float, float]:
     """Median times of what a warm prepare reads in full: the volume file (sha256, for the cache key) and
-    the cache entry (CRC-32), both from the page cache, timed here rather than through fdrender's internals."""
+    the cache entry (SHA-256), both from the page cache, timed here rather than through fdrender's internals."""
     def median_time(work) -> float:
         times = []
         for _ in range(repeat):
@@ -88,4 +87,4 @@ def _prepare_parts(volume: Path, entry: Path, repeat: int = 5) -> tuple[float, f
         return float(np.median(times))
 
     return (median_time(lambda: hashlib.sha256(volume.read_bytes()).hexdigest()),
-            median_time(lambda: zlib.crc32(entry.read_bytes())))
+            median_time(lambda: hashlib.sha256(entry.read_bytes()).hexdigest()))
