@@ -302,3 +302,19 @@ def test_a_shared_cache_reads_another_members_entry_into_memory(folder):
         assert SpectrumCache(folder).load(key, material) is None
     assert messages(record) == [f"{path}: owned by another user (got uid {OTHER_UID}; expected {os.geteuid()}); "
                                 "recomputing the spectrum"]
+
+
+def test_an_entry_read_into_memory_is_bounded_by_the_memory_available(folder, monkeypatch):
+    """An entry that is read rather than mapped (another user could write it) and is larger than the memory
+    available is refused with a warning before it is read, not allocated until memory runs out."""
+    scene = make_scene()
+    key, material = key_and_material(scene)
+    cache = SpectrumCache(folder)
+    prepare(scene, cache=cache)
+    cache.path(key).chmod(0o666)
+    monkeypatch.setattr(cache_module, "available_memory", lambda: 1000)
+    with pytest.warns(FdrenderWarning) as record:
+        assert cache.load(key, material) is None
+    size = 4096 + 16 * 16 * 9 * 8
+    assert messages(record) == [f"{cache.path(key)}: too large to read into memory ({size} bytes; another user's "
+                                "entry is read, not mapped); recomputing the spectrum"]

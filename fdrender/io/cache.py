@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.backend import fft
+from fdrender.config import available_memory
 from fdrender.errors import CacheError, FdrenderWarning, VolumeError
 from fdrender.renderer.spectrum import Spectrum
 from fdrender.scene import Scene
@@ -264,6 +265,9 @@ class SpectrumCache:
                 if _private(info):
                     data = np.memmap(f, dtype=dtype, mode="r", offset=data_offset, shape=shape)
                 else:  # someone else could truncate a mapped file under the render (SIGBUS): a copy
+                    if info.st_size - data_offset > available_memory():
+                        raise _Refused(f"too large to read into memory ({info.st_size} bytes; another user's "
+                                       "entry is read, not mapped)")
                     f.seek(data_offset)
                     data = np.fromfile(f, dtype=dtype, count=int(np.prod(shape))).reshape(shape)
                     data.flags.writeable = False
