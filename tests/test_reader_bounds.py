@@ -167,12 +167,14 @@ def test_a_detached_data_file_outside_the_headers_folder_is_refused(tmp_path, ki
     base = os.path.realpath(folder)
 
     path = detached_header(folder, kind, "../secret")
-    assert error_of(VolumeSpec(path=path)) == (f"{path}: {what} lies outside the header's folder (got '../secret', "
-                                               f"which is {os.path.realpath(secret)}; expected a file in {base} or below it)")
+    assert error_of(VolumeSpec(path=path)) == (
+        f"{path}: {what} lies outside the header's folder (got '../secret', which is {os.path.realpath(secret)}; "
+        f"expected a file in {base} or below it, or volume.allow_external_data = true)")
     assert formats.detached_files(path) == []  # what the cache key digests beside the header: nothing of it
     path = detached_header(folder, kind, str(secret))
-    assert error_of(VolumeSpec(path=path)) == (f"{path}: {what} is an absolute path (got {str(secret)!r}; expected a "
-                                               "file name relative to the header's folder, in it or below it)")
+    assert error_of(VolumeSpec(path=path)) == (
+        f"{path}: {what} is an absolute path (got {str(secret)!r}; expected a file name relative to the header's "
+        "folder, in it or below it, or volume.allow_external_data = true)")
     path = detached_header(folder, kind, "link")
     assert "lies outside the header's folder (got 'link'" in error_of(VolumeSpec(path=path))
     path = detached_header(folder, kind, "data/v.raw")
@@ -196,3 +198,25 @@ def test_an_invesalius_matrix_far_larger_than_its_plist_claims_is_refused(tmp_pa
             tar.addfile(info, io.BytesIO(data))
     assert error_of(VolumeSpec(path=path)) == (f"{path}: the project's matrix.dat is far larger than the header claims "
                                                f"(got 4194304 bytes; expected about 1024 bytes, at most {2 * 1024 + 2**20})")
+
+
+def test_volume_allow_external_data_opts_in_to_a_data_file_outside_the_folder(tmp_path):
+    """With volume.allow_external_data = true the header's '../shared/v.raw' is read (as ITK and pynrrd would),
+    through load_volume and the cache key's digest (which then covers the data file's bytes); the key itself is not
+    in the scene hash, since it says what may be read, not what is rendered."""
+    from fdrender.io import cache as cache_module
+    from fdrender.io import provenance
+
+    (tmp_path / "shared").mkdir()
+    (tmp_path / "shared" / "v.raw").write_bytes(bytes(range(8)))
+    (tmp_path / "volume").mkdir()
+    path = detached_header(tmp_path / "volume", "nhdr", "../shared/v.raw")
+    tables = {"camera": {"size": [8, 8]}, "transfer_function": {"points": [{"value": 0.0, "opacity": 0.5}]}}
+    closed = parse_scene({"volume": {"path": str(path)}, **tables})
+    opened = parse_scene({"volume": {"path": str(path), "allow_external_data": True}, **tables})
+    assert "lies outside the header's folder" in error_of(closed.volume)
+    np.testing.assert_array_equal(load_volume(opened.volume).ravel(), np.arange(8))
+    digest = cache_module.key_material(opened)["source"]["sha256"]
+    (tmp_path / "shared" / "v.raw").write_bytes(bytes(range(1, 9)))
+    assert cache_module.key_material(opened)["source"]["sha256"] != digest  # the data file is in the key
+    assert "allow_external_data" not in provenance.canonical_scene(opened, opened.camera)["volume"]

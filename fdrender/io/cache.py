@@ -73,14 +73,16 @@ def resolve_directory(option: Path | None) -> Path:
     return Path(from_env) if from_env else default_directory()
 
 
-def _file_digest(path: Path) -> str:
+def _file_digest(path: Path, allow_external_data: bool = False) -> str:
     """SHA-256 of the file; of a folder (a DICOM series), of its files' names and bytes in name order."""
     digest = hashlib.sha256()
     try:
         from fdrender.io import formats  # a detached header's data file is part of the volume
 
+        with formats.external_data(allow_external_data):
+            detached = [] if Path(path).is_dir() else formats.detached_files(path)
         files = (sorted(p for p in Path(path).iterdir() if p.is_file()) if Path(path).is_dir()
-                 else [Path(path), *formats.detached_files(path)])
+                 else [Path(path), *detached])
         for file in files:
             if file != Path(path):
                 digest.update(file.name.encode() + b"\0")
@@ -96,7 +98,8 @@ def key_material(scene: Scene) -> dict:
     """Everything the spectrum depends on; when in doubt it is in here (a changed bit is a miss)."""
     volume = scene.volume
     if volume.path is not None:
-        source = {"file": str(volume.path), "sha256": _file_digest(volume.path)}
+        source = {"file": str(volume.path),
+                  "sha256": _file_digest(volume.path, getattr(volume, "allow_external_data", False))}
     else:  # made by the code: the code's version stands for its bytes
         source = {"phantom": volume.phantom, "fdrender": __version__}
     return {

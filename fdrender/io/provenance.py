@@ -47,6 +47,7 @@ def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
             del sections[section][key]
     sections["camera"] = _plain(camera)
     sections["volume"] = _plain(dataclasses.replace(scene.volume, path=None))
+    sections["volume"].pop("allow_external_data", None)  # what may be read, not what is rendered
     sections["volume"]["source"] = _volume_source(scene)
     sections["output"] = {"bit_depth": scene.output.bit_depth, "range": _plain(scene.output.range)}
     return sections

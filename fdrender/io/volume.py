@@ -8,6 +8,7 @@ and `describe`.
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import os
@@ -46,6 +47,18 @@ def _suffixes() -> tuple[str, ...]:
     return (*NUMPY_SUFFIXES, *formats.suffixes())
 
 
+def _honouring_external_data(function):
+    """Run a reader of `spec` with its volume.allow_external_data in force (formats.external_data)."""
+
+    @functools.wraps(function)
+    def wrapper(spec, *args, **kwargs):
+        with formats.external_data(getattr(spec, "allow_external_data", False)):
+            return function(spec, *args, **kwargs)
+
+    return wrapper
+
+
+@_honouring_external_data
 def load_volume(spec: VolumeSpec) -> np.ndarray:
     """Read the volume a scene names and check that fdrender can render it.
 
@@ -101,6 +114,7 @@ def _load(spec: VolumeSpec, check_finite: bool) -> np.ndarray:
     return _finite(out, where, spec.nan) if check_finite else out
 
 
+@_honouring_external_data
 def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     """The (nz, ny, nx) shape `load_volume(spec)` returns, found without reading a voxel.
 
@@ -123,6 +137,7 @@ def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     return _select_shape(_header(path, fmt, spec).shape, spec, str(path))
 
 
+@_honouring_external_data
 def read_header(spec: VolumeSpec) -> Header | None:
     """The file's Header (shape, dtype, spacing, orientation) without its voxels; None for phantoms and .npz."""
     path, fmt = _source(spec)
@@ -154,6 +169,7 @@ class Description:
     peak_bytes: int  # the memory computing it takes
 
 
+@_honouring_external_data
 def describe(spec: VolumeSpec) -> Description:
     """Read the volume `spec` names and say what it holds (shape, dtype, spacing, range, memory).
 

@@ -78,7 +78,9 @@ def check_outputs(scene: Scene, frames: list[int]) -> None:
     volume = Path(volume)
     inputs = {os.path.realpath(volume): volume}
     try:
-        others = sorted(p for p in volume.iterdir() if p.is_file()) if volume.is_dir() else formats.detached_files(volume)
+        with formats.external_data(scene.volume.allow_external_data):
+            others = sorted(p for p in volume.iterdir() if p.is_file()) if volume.is_dir() else \
+                formats.detached_files(volume)
     except OSError:
         others = []
     inputs.update({os.path.realpath(p): p for p in others})

@@ -58,6 +58,8 @@ class VolumeSpec:
     window_alpha: float = 0.5
     index: int | None = None  # 4-D data (time points, channels): which 3-D volume to render
     nan: float | None = None  # what NaN and infinite voxels become; None: they are refused
+    # a detached header's data file may lie outside the header's folder (an absolute path, '..', a link out)
+    allow_external_data: bool = False
 
 
 @dataclass(frozen=True)

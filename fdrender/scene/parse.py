@@ -155,6 +155,7 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         "window_alpha": _number(0, 1),
         "index": _integer(0),
         "nan": _nan,
+        "allow_external_data": _bool,
     })
     if voxels_given:
         for key in ("path", "phantom"):

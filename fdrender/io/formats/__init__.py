@@ -29,6 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fdrender.io.formats._checks import external_data  # noqa: F401 - volume.allow_external_data, for io's readers
+
 
 @dataclass(frozen=True)
 class Header:

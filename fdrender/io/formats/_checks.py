@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 import os
 import struct
@@ -57,20 +59,37 @@ def _check_not_far_larger(path, stored: int, needed: int, what: str) -> None:
                     f"about {needed} bytes, at most {2 * needed + _SLACK}")
 
 
+# volume.allow_external_data of the volume being read (fdrender.io.volume sets it around its readers)
+_EXTERNAL_DATA = contextvars.ContextVar("fdrender_external_data", default=False)
+
+
+@contextlib.contextmanager
+def external_data(allowed: bool):
+    """Within it, a detached header's data file may lie anywhere (volume.allow_external_data = true)."""
+    token = _EXTERNAL_DATA.set(bool(allowed))
+    try:
+        yield
+    finally:
+        _EXTERNAL_DATA.reset(token)
+
+
 def _data_file(path, name: str, what: str) -> Path:
     """The file a detached header (`path`) names for its voxels, which must lie in the header's folder or
     below it: not an absolute path, no '..' out of it, no symbolic link leading out of it. A volume sent by
-    someone else must not be a way to read the user's other files."""
+    someone else must not be a way to read the user's other files. Within external_data(True), anywhere."""
+    if _EXTERNAL_DATA.get():
+        return Path(name) if os.path.isabs(name) else Path(path).parent / name
     if os.path.isabs(name) or Path(name).drive:
         raise _fail(path, f"{what} is an absolute path", repr(name),
-                    "a file name relative to the header's folder, in it or below it")
+                    "a file name relative to the header's folder, in it or below it, or "
+                    "volume.allow_external_data = true")
     folder = Path(path).parent
     target = folder / name
     base = os.path.realpath(folder)
     resolved = os.path.realpath(target)
     if os.path.commonpath([base, resolved]) != base:
         raise _fail(path, f"{what} lies outside the header's folder", f"{name!r}, which is {resolved}",
-                    f"a file in {base} or below it")
+                    f"a file in {base} or below it, or volume.allow_external_data = true")
     return target
 
 
