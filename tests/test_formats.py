@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fdrender import config
-from fdrender.errors import ResourceError, VolumeError
+from fdrender.errors import FdrenderWarning, ResourceError, VolumeError
 from fdrender.io import formats, volume
 from fdrender.io.volume import load_volume, read_header, volume_shape
 from fdrender.run.load import parse_scene
@@ -409,11 +409,18 @@ def test_header_missing_a_required_field_is_named(tmp_path):
 def test_a_damaged_first_or_last_dicom_slice_fails_the_series_naming_the_file(tmp_path, damage, file):
     """The file holding the first slice overwritten with garbage, or the last slice's file cut after its preamble:
     either used to be skipped, leaving an evenly spaced volume one slice short (exit 0). Now the series fails,
-    naming the file; the README beside the slices is still left out without a word."""
+    naming the file; the README beside the slices is still left out without a word. With volume.skip_unreadable the
+    file is left out as the user chose, with one warning naming it."""
     hu = ramp((4, 3, 5)).astype(np.float64) * 2 - 1000
     write_dicom_series(tmp_path / "ct", list(hu))  # IM0001 holds slice 0, IM0002 slice 3
     target = tmp_path / "ct" / file
     target.write_bytes(b"not a slice " * 40 if damage == "garbage" else target.read_bytes()[:200])
     message = error_of(VolumeSpec(path=tmp_path / "ct"))
     assert message.startswith(f"{target}: a file of the DICOM series cannot be read (got ")
-    assert message.endswith("; expected every DICOM file of the folder readable (replace or remove the damaged file))")
+    assert message.endswith("; expected every DICOM file of the folder readable (replace or remove the damaged file, "
+                            "or set volume.skip_unreadable = true to leave it out))")
+    # the user's choice: left out with a warning naming it, three slices of the four
+    with pytest.warns(FdrenderWarning) as record:
+        loaded = load_volume(VolumeSpec(path=tmp_path / "ct", skip_unreadable=True))
+    assert [str(w.message) for w in record] == [f"{message}; left out (volume.skip_unreadable)"]
+    np.testing.assert_array_equal(loaded, hu[1:] if file == "IM0001.dcm" else hu[:3])

@@ -117,6 +117,8 @@ def key_material(scene: Scene) -> dict:
         "window_alpha": volume.window_alpha if volume.window == "tukey" else None,
         "index": volume.index,
         "nan": volume.nan,
+        # files left out make another volume; keys made before the option existed stay as they were
+        **({"skip_unreadable": True} if getattr(volume, "skip_unreadable", False) else {}),
         "precision": scene.render.precision,
         # a measuring planner's spectrum differs in the last bits from an estimate plan's, which
         # deterministic mode needs (fdrender.backend.determinism); the estimate planner keeps the keys it had

@@ -48,6 +48,8 @@ def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
     sections["camera"] = _plain(camera)
     sections["volume"] = _plain(dataclasses.replace(scene.volume, path=None))
     sections["volume"].pop("allow_external_data", None)  # what may be read, not what is rendered
+    if not sections["volume"].get("skip_unreadable"):  # at its default, hashed as before the key existed
+        sections["volume"].pop("skip_unreadable", None)
     sections["volume"]["source"] = _volume_source(scene)
     sections["output"] = {"bit_depth": scene.output.bit_depth, "range": _plain(scene.output.range)}
     return sections

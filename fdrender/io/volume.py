@@ -48,11 +48,12 @@ def _suffixes() -> tuple[str, ...]:
 
 
 def _honouring_external_data(function):
-    """Run a reader of `spec` with its volume.allow_external_data in force (formats.external_data)."""
+    """Run a reader of `spec` with its volume.allow_external_data and volume.skip_unreadable in force."""
 
     @functools.wraps(function)
     def wrapper(spec, *args, **kwargs):
-        with formats.external_data(getattr(spec, "allow_external_data", False)):
+        with formats.external_data(getattr(spec, "allow_external_data", False)), \
+                formats.skipping_unreadable(getattr(spec, "skip_unreadable", False)):
             return function(spec, *args, **kwargs)
 
     return wrapper

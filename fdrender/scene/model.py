@@ -60,6 +60,8 @@ class VolumeSpec:
     nan: float | None = None  # what NaN and infinite voxels become; None: they are refused
     # a detached header's data file may lie outside the header's folder (an absolute path, '..', a link out)
     allow_external_data: bool = False
+    # a file of a DICOM series that cannot be read is left out with a warning instead of failing the series
+    skip_unreadable: bool = False
 
 
 @dataclass(frozen=True)

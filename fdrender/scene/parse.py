@@ -156,6 +156,7 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         "index": _integer(0),
         "nan": _nan,
         "allow_external_data": _bool,
+        "skip_unreadable": _bool,
     })
     if voxels_given:
         for key in ("path", "phantom"):

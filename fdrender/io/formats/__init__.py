@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fdrender.io.formats._checks import external_data  # noqa: F401 - volume.allow_external_data, for io's readers
+# volume.allow_external_data and volume.skip_unreadable, set by fdrender.io.volume around the readers
+from fdrender.io.formats._checks import external_data, skipping_unreadable  # noqa: F401
 
 
 @dataclass(frozen=True)

@@ -73,6 +73,24 @@ def external_data(allowed: bool):
         _EXTERNAL_DATA.reset(token)
 
 
+# volume.skip_unreadable of the volume being read: a DICOM file that cannot be read is left out with a warning
+_SKIP_UNREADABLE = contextvars.ContextVar("fdrender_skip_unreadable", default=False)
+
+
+@contextlib.contextmanager
+def skipping_unreadable(allowed: bool):
+    """Within it, a series' file that cannot be read is left out with a warning (volume.skip_unreadable = true)."""
+    token = _SKIP_UNREADABLE.set(bool(allowed))
+    try:
+        yield
+    finally:
+        _SKIP_UNREADABLE.reset(token)
+
+
+def _skip_unreadable() -> bool:
+    return _SKIP_UNREADABLE.get()
+
+
 def _data_file(path, name: str, what: str) -> Path:
     """The file a detached header (`path`) names for its voxels, which must lie in the header's folder or
     below it: not an absolute path, no '..' out of it, no symbolic link leading out of it. A volume sent by

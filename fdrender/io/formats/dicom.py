@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.io.formats import Format, Header, Notes, Probe, register
-from fdrender.io.formats._checks import _fail, _spatial_spacing
+from fdrender.io.formats._checks import _fail, _skip_unreadable, _spatial_spacing
 
 
-def _slices(folder):
+def _slices(folder, quiet: bool = False):
     """The headers of the folder's DICOM files, sorted along the slice normal, and their positions along it
     (None where the files have no geometry: then InstanceNumber orders them)."""
     import pydicom
@@ -23,15 +23,13 @@ def _slices(folder):
             headers.append((file, pydicom.dcmread(str(file), stop_before_pixels=True)))
         except Exception as err:
             if _meant_as_dicom(file):  # a damaged slice: leaving it out would render a shorter volume, silently
-                raise _fail(file, "a file of the DICOM series cannot be read", err,
-                            "every DICOM file of the folder readable (replace or remove the damaged file)") from err
+                _unreadable(file, err, quiet)
             continue  # not DICOM (README files, a DICOMDIR's neighbours, ...): skipped
     images = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
     kinds = {_sop_class(h) for _, h in images}
     for file, h in headers:  # a slice cut short reads as its first elements, without an image
         if not ("PixelData" in h or hasattr(h, "Rows")) and _sop_class(h) in kinds and _meant_as_dicom(file):
-            raise _fail(file, "a file of the DICOM series cannot be read", "a slice without its image (cut short?)",
-                        "every DICOM file of the folder readable (replace or remove the damaged file)")
+            _unreadable(file, "a slice without its image (cut short?)", quiet)
     headers = images
     if not headers:
         raise _fail(folder, "no DICOM images in the folder", f"{len(files)} files", "a folder of one DICOM series")
@@ -87,7 +85,7 @@ def header(folder) -> Header:
 def read(folder, header: Header, index: int | None) -> np.ndarray:
     import pydicom
 
-    slices, _ = _slices(folder)
+    slices, _ = _slices(folder, quiet=True)  # header() warned of what is left out
     out = np.empty(header.shape, dtype=np.float32)
     for z, (file, h) in enumerate(slices):
         try:
@@ -101,6 +99,23 @@ def read(folder, header: Header, index: int | None) -> np.ndarray:
         slope, intercept = float(h.get("RescaleSlope", 1)), float(h.get("RescaleIntercept", 0))
         out[z] = pixels * slope + intercept  # to Hounsfield units for CT
     return out
+
+
+def _unreadable(file: Path, why, quiet: bool) -> None:
+    """A file of the series that cannot be read: an error, or with volume.skip_unreadable a warning (none
+    when `quiet`: the header said it already)."""
+    error = _fail(file, "a file of the DICOM series cannot be read", why,
+                  "every DICOM file of the folder readable (replace or remove the damaged file, or set "
+                  "volume.skip_unreadable = true to leave it out)")
+    if not _skip_unreadable():
+        raise error
+    if quiet:
+        return
+    import warnings
+
+    from fdrender.errors import FdrenderWarning
+
+    warnings.warn(f"{error}; left out (volume.skip_unreadable)", FdrenderWarning, stacklevel=3)
 
 
 def _sop_class(h) -> str:
