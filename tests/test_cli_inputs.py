@@ -309,8 +309,8 @@ def test_out_of_memory_while_rendering_is_an_error(here, monkeypatch):
 
 
 def test_volume_shape_matches_load_volume(here):
-    """volume_shape gives the (z, y, x) shape load_volume gives, for a phantom, an .npy and a big-endian raw file,
-    without the voxels; for an .npz it returns None."""
+    """volume_shape gives the (z, y, x) shape load_volume gives, for a phantom, an .npy, a big-endian raw file and
+    an .npz (its member's header, inside the archive), without the voxels."""
     np.save("v.npy", good_volume((3, 4, 5)))
     np.asfortranarray(good_volume((3, 4, 5))).astype(">i2").tofile("v.raw")
     np.savez("v.npz", good_volume((3, 4, 5)))
@@ -318,10 +318,10 @@ def test_volume_shape_matches_load_volume(here):
         VolumeSpec(phantom="marschner-lobb", shape=(5, 4, 3)),
         VolumeSpec(path=here / "v.npy"),
         VolumeSpec(path=here / "v.raw", shape=(5, 4, 3), dtype="int16", byte_order="big"),
+        VolumeSpec(path=here / "v.npz"),
     ]
     for spec in specs:
         assert fdrender.io.volume.volume_shape(spec) == fdrender.io.volume.load_volume(spec).shape == (3, 4, 5)
-    assert fdrender.io.volume.volume_shape(VolumeSpec(path=here / "v.npz")) is None
 
 
 def test_volume_shape_reports_what_load_volume_reports(here):
@@ -470,3 +470,12 @@ def test_every_command_prints_warnings_as_fdrender_lines(here):
     assert result.exit_code == 0
     assert 'fdrender: warning: ' in result.stderr and "render.background: ignored" in result.stderr
     assert "FdrenderWarning" not in result.stderr
+
+
+def test_values_that_would_overflow_float64_are_refused(here):
+    """With render.precision = "float64", voxels near 1e305 (finite, legal float64) used to give a black MIP and
+    exit 0, their spectrum having overflowed; they are refused like float32's, advising to rescale."""
+    np.save("v.npy", np.full((8, 8, 8), 1e305, dtype=np.float64))
+    result = render_volume("v.npy", "--no-cache", "--set", 'render.precision="float64"', "--set", 'render.mode="mip"')
+    assert_failed(result, "would overflow float64 spectra (rescale the data)")
+    assert_nothing_written()

@@ -8,6 +8,7 @@ and `describe`.
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import os
@@ -46,6 +47,19 @@ def _suffixes() -> tuple[str, ...]:
     return (*NUMPY_SUFFIXES, *formats.suffixes())
 
 
+def _honouring_external_data(function):
+    """Run a reader of `spec` with its volume.allow_external_data and volume.skip_unreadable in force."""
+
+    @functools.wraps(function)
+    def wrapper(spec, *args, **kwargs):
+        with formats.external_data(getattr(spec, "allow_external_data", False)), \
+                formats.skipping_unreadable(getattr(spec, "skip_unreadable", False)):
+            return function(spec, *args, **kwargs)
+
+    return wrapper
+
+
+@_honouring_external_data
 def load_volume(spec: VolumeSpec) -> np.ndarray:
     """Read the volume a scene names and check that fdrender can render it.
 
@@ -101,12 +115,13 @@ def _load(spec: VolumeSpec, check_finite: bool) -> np.ndarray:
     return _finite(out, where, spec.nan) if check_finite else out
 
 
+@_honouring_external_data
 def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     """The (nz, ny, nx) shape `load_volume(spec)` returns, found without reading a voxel.
 
-    Phantoms and `.raw` files take it from `spec.shape`, the other formats from their header; `.npz`
-    gives None (its member's header is inside the archive; `load_volume` reports on it). Lets a
-    caller refuse a volume too large for the machine before allocating it.
+    Phantoms and `.raw` files take it from `spec.shape`, the other formats from their header (`.npz`:
+    its member's, inside the archive). Lets a caller refuse a volume too large for the machine before
+    allocating it.
 
     Raises
     ------
@@ -118,10 +133,12 @@ def volume_shape(spec: VolumeSpec) -> tuple[int, int, int] | None:
     if path is None:
         return _phantom_shape(spec)[::-1]
     if fmt == "numpy .npz":
-        return None
+        header, where = _read_npz(path, spec.array, header_only=True)
+        return _select_shape(header.shape, spec, where)
     return _select_shape(_header(path, fmt, spec).shape, spec, str(path))
 
 
+@_honouring_external_data
 def read_header(spec: VolumeSpec) -> Header | None:
     """The file's Header (shape, dtype, spacing, orientation) without its voxels; None for phantoms and .npz."""
     path, fmt = _source(spec)
@@ -153,6 +170,7 @@ class Description:
     peak_bytes: int  # the memory computing it takes
 
 
+@_honouring_external_data
 def describe(spec: VolumeSpec) -> Description:
     """Read the volume `spec` names and say what it holds (shape, dtype, spacing, range, memory).
 
@@ -165,14 +183,19 @@ def describe(spec: VolumeSpec) -> Description:
     if path is None:
         raise VolumeError(f"phantom {spec.phantom!r}: not a file (expected a volume file to describe)")
     if fmt == "numpy .npz":
-        data, _ = _read_npz(path, spec.array)
-        header = Header("numpy .npz", tuple(data.shape), data.dtype)
+        header, _ = _read_npz(path, spec.array, header_only=True)
     else:
         header = _header(path, fmt, spec)
     if spec.index is None and len(header.shape) == 4:
         spec = replace(spec, index=0)
-    data = _load(spec, check_finite=False)
-    finite = np.isfinite(data)
+    _check_fits(header, str(path))
+    try:
+        data = _load(spec, check_finite=False)
+        finite = np.isfinite(data)
+    except MemoryError as err:  # the header fit what was available, the copies did not
+        raise ResourceError(f"{path}: too large to describe (got a {header.format} volume of "
+                            f"{_shape_text(header.shape)} {header.dtype.name}; expected one that fits the "
+                            f"{format_size(available_memory())} of memory available)") from err
     non_finite = int(data.size - np.count_nonzero(finite))
     if non_finite:
         data = data[finite]
@@ -200,8 +223,12 @@ def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     if spec.path is None:
         raise VolumeError("volume: no source (got neither path nor phantom; expected exactly one)")
     path = Path(spec.path)
-    if not path.exists():
-        raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)")
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        raise VolumeError(f"{path}: volume file not found (expected an existing file, or a folder of DICOM files)") from None
+    except OSError as err:  # a name longer than the file system takes, a loop of links, ...
+        raise VolumeError(f"{path}: cannot be read (got {err.strerror or err}; expected a readable file)") from None
     suffix = path.suffix.lower()
     by_suffix = formats.of_suffix(path)
     by_name = NUMPY_SUFFIXES.get(suffix) or (by_suffix.name if by_suffix is not None else None)
@@ -328,7 +355,12 @@ def _read_npy(path: Path) -> np.ndarray:
         return _read_npy_stream(fp, str(path), size, ".npy file")
 
 
-def _read_npz(path: Path, member: str | None) -> tuple[np.ndarray, str]:
+def _read_npz(path: Path, member: str | None, header_only: bool = False) -> tuple[np.ndarray | Header, str]:
+    """(the member's array, where) of an .npz archive; with header_only, (its Header, where) without the voxels.
+
+    The member's own header is read first and checked against the memory available, so an archive whose
+    member claims more than fits is refused before its data is read.
+    """
     with _open(path) as fp:
         head = fp.read(4)
         if head not in _ZIP_MAGICS:
@@ -363,7 +395,15 @@ def _read_npz(path: Path, member: str | None) -> tuple[np.ndarray, str]:
             info = archive.getinfo(member + ".npy")
             try:
                 with archive.open(info) as stream:
-                    data = _read_npy_stream(stream, where, info.file_size, "archive member")
+                    shape, fortran_order, dtype = _read_npy_header(stream, where, info.file_size, "archive member")
+                    header = Header("numpy .npz", shape, dtype)
+                    if header_only:
+                        return header, where
+                    _check_fits(header, where)
+                    count = math.prod(shape)
+                    data = _read_items(stream, dtype, count, where, "archive member",
+                                       stream.tell() + count * dtype.itemsize)
+                    data = data.reshape(shape, order="F" if fortran_order else "C")
             except (zipfile.BadZipFile, EOFError, OSError, ValueError) as err:
                 raise VolumeError(
                     f"{where}: damaged archive member (got {err}; expected data written by numpy.savez)"

@@ -20,6 +20,7 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _choice,
     _did_you_mean,
     _direction,
+    _frame_pattern_collision,
     _gradient_weight,
     _input_path,
     _integer,
@@ -89,6 +90,9 @@ def load_scene(path: Path, overrides: Sequence[str] = (), *, header_spacing: Hea
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: invalid TOML: {err}") from err
+    except RecursionError:  # the parser recurses once per level of arrays and inline tables
+        raise SceneError(f"{path}: invalid TOML: arrays or inline tables nested too deeply for the parser "
+                         "(expected a scene: a few levels)") from None
     report = _Report(str(path))
     overridden = apply_overrides(data, overrides, report)
     return _parse(data, path, report, overridden, header_spacing, False)
@@ -151,6 +155,8 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         "window_alpha": _number(0, 1),
         "index": _integer(0),
         "nan": _nan,
+        "allow_external_data": _bool,
+        "skip_unreadable": _bool,
     })
     if voxels_given:
         for key in ("path", "phantom"):
@@ -161,8 +167,9 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         report.add("volume", "both path and phantom given", expected="exactly one of volume.path, volume.phantom")
     elif "path" not in table and "phantom" not in table:
         report.add("volume", "no volume given", expected='volume.path = "<file>" or volume.phantom = "marschner-lobb"')
-    if spec.path is not None and not spec.path.exists():
-        report.add("volume.path", f"file not found: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
+    missing = spec.path is not None and _not_there(spec.path)
+    if missing:
+        report.add("volume.path", f"{missing}: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
     is_raw = spec.path is not None and spec.path.suffix.lower() == ".raw"
     if (is_raw or "phantom" in table) and "shape" not in table:
         report.add("volume.shape", "missing", expected="[nx, ny, nz], required for .raw files and phantoms")
@@ -175,7 +182,7 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
                    "[nx, ny, nz], each an integer >= 2 for a phantom")
     if is_raw and "dtype" not in table:
         report.add("volume.dtype", "missing", expected="one of " + ", ".join(_DTYPES) + ", required for .raw files")
-    if (header_spacing is not None and "spacing" not in table and spec.path is not None and spec.path.exists()
+    if (header_spacing is not None and "spacing" not in table and spec.path is not None and not missing
             and "phantom" not in table):
         stated = header_spacing(spec)
         if stated is not None:
@@ -397,6 +404,17 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
     return scene
 
 
+def _not_there(path: Path) -> str | None:
+    """Why `path` cannot be a volume file: 'file not found', or the system's reason (a name too long)."""
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return "file not found"
+    except OSError as err:
+        return f"cannot be looked up ({err.strerror or err})"
+    return None
+
+
 def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     """Rules that tie keys of different sections together (checked only when both keys are valid)."""
     tf = tables.get("transfer_function", {})
@@ -438,3 +456,14 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     if scene.orbit.frames > 1 and not has_frame and "output.path" not in report.bad:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",
                    str(scene.output.path), _FRAME_RULE)
+    elif "output.path" not in report.bad and "orbit.frames" not in report.bad:
+        # every frame its own file, checked before a frame is rendered ({frame:.0e} names 10 and 11 alike)
+        try:
+            clash = _frame_pattern_collision(scene.output.path, scene.orbit.frames)
+        except _Invalid as err:
+            report.add("output.path", err.what, str(scene.output.path), err.expected)
+        else:
+            if clash is not None:
+                first, second, name = clash
+                report.add("output.path", f"frames {first} and {second} map to one file, {name}",
+                           str(scene.output.path), "a {frame} format that gives every frame its own name")

@@ -29,6 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+# volume.allow_external_data and volume.skip_unreadable, set by fdrender.io.volume around the readers
+from fdrender.io.formats._checks import external_data, skipping_unreadable  # noqa: F401
+
 
 @dataclass(frozen=True)
 class Header:

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 
 from fdrender.io.formats import Format, Header, Notes, Probe, register
-from fdrender.io.formats._checks import _fail, _spatial_spacing
+from fdrender.io.formats._checks import _fail, _skip_unreadable, _spatial_spacing
 
 
-def _slices(folder):
+def _slices(folder, quiet: bool = False):
     """The headers of the folder's DICOM files, sorted along the slice normal, and their positions along it
     (None where the files have no geometry: then InstanceNumber orders them)."""
     import pydicom
@@ -21,9 +21,16 @@ def _slices(folder):
     for file in files:
         try:
             headers.append((file, pydicom.dcmread(str(file), stop_before_pixels=True)))
-        except Exception:  # not DICOM (a DICOMDIR's neighbours, README files, ...): skipped
-            continue
-    headers = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
+        except Exception as err:
+            if _meant_as_dicom(file):  # a damaged slice: leaving it out would render a shorter volume, silently
+                _unreadable(file, err, quiet)
+            continue  # not DICOM (README files, a DICOMDIR's neighbours, ...): skipped
+    images = [(f, h) for f, h in headers if "PixelData" in h or hasattr(h, "Rows")]
+    kinds = {_sop_class(h) for _, h in images}
+    for file, h in headers:  # a slice cut short reads as its first elements, without an image
+        if not ("PixelData" in h or hasattr(h, "Rows")) and _sop_class(h) in kinds and _meant_as_dicom(file):
+            _unreadable(file, "a slice without its image (cut short?)", quiet)
+    headers = images
     if not headers:
         raise _fail(folder, "no DICOM images in the folder", f"{len(files)} files", "a folder of one DICOM series")
     series = sorted({str(h.get("SeriesInstanceUID", "")) for _, h in headers})
@@ -78,7 +85,7 @@ def header(folder) -> Header:
 def read(folder, header: Header, index: int | None) -> np.ndarray:
     import pydicom
 
-    slices, _ = _slices(folder)
+    slices, _ = _slices(folder, quiet=True)  # header() warned of what is left out
     out = np.empty(header.shape, dtype=np.float32)
     for z, (file, h) in enumerate(slices):
         try:
@@ -86,9 +93,52 @@ def read(folder, header: Header, index: int | None) -> np.ndarray:
         except Exception as err:
             raise _fail(file, "DICOM pixel data cannot be decoded", err,
                         "uncompressed pixel data (or an installed pydicom decoder)") from err
+        if pixels.shape != tuple(header.shape[1:]):
+            raise _fail(file, "DICOM slice of another size", "x".join(map(str, pixels.shape[::-1])),
+                        "x".join(map(str, header.shape[:0:-1])) + " as the series")
         slope, intercept = float(h.get("RescaleSlope", 1)), float(h.get("RescaleIntercept", 0))
         out[z] = pixels * slope + intercept  # to Hounsfield units for CT
     return out
+
+
+def _unreadable(file: Path, why, quiet: bool) -> None:
+    """A file of the series that cannot be read: an error, or with volume.skip_unreadable a warning (none
+    when `quiet`: the header said it already)."""
+    error = _fail(file, "a file of the DICOM series cannot be read", why,
+                  "every DICOM file of the folder readable (replace or remove the damaged file, or set "
+                  "volume.skip_unreadable = true to leave it out)")
+    if not _skip_unreadable():
+        raise error
+    if quiet:
+        return
+    import warnings
+
+    from fdrender.errors import FdrenderWarning
+
+    warnings.warn(f"{error}; left out (volume.skip_unreadable)", FdrenderWarning, stacklevel=3)
+
+
+def _sop_class(h) -> str:
+    meta = getattr(h, "file_meta", None)
+    return str(h.get("SOPClassUID", "") or (meta.get("MediaStorageSOPClassUID", "") if meta is not None else ""))
+
+
+# names of a DICOM folder's companions that are not slices
+_NOT_SLICES = {"readme", "license", "dicomdir", "lockfile", "version"}
+
+
+def _meant_as_dicom(file: Path) -> bool:
+    """A file a series' folder holds as one of its slices: the DICM signature, a DICOM suffix, or no suffix at
+    all (as scanners write them); not hidden files or a README."""
+    name = file.name.lower()
+    if name.startswith(".") or name in _NOT_SLICES:
+        return False
+    try:
+        if _has_dicom_magic(file):
+            return True
+    except OSError:
+        return True
+    return file.suffix.lower() in (".dcm", ".dicom", ".ima", "")
 
 
 def _has_dicom_magic(file: Path) -> bool:
