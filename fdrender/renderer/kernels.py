@@ -395,8 +395,8 @@ def _may_cross(runs, run_count, gap, p, start, end):
 
 
 @_jit
-def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, top, left, values,
-                k, dk, iso, safety, rounding):
+def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, span_in, span_out,
+                top, left, values, k, dk, iso, safety, rounding):
     """modes.iso's bracket for one slice: each final pixel's ray (at intermediate-image coordinates rows,
     cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
     within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
@@ -409,13 +409,22 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     corner of which is not sampled here (the box's edge) may always cross. The intervals where a ray may
     cross are kept as runs of consecutive ones, `runs[p, m] = (start, end)` (the last run takes in every
     later one once all are used). Once its estimates have passed to the other side of iso beyond the bound
-    the ray surely crossed (`sure`). `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
+    the ray surely crossed (`sure`). Only samples in the k interval [span_in, span_out] the pixel's ray keeps
+    (a crop box, clip planes) count: an interval that crosses an end of it may always cross. `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
     may cross: the margin the refinement on the ray widens its chords by.
     """
     n_i, n_j = values.shape
     for p in range(rows.shape[0]):
         if not np.isnan(sure[p]):
             continue
+        entering = False
+        if span_in[p] > -np.inf or span_out[p] < np.inf:
+            if not span_in[p] <= k <= span_out[p]:  # not on the kept ray: what it may hold there does not count
+                if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+                    _may_cross(runs, run_count, gap, p, k - dk, k)
+                previous[p], before_previous[p] = np.nan, np.nan
+                continue
+            entering = not span_in[p] <= k - dk <= span_out[p]
         fr, fc = rows[p] - top, cols[p] - left
         r0, c0 = int(np.floor(fr)), int(np.floor(fc))
         if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
@@ -441,7 +450,7 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
         width = safety * 2 * curve / 8 + rounding
         p1, p2 = previous[p], before_previous[p]
         if np.isnan(p1):  # the ray's first sample inside the window
-            if abs(estimate) <= width:
+            if entering or abs(estimate) <= width:
                 _may_cross(runs, run_count, gap, p, k - dk, k)
         else:
             turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0

@@ -91,6 +91,7 @@ class ViewPlan:
     k_ref: float
     grids: tuple[view.SliceGrid, view.SliceGrid] | None  # None: the box is out of view
     forward: np.ndarray  # f, world
+    region: view.Region | None = None  # what of the volume is rendered (volume.crop, render.clip); None: the box
 
 
 def intermediate_origins(plan: ViewPlan) -> np.ndarray:
@@ -134,9 +135,18 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
         drift = slope * (cells.ravel() - k_ref)
         swept = (-0.5 - drift.max(), shape_xyz[axis] - 0.5 - drift.min())
         grids.append(_grid(axis, spec, spacing, lateral, (along.min(), along.max()), swept))
+    region = view.kept_region(scene.volume.crop, scene.render.clip, shape_xyz, spacing, str(scene.source or "scene"))
+    if region.cut:
+        # the same samples, their cells cut to the crop box along k (those left with none dropped), and the
+        # same intermediate grid, so the warp is the uncut frame's
+        cells = np.clip(cells, region.low[fact.k], region.high[fact.k])
+        kept = cells[:, 1] > cells[:, 0]
+        positions, cells = positions[kept], cells[kept]
+        if len(cells) == 0:
+            grids = [None]
     return ViewPlan(size=size, fact=fact, origins=origins, base=base, positions=positions, cells=cells, dk=dk,
                     sampling_distance=sampling_distance, k_ref=k_ref, grids=None if None in grids else tuple(grids),
-                    forward=view.camera_frame(camera)[0])
+                    forward=view.camera_frame(camera)[0], region=region)
 
 
 def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
@@ -168,6 +178,10 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
             channels = mode.warp(intermediate, rows, cols, warp_filter)
 
     def coverage() -> np.ndarray:
+        if plan.region is not None and plan.region.cut:  # where the ray keeps some of its path
+            step = np.asarray(plan.fact.direction) / plan.fact.direction[plan.fact.k]
+            k_in, k_out = view.kept_span(plan.origins, step, plan.fact.k, plan.region)
+            return k_in < k_out
         return view.box_coverage(plan.origins, plan.fact.direction, prepared.spectrum.shape[::-1])
 
     rgba, aovs = mode.frame(channels, scene, plan, _lights(scene, plan), coverage)
@@ -195,8 +209,13 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     fixed, per_slice = slab_costs(prepared, scene, plan)
     check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
                  "reduce camera.zoom or camera.size", prepared.memory_limit)
-    windows = list(zip(view.slice_windows(grid_i, fact.slope[0], positions, cells, plan.k_ref),
-                       view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref), strict=True))
+    region = plan.region if plan.region is not None and plan.region.cut else None
+    bounds = [None, None] if region is None else [(region.low[a], region.high[a]) for a in (fact.i, fact.j)]
+    windows = list(zip(view.slice_windows(grid_i, fact.slope[0], positions, cells, plan.k_ref, bounds[0]),
+                       view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref, bounds[1]), strict=True))
+    # the clip planes' k interval on each intermediate ray: the samples' weights are cut to it
+    spans = None if region is None else view.plane_spans(region, fact, plan.grids, plan.k_ref)
+    bracketing = hasattr(modes.get(render.mode), "bracket")  # iso's slice pass cuts each pixel's ray itself
     total = len(positions)
     # as many slices per pass over the spectrum as the budget holds (up to SLAB_BYTES); the images
     # do not depend on it
@@ -227,6 +246,14 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                     for axis in range(3):
                         np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
                 weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
+                if spans is not None:
+                    window = (slice(wi.first, wi.stop), slice(wj.first, wj.stop))
+                    weights = view.clipped_weights(weights, cells[index], plan.dk, wi.inside, wj.inside,
+                                                   spans[0][window], spans[1][window])
+                    if weights is None:  # the planes keep nothing of this slice's samples
+                        if not bracketing:
+                            continue
+                        weights = 0.0
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
                                      weights, gradient, positions[index])
         return True

@@ -223,15 +223,16 @@ def slice_window(grid: SliceGrid, slope: float, k: float, cell: tuple[float, flo
 
 
 def slice_windows(grid: SliceGrid, slope: float, ks: np.ndarray, cells: np.ndarray,
-                  k_ref: float) -> list[SliceWindow]:
+                  k_ref: float, bounds: tuple[float, float] | None = None) -> list[SliceWindow]:
     """slice_window of every slice (ks (count,), cells (count, 2)) at once: the same windows, bit for bit.
 
     The per-slice scalars are computed as arrays, in the same order of operations; a ray's k interval
     inside the box depends only on its intermediate sample g, so every window's `inside` is a view of
-    one table over the grid instead of a new array per slice.
+    one table over the grid instead of a new array per slice. bounds : the kept (lo, hi) along this axis
+    (a crop box's; None: the box's, [-0.5, n - 0.5)).
     """
     ks, cells = np.asarray(ks, dtype=np.float64), np.asarray(cells, dtype=np.float64).reshape(-1, 2)
-    lo, hi = -0.5, grid.n - 0.5
+    lo, hi = (-0.5, grid.n - 0.5) if bounds is None else bounds
     origin = grid.start + slope * (ks - k_ref)
     u = (origin + grid.offset) / grid.delta
     whole = np.floor(u)
@@ -275,3 +276,109 @@ def cell_weights(cell: tuple[float, float], dk: float, inside_i: np.ndarray, ins
     weights[cut_i, :] = exact(inside_i[cut_i], inside_j)
     weights[:, cut_j] = exact(inside_i, inside_j[cut_j])
     return weights
+
+
+@dataclass(frozen=True)
+class Region:
+    """What of the volume is rendered, in index space: the box [-0.5, n - 0.5) cut to the crop box
+    (low, high per axis (x, y, z)), and the clip half-spaces, each (normal, c) keeping normal . index >= c."""
+
+    low: tuple[float, float, float]
+    high: tuple[float, float, float]
+    planes: tuple[tuple[tuple[float, float, float], float], ...] = ()
+    cut: bool = False  # anything cut away from the box (crop or clip): False renders exactly as before them
+
+
+def box_region(shape_xyz: tuple[int, int, int]) -> Region:
+    return Region(low=(-0.5, -0.5, -0.5), high=tuple(n - 0.5 for n in shape_xyz))
+
+
+def kept_region(crop, clips, shape_xyz: tuple[int, int, int], spacing: tuple[float, float, float],
+                source: str = "scene") -> Region:
+    """The Region of a scene's volume.crop (world ((min), (max)) or None) and render.clip planes (world point,
+    normal): world p is index (p / s + (n - 1) / 2) (docs/design.md §1, world space). SceneError where the crop
+    box misses the volume's box."""
+    from fdrender.errors import SceneError  # noqa: PLC0415 - only a bad crop needs it
+
+    box = box_region(shape_xyz)
+    if crop is None and not clips:
+        return box
+    centre = [(n - 1) / 2 for n in shape_xyz]
+    low, high = list(box.low), list(box.high)
+    if crop is not None:
+        for axis, name in enumerate("xyz"):
+            low[axis] = max(low[axis], crop[0][axis] / spacing[axis] + centre[axis])
+            high[axis] = min(high[axis], crop[1][axis] / spacing[axis] + centre[axis])
+            if not low[axis] < high[axis]:
+                half = [(n * s) / 2 for n, s in zip(shape_xyz, spacing, strict=True)]
+                raise SceneError(
+                    f"{source}: volume.crop: outside the volume along {name} (got min = {crop[0][axis]:g}, "
+                    f"max = {crop[1][axis]:g}; expected a box that overlaps the volume's, "
+                    f"{-half[axis]:g} .. {half[axis]:g} along {name} in world units)")
+    planes = []
+    for clip in clips:
+        # (p - point) . normal = sum_a normal_a s_a (index_a - centre_a) - point . normal
+        normal = tuple(float(clip.normal[a] * spacing[a]) for a in range(3))
+        c = sum(normal[a] * centre[a] for a in range(3)) + sum(p * q for p, q in zip(clip.point, clip.normal, strict=True))
+        planes.append((normal, float(c)))
+    return Region(low=tuple(low), high=tuple(high), planes=tuple(planes), cut=True)
+
+
+def kept_span(origins: np.ndarray, step: np.ndarray, k_axis: int, region: Region) -> tuple[np.ndarray, np.ndarray]:
+    """(k_in, k_out) of each ray origin + (k - origin_k) step (index space) inside the region: the box cut to
+    the crop box and to every clip half-space (empty: in >= out). The slice pass weighs its samples by it and
+    iso solves each pixel's ray on it, so every mode renders the same part of each ray."""
+    k_in = np.full(origins.shape[:-1], -np.inf)
+    k_out = np.full(origins.shape[:-1], np.inf)
+    for axis in range(3):
+        lo, hi = region.low[axis], region.high[axis]
+        o = origins[..., axis] - origins[..., k_axis] * step[axis]  # the ray at k = 0
+        if abs(step[axis]) < 1e-15:
+            outside = (o < lo) | (o >= hi)
+            k_in, k_out = np.where(outside, np.inf, k_in), np.where(outside, -np.inf, k_out)
+            continue
+        t0, t1 = (lo - o) / step[axis], (hi - o) / step[axis]
+        k_in, k_out = np.maximum(k_in, np.minimum(t0, t1)), np.minimum(k_out, np.maximum(t0, t1))
+    for normal, c in region.planes:
+        rate = float(np.dot(normal, step))  # d(normal . point) / dk along every ray
+        at_zero = origins @ np.asarray(normal) - origins[..., k_axis] * rate - c
+        if abs(rate) < 1e-12 * math.sqrt(np.dot(normal, normal)):
+            k_in = np.where(at_zero < 0, np.inf, k_in)
+            continue
+        crossing = -at_zero / rate
+        if rate > 0:
+            k_in = np.maximum(k_in, crossing)
+        else:
+            k_out = np.minimum(k_out, crossing)
+    return k_in, k_out
+
+
+def plane_spans(region: Region, fact: Factorization, grids: tuple[SliceGrid, SliceGrid],
+                k_ref: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lo, hi) tables (G_i, G_j): the k interval each intermediate ray keeps of the clip half-spaces; None
+    without clip planes."""
+    if not region.planes:
+        return None
+    grid_i, grid_j = grids
+    origins = np.zeros((grid_i.count, grid_j.count, 3))
+    origins[..., fact.i] = (grid_i.start + np.arange(grid_i.count) * grid_i.delta)[:, None]
+    origins[..., fact.j] = (grid_j.start + np.arange(grid_j.count) * grid_j.delta)[None, :]
+    origins[..., fact.k] = k_ref
+    step = np.asarray(fact.direction) / fact.direction[fact.k]
+    planes_only = Region(low=(-np.inf,) * 3, high=(np.inf,) * 3, planes=region.planes, cut=True)
+    return kept_span(origins, step, fact.k, planes_only)
+
+
+def clipped_weights(weights, cell: tuple[float, float], dk: float, inside_i: np.ndarray, inside_j: np.ndarray,
+                    lo: np.ndarray, hi: np.ndarray):
+    """cell_weights cut to the clip planes' spans (lo, hi over the window): each ray's share of the cell inside
+    the box and every half-space, exact. `weights` itself where no plane cuts this cell for any ray of the
+    window; None where none of them keeps any of it."""
+    c0, c1 = cell
+    if lo.size == 0 or (lo.max() <= c0 and hi.min() >= c1):
+        return weights
+    if lo.min() >= c1 or hi.max() <= c0:
+        return None
+    start = np.maximum(np.maximum(np.maximum.outer(inside_i[:, 0], inside_j[:, 0]), c0), lo)
+    end = np.minimum(np.minimum(np.minimum.outer(inside_i[:, 1], inside_j[:, 1]), c1), hi)
+    return np.clip(end - start, 0, None) / dk

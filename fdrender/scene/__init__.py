@@ -15,6 +15,8 @@ from fdrender.scene.model import (
     WARP_FILTERS,
     WINDOWS,
     CameraSpec,
+    ClipPlane,
+    Keyframe,
     LightingSpec,
     LightSpec,
     OrbitSpec,
@@ -30,7 +32,7 @@ from fdrender.scene.parse import load_scene, parse_scene
 
 __all__ = [
     "BOUNDARIES", "INTEGRATIONS", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
-    "SPACING_MAX_RATIO", "SPACING_RANGE", "WARP_FILTERS", "WINDOWS", "CameraSpec", "LightSpec", "LightingSpec",
+    "SPACING_MAX_RATIO", "SPACING_RANGE", "WARP_FILTERS", "WINDOWS", "CameraSpec", "ClipPlane", "Keyframe", "LightSpec", "LightingSpec",
     "OrbitSpec", "OutputSpec", "RenderSpec", "Scene", "TFPoint", "TransferFunction", "VolumeSpec", "load_scene",
     "parse_scene", "split_override",
 ]

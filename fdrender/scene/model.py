@@ -8,7 +8,7 @@ Everything after fdrender.scene.parse takes these frozen dataclasses; nothing el
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from fdrender.scene.vocabulary import Vocabulary
@@ -58,6 +58,22 @@ class VolumeSpec:
     window_alpha: float = 0.5
     index: int | None = None  # 4-D data (time points, channels): which 3-D volume to render
     nan: float | None = None  # what NaN and infinite voxels become; None: they are refused
+    # ((x, y, z) min, (x, y, z) max) world box: only the volume inside it is rendered (not part of the
+    # spectrum: a crop never recomputes it)
+    crop: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """The camera at one frame of a path: the keys given; None holds the previous keyframe's (the first: [camera]'s)."""
+
+    frame: int = 0
+    azimuth: float | None = None
+    elevation: float | None = None
+    roll: float | None = None
+    zoom: float | None = None
+    size: tuple[int, int] | None = None
+    target: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -68,6 +84,7 @@ class CameraSpec:
     zoom: float = 1.0  # pixels per voxel unit
     size: tuple[int, int] | None = None  # (W, H); None: the whole volume fits from any direction
     target: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world point at the image centre
+    keyframes: tuple[Keyframe, ...] = ()  # sorted by frame; a frame's camera: fdrender.scene.paths
 
 
 @dataclass(frozen=True)
@@ -83,6 +100,15 @@ class RenderSpec:
     # intermediate-image samples per final pixel: the warp's error falls with the feature size in
     # intermediate samples (quintic: 1e-5 on 2-pixel features at 1, 2e-7 at 2), its cost rises squared
     warp_oversampling: float = 1.0
+    clip: tuple[ClipPlane, ...] = ()  # half-spaces kept, all of them (their intersection with the box)
+
+
+@dataclass(frozen=True)
+class ClipPlane:
+    """Keeps the world half-space (p - point) . normal >= 0."""
+
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -133,7 +159,9 @@ class OutputSpec:
 @dataclass(frozen=True)
 class OrbitSpec:
     frames: int = 1
-    degrees: float = 360.0  # azimuth sweep over all frames (frame f at azimuth + degrees * f / frames)
+    degrees: float = 360.0  # the turn about `axis` over all frames (frame f: degrees * f / frames)
+    axis: str | tuple[float, float, float] = "z"  # "x", "y", "z" or a world vector (unit length)
+    elevation: float = 0.0  # the tilt towards the axis over all frames, degrees (through its pole and on)
 
 
 @dataclass(frozen=True)
@@ -148,6 +176,7 @@ class Scene:
     orbit: OrbitSpec = field(default_factory=OrbitSpec)
 
     def frame_camera(self, frame: int) -> CameraSpec:
-        """The camera of orbit frame `frame` (azimuth advanced, elevation and roll held)."""
-        step = self.orbit.degrees / self.orbit.frames
-        return replace(self.camera, azimuth=self.camera.azimuth + step * frame)
+        """The camera of frame `frame`: the orbit's or the keyframes' (fdrender.scene.paths)."""
+        from fdrender.scene import paths  # noqa: PLC0415 - model is imported by paths
+
+        return paths.frame_camera(self.camera, self.orbit, frame)

@@ -45,6 +45,8 @@ from fdrender.scene.model import (
     WARP_FILTERS,
     WINDOWS,
     CameraSpec,
+    ClipPlane,
+    Keyframe,
     LightingSpec,
     LightSpec,
     OrbitSpec,
@@ -151,6 +153,7 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         "window_alpha": _number(0, 1),
         "index": _integer(0),
         "nan": _nan,
+        "crop": _crop,
     })
     if voxels_given:
         for key in ("path", "phantom"):
@@ -187,19 +190,40 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
     return spec
 
 
+_CAMERA_KEYS = {
+    "azimuth": _FLOAT,
+    "elevation": _number(-90, 90),
+    "roll": _FLOAT,
+    "zoom": _number(0, 64, low_open=True),
+    "size": _vector("W, H", _integer(1, 16384)),
+    "target": _vector("x, y, z", _FLOAT),
+}
+
+
 def _camera(report: _Report, table: dict) -> CameraSpec:
-    return _build(report, "camera", table, CameraSpec, {
-        "azimuth": _FLOAT,
-        "elevation": _number(-90, 90),
-        "roll": _FLOAT,
-        "zoom": _number(0, 64, low_open=True),
-        "size": _vector("W, H", _integer(1, 16384)),
-        "target": _vector("x, y, z", _FLOAT),
-    })
+    spec = _build(report, "camera", table, CameraSpec, _CAMERA_KEYS, checked_elsewhere=("keyframes",))
+    if "keyframes" not in table:
+        return spec
+    raw = table["keyframes"]
+    if not isinstance(raw, list) or not raw or not all(isinstance(key, dict) for key in raw):
+        report.add("camera.keyframes", "not an array of tables", raw,
+                   "[[camera.keyframes]] tables, each with frame and camera keys")
+        return spec
+    keyframes = []
+    for i, key in enumerate(raw):
+        if "frame" not in key:
+            report.add(f"camera.keyframes[{i}].frame", "missing", expected="an integer >= 0, the frame it is at")
+        keyframes.append(_build(report, f"camera.keyframes[{i}]", key, Keyframe,
+                                {"frame": _integer(0, 100000), **_CAMERA_KEYS}))
+    for i in range(1, len(keyframes)):
+        if "frame" in raw[i] and "frame" in raw[i - 1] and not keyframes[i].frame > keyframes[i - 1].frame:
+            report.add(f"camera.keyframes[{i}].frame", "keyframes must be sorted by frame", raw[i]["frame"],
+                       f"a frame > {keyframes[i - 1].frame}, the frame of keyframes[{i - 1}]")
+    return replace(spec, keyframes=tuple(keyframes))
 
 
 def _render(report: _Report, table: dict) -> RenderSpec:
-    return _build(report, "render", table, RenderSpec, {
+    spec = _build(report, "render", table, RenderSpec, {
         "method": _choice(METHODS),
         "mode": _choice(MODES),
         "sampling_distance": _number(0, 8, low_open=True),
@@ -209,7 +233,23 @@ def _render(report: _Report, table: dict) -> RenderSpec:
         "shading": _bool,
         "iso_value": _FLOAT,
         "warp_oversampling": _number(1, 8),
-    })
+    }, checked_elsewhere=("clip",))
+    if "clip" not in table:
+        return spec
+    raw = table["clip"]
+    if not isinstance(raw, list) or not raw or not all(isinstance(plane, dict) for plane in raw):
+        report.add("render.clip", "not an array of tables", raw, "[[render.clip]] tables, each with point and normal")
+        return spec
+    planes = []
+    for i, plane in enumerate(raw):
+        if "normal" not in plane:
+            report.add(f"render.clip[{i}].normal", "missing",
+                       expected="[x, y, z], not all zero: the side of the plane that is kept")
+        planes.append(_build(report, f"render.clip[{i}]", plane, ClipPlane, {
+            "point": _vector("x, y, z", _FLOAT),
+            "normal": _direction,
+        }))
+    return replace(spec, clip=tuple(planes))
 
 
 _TF_SOURCES = ("points", "preset", "paraview")
@@ -353,7 +393,34 @@ def _orbit(report: _Report, table: dict) -> OrbitSpec:
     return _build(report, "orbit", table, OrbitSpec, {
         "frames": _integer(1, 100000),
         "degrees": _FLOAT,
+        "axis": _axis,
+        "elevation": _FLOAT,
     })
+
+
+def _axis(value: Any) -> str | tuple[float, float, float]:
+    """"x", "y", "z", or a vector [x, y, z], not all zero (returned normalised)."""
+    if isinstance(value, str):
+        return _choice(("x", "y", "z"))(value)
+    try:
+        return _direction(value)
+    except _Invalid as err:
+        raise _Invalid(err.what, '"x", "y", "z", or [x, y, z], not all zero') from None
+
+
+def _crop(value: Any) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """{min = [x, y, z], max = [x, y, z]}, world units, min < max on every axis."""
+    rule = "{min = [x, y, z], max = [x, y, z]} in world units, min < max on every axis"
+    if not isinstance(value, dict) or set(value) != {"min", "max"}:
+        raise _Invalid("not a table of min and max", rule)
+    try:
+        low, high = (_vector("x, y, z", _FLOAT)(value[key]) for key in ("min", "max"))
+    except _Invalid as err:
+        raise _Invalid(err.what, rule) from None
+    for name, lo, hi in zip("xyz", low, high, strict=True):
+        if not lo < hi:
+            raise _Invalid(f"min >= max along {name}", rule)
+    return low, high
 
 
 _SECTIONS = ("volume", "camera", "render", "transfer_function", "lighting", "output", "orbit")
@@ -392,6 +459,9 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
         output=_output(report, tables.get("output", {})),
         orbit=_orbit(report, tables.get("orbit", {})),
     )
+    if scene.camera.keyframes and "frames" not in tables.get("orbit", {}):
+        # a path's frames run up to its last keyframe
+        scene = replace(scene, orbit=replace(scene.orbit, frames=scene.camera.keyframes[-1].frame + 1))
     _check_across_sections(report, scene, tables)
     report.raise_if_any()
     return scene
@@ -434,6 +504,17 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
         for key in method.ignores:
             if key.split(".")[1] in render and key not in report.bad:
                 report.warn(key, f'ignored with render.method = "{method.name}" ({method.ignores_because})')
+    if scene.render.clip and mode == "iso" and "render.method" not in report.bad and \
+            METHODS.entry(scene.render.method).name == "standard":
+        # classic shear-warp finds its surface in the intermediate image, sample by sample, with no ray to cut
+        report.add("render.clip", 'not with render.method = "standard" in render.mode = "iso"', expected=
+                   'another render.method (iso then solves each pixel\'s ray, cut to the planes), or no clip planes')
+    keyframes, orbit = scene.camera.keyframes, tables.get("orbit", {})
+    if keyframes:
+        for key in ("degrees", "axis", "elevation"):
+            if key in orbit:
+                report.add(f"orbit.{key}", "an orbit's sweep and camera.keyframes both move the camera", orbit[key],
+                           "either [orbit] degrees/axis/elevation or [[camera.keyframes]], not both")
     has_frame = "{frame" in str(scene.output.path).replace("{{", "")
     if scene.orbit.frames > 1 and not has_frame and "output.path" not in report.bad:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",

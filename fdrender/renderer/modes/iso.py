@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fdrender.renderer import methods, modes, optics, refine
+from fdrender.renderer import methods, modes, optics, refine, view
 from fdrender.scene import Scene
 
 # A jump in the surface's depth (voxels along k) between neighbouring intermediate samples that is an
@@ -59,7 +59,7 @@ class Iso(modes.Mode):
             runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
             gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan),
             side=np.zeros(count, dtype=np.int8), bend=np.zeros(count),
-            previous=np.full(count, np.nan), before_previous=np.full(count, np.nan))
+            previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=_span(plan, prepared))
 
     def needs_lights(self, scene: Scene) -> bool:
         return True
@@ -151,13 +151,25 @@ class _Bracket:
     bend: np.ndarray  # the largest |d2 f / dk2| (times refine.SAFETY) where the ray may cross
     previous: np.ndarray  # the estimate of value - iso at the last slice and the one before (NaN: none)
     before_previous: np.ndarray
+    span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
+
+
+def _span(plan, prepared) -> tuple[np.ndarray, np.ndarray]:
+    """(k_in, k_out) per final pixel (flat) of what the crop and clip planes keep of its ray; +-inf without them
+    (the box's edge is the windows')."""
+    count = plan.base[0].size
+    if plan.region is None or not plan.region.cut:
+        return np.full(count, -np.inf), np.full(count, np.inf)
+    step = np.asarray(plan.fact.direction) / plan.fact.direction[plan.fact.k]
+    k_in, k_out = view.kept_span(plan.origins, step, plan.fact.k, plan.region)
+    return k_in.ravel(), k_out.ravel()
 
 
 def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float) -> None:
     """Record, per pixel, where its ray's crossing may be and where one surely was (see _Bracket)."""
     b = acc.bracket
     modes.compiled_kernels().iso_bracket(
-        b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous,
+        b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous, *b.span,
         rows.indices(acc.value.shape[0])[0], cols.indices(acc.value.shape[1])[0], np.ascontiguousarray(values),
         float(k), float(b.dk), float(acc.iso_value), refine.SAFETY, b.rounding)
 
@@ -187,7 +199,7 @@ def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
     sign = fact.front_to_back  # s = sign k grows along the rays
     sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
     start, end = sign * intermediate[2:].reshape(2, _RUNS, -1)  # (runs, pixels), in s
-    k_in, k_out = refine.box_span(plan.origins, step, fact.k, prepared.spectrum.shape[::-1])
+    k_in, k_out = view.kept_span(plan.origins, step, fact.k, plan.region or view.box_region(prepared.spectrum.shape[::-1]))
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
     k_lo = np.maximum(start - plan.dk / 2, k_in.ravel())
     k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out.ravel())
