@@ -26,6 +26,8 @@ from fdrender.scene import (
     WARP_FILTERS,
     WINDOWS,
     CameraSpec,
+    ClipPlane,
+    Keyframe,
     LightingSpec,
     LightSpec,
     OrbitSpec,
@@ -44,8 +46,13 @@ DOCS = REPO / "docs"
 SECTIONS = {
     "volume": VolumeSpec, "camera": CameraSpec, "render": RenderSpec, "transfer_function": TransferFunction,
     "transfer_function.points": TFPoint, "lighting": LightingSpec, "lighting.lights": LightSpec,
-    "output": OutputSpec, "orbit": OrbitSpec,
+    "output": OutputSpec, "orbit": OrbitSpec, "camera.keyframes": Keyframe, "render.clip": ClipPlane,
 }
+# arrays of tables: (section, key) of the array, and what each table needs besides the key checked
+TABLES = {"transfer_function.points": ("transfer_function", "points", {"value": 0.5}),
+          "lighting.lights": ("lighting", "lights", {"direction": [0, 0, 1]}),
+          "camera.keyframes": ("camera", "keyframes", {"frame": 0}),
+          "render.clip": ("render", "clip", {"normal": [0, 0, 1]})}
 # TOML keys that are no field: the parser turns each into transfer_function.points
 SOURCES_OF_POINTS = {"transfer_function": {"preset", "range", "paraview"}}
 # "one of" lists checked against the model's own tuple; the rest against the parser's message
@@ -89,12 +96,10 @@ def accepted_keys(section: str) -> set[str]:
     """The keys the parser accepts in `section`, from its message about an unknown key there."""
     bogus = {"bogus_key": 1}
     data = {**BASE}
-    if section == "transfer_function.points":
-        data["transfer_function"] = {"points": [{"value": 0.5, **bogus}]}
-        key = "transfer_function.points[0].bogus_key"
-    elif section == "lighting.lights":
-        data["lighting"] = {"lights": [{"direction": [0, 0, 1], **bogus}]}
-        key = "lighting.lights[0].bogus_key"
+    if section in TABLES:
+        home, array, needs = TABLES[section]
+        data[home] = {**data.get(home, {}), array: [{**needs, **bogus}]}
+        key = f"{section}[0].bogus_key"
     else:
         data[section] = {**data.get(section, {}), **bogus}
         key = f"{section}.bogus_key"
@@ -164,12 +169,10 @@ def test_documented_defaults_are_the_models(reference):
                 continue
             value = tomllib.loads(f"v = {literal.group(1)}")["v"]
             data = {name: dict(table) for name, table in BASE.items()}
-            if section == "transfer_function.points":
-                data["transfer_function"] = {"points": [{"value": 0.5, key: value}]}
-                parsed = parse_scene(data).transfer_function.points[0]
-            elif section == "lighting.lights":
-                data["lighting"] = {"lights": [{"direction": [0, 0, 1], key: value}]}
-                parsed = parse_scene(data).lighting.lights[0]
+            if section in TABLES:
+                home, array, needs = TABLES[section]
+                data[home] = {**data.get(home, {}), array: [{**needs, key: value}]}
+                parsed = getattr(getattr(parse_scene(data), home), array)[0]
             else:
                 data.setdefault(section, {})[key] = value
                 parsed = getattr(parse_scene(data), section)

@@ -29,7 +29,8 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
-_LATER_KEYS = (("transfer_function", "integration", "point"),)
+_LATER_KEYS = (("transfer_function", "integration", "point"), ("volume", "crop", None), ("render", "clip", []),
+               ("camera", "keyframes", []))
 
 
 def scene_hash(scene: Scene, camera: CameraSpec) -> str:
@@ -41,12 +42,12 @@ def scene_hash(scene: Scene, camera: CameraSpec) -> str:
 def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
     """The scene as rendered with `camera`, as plain JSON data: what `scene_hash` hashes (see the module)."""
     sections = {name: _plain(getattr(scene, name)) for name in ("camera", "render", "transfer_function", "lighting")}
+    sections["camera"] = _plain(camera)
+    sections["volume"] = _plain(dataclasses.replace(scene.volume, path=None))
     # keys added since files recorded hashes hash as before at their default (resume and goldens stay valid)
     for section, key, default in _LATER_KEYS:
         if sections[section].get(key) == default:
             del sections[section][key]
-    sections["camera"] = _plain(camera)
-    sections["volume"] = _plain(dataclasses.replace(scene.volume, path=None))
     sections["volume"]["source"] = _volume_source(scene)
     sections["output"] = {"bit_depth": scene.output.bit_depth, "range": _plain(scene.output.range)}
     return sections

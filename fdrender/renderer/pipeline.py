@@ -203,7 +203,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     acc = modes.new_accumulator(
         render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
         scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
-        iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing)
+        iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing,
+        cut=plan.region is not None and plan.region.cut)
     if hasattr(modes.get(render.mode), "bracket"):  # iso: the slice pass brackets each ray's crossing
         modes.get(render.mode).bracket(acc, prepared, scene, plan)
     fixed, per_slice = slab_costs(prepared, scene, plan)

@@ -9,9 +9,9 @@ cannot say: so a path over a pole (elevation ±90) turns the picture continuousl
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import fields, replace
 
-from fdrender.scene.model import CameraSpec, Keyframe, OrbitSpec
+# CameraSpec, OrbitSpec: fdrender.scene.model's, which calls this module (so it imports nothing of it)
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 Vector = tuple[float, float, float]
@@ -68,7 +68,7 @@ def axis_vector(axis: str | Vector) -> Vector:
     return _AXES[axis] if isinstance(axis, str) else _unit(axis)
 
 
-def orbit_orientation(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> tuple[Vector, Vector, Vector]:
+def orbit_orientation(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> tuple[Vector, Vector, Vector]:
     """(e, r', u') of orbit frame `frame`: the camera's own frame turned degrees·f/frames about the axis and
     tilted elevation·f/frames towards it.
 
@@ -100,7 +100,7 @@ def orbit_orientation(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> tuple
     return eye, right, _cross(eye, right)
 
 
-def frame_camera(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> CameraSpec:
+def frame_camera(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> "CameraSpec":
     """The camera of frame `frame` of the scene's path: keyframes where there are some, else the orbit."""
     if camera.keyframes:
         return keyframe_camera(camera, frame)
@@ -111,18 +111,17 @@ def frame_camera(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> CameraSpec
     return replace(camera, azimuth=azimuth, elevation=elevation, roll=roll)
 
 
-def keyframe_cameras(camera: CameraSpec) -> list[tuple[int, CameraSpec]]:
+def keyframe_cameras(camera: "CameraSpec") -> list[tuple[int, "CameraSpec"]]:
     """Each keyframe's whole camera: its keys, the others held from the keyframe before (the first: [camera])."""
     cameras, held = [], replace(camera, keyframes=())
     for key in camera.keyframes:
-        given = {name: getattr(key, name) for name in Keyframe.__dataclass_fields__
-                 if name != "frame" and getattr(key, name) is not None}
+        given = {f.name: getattr(key, f.name) for f in fields(key) if f.name != "frame" and getattr(key, f.name) is not None}
         held = replace(held, **given)
         cameras.append((key.frame, held))
     return cameras
 
 
-def keyframe_camera(camera: CameraSpec, frame: int) -> CameraSpec:
+def keyframe_camera(camera: "CameraSpec", frame: int) -> "CameraSpec":
     """The camera at `frame` between two keyframes (held before the first and after the last).
 
     Rule: with u = (f - f0) / (f1 - f0), the eye direction moves on the great circle from e0 to e1 at a

@@ -39,6 +39,7 @@ class Accumulator:
     voxel_unit: float = 1.0
     iso_value: float = 0.0
     step: np.ndarray | None = None  # world displacement along a ray per unit of k
+    cut: bool = False  # a crop box or clip planes cut the rays: a sample of weight 0 is off its ray's kept segment
     value: np.ndarray | None = None
     color: np.ndarray | None = None
     transmittance: np.ndarray | None = None
@@ -125,7 +126,7 @@ def new_accumulator(mode: str, shape: tuple[int, int], dtype, sampling_distance:
 
     compiled : {None, True, False} composite and iso with the compiled kernels once they pay for their
     start-up in this process (None), always (True), or never (False); see kernels_pay.
-    shading : lights, voxel_unit, iso_value, step (see Accumulator) where the mode uses them.
+    shading : lights, voxel_unit, iso_value, step, cut (see Accumulator) where the mode uses them.
     """
     acc = Accumulator(mode=mode, sampling_distance=sampling_distance, tf=tf, compiled=compiled, **shading)
     MODES[mode].start(acc, shape, dtype)

@@ -17,7 +17,7 @@ class Mip(modes.Mode):
         acc.value = np.full(shape, -np.inf, dtype=dtype)
 
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
-        if np.ndim(path):  # a sample whose ray keeps none of its interval (the box's edge, a crop, a clip) is not on it
+        if acc.cut and np.ndim(path):  # a sample whose ray keeps none of its interval (a crop, a clip) is not on it
             values = np.where(path > 0, values, values.dtype.type(-np.inf))
         np.maximum(acc.value[rows, cols], values, out=acc.value[rows, cols])
 
