@@ -77,7 +77,7 @@ def test_volpack_brainsmall():
 
 @pytest.mark.heavy
 @pytest.mark.parametrize("name, data", [("ct_head_bone", "Cranium.inv3"), ("ct_head_skin", "Cranium.inv3"),
-                                        ("mri_head", "ch2.nii.gz")])
+                                        ("ct_head_bone_open", "Cranium.inv3"), ("mri_head", "ch2.nii.gz")])
 def test_example_scenes_render(name, data):
     """Each example scene on a real scan renders a head that fills 10-70 % of the picture, upright (narrower near the
     crown than at the middle), on an opaque background, with the spacing taken from the file's header."""
