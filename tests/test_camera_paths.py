@@ -2,6 +2,7 @@
 on the camera frames the renderer uses (view.camera_frame, docs/design.md §1) against their geometry."""
 
 import math
+from itertools import pairwise
 
 import numpy as np
 import pytest
@@ -45,7 +46,7 @@ def test_an_orbit_about_x_goes_over_both_poles_without_flipping():
     path = frames_of(scene, frames + 1)
     elevations = [scene.frame_camera(f).elevation for f in range(frames)]
     assert max(elevations) == pytest.approx(90) and min(elevations) == pytest.approx(-90)
-    for (f0, r0, u0), (f1, r1, u1) in zip(path, path[1:], strict=False):
+    for (f0, r0, u0), (f1, r1, u1) in pairwise(path):
         assert angle(f0, f1) == pytest.approx(5, abs=1e-9)
         assert angle(u0, u1) == pytest.approx(5, abs=1e-9)
         assert angle(r0, r1) <= 1e-6
@@ -65,7 +66,7 @@ def test_an_elevation_sweep_through_the_pole_turns_the_picture_smoothly(start):
     for f, (forward, _, _) in enumerate(path):
         tilt = start + 60 * f / frames
         assert math.degrees(math.asin(-forward[2])) == pytest.approx(90 - abs(90 - tilt), abs=1e-9)
-    for (f0, _, u0), (f1, _, u1) in zip(path, path[1:], strict=False):
+    for (f0, _, u0), (f1, _, u1) in pairwise(path):
         assert angle(f0, f1) == pytest.approx(2, abs=1e-9)
         assert angle(u0, u1) == pytest.approx(2, abs=1e-9)
     assert all(np.all(np.isfinite(v)) for frame in path for v in frame)
@@ -103,8 +104,8 @@ def test_keyframes_over_the_pole_do_not_flip_the_picture(roll, turn):
         {"frame": 0, "azimuth": 0, "elevation": 60}, {"frame": 30, "azimuth": 180, "elevation": 60, "roll": roll}]}})
     path = frames_of(scene, 31)
     assert max(scene.frame_camera(f).elevation for f in range(31)) == pytest.approx(90)
-    turns = [angle(u0, u1) for (_, _, u0), (_, _, u1) in zip(path, path[1:], strict=False)]
-    for (f0, _, _), (f1, _, _) in zip(path, path[1:], strict=False):
+    turns = [angle(u0, u1) for (_, _, u0), (_, _, u1) in pairwise(path)]
+    for (f0, _, _), (f1, _, _) in pairwise(path):
         assert angle(f0, f1) == pytest.approx(2, abs=1e-9)
     if turn == 0:
         assert max(turns) == pytest.approx(2, abs=1e-9) and min(turns) == pytest.approx(2, abs=1e-9)

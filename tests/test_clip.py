@@ -196,8 +196,8 @@ BASE = {"volume": {"phantom": "marschner-lobb", "shape": [8, 8, 8]}, "transfer_f
      "<scene>: render.clip[0].normal: zero length (got [0, 0, 0]; expected [x, y, z], not all zero)"),
     ("render", {"clip": [{"point": [0, 0, 0]}]}, "<scene>: render.clip[0].normal: missing"),
     ("volume", {"crop": {"min": [0, -1, -1], "max": [1, 1, -1]}},
-     "<scene>: volume.crop: min >= max along z (got {min = [0, -1, -1], max = [1, 1, -1]}; expected "
-     "{min = [x, y, z], max = [x, y, z]} in world units, min < max on every axis)"),
+     ("<scene>: volume.crop: min >= max along z (got {min = [0, -1, -1], max = [1, 1, -1]}; expected "
+      "{min = [x, y, z], max = [x, y, z]} in world units, min < max on every axis)")),
     ("volume", {"crop": {"min": [0, 0, 0]}}, "<scene>: volume.crop: not a table of min and max"),
     ("render", {"clip": [{"normal": [0, 0, 1]}], "method": "standard", "mode": "iso", "iso_value": 0.5},
      '<scene>: render.clip: not with render.method = "standard" in render.mode = "iso"'),

@@ -409,9 +409,10 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     corner of which is not sampled here (the box's edge) may always cross. The intervals where a ray may
     cross are kept as runs of consecutive ones, `runs[p, m] = (start, end)` (the last run takes in every
     later one once all are used). Once its estimates have passed to the other side of iso beyond the bound
-    the ray surely crossed (`sure`). Only samples in the k interval [span_in, span_out] the pixel's ray keeps
-    (a crop box, clip planes) count: an interval that crosses an end of it may always cross. `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
-    may cross: the margin the refinement on the ray widens its chords by.
+    the ray surely crossed (`sure`). `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
+    may cross: the margin the refinement on the ray widens its chords by. Only samples in the k interval
+    [span_in, span_out] that the pixel's ray keeps (a crop box, clip planes; +-inf: all) count, and an
+    interval that crosses an end of it may always cross.
     """
     n_i, n_j = values.shape
     for p in range(rows.shape[0]):

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields, replace
+from typing import Any
 
-# CameraSpec, OrbitSpec: fdrender.scene.model's, which calls this module (so it imports nothing of it)
+# fdrender.scene.model's CameraSpec and OrbitSpec: model calls this module, so it imports nothing of model
+CameraSpec = OrbitSpec = Any
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 Vector = tuple[float, float, float]
@@ -68,7 +70,7 @@ def axis_vector(axis: str | Vector) -> Vector:
     return _AXES[axis] if isinstance(axis, str) else _unit(axis)
 
 
-def orbit_orientation(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> tuple[Vector, Vector, Vector]:
+def orbit_orientation(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> tuple[Vector, Vector, Vector]:
     """(e, r', u') of orbit frame `frame`: the camera's own frame turned degrees·f/frames about the axis and
     tilted elevation·f/frames towards it.
 
@@ -100,7 +102,7 @@ def orbit_orientation(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> t
     return eye, right, _cross(eye, right)
 
 
-def frame_camera(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> "CameraSpec":
+def frame_camera(camera: CameraSpec, orbit: OrbitSpec, frame: int) -> CameraSpec:
     """The camera of frame `frame` of the scene's path: keyframes where there are some, else the orbit."""
     if camera.keyframes:
         return keyframe_camera(camera, frame)
@@ -111,7 +113,7 @@ def frame_camera(camera: "CameraSpec", orbit: "OrbitSpec", frame: int) -> "Camer
     return replace(camera, azimuth=azimuth, elevation=elevation, roll=roll)
 
 
-def keyframe_cameras(camera: "CameraSpec") -> list[tuple[int, "CameraSpec"]]:
+def keyframe_cameras(camera: CameraSpec) -> list[tuple[int, CameraSpec]]:
     """Each keyframe's whole camera: its keys, the others held from the keyframe before (the first: [camera])."""
     cameras, held = [], replace(camera, keyframes=())
     for key in camera.keyframes:
@@ -121,7 +123,7 @@ def keyframe_cameras(camera: "CameraSpec") -> list[tuple[int, "CameraSpec"]]:
     return cameras
 
 
-def keyframe_camera(camera: "CameraSpec", frame: int) -> "CameraSpec":
+def keyframe_camera(camera: CameraSpec, frame: int) -> CameraSpec:
     """The camera at `frame` between two keyframes (held before the first and after the last).
 
     Rule: with u = (f - f0) / (f1 - f0), the eye direction moves on the great circle from e0 to e1 at a

@@ -199,7 +199,8 @@ def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
     sign = fact.front_to_back  # s = sign k grows along the rays
     sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
     start, end = sign * intermediate[2:].reshape(2, _RUNS, -1)  # (runs, pixels), in s
-    k_in, k_out = view.kept_span(plan.origins, step, fact.k, plan.region or view.box_region(prepared.spectrum.shape[::-1]))
+    region = plan.region or view.box_region(prepared.spectrum.shape[::-1])
+    k_in, k_out = view.kept_span(plan.origins, step, fact.k, region)  # the box, cut to the crop and clip planes
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
     k_lo = np.maximum(start - plan.dk / 2, k_in.ravel())
     k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out.ravel())
