@@ -2,6 +2,7 @@
 against the crop box that keeps the same half, in every mode."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -118,14 +119,16 @@ TF = TransferFunction((TFPoint(-0.5, (0.2, 0.4, 1.0), 0.4), TFPoint(0.0, (1.0, 1
                        TFPoint(0.3, (1.0, 0.8, 0.3), 0.2), TFPoint(1.0, (1.0, 1.0, 1.0), 0.6)))
 
 
-@pytest.mark.parametrize("mode", ["composite", "mip", "xray", "iso"])
+@pytest.mark.parametrize("mode", ["composite", "preintegrated", "mip", "xray", "iso"])
 def test_a_plane_and_the_crop_box_that_keep_the_same_half_agree(blobs, mode):
     """Two ways to keep x >= 1.3 (world): a clip plane (cut per ray from a table of each ray's span) and a crop
     box (the slices' cells and windows cut to it). They are different code, and render the same frame in every
-    mode: within 1e-5 of the frame's range, and the same coverage."""
+    mode (and pre-integrated compositing): within 1e-5 of the frame's range, and the same coverage."""
     frames = []
+    tf = replace(TF, integration="preintegrated") if mode == "preintegrated" else TF
+    mode = "composite" if mode == "preintegrated" else mode
     for crop, planes in ((((1.3, -99.0, -99.0), (99.0, 99.0, 99.0)), ()), (None, (ClipPlane((1.3, 0.0, 0.0), (1.0, 0.0, 0.0)),))):
-        scene = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING, crop=crop), transfer_function=TF,
+        scene = Scene(volume=VolumeSpec(shape=SHAPE, spacing=SPACING, crop=crop), transfer_function=tf,
                       render=RenderSpec(mode=mode, clip=planes, iso_value=0.4 if mode == "iso" else None))
         frames.append(pipeline.render_frame(prepare(scene, blobs), scene, CameraSpec(azimuth=50, elevation=25, zoom=1.5)))
     by_crop, by_plane = frames

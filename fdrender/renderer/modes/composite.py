@@ -83,8 +83,8 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
     """Pre-integrated compositing (optics.classify_segments): each sample adds the segment from the ray's
     previous sample to it, of the length the sample stands for (`path`: the sampling distance inside the
     box, less where the ray enters or leaves it), so that the segments' lengths add up to the point rule's
-    and a constant field composites exactly as it does. A ray's first sample has no previous one: its
-    segment is constant.
+    and a constant field composites exactly as it does. A ray's first sample has no previous one, nor has the
+    first after a crop box's or clip plane's cut: its segment is constant.
 
     Shaded, the segment's colour is lit with the normal at its middle: the mean of its two ends' gradients
     (the gradient varies linearly along the segment as the scalar does).
@@ -109,6 +109,8 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
     acc.color[:, rows, cols] += color * (transmittance * alpha)
     transmittance *= 1 - alpha
     transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
+    if acc.cut and np.ndim(path):  # a sample off its ray's kept segment is no front: the next one starts it
+        values = np.where(path > 0, values, values.dtype.type(np.nan))
     acc.value[rows, cols] = values
 
 
