@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fdrender.scene import paths
 from fdrender.scene.vocabulary import Vocabulary
 
 # Per-axis tuples (shape, spacing, target) are in (x, y, z) order, as docs/design.md §1 promises.
@@ -177,6 +178,4 @@ class Scene:
 
     def frame_camera(self, frame: int) -> CameraSpec:
         """The camera of frame `frame`: the orbit's or the keyframes' (fdrender.scene.paths)."""
-        from fdrender.scene import paths  # noqa: PLC0415 - model is imported by paths
-
         return paths.frame_camera(self.camera, self.orbit, frame)

@@ -12,7 +12,7 @@ import math
 from dataclasses import fields, replace
 from typing import Any
 
-# fdrender.scene.model's CameraSpec and OrbitSpec: model calls this module, so it imports nothing of model
+# fdrender.scene.model's CameraSpec and OrbitSpec: model calls this module, which imports nothing of model
 CameraSpec = OrbitSpec = Any
 
 _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
