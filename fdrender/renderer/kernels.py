@@ -395,8 +395,8 @@ def _may_cross(runs, run_count, gap, p, start, end):
 
 
 @_jit
-def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, top, left, values,
-                k, dk, iso, safety, rounding):
+def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, span_in, span_out,
+                top, left, values, k, dk, iso, safety, rounding):
     """modes.iso's bracket for one slice: each final pixel's ray (at intermediate-image coordinates rows,
     cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
     within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
@@ -410,7 +410,9 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     cross are kept as runs of consecutive ones, `runs[p, m] = (start, end)` (the last run takes in every
     later one once all are used). Once its estimates have passed to the other side of iso beyond the bound
     the ray surely crossed (`sure`). `bend` keeps the largest |f_kk| (per k^2, times `safety`) where the ray
-    may cross: the margin the refinement on the ray widens its chords by.
+    may cross: the margin the refinement on the ray widens its chords by. Only samples in the k interval
+    [span_in, span_out] that the pixel's ray keeps (a crop box, clip planes; +-inf: all) count, and an
+    interval that crosses an end of it may always cross.
     """
     n_i, n_j = values.shape
     # per cell of four rays, the bilinear bound from the largest second difference across the rays at its
@@ -433,6 +435,14 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     for p in range(rows.shape[0]):
         if not np.isnan(sure[p]):
             continue
+        entering = False
+        if span_in[p] > -np.inf or span_out[p] < np.inf:
+            if not span_in[p] <= k <= span_out[p]:  # not on the kept ray: what it may hold there does not count
+                if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+                    _may_cross(runs, run_count, gap, p, k - dk, k)
+                previous[p], before_previous[p] = np.nan, np.nan
+                continue
+            entering = not span_in[p] <= k - dk <= span_out[p]
         fr, fc = rows[p] - top, cols[p] - left
         r0, c0 = int(np.floor(fr)), int(np.floor(fc))
         if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
@@ -449,7 +459,7 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
         width = cell_width[r0, c0]
         p1, p2 = previous[p], before_previous[p]
         if np.isnan(p1):  # the ray's first sample inside the window
-            if abs(estimate) <= width:
+            if entering or abs(estimate) <= width:
                 _may_cross(runs, run_count, gap, p, k - dk, k)
         else:
             if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
