@@ -10,6 +10,10 @@ from fdrender.errors import OutputError
 from fdrender.io.image import read_image, write_frame
 from fdrender.renderer.pipeline import Frame
 
+# the straight-alpha rule of the linear values, without a background (the defaults are tests/test_outputs.py's)
+LINEAR = {"background": None, "encoding": "linear"}
+# mip and xray values: the gray map's code values are t itself, sRGB-encoded as a viewer shows them
+VALUES = {"background": None}
 
 def composite_frame(h=5, w=7, seed=0):
     rng = np.random.default_rng(seed)
@@ -76,7 +80,7 @@ def test_png_composite_is_straight_alpha(tmp_path, bits):
     """A composite frame's premultiplied colour is written to PNG as straight colour (divided by alpha, clipped,
     rounded) at 8 and 16 bits, a pixel of alpha 0 as colour 0 rather than NaN, and the metadata as a text chunk."""
     frame = composite_frame()
-    write_frame(tmp_path / "c.png", frame, bit_depth=bits, metadata={"scene": "s.toml"})
+    write_frame(tmp_path / "c.png", frame, bit_depth=bits, metadata={"scene": "s.toml"}, **LINEAR)
     pixels, channels, meta = read_image(tmp_path / "c.png")
     top = (1 << bits) - 1
     assert channels == ["R", "G", "B", "A"] and pixels.shape == (5, 7, 4)
@@ -94,7 +98,7 @@ def test_png_8_bit_known_values(tmp_path):
     out-of-range values clip to 0 and 255."""
     # premultiplied (0.25, 0.1, 0.6) at A = 0.5 -> straight (0.5, 0.2, 1.2 -> clipped 1.0)
     rgba = np.array([[[0.25, 0.1, 0.6, 0.5], [2.0, -1.0, 0.0, 1.0]]], dtype=np.float32)
-    write_frame(tmp_path / "k.png", Frame(rgba=rgba, mode="composite"))
+    write_frame(tmp_path / "k.png", Frame(rgba=rgba, mode="composite"), **LINEAR)
     pixels, _, _ = read_image(tmp_path / "k.png")
     np.testing.assert_array_equal(np.rint(pixels * 255).astype(int),
                                   [[[128, 51, 255, 128], [255, 0, 0, 255]]])
@@ -103,7 +107,7 @@ def test_png_8_bit_known_values(tmp_path):
 def test_png_16_bit_keeps_more_levels(tmp_path):
     """A 1000-step ramp written at 16 bits keeps all 1000 levels, each the rounded value times 65535."""
     ramp = np.linspace(0, 1, 1000, dtype=np.float32)[None, :]
-    write_frame(tmp_path / "r.png", value_frame(ramp), bit_depth=16, value_range=(0.0, 1.0))
+    write_frame(tmp_path / "r.png", value_frame(ramp), bit_depth=16, value_range=(0.0, 1.0), **VALUES)
     pixels, _, _ = read_image(tmp_path / "r.png")
     assert len(np.unique(pixels[..., 0])) == 1000
     np.testing.assert_array_equal(np.rint(pixels[0, :, 0] * 65535), np.rint(ramp[0].astype(np.float64) * 65535))
@@ -114,7 +118,7 @@ def test_png_value_range_mapping(tmp_path, mode):
     """For MIP and x-ray frames, value_range (0, 3) maps values linearly to grey (1.5 -> 128) and clips below and
     above, with alpha 1."""
     values = [[-1.0, 0.0, 1.5, 3.0, 10.0]]
-    write_frame(tmp_path / "v.png", value_frame(values, mode), value_range=(0.0, 3.0))
+    write_frame(tmp_path / "v.png", value_frame(values, mode), value_range=(0.0, 3.0), **VALUES)
     pixels, _, _ = read_image(tmp_path / "v.png")
     np.testing.assert_array_equal(np.rint(pixels[0, :, 0] * 255), [0, 0, 128, 255, 255])
     np.testing.assert_array_equal(pixels[0, :, 0], pixels[0, :, 2])
@@ -126,16 +130,17 @@ def test_png_auto_range_uses_covered_pixels_only(tmp_path):
     the range."""
     values = [[100.0, 2.0, 4.0, 6.0]]
     alpha = [[0.0, 1.0, 1.0, 1.0]]  # the 100 lies outside the volume's box: it must not set the range
-    write_frame(tmp_path / "a.png", value_frame(values, "mip", alpha), bit_depth=16)
+    write_frame(tmp_path / "a.png", value_frame(values, "mip", alpha), bit_depth=16, **VALUES)
     pixels, _, _ = read_image(tmp_path / "a.png")
-    np.testing.assert_array_equal(np.rint(pixels[0, :, 0] * 65535), [65535, 0, 32768, 65535])
+    np.testing.assert_array_equal(np.rint(pixels[0, :, 0] * 65535), [0, 0, 32768, 65535])
+    # (pixel 0: A = 0 and no background, so no colour: straight RGB is 0 where nothing covers the pixel)
     np.testing.assert_array_equal(pixels[0, :, 3], [0.0, 1.0, 1.0, 1.0])  # alpha as given
 
 
 def test_png_constant_image_is_zero(tmp_path):
     """A constant x-ray image, whose automatic range is empty, is written as black with alpha 1 instead of dividing
     by zero."""
-    write_frame(tmp_path / "z.png", value_frame(np.full((2, 3), 5.0), "xray"))
+    write_frame(tmp_path / "z.png", value_frame(np.full((2, 3), 5.0), "xray"), **VALUES)
     pixels, _, _ = read_image(tmp_path / "z.png")
     assert np.all(pixels[..., :3] == 0.0) and np.all(pixels[..., 3] == 1.0)
 

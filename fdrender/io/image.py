@@ -12,6 +12,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from fdrender.errors import FdrenderError, OutputError
+from fdrender.io import colormap
 from fdrender.renderer import modes
 from fdrender.scene import OUTPUT_EXTENSIONS, PNG_BIT_DEPTHS
 
@@ -25,6 +26,10 @@ if TYPE_CHECKING:  # pipeline imports the stages; image only needs the type
 # gets written.
 _OIIO_FORMATS = {".exr": "openexr", ".png": "png"}
 METADATA_PREFIX = "fdrender:"
+# what a PNG is composited over where the scene names no background: opaque black (docs/scene.md, [render])
+DEFAULT_PNG_BACKGROUND = (0.0, 0.0, 0.0, 1.0)
+# OIIO's PNG writer tags "sRGB" with the sRGB, gAMA 1/2.2 and cHRM chunks and "linear" with gAMA 1.0 alone
+_PNG_COLOR_SPACES = {"srgb": "sRGB", "linear": "linear"}
 _RGBA = ("R", "G", "B", "A")
 
 
@@ -36,6 +41,10 @@ def write_frame(
     value_range: tuple[float, float] | None = None,
     metadata: Mapping[str, object] | None = None,
     temporary_tag: str | None = None,
+    background: tuple[float, float, float, float] | None = DEFAULT_PNG_BACKGROUND,
+    encoding: str = "srgb",
+    colormap: str = "gray",
+    colorbar: str | None = None,
 ) -> None:
     """Write a frame to an EXR or PNG file, atomically.
 
@@ -59,14 +68,25 @@ def write_frame(
     temporary_tag : str, optional
         Put in the temporary file's name ('.<name>.<tag>-<hex>.tmp<ext>'), so the run that owns the frames
         can remove what its own killed writers left, and nobody else's (fdrender.run.frames.remove_temporaries).
+    background : (r, g, b, a) or None
+        PNG only: straight linear RGBA the frame is composited over (None: none, the frame's A is kept).
+        Default opaque black.
+    encoding : {'srgb', 'linear'}
+        PNG only: 'srgb' writes sRGB-encoded code values and tags the file sRGB (sRGB, gAMA, cHRM chunks);
+        'linear' writes the linear values as they are, tagged gAMA 1.0.
+    colormap : str
+        PNG of a 'mip' or 'xray' frame: the colour map of fdrender.io.colormap the range maps onto.
+    colorbar : str, optional
+        PNG of a 'mip' or 'xray' frame: draw the colour map's legend, its range and this unit label in a
+        strip right of the frame (the file is wider than the frame by `colorbar_width(height)`).
 
     Notes
     -----
     EXR: linear, premultiplied 32-bit float RGBA as the frame holds it, then one channel per AOV under
-    its own name (e.g. 'Z', 'N.X'); zip compression.
-    PNG: straight-alpha RGBA. For 'composite' frames RGB = RGBA / A where A > 0, else 0.
-    No colour transform is applied: the linear values are quantised as they are (no linear -> sRGB
-    encoding), although OIIO's PNG writer tags the file sRGB. AOVs are not written to PNG.
+    its own name (e.g. 'Z', 'N.X'); zip compression. No background: A is the coverage.
+    PNG: the frame's linear premultiplied colour (a 'mip' or 'xray' value: its colour-map colour, decoded to
+    linear, times A) over `background`, in linear light, then straight alpha, then `encoding`, rounded to
+    nearest. AOVs are not written to PNG.
 
     Raises
     ------
@@ -81,7 +101,7 @@ def write_frame(
     if fmt == "openexr":
         pixels, spec = _exr_pixels(frame)
     else:
-        pixels, spec = _png_pixels(path, frame, bit_depth, value_range)
+        pixels, spec = _png_pixels(path, frame, bit_depth, value_range, background, encoding, colormap, colorbar)
     for name, value in attributes.items():
         spec.attribute(name, value)
     _write_atomic(path, fmt, spec, pixels, temporary_tag)
@@ -163,25 +183,24 @@ def _exr_pixels(frame: Frame) -> tuple[np.ndarray, oiio.ImageSpec]:
     return pixels, spec
 
 
-def _png_pixels(path: Path, frame: Frame, bit_depth: int, value_range) -> tuple[np.ndarray, oiio.ImageSpec]:
+def _png_pixels(path: Path, frame: Frame, bit_depth: int, value_range, background, encoding: str, colormap_name: str,
+                colorbar: str | None) -> tuple[np.ndarray, oiio.ImageSpec]:
     if bit_depth not in PNG_BIT_DEPTHS:
         raise OutputError(
             f"{path}: invalid PNG bit depth (got {bit_depth!r}; expected {' or '.join(map(str, PNG_BIT_DEPTHS))})"
         )
-    rgba = np.asarray(frame.rgba, dtype=np.float64)
-    alpha = rgba[..., 3]
+    if encoding not in _PNG_COLOR_SPACES:
+        raise OutputError(f"{path}: invalid PNG encoding (got {encoding!r}; expected one of {', '.join(_PNG_COLOR_SPACES)})")
     if frame.mode not in modes.MODES:
         raise OutputError(
             f"{path}: cannot map mode {frame.mode!r} to PNG (got {frame.mode!r}; "
             f"expected one of {', '.join(modes.MODES)})"
         )
-    if modes.get(frame.mode).premultiplied:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            rgb = np.where(alpha[..., None] > 0, rgba[..., :3] / alpha[..., None], 0.0)
-    else:  # a raw value: the range maps to [0, 1]
-        lo, hi = _value_range(path, rgba, value_range)
-        rgb = (rgba[..., :3] - lo) / (hi - lo) if hi > lo else np.zeros_like(rgba[..., :3])
-    straight = np.concatenate([rgb, alpha[..., None]], axis=2)
+    straight, value_range = display_rgba(path, frame, value_range, background, colormap_name)
+    if colorbar is not None and not modes.get(frame.mode).premultiplied:
+        straight = _with_colorbar(straight, value_range, colormap_name, colorbar, background)
+    if encoding == "srgb":
+        straight[..., :3] = colormap.srgb_encode(straight[..., :3])
     straight = np.clip(np.nan_to_num(straight, nan=0.0), 0.0, 1.0)
     top = (1 << bit_depth) - 1
     dtype, typedesc = (np.uint8, oiio.UINT8) if bit_depth == 8 else (np.uint16, oiio.UINT16)
@@ -193,7 +212,78 @@ def _png_pixels(path: Path, frame: Frame, bit_depth: int, value_range) -> tuple[
     spec.alpha_channel = 3
     # OIIO assumes premultiplied data and would divide by alpha again; ours is already straight.
     spec.attribute("oiio:UnassociatedAlpha", 1)
+    spec.attribute("oiio:ColorSpace", _PNG_COLOR_SPACES[encoding])
     return pixels, spec
+
+
+def display_rgba(path: Path, frame: Frame, value_range=None, background=DEFAULT_PNG_BACKGROUND,
+                 colormap_name: str = "gray") -> tuple[np.ndarray, tuple[float, float] | None]:
+    """(straight linear RGBA (H, W, 4) float64 of what a PNG shows, the value range used or None).
+
+    composite and iso frames: their premultiplied colour; mip and xray: the colour map's colour at
+    (value - lo) / (hi - lo), clipped to [0, 1], decoded to linear and premultiplied by A. Then over the
+    straight linear `background` (None: none), and divided by the resulting alpha.
+    """
+    rgba = np.asarray(frame.rgba, dtype=np.float64)
+    alpha = np.clip(np.nan_to_num(rgba[..., 3], nan=0.0), 0.0, 1.0)
+    used = None
+    if modes.get(frame.mode).premultiplied:
+        premultiplied = np.nan_to_num(rgba[..., :3], nan=0.0)
+    else:  # a raw value: the range maps to [0, 1], then the colour map
+        lo, hi = used = _value_range(path, rgba, value_range)
+        t = (rgba[..., 0] - lo) / (hi - lo) if hi > lo else np.zeros_like(rgba[..., 0])
+        premultiplied = colormap.srgb_decode(colormap.lookup(colormap_name, t)) * alpha[..., None]
+    if background is not None:
+        back = np.asarray(background, dtype=np.float64)
+        premultiplied = premultiplied + (1 - alpha[..., None]) * back[:3] * back[3]
+        alpha = alpha + (1 - alpha) * back[3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rgb = np.where(alpha[..., None] > 0, premultiplied / alpha[..., None], 0.0)
+    return np.concatenate([rgb, alpha[..., None]], axis=2), used
+
+
+def frame_range(frame: Frame) -> tuple[float, float]:
+    """A mip or xray frame's own (min, max) over the pixels with A > 0 ((0, 0) where there is none)."""
+    return _value_range(Path("<frame>"), np.asarray(frame.rgba, dtype=np.float64), None)
+
+
+def colorbar_width(height: int) -> int:
+    """The width of the colour-bar strip beside a frame `height` pixels high."""
+    margin, bar, text = _colorbar_layout(height)
+    return 3 * margin + bar + int(text * 0.62 * 9)
+
+
+def _colorbar_layout(height: int) -> tuple[int, int, int]:
+    """(margin, bar width, font size) in pixels, from the frame's height."""
+    return max(2, height // 16), max(4, height // 20), max(8, min(16, height // 12))
+
+
+def _with_colorbar(straight: np.ndarray, value_range, colormap_name: str, units: str, background) -> np.ndarray:
+    """The frame with a strip on its right: the colour map from lo (bottom) to hi (top), the two values and
+    the units, over the frame's background; the text is white on a dark background and black on a light one."""
+    height = straight.shape[0]
+    margin, bar, size = _colorbar_layout(height)
+    width = colorbar_width(height)
+    back = np.asarray(background if background is not None else (0.0, 0.0, 0.0, 0.0), dtype=np.float64)
+    strip = np.empty((height, width, 4))
+    strip[...] = back
+    top, bottom = margin, height - margin
+    t = np.linspace(1.0, 0.0, max(bottom - top, 1))
+    strip[top:bottom, margin:margin + bar, :3] = colormap.srgb_decode(colormap.lookup(colormap_name, t))[:, None, :]
+    strip[top:bottom, margin:margin + bar, 3] = 1.0
+    lo, hi = value_range
+    luminance = float(back[:3] @ (0.2126, 0.7152, 0.0722)) * back[3]
+    ink = (0.0, 0.0, 0.0, 1.0) if luminance > 0.18 else (1.0, 1.0, 1.0, 1.0)  # 0.18: middle grey in linear light
+    buf = oiio.ImageBuf(np.ascontiguousarray(strip, dtype=np.float32))
+    x = 2 * margin + bar
+    labels = [(f"{hi:.4g}", top + size), (f"{lo:.4g}", bottom)]
+    if units:
+        labels.append((units, (top + bottom + size) // 2))
+    for text, y in labels:
+        if not oiio.ImageBufAlgo.render_text(buf, x, int(y), text, size, "", ink):
+            _global_error()  # no font: the bar without its labels is still right
+    drawn = np.asarray(buf.get_pixels(oiio.FLOAT), dtype=np.float64).reshape(height, width, 4)
+    return np.concatenate([straight, drawn], axis=1)
 
 
 def _value_range(path: Path, rgba: np.ndarray, value_range) -> tuple[float, float]:

@@ -123,7 +123,7 @@ def write_to_file(scene: Scene, frame: int, camera, rendered, path: Path, *, det
                   temporary_tag: str | None = None, voxels_digest: str | None = None) -> Path:
     """Write a rendered frame of `scene` (atomically, its folder made) with the metadata every output records.
 
-    bit_depth, value_range : PNG only; default the scene's output.bit_depth and output.range.
+    bit_depth, value_range : PNG only; default the scene's output.bit_depth and value_range(scene, ...).
     voxels_digest : the sha256 of the voxels where the scene's volume is an array (it names no file): the
     recorded scene hash then covers them, so frames of two arrays never share one.
     """
@@ -136,10 +136,96 @@ def write_to_file(scene: Scene, frame: int, camera, rendered, path: Path, *, det
     if voxels_digest is not None:
         metadata["scene"] = "<array>"
         metadata["scene_hash"] = hashlib.sha256((metadata["scene_hash"] + voxels_digest).encode()).hexdigest()
-    image.write_frame(path, rendered, bit_depth=bit_depth or scene.output.bit_depth,
-                      value_range=value_range if value_range is not None else scene.output.range, metadata=metadata,
-                      temporary_tag=temporary_tag)
+    used, rule = value_range_of(scene, rendered, value_range)
+    if used is not None:  # what the PNG maps to 0 and 1, so the mapping can be recovered (fdrender info)
+        metadata["range"] = f"{used[0]!r} {used[1]!r}"
+        metadata["range_rule"] = rule
+    output = scene.output
+    image.write_frame(path, rendered, bit_depth=bit_depth or output.bit_depth, value_range=used, metadata=metadata,
+                      temporary_tag=temporary_tag, background=png_background(scene), encoding=output.encoding,
+                      colormap=output.colormap, colorbar=colorbar_units(scene) if output.colorbar else None)
     return path
+
+
+def png_background(scene: Scene) -> tuple[float, float, float, float] | None:
+    """What a PNG of the scene is composited over: render.background, else opaque black. A composite frame's
+    rays were composited over a background the scene names already, so its PNG adds none."""
+    from fdrender.io.image import DEFAULT_PNG_BACKGROUND
+
+    background = scene.render.background
+    if scene.render.mode == "composite":
+        return DEFAULT_PNG_BACKGROUND if background is None else None
+    return DEFAULT_PNG_BACKGROUND if background is None else background
+
+
+def colorbar_units(scene: Scene) -> str:
+    """The colour bar's unit label: output.units, else what the mode's values are."""
+    if scene.output.units:
+        return scene.output.units if scene.render.mode == "mip" else f"{scene.output.units} x voxel"
+    return "value" if scene.render.mode == "mip" else "value x voxel"
+
+
+def value_range_of(scene: Scene, rendered, value_range=None) -> tuple[tuple[float, float] | None, str]:
+    """(the range a mip or xray frame's values map from, the rule that gave it); (None, "") in other modes.
+
+    The rule, in order: `value_range` given by the caller; output.range; for an orbit (orbit.frames > 1) of a
+    volume file or phantom, `steady_range`, one range for every frame; else the frame's own min..max.
+    """
+    if scene.render.mode not in ("mip", "xray"):
+        return None, ""
+    if value_range is not None:
+        return tuple(value_range), "given"
+    if scene.output.range is not None:
+        return scene.output.range, "output.range"
+    if scene.orbit.frames > 1 and (scene.volume.path is not None or scene.volume.phantom is not None):
+        steady = steady_range(scene)
+        if steady is not None:
+            return steady, f"orbit: {scene.render.mode} bound from the volume"
+    from fdrender.io import image
+
+    return image.frame_range(rendered), "frame min..max"
+
+
+def steady_range(scene: Scene) -> tuple[float, float] | None:
+    """One range for all of an orbit's mip or xray frames, a bound that holds in every view (docs/scene.md).
+
+    mip: [min, max] of the voxels (the sinc interpolant's overshoot between them clips).
+    xray: [D min(v_min, 0), D max(v_max, 0)], D the box's diagonal in voxel units: no ray is longer.
+    None where the bound is empty (a constant zero volume).
+    """
+    import math
+
+    lo, hi = _voxel_range(scene.volume)
+    if scene.render.mode == "xray":
+        h = min(scene.volume.spacing)
+        nx, ny, nz = _voxel_shape(scene.volume)
+        diagonal = math.hypot(nx * scene.volume.spacing[0], ny * scene.volume.spacing[1],
+                              nz * scene.volume.spacing[2]) / h
+        lo, hi = diagonal * min(lo, 0.0), diagonal * max(hi, 0.0)
+    return (lo, hi) if hi > lo else None
+
+
+_ranges: dict = {}  # VolumeSpec -> ((nx, ny, nz), (min, max)): an orbit's frames read the voxels once
+
+
+def _voxel_stats(volume):
+    if volume not in _ranges:
+        import numpy as np
+
+        from fdrender.io import volume as volume_module
+
+        data = volume_module.load_volume(volume)
+        _ranges.clear()  # one volume at a time
+        _ranges[volume] = (data.shape[::-1], (float(np.min(data)), float(np.max(data))))
+    return _ranges[volume]
+
+
+def _voxel_range(volume) -> tuple[float, float]:
+    return _voxel_stats(volume)[1]
+
+
+def _voxel_shape(volume) -> tuple[int, int, int]:
+    return _voxel_stats(volume)[0]
 
 
 def remove_temporaries(paths: list[Path], tag: str) -> None:

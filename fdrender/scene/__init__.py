@@ -2,13 +2,16 @@
 
 from fdrender.scene.model import (
     BOUNDARIES,
+    COLORMAPS,
     INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
     MODES,
+    MOVIE_EXTENSIONS,
     OUTPUT_EXTENSIONS,
     PHANTOMS,
     PNG_BIT_DEPTHS,
+    PNG_ENCODINGS,
     PRECISIONS,
     SPACING_MAX_RATIO,
     SPACING_RANGE,
@@ -29,7 +32,8 @@ from fdrender.scene.overrides import split_override
 from fdrender.scene.parse import load_scene, parse_scene
 
 __all__ = [
-    "BOUNDARIES", "INTEGRATIONS", "MAX_LIGHTS", "METHODS", "MODES", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PRECISIONS",
+    "BOUNDARIES", "COLORMAPS", "INTEGRATIONS", "MAX_LIGHTS", "METHODS", "MODES", "MOVIE_EXTENSIONS", "OUTPUT_EXTENSIONS", "PHANTOMS", "PNG_BIT_DEPTHS", "PNG_ENCODINGS",
+    "PRECISIONS",
     "SPACING_MAX_RATIO", "SPACING_RANGE", "WARP_FILTERS", "WINDOWS", "CameraSpec", "LightSpec", "LightingSpec",
     "OrbitSpec", "OutputSpec", "RenderSpec", "Scene", "TFPoint", "TransferFunction", "VolumeSpec", "load_scene",
     "parse_scene", "split_override",

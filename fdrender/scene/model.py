@@ -25,6 +25,12 @@ WINDOWS = ("none", "hann", "hamming", "tukey")  # spectral windows against ringi
 PHANTOMS = ("marschner-lobb",)
 OUTPUT_EXTENSIONS = (".exr", ".png")
 PNG_BIT_DEPTHS = (8, 16)
+# how PNG code values stand for the linear values: "srgb" encoded with the sRGB curve and tagged sRGB (what
+# viewers show right), "linear" as they are, tagged gAMA 1.0 (fdrender.io.image)
+PNG_ENCODINGS = ("srgb", "linear")
+# the colour maps of scalar frames (mip, xray) in PNGs and movies: the cmap package's (fdrender.io.colormap)
+COLORMAPS = ("gray", "viridis", "magma", "inferno", "plasma", "cividis", "turbo")
+MOVIE_EXTENSIONS = (".mp4", ".webm", ".gif")
 # how composite classifies the ray between samples: "point" the transfer function at each sample,
 # "preintegrated" each segment between two samples with the scalar linear along it (fdrender.renderer.optics)
 INTEGRATIONS = ("point", "preintegrated")
@@ -75,7 +81,9 @@ class RenderSpec:
     method: str = "fourier"
     mode: str = "composite"
     sampling_distance: float = 0.5  # voxel units along the ray
-    background: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # RGBA, composite only
+    # RGBA, straight, linear; None: the default of each output (transparent in EXRs, opaque black in PNGs).
+    # composite rays are composited over it; the other modes' PNGs are (their EXRs keep the coverage in A)
+    background: tuple[float, float, float, float] | None = None
     precision: str = "float32"
     warp: str = "bspline5"
     shading: bool = False  # composite: Blinn-Phong lighting of every sample ([lighting]); iso is always shaded
@@ -123,7 +131,16 @@ class LightingSpec:
 class OutputSpec:
     path: Path = Path("out/frame.exr")  # relative to the current directory; may hold {frame}
     bit_depth: int = 8  # PNG only: one of PNG_BIT_DEPTHS
-    range: tuple[float, float] | None = None  # mip/xray PNG: value mapped to 0 and 1; None: frame min..max
+    # mip/xray PNG: value mapped to 0 and 1; None: an orbit's bound from the volume, one frame's own min..max
+    range: tuple[float, float] | None = None
+    encoding: str = "srgb"  # PNG only: one of PNG_ENCODINGS
+    colormap: str = "gray"  # mip/xray PNG and movie: one of COLORMAPS
+    colorbar: bool = False  # mip/xray PNG: a legend of the colour map, its range and units beside the frame
+    units: str = ""  # the colour bar's unit label (mip: the data's; xray: the data's times voxel units)
+    movie: Path | None = None  # an orbit's frames also as one movie (.mp4, .webm, .gif); relative to the cwd
+    fps: float = 24.0  # the movie's frames per second
+    quality: int = 8  # the movie's quality, 1 (smallest) .. 10 (best)
+    loop: bool = True  # .gif: play for ever (true) or once
 
     def frame_path(self, frame: int) -> Path:
         """The file of orbit frame `frame`: `path` with its ``{frame}`` placeholder filled in."""

@@ -35,12 +35,15 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _vector,
 )
 from fdrender.scene.model import (
+    COLORMAPS,
     INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
     MODES,
     PHANTOMS,
+    MOVIE_EXTENSIONS,
     PNG_BIT_DEPTHS,
+    PNG_ENCODINGS,
     PRECISIONS,
     WARP_FILTERS,
     WINDOWS,
@@ -346,7 +349,22 @@ def _output(report: _Report, table: dict) -> OutputSpec:
         "path": _output_path,
         "bit_depth": _choice(PNG_BIT_DEPTHS),
         "range": _value_range,
+        "encoding": _choice(PNG_ENCODINGS),
+        "colormap": _choice(COLORMAPS),
+        "colorbar": _bool,
+        "units": _string,
+        "movie": _movie_path,
+        "fps": _number(0.1, 240),
+        "quality": _integer(1, 10),
+        "loop": _bool,
     })
+
+
+def _movie_path(value: Any) -> Path:
+    text = _string(value)
+    if Path(text).suffix.lower() not in MOVIE_EXTENSIONS:
+        raise _Invalid("unsupported movie extension", "a file name ending in " + " or ".join(MOVIE_EXTENSIONS))
+    return Path(text)
 
 
 def _orbit(report: _Report, table: dict) -> OrbitSpec:
@@ -423,11 +441,10 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
                    "preintegrated", 'integration = "point" with gradient_weight, or no gradient_weight')
     # valid but without effect: a warning, so that `--set render.mode=...` on a composite scene still works
     if mode not in (None, "composite"):
-        for key, table in (("render.background", render), ("transfer_function.gradient_weight", tf),
-                           ("transfer_function.integration", tf)):
+        for key, table in (("transfer_function.gradient_weight", tf), ("transfer_function.integration", tf)):
             if key.split(".")[1] in table and key not in report.bad:
-                # mip and xray frames hold raw values; iso frames have A = 0 where no surface is hit
                 report.warn(key, f'ignored with render.mode = "{mode}" (it applies to composite only)')
+    _check_output_keys(report, scene, tables.get("output", {}), mode)
     # keys a method ignores (classic shear-warp's sampling and warp) change nothing: a warning
     if "render.method" not in report.bad:
         method = METHODS.entry(scene.render.method)
@@ -438,3 +455,33 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     if scene.orbit.frames > 1 and not has_frame and "output.path" not in report.bad:
         report.add("output.path", f"no {{frame}} placeholder with orbit.frames = {scene.orbit.frames}",
                    str(scene.output.path), _FRAME_RULE)
+
+
+# output keys that only some frames use: ignored ones are warned of, one way for all of them
+_SCALAR_ONLY = ("range", "colormap", "colorbar", "units")  # they map a mip or xray frame's raw values
+_PNG_ONLY = ("bit_depth", "encoding", "range", "colormap", "colorbar")  # an EXR holds the linear float values
+
+
+def _check_output_keys(report: _Report, scene: Scene, output: dict, mode: str | None) -> None:
+    warned = set()
+    if mode not in (None, "mip", "xray"):
+        for key in _SCALAR_ONLY:
+            if key in output and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", f'ignored with render.mode = "{mode}" (it applies to mip and xray only)')
+                warned.add(key)
+    suffix = Path(str(scene.output.path)).suffix.lower()
+    if suffix == ".exr" and "output.path" not in report.bad:
+        for key in _PNG_ONLY:
+            if key in output and key not in warned and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", "ignored with an .exr output.path (it applies to PNG only; an EXR holds "
+                            "the linear float values)")
+    if scene.output.movie is None:
+        for key in ("fps", "quality", "loop"):
+            if key in output and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", "ignored without output.movie")
+    else:
+        if suffix != ".png" and "output.path" not in report.bad:
+            report.add("output.movie", "needs PNG frames", str(scene.output.movie),
+                       f'an output.path ending in .png (got {str(scene.output.path)!r})')
+        if "loop" in output and scene.output.movie.suffix.lower() != ".gif":
+            report.warn("output.loop", "ignored unless output.movie is a .gif (mp4 and webm players choose)")

@@ -83,7 +83,8 @@ def write_difference(path: Path, compared: FileComparison) -> float:
     from fdrender.renderer import pipeline  # noqa: PLC0415
 
     picture, gain = compare.difference_image(compared.result_pixels, compared.expected_pixels, compared.channels)
-    image.write_frame(Path(path), pipeline.Frame(rgba=picture, mode="composite"), bit_depth=8)
+    image.write_frame(Path(path), pipeline.Frame(rgba=picture, mode="composite"), bit_depth=8,
+                      background=None, encoding="linear")  # the amplified numbers, not a picture
     return gain
 
 

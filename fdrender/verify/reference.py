@@ -524,7 +524,7 @@ def _frame(channels: np.ndarray, covered: np.ndarray, scene: Scene, forward: np.
         alpha = np.clip(channels[3], 0, 1)
         rgba[..., 3] = alpha
         rgba[..., :3] = np.clip(np.moveaxis(channels[:3], 0, -1), 0, alpha[..., None])
-        back = np.asarray(render.background, dtype=np.float64)
+        back = np.asarray(render.background or (0.0, 0.0, 0.0, 0.0), dtype=np.float64)
         rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
         return Frame(rgba=rgba, mode=mode)
     if mode != "iso":

@@ -74,6 +74,8 @@ class Composite(modes.Mode):
         alpha = np.clip(channels[3], 0, 1)
         rgba[..., 3] = alpha
         rgba[..., :3] = np.clip(np.moveaxis(channels[:3], 0, -1), 0, alpha[..., None])
+        if background is None:  # the default: transparent (a PNG writer puts its own default under it)
+            return rgba
         back = np.asarray(background, dtype=np.float32)
         rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
         return rgba
