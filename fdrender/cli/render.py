@@ -85,3 +85,5 @@ def _print_summary(summary, *, quiet: bool, on_cluster: bool) -> None:
         what = str(written[0]) if len(written) == 1 else f"{len(written)} frames, {written[0]} .. {written[-1]}"
         extra = f" ({len(summary.skipped)} skipped: already written for this scene)" if summary.skipped else ""
         click.echo(f"wrote {what} in {summary.seconds:.2f} s{extra}", err=True)
+    if summary.movie is not None and not quiet:
+        click.echo(f"wrote movie {summary.movie}", err=True)

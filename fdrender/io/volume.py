@@ -467,14 +467,13 @@ def _check_layout(shape: tuple[int, ...], dtype: np.dtype, where: str) -> None:
             f"{where}: holds Python objects (got dtype {dtype}; expected a numeric array; "
             "object arrays need pickle, which fdrender never loads)"
         )
-    if dtype.kind == "b":
-        raise VolumeError(f"{where}: boolean data (got dtype {dtype}; expected integer or float voxels)")
+    # booleans (masks) are numbers 0 and 1 (float32 like the integers); that they ring, a render says
     if dtype.kind == "c":
         raise VolumeError(
             f"{where}: complex data (got dtype {dtype}; expected real integer or float voxels; "
             "save the real part or the magnitude)"
         )
-    if dtype.kind not in "iuf":
+    if dtype.kind not in "iufb":
         raise VolumeError(f"{where}: non-numeric data (got dtype {dtype}; expected integer or float voxels)")
     if len(shape) not in (3, 4):
         raise VolumeError(

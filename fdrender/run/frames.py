@@ -44,6 +44,7 @@ class Summary:
     # why the run ended before every frame came back (the cluster went away), or None
     stopped: str | None = None
     seconds: float = 0.0
+    movie: Path | None = None  # output.movie, written once every frame of the orbit was there
 
     def line(self) -> str:
         rate = f" ({len(self.written) / self.seconds:.2f} frames/s)" if self.seconds > 0 and self.written else ""
@@ -58,6 +59,29 @@ class Summary:
         if self.rerun_unknown:
             parts.append(f"rendered again after a lost worker: unknown ({self.rerun_unknown})")
         return ", ".join(parts)
+
+
+def write_movie(scene: Scene) -> Path | None:
+    """output.movie from the orbit's PNG files, once all of them are there (a --frames run may leave some for
+    later: then a warning says how many are missing and no movie is written). None without output.movie."""
+    import warnings
+
+    from fdrender.errors import FdrenderWarning
+
+    if scene.output.movie is None:
+        return None
+    paths = [output_path(scene, f) for f in range(scene.orbit.frames)]
+    missing = [f for f, p in zip(range(len(paths)), paths) if not p.exists()]
+    if missing:
+        warnings.warn(f"{scene.output.movie}: not written: {len(missing)} of the orbit's {len(paths)} frames are "
+                      f"not there yet (frame {missing[0]} first); it is written by the run that completes them",
+                      FdrenderWarning, stacklevel=2)
+        return None
+    from fdrender.io import movie
+
+    make_parent(scene.output.movie)
+    return movie.write_movie(scene.output.movie, movie.png_frames(paths), fps=scene.output.fps,
+                             quality=scene.output.quality, loop=scene.output.loop)
 
 
 def output_path(scene: Scene, frame: int) -> Path:

@@ -132,7 +132,7 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
     todo, skipped = _frames_to_render(scene, indices, skip_existing, reporter)
     if not todo:
         return Summary(requested=len(indices), workers=ONE_PROCESS, skipped=skipped,
-                       seconds=time.perf_counter() - started)
+                       seconds=time.perf_counter() - started, movie=frames_module.write_movie(scene))
     from fdrender.backend import determinism  # noqa: PLC0415 - numpy and pyfftw: only once there is a frame to render
 
     on_cluster = workers is not None or scheduler is not None
@@ -156,6 +156,8 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
                                    started)
             if cache is not None and not deterministic:
                 cache.keep_wisdom()
+    if not summary.failed and summary.stopped is None:
+        summary.movie = frames_module.write_movie(scene)
     summary.seconds = time.perf_counter() - started
     return summary
 

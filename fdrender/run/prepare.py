@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from fdrender.config import default_memory_limit
-from fdrender.errors import VolumeError
+from fdrender.errors import FdrenderWarning, VolumeError
 from fdrender.io import cache as cache_module
 from fdrender.io import volume as volume_module
 from fdrender.io.cache import SpectrumCache
-from fdrender.renderer import methods, spectrum
+from fdrender.renderer import bandlimit, methods, spectrum
 from fdrender.renderer.pipeline import Prepared, check_memory
 from fdrender.scene import Scene
 
@@ -42,7 +44,9 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
     """
     limit = memory_limit if memory_limit is not None else default_memory_limit()
     if cache is None or not methods.get(scene.render.method).cached:  # spatial baselines: the extended volume, cheap
-        return Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
+        prepared = Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
+        warn_if_ringing(scene, prepared)
+        return prepared
     material = cache_module.key_material(scene)
     key = cache_module.key_of(material)
     data = cache.load(key)
@@ -52,7 +56,21 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
             if data is None:
                 computed = _compute(scene, volume, limit)
                 data = (cache.store(key, computed, material) and cache.load(key)) or computed
-    return Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
+    prepared = Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
+    warn_if_ringing(scene, prepared)
+    return prepared
+
+
+def warn_if_ringing(scene: Scene, prepared: Prepared) -> None:
+    """Warn (once per prepared volume) where the sinc interpolant will ring: a fourier render of a volume whose
+    spectrum is not band-limited (fdrender.renderer.bandlimit), with no window chosen."""
+    spec = prepared.spectrum
+    if scene.render.method != "fourier" or scene.volume.window != "none" or not isinstance(spec, spectrum.Spectrum):
+        return
+    message = bandlimit.ringing_warning(bandlimit.octave_energies(spec.data, spec.padded_shape),
+                                        str(scene.volume.path or scene.volume.phantom or "volume"))
+    if message:
+        warnings.warn(message, FdrenderWarning, stacklevel=3)
 
 
 def _compute(scene: Scene, volume: np.ndarray | None, limit: int):
