@@ -50,7 +50,7 @@ def stages(monkeypatch):
         calls.cameras.append(camera)
         return Frame(rgba=np.zeros((4, 5, 4), np.float32), mode="composite")
 
-    def write_frame(path, frame, *, bit_depth=8, value_range=None, metadata=None, temporary_tag=None):
+    def write_frame(path, frame, *, bit_depth=8, value_range=None, metadata=None, temporary_tag=None, **display):
         Path(path).write_bytes(b"fake")
         calls.writes.append((Path(path), bit_depth, value_range, metadata))
 

@@ -251,8 +251,9 @@ def test_view_beyond_the_memory_names_zoom(here):
     camera.zoom and camera.size as the remedy."""
     # the spectrum of 12^3 fits in 10 MiB; zoom 64 makes every slice's zoomed copy some 30 MiB
     result = render_phantom(PHANTOM, "--set", "camera.zoom=64", "--memory-limit", "10MiB")
-    assert_failed(result, "scene.toml: the intermediate image and one batch of slices of this view needs about ",
-                  "reduce camera.zoom or camera.size")
+    # the zoom came from --set, so the message names the command line, not the scene file
+    assert_failed(result, "command line (--set camera.zoom): the intermediate image and one batch of slices of this "
+                  "view needs about ", "reduce camera.zoom or camera.size")
     assert_nothing_written()
 
 
@@ -463,10 +464,10 @@ def test_cache_commands_on_a_file_say_it_is_not_a_directory(here):
 
 
 def test_every_command_prints_warnings_as_fdrender_lines(here):
-    """A warning raised during validate (background ignored in x-ray mode) is printed as an 'fdrender: warning:'
+    """A warning raised during validate (output.range ignored in composite mode) is printed as an 'fdrender: warning:'
     line, not as a Python warning with its class name."""
-    Path("scene.toml").write_text(PHANTOM.replace('[output]', '[render]\nmode = "xray"\nbackground = [0, 0, 0, 1]\n\n[output]'))
+    Path("scene.toml").write_text(PHANTOM.replace('[output]', '[output]\nrange = [0, 1]'))
     result = run("validate", "scene.toml")
     assert result.exit_code == 0
-    assert 'fdrender: warning: ' in result.stderr and "render.background: ignored" in result.stderr
+    assert 'fdrender: warning: scene.toml: output.range: ignored with render.mode = "composite"' in result.stderr
     assert "FdrenderWarning" not in result.stderr

@@ -165,7 +165,8 @@ def test_iso_png_is_straight_rgba(iso_scene):
 
 
 def test_iso_frames_have_no_alpha_where_no_surface_is_hit(tmp_path):
-    """DESIGN §1: an iso pixel with no hit has A = 0 (a background is composite only, and warned of)."""
+    """DESIGN §1: an iso pixel with no hit has A = 0 in the frame (its EXR): a background applies to its PNG only,
+    and is not warned of as ignored."""
     import warnings
 
     from fdrender.errors import FdrenderWarning
@@ -177,7 +178,7 @@ def test_iso_frames_have_no_alpha_where_no_surface_is_hit(tmp_path):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         scene = parse_scene(data)
-    assert any("render.background: ignored" in str(w.message) and w.category is FdrenderWarning for w in caught)
+    assert not any("render.background" in str(w.message) and w.category is FdrenderWarning for w in caught)
     frame = pipeline.render_frame(prepare(scene), scene, scene.frame_camera(0))
     missed = np.isinf(frame.aovs["Z"])
     assert missed.any() and np.all(frame.rgba[missed] == 0)

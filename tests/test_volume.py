@@ -219,13 +219,12 @@ def test_npz_saved_as_npy_gets_a_hint(tmp_path):
      (np.zeros((2, 2, 2, 2, 2)), "not a 3-D volume (got shape (2, 2, 2, 2, 2), 5-D"),
      (np.zeros((2, 3, 3, 3)), "volume.index: 4-D data needs an index (got shape (2, 3, 3, 3), 2 volumes of 3x3x3"),
      (np.zeros((0, 3, 3)), "empty volume (got shape (0, 3, 3)"),
-     (np.zeros((2, 2, 2), dtype=bool), "boolean data (got dtype bool"),
      (np.zeros((2, 2, 2), dtype=np.complex64), "complex data (got dtype complex64"),
      (np.zeros((2, 2, 2), dtype="U3"), "non-numeric data (got dtype <U3"),
      (np.zeros((2, 2, 2), dtype=[("a", "f4")]), "non-numeric data")],
 )
 def test_bad_array_content(tmp_path, array, fragment):
-    """Arrays that are not a 3-D numeric volume (2-D, 5-D, 4-D without index, empty, boolean, complex, strings,
+    """Arrays that are not a 3-D numeric volume (2-D, 5-D, 4-D without index, empty, complex, strings,
     structured) are refused with the path and what is wrong."""
     p = tmp_path / "bad.npy"
     np.save(p, array)

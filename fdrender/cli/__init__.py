@@ -2,7 +2,7 @@
 
 Exit codes: 0 done, 1 an FdrenderError (printed as ``fdrender: error: ...``, no traceback),
 2 a bad command line (click's usage errors). ``fdrender SCENE`` is short for ``fdrender render SCENE``.
-Each command is a module here (render, validate, golden's diff and check, info, bench, cache) that parses
+Each command is a module here (render, validate, new, movie, golden's diff and check, info, bench, cache) that parses
 its options, calls the library and prints; options several share are in options.py. The library modules
 are imported inside the commands so that ``--help`` and ``validate`` stay fast.
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import click
 
-from fdrender.cli import bench, cache, golden, info, render, validate
+from fdrender.cli import bench, cache, golden, info, movie, new, render, validate
 from fdrender.cli.helpers import Failure, show_warnings
 from fdrender.errors import FdrenderError
 from fdrender.version import __version__
@@ -23,6 +23,7 @@ class _RenderByDefault(click.Group):
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         own = {"--help", "-h", "--version"}
         if args and args[0] not in self.commands and args[0] not in own:
+            _no_such_command(ctx, args[0], list(self.commands))
             args = ["render", *args]
         return super().parse_args(ctx, args)
 
@@ -31,6 +32,22 @@ class _RenderByDefault(click.Group):
             return super().invoke(ctx)
         except FdrenderError as err:
             raise Failure(str(err)) from err
+        except KeyboardInterrupt:  # 130 = 128 + SIGINT, as shells report it; render says more first
+            click.echo("fdrender: interrupted", err=True)
+            ctx.exit(130)
+
+
+def _no_such_command(ctx: click.Context, word: str, commands: list[str]) -> None:
+    """A first word that is no file and close to a command's name is a misspelt command, not a scene: usage error."""
+    import difflib  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    if word.startswith("-") or Path(word).exists() or "." in word or "/" in word:
+        return
+    close = difflib.get_close_matches(word, commands, n=1, cutoff=0.6)
+    if close:
+        raise click.UsageError(f"no such command {word!r}, did you mean {close[0]!r}? (and no scene file {word!r} "
+                               f"exists; commands: {', '.join(sorted(commands))})", ctx)
 
 
 @click.group("fdrender", cls=_RenderByDefault, context_settings={"help_option_names": ["-h", "--help"]})
@@ -40,7 +57,8 @@ def cli() -> None:
     show_warnings(quiet=False)  # every command prints fdrender's warnings the same way; render's -q silences them
 
 
-for _command in (render.render, validate.validate, golden.diff, golden.check, info.info, bench.bench, cache.cache):
+for _command in (render.render, validate.validate, new.new, movie.movie, golden.diff, golden.check, info.info,
+                 bench.bench, cache.cache):
     cli.add_command(_command)
 
 

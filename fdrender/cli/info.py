@@ -33,7 +33,8 @@ def _image(path: Path, as_json: bool) -> None:
     if not recorded:
         click.echo(f"{path}: no fdrender metadata (not written by fdrender)")
         return
-    order = [k for k in ("version", "scene", "scene_hash", "frame", *provenance.SETTINGS) if k in recorded]
+    order = [k for k in ("version", "scene", "scene_hash", "frame", *provenance.SETTINGS, "range", "range_rule")
+             if k in recorded]
     for key in dict.fromkeys(order + sorted(recorded)):
         click.echo(f"{key}: {recorded[key]}")
 
@@ -57,3 +58,20 @@ def _volume(path: Path, index: int | None) -> None:
                + (f" ({d.non_finite} NaN or infinite voxels: set volume.nan)" if d.non_finite else ""))
     click.echo(f"  spectrum  {format_size(d.spectrum_bytes)} cached, about {format_size(d.peak_bytes)} to compute "
                '(boundary "zero", float32)')
+    four_d = len(d.header.shape) == 4
+    click.echo(f"  band      {_band(VolumeSpec(path=path.absolute(), index=(index or 0) if four_d else index))}")
+
+
+def _band(spec) -> str:
+    """Whether the volume is band-limited, from its spectrum's top octaves (fdrender.renderer.bandlimit)."""
+    from fdrender.io import volume  # noqa: PLC0415
+    from fdrender.renderer import bandlimit, spectrum  # noqa: PLC0415
+
+    data = volume.load_volume(spec)
+    computed = spectrum.compute_spectrum(data, "zero", "float32")
+    energies = bandlimit.octave_energies(computed.data, computed.padded_shape)
+    ratios = ", ".join(f"{axis} {ratio:.2f}" for axis, (_, ratio) in zip("xyz", energies, strict=True))
+    axes = bandlimit.ringing_axes(energies)
+    verdict = (f'not band-limited along {", ".join(axes)}: sinc will ring (set volume.window = "hann")' if axes
+               else "band-limited enough for sinc")
+    return f"top octave / octave below {ratios} ({verdict})"

@@ -19,6 +19,7 @@ class Report(orbit.Reporter):
         self.bars = not (quiet or verbose)
         self.bar = None
         self.count = 0
+        self.written: list = []  # paths of the frames written, in finishing order (for an interrupted run)
 
     def rerender(self, frame: int, reason: str) -> None:
         say(self.verbose, reason)
@@ -51,6 +52,7 @@ class Report(orbit.Reporter):
         if self.bar is not None:
             self.bar.update(1)
         if written is not None:
+            self.written.append(written.path)
             on = f" on {written.worker}" if self.on_cluster else ""
             say(self.verbose, f"frame {frame}: {written.seconds:.2f} s{on} -> {written.path}")
         elif error is not None:

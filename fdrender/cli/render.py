@@ -52,18 +52,46 @@ def render(scene_path: Path, output: str | None, overrides: tuple[str, ...], fra
         raise click.UsageError("--scheduler needs the spectrum cache: its workers map the spectrum from --cache-dir")
     if quiet:
         show_warnings(quiet=True)
-    scene = load(scene_path, overrides, output)
+    scene = _starter_scene(scene_path, overrides, output) or load(scene_path, overrides, output)
     if not range(scene.orbit.frames)[frames or slice(None)]:
         raise click.BadParameter(f"selects none of the {scene.orbit.frames} frames", param_hint="--frames")
     from fdrender.cli.progress import Report  # noqa: PLC0415 - the run's modules: not for --help
     from fdrender.run import orbit  # noqa: PLC0415
 
     on_cluster = workers is not None or scheduler is not None
-    summary = orbit.render_to_files(
-        scene, frames, cache=None if no_cache else cache_from(cache_dir), deterministic=deterministic,
-        skip_existing=skip_existing, memory_limit=memory_limit, workers=workers, scheduler=scheduler,
-        reporter=Report(quiet=quiet, verbose=verbose, on_cluster=on_cluster))
+    report = Report(quiet=quiet, verbose=verbose, on_cluster=on_cluster)
+    try:
+        summary = orbit.render_to_files(
+            scene, frames, cache=None if no_cache else cache_from(cache_dir), deterministic=deterministic,
+            skip_existing=skip_existing, memory_limit=memory_limit, workers=workers, scheduler=scheduler,
+            reporter=report)
+    except KeyboardInterrupt:
+        done = report.written
+        what = f" ({done[0]} .. {done[-1]})" if len(done) > 1 else f" ({done[0]})" if done else ""
+        click.echo(f"fdrender: interrupted: {len(done)} of {len(range(scene.orbit.frames)[frames or slice(None)])} "
+                   f"frames written{what}; run the same command with --skip-existing to render only the rest",
+                   err=True)
+        click.get_current_context().exit(130)
     _print_summary(summary, quiet=quiet, on_cluster=on_cluster)
+
+
+def _starter_scene(path: Path, overrides: tuple[str, ...], output: str | None):
+    """The starter scene of a volume file given where a scene belongs (fdrender.run.starter), else None."""
+    if path.suffix.lower() == ".toml":
+        return None
+    from fdrender.run import starter  # noqa: PLC0415 - numpy and the volume's reader
+
+    if not starter.is_volume(path):
+        return None
+    import json  # noqa: PLC0415
+
+    from fdrender.run.load import load_scene_text  # noqa: PLC0415
+
+    click.echo(f"fdrender: {path} is a volume: rendering it with a starter scene (`fdrender new {path}` writes it "
+               "to edit)", err=True)
+    source = path.absolute().parent / f"{path.name} (starter scene)"
+    extra = () if output is None else (f"output.path={json.dumps(output)}",)
+    return load_scene_text(starter.starter_text(path, source.parent), source, (*overrides, *extra))
 
 
 def _print_summary(summary, *, quiet: bool, on_cluster: bool) -> None:

@@ -184,6 +184,14 @@ def describe(spec: VolumeSpec) -> Description:
 # --- sources -------------------------------------------------------------------------------------
 
 
+def volume_format(path: Path) -> str | None:
+    """The format name of the volume file (or DICOM folder) `path`, or None where it is none fdrender reads."""
+    try:
+        return _source(VolumeSpec(path=Path(path)))[1]
+    except VolumeError:
+        return None
+
+
 def _source(spec: VolumeSpec) -> tuple[Path | None, str | None]:
     """(path, format name) of a file volume, (None, None) for a phantom.
 

@@ -51,5 +51,5 @@ def ringing_warning(energies, where: str) -> str | None:
         return None
     ratios = ", ".join(f"{axis} {energies['xyz'.index(axis)][1]:.2f}" for axis in axes)
     return (f"{where}: not band-limited (its spectrum's top octave holds {ratios} of the octave below; smooth data "
-            f"under {RINGING_RATIO:g}): a binary mask, labels or hard edges, where the sinc interpolant rings between "
-            'samples; set volume.window = "hann" (or "tukey"), or a spatial render.method such as "cubic"')
+            f"under {RINGING_RATIO:g}): hard edges, labels, a binary mask or detail at the sampling rate, where the sinc "
+            'interpolant rings between samples; set volume.window = "hann" (or "tukey"), or a spatial render.method such as "cubic"')

@@ -50,11 +50,15 @@ class Prepared:
     memory_limit: int
 
 
-def check_memory(need: int, what: str, scene: Scene, helps: str, limit: int) -> None:
-    """Raise ResourceError, saying what would help, if `need` bytes for `what` exceed the memory limit."""
+def check_memory(need: int, what: str, scene: Scene, helps: str, limit: int, keys: tuple[str, ...] = ()) -> None:
+    """Raise ResourceError, saying what would help, if `need` bytes for `what` exceed the memory limit.
+
+    keys : the scene keys the size comes from; where the command line set one, the message names it."""
     if need > limit:
+        given = [key for key in keys if key in scene.overridden]
+        where = f"command line (--set {given[0]})" if given else (scene.source or "scene")
         raise ResourceError(
-            f"{scene.source or 'scene'}: {what} needs about {format_size(need)} of memory, but the limit is "
+            f"{where}: {what} needs about {format_size(need)} of memory, but the limit is "
             f"{format_size(limit)} (the machine has {format_size(available_memory())} available; {helps}, "
             "or raise --memory-limit)")
 
@@ -117,7 +121,7 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
         raise ResourceError(f"{scene.source or 'scene'}: camera.zoom: the default image size {size[0]}x{size[1]} "
                             f"exceeds {MAX_DEFAULT_SIZE} pixels (set camera.size, or reduce camera.zoom)")
     check_memory(size[0] * size[1] * _BYTES_PER_PIXEL, f"a {size[0]}x{size[1]} image", scene,
-                 "reduce camera.size or camera.zoom", prepared.memory_limit)
+                 "reduce camera.size or camera.zoom", prepared.memory_limit, ("camera.size", "camera.zoom"))
     fact = view.factorize(camera, spacing)
     origins = view.world_to_index(view.pixel_origins(camera, size, spacing), shape_xyz, spacing)
     n_k = shape_xyz[fact.k]
@@ -194,7 +198,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         modes.get(render.mode).bracket(acc, prepared, scene, plan)
     fixed, per_slice = slab_costs(prepared, scene, plan)
     check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
-                 "reduce camera.zoom or camera.size", prepared.memory_limit)
+                 "reduce camera.zoom or camera.size", prepared.memory_limit,
+                 ("camera.zoom", "camera.size", "render.warp_oversampling"))
     windows = list(zip(view.slice_windows(grid_i, fact.slope[0], positions, cells, plan.k_ref),
                        view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref), strict=True))
     total = len(positions)

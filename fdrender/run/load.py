@@ -14,6 +14,11 @@ def load_scene(path: Path, overrides: Sequence[str] = ()) -> Scene:
     return parse.load_scene(path, overrides, header_spacing=_header_spacing)
 
 
+def load_scene_text(text: str, path: Path, overrides: Sequence[str] = ()) -> Scene:
+    """`load_scene` of TOML text (a starter scene) standing for the scene file `path`."""
+    return parse.load_scene_text(text, path, overrides, header_spacing=_header_spacing)
+
+
 def parse_scene(data: dict, source: Path | None = None, *, overridden: Collection[str] = (),
                 voxels_given: bool = False) -> Scene:
     """Validate a TOML-shaped dict (fdrender.scene.parse.parse_scene), with the header's spacing as default."""

@@ -31,7 +31,34 @@ def check_scene_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_lim
     if scene.render.precision != "float32":
         helps.append('set render.precision = "float32"')
     check_memory(need, "computing the spectrum of the volume", scene, ", or ".join(helps),
-                 memory_limit if memory_limit is not None else default_memory_limit())
+                 memory_limit if memory_limit is not None else default_memory_limit(),
+                 ("volume.path", "volume.boundary", "render.precision", "volume.shape"))
+
+
+def check_frames_memory(scene: Scene, shape_zyx: tuple[int, int, int], memory_limit: int | None = None) -> None:
+    """Raise ResourceError where a frame of the scene's orbit would not fit the limit, as render_frame would
+    before it allocates: the image, the intermediate image and one batch of slices (pipeline.plan_view and
+    slab_costs), from the shape alone (validate runs it without a spectrum)."""
+    from fdrender.renderer import modes, pipeline  # noqa: PLC0415
+
+    limit = memory_limit if memory_limit is not None else default_memory_limit()
+    padded = spectrum.extended_shape(tuple(shape_zyx), scene.volume.boundary)
+    offset = tuple((p - n) // 2 if b == "zero" else 0 for n, p, b in
+                   zip(shape_zyx, padded, spectrum.axis_boundaries(scene.volume.boundary), strict=True))
+    complex_type = np.complex64 if scene.render.precision == "float32" else np.complex128
+    stand_in = spectrum.Spectrum(data=np.empty((0, 0, 0), dtype=complex_type), padded_shape=padded, offset=offset,
+                                 shape=tuple(shape_zyx))
+    prepared = Prepared(spectrum=stand_in, spacing=scene.volume.spacing, memory_limit=limit)
+    mode = modes.get(scene.render.mode)
+    for frame in range(scene.orbit.frames):
+        camera = scene.frame_camera(frame)
+        rates = mode.bracket_rates(scene, camera) if hasattr(mode, "bracket_rates") else None
+        plan = pipeline.plan_view(prepared, scene, camera, rates)
+        if plan.grids is not None:
+            fixed, per_slice = pipeline.slab_costs(prepared, scene, plan)
+            check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
+                         "reduce camera.zoom or camera.size", limit,
+                         ("camera.zoom", "camera.size", "render.warp_oversampling"))
 
 
 def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCache | None = None,
@@ -63,12 +90,14 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
 
 def warn_if_ringing(scene: Scene, prepared: Prepared) -> None:
     """Warn (once per prepared volume) where the sinc interpolant will ring: a fourier render of a volume whose
-    spectrum is not band-limited (fdrender.renderer.bandlimit), with no window chosen."""
+    spectrum is not band-limited (fdrender.renderer.bandlimit), with no window chosen. Not for phantoms:
+    Marschner-Lobb is a test signal made to sit near the sampling rate, whose ringing the accuracy reports measure."""
     spec = prepared.spectrum
-    if scene.render.method != "fourier" or scene.volume.window != "none" or not isinstance(spec, spectrum.Spectrum):
+    if (scene.render.method != "fourier" or scene.volume.window != "none" or scene.volume.phantom is not None
+            or not isinstance(spec, spectrum.Spectrum)):
         return
     message = bandlimit.ringing_warning(bandlimit.octave_energies(spec.data, spec.padded_shape),
-                                        str(scene.volume.path or scene.volume.phantom or "volume"))
+                                        str(scene.volume.path or "volume"))
     if message:
         warnings.warn(message, FdrenderWarning, stacklevel=3)
 

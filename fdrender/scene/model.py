@@ -163,6 +163,8 @@ class Scene:
     lighting: LightingSpec = field(default_factory=LightingSpec)
     output: OutputSpec = field(default_factory=OutputSpec)
     orbit: OrbitSpec = field(default_factory=OrbitSpec)
+    # the dotted keys the command line set (--set, -o), so a message about them names it, not the file
+    overridden: frozenset[str] = frozenset()
 
     def frame_camera(self, frame: int) -> CameraSpec:
         """The camera of orbit frame `frame` (azimuth advanced, elevation and roll held)."""

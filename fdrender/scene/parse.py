@@ -82,12 +82,23 @@ def load_scene(path: Path, overrides: Sequence[str] = (), *, header_spacing: Hea
     (fdrender.run.load passes io's reader; None: the spacing defaults to 1 whatever the file says).
     """
     path = Path(path)
+    starter = (f"a volume file? `fdrender {path}` renders it with a starter scene, and `fdrender new {path} "
+               f"-o scene.toml` writes that scene to edit")
+    if path.is_dir():
+        raise SceneError(f"{path}: is a folder, not a scene file (expected a TOML scene; {starter})")
     try:
         text = path.read_bytes().decode("utf-8")
     except OSError as err:
         raise SceneError(f"{path}: cannot read scene file ({err.strerror or err})") from err
     except UnicodeDecodeError as err:
-        raise SceneError(f"{path}: scene file is not UTF-8 text ({err.reason} at byte {err.start})") from err
+        raise SceneError(f"{path}: not a scene file: not UTF-8 text ({err.reason} at byte {err.start}; expected a "
+                         f"TOML scene; {starter})") from err
+    return load_scene_text(text, path, overrides, header_spacing=header_spacing)
+
+
+def load_scene_text(text: str, path: Path, overrides: Sequence[str] = (), *,
+                    header_spacing: HeaderSpacing | None = None) -> Scene:
+    """`load_scene` of a scene's TOML `text` (relative paths in it are taken from `path`'s folder)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -165,7 +176,9 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
     elif "path" not in table and "phantom" not in table:
         report.add("volume", "no volume given", expected='volume.path = "<file>" or volume.phantom = "marschner-lobb"')
     if spec.path is not None and not spec.path.exists():
-        report.add("volume.path", f"file not found: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
+        relative = ("the current folder (a path given with --set is)" if "volume.path" in report.overridden
+                    else "the scene file's folder")
+        report.add("volume.path", f"file not found: {spec.path}", table["path"], f"an existing file, relative to {relative}")
     is_raw = spec.path is not None and spec.path.suffix.lower() == ".raw"
     if (is_raw or "phantom" in table) and "shape" not in table:
         report.add("volume.shape", "missing", expected="[nx, ny, nz], required for .raw files and phantoms")
@@ -409,6 +422,7 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
         lighting=_lighting(report, tables.get("lighting", {})),
         output=_output(report, tables.get("output", {})),
         orbit=_orbit(report, tables.get("orbit", {})),
+        overridden=frozenset(overridden),
     )
     _check_across_sections(report, scene, tables)
     report.raise_if_any()
