@@ -91,9 +91,10 @@ def render(volume: np.ndarray | Scene | str | Path, *, camera: CameraSpec | Mapp
     reports them. TypeError for a keyword that is no scene key.
     """
     scene, voxels = _scene_of(volume, camera, transfer_function, lighting, keys)
-    from fdrender.run.prepare import prepare  # noqa: PLC0415
+    from fdrender.run.prepare import prepare, warn_if_ringing  # noqa: PLC0415
 
     prepared = prepare(scene, voxels)
+    warn_if_ringing(scene, prepared)
     return _render(prepared, scene, frame, _digest(voxels))
 
 
@@ -105,9 +106,10 @@ def render_orbit(volume: np.ndarray | Scene | str | Path, *, frames: Sequence[in
     one at a time; the volume's spectrum is computed once. frames : which indices (default all).
     Takes the arguments of `render`."""
     scene, voxels = _scene_of(volume, camera, transfer_function, lighting, keys)
-    from fdrender.run.prepare import prepare  # noqa: PLC0415
+    from fdrender.run.prepare import prepare, warn_if_ringing  # noqa: PLC0415
 
     prepared = prepare(scene, voxels)
+    warn_if_ringing(scene, prepared)
     digest = _digest(voxels)
     for index in range(scene.orbit.frames) if frames is None else frames:
         yield _render(prepared, scene, index, digest)

@@ -203,7 +203,7 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
     """
     distributed = _distributed("--workers")
     from fdrender.io import cache as cache_module  # noqa: PLC0415
-    from fdrender.run.prepare import prepare  # noqa: PLC0415
+    from fdrender.run.prepare import prepare, warn_if_ringing  # noqa: PLC0415
 
     scene = frames_module.with_absolute_output(scene)
     material = cache_module.key_material(scene)
@@ -214,7 +214,7 @@ def render_orbit(client, scene: Scene, frames: list[int], *, cache, deterministi
             raise ClusterError("--no-cache: the workers share the spectrum through the cache "
                                "(got --no-cache; expected a --cache-dir every worker can read)")
         with frames_module.out_of_memory(scene):
-            prepare(scene, cache=cache, memory_limit=memory_limit)  # computed and stored, or found
+            warn_if_ringing(scene, prepare(scene, cache=cache, memory_limit=memory_limit))  # computed and stored, or found
         if not cache.path(key).exists():  # store() warned why
             raise ClusterError(f"{cache.directory}: the spectrum could not be stored in the cache the workers "
                                "read (got no entry after computing it; expected a writable --cache-dir)")

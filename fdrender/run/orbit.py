@@ -197,9 +197,10 @@ def _frames_to_render(scene: Scene, indices: list[int], skip_existing: bool,
 def _render_here(scene: Scene, todo: list[int], skipped: list[int], requested: int, cache, memory_limit: int | None,
                  deterministic: bool, reporter: Reporter, started: float) -> Summary:
     """The frames one after another in this process; the first that fails raises."""
-    from fdrender.run.prepare import prepare  # noqa: PLC0415
+    from fdrender.run.prepare import prepare, warn_if_ringing  # noqa: PLC0415
 
     prepared = prepare(scene, cache=cache, memory_limit=memory_limit)
+    warn_if_ringing(scene, prepared)
     reporter.prepared(time.perf_counter() - started)
     summary = Summary(requested=requested, workers=ONE_PROCESS, skipped=skipped)
     with reporter.rendering(todo, summary.workers):

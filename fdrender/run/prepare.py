@@ -71,9 +71,7 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
     """
     limit = memory_limit if memory_limit is not None else default_memory_limit()
     if cache is None or not methods.get(scene.render.method).cached:  # spatial baselines: the extended volume, cheap
-        prepared = Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
-        warn_if_ringing(scene, prepared)
-        return prepared
+        return Prepared(spectrum=_compute(scene, volume, limit), spacing=scene.volume.spacing, memory_limit=limit)
     material = cache_module.key_material(scene)
     key = cache_module.key_of(material)
     data = cache.load(key)
@@ -83,13 +81,11 @@ def prepare(scene: Scene, volume: np.ndarray | None = None, *, cache: SpectrumCa
             if data is None:
                 computed = _compute(scene, volume, limit)
                 data = (cache.store(key, computed, material) and cache.load(key)) or computed
-    prepared = Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
-    warn_if_ringing(scene, prepared)
-    return prepared
+    return Prepared(spectrum=data, spacing=scene.volume.spacing, memory_limit=limit)
 
 
 def warn_if_ringing(scene: Scene, prepared: Prepared) -> None:
-    """Warn (once per prepared volume) where the sinc interpolant will ring: a fourier render of a volume whose
+    """Warn where the sinc interpolant will ring (the runs call it once, after prepare): a fourier render of a volume whose
     spectrum is not band-limited (fdrender.renderer.bandlimit), with no window chosen. Not for phantoms:
     Marschner-Lobb is a test signal made to sit near the sampling rate, whose ringing the accuracy reports measure."""
     spec = prepared.spectrum
