@@ -383,3 +383,20 @@ def test_write_frame_refuses_a_bad_encoding(tmp_path):
     """An encoding other than srgb and linear is an OutputError naming both."""
     with pytest.raises(OutputError, match="expected one of srgb, linear"):
         image.write_frame(tmp_path / "x.png", ramp_frame(), encoding="gamma")
+
+
+def test_png_keys_enter_the_scene_hash_and_the_defaults_hash_as_before():
+    """A colour map, an encoding and a transparent background change PNG pixels, so they change the scene hash
+    (--skip-existing renders such frames again); at their defaults the hash is what it was before they existed."""
+    from dataclasses import replace
+
+    from fdrender.io import provenance
+    from fdrender.scene import OutputSpec, RenderSpec, Scene, VolumeSpec
+
+    scene = Scene(volume=VolumeSpec(phantom="marschner-lobb", shape=(8, 8, 8)), render=RenderSpec(mode="mip"))
+    base = provenance.canonical_scene(scene, scene.camera)
+    assert base["render"]["background"] == [0.0, 0.0, 0.0, 0.0] and set(base["output"]) == {"bit_depth", "range"}
+    hashes = {provenance.scene_hash(s, s.camera) for s in (
+        scene, replace(scene, output=OutputSpec(colormap="viridis")), replace(scene, output=OutputSpec(encoding="linear")),
+        replace(scene, render=RenderSpec(mode="mip", background=(0.0, 0.0, 0.0, 0.0))))}
+    assert len(hashes) == 4

@@ -3,7 +3,7 @@
 The scene hash is a SHA-256 of a canonical JSON serialisation of the Scene as rendered, after ``--set``
 and the defaults, with the camera of the frame (an orbit's frame f and a single render at that azimuth
 hash alike). It covers every key of [volume], [camera], [render], [transfer_function], [lighting] and
-output.bit_depth and output.range (they change PNG pixels). It does not cover the scene file's own path,
+output.bit_depth, range, encoding, colormap, colorbar and units (they change PNG pixels). It does not cover the scene file's own path,
 output.path, [orbit] (the frame's camera stands for it) nor how the frame was computed (deterministic
 mode, threads, cache, memory limit: they change no more than the last bits). A volume file is covered by
 its bytes (SHA-256, the one the spectrum cache keys on) and its path relative to the scene file's folder,
@@ -30,6 +30,7 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
 _LATER_KEYS = (("transfer_function", "integration", "point"),)
+_LATER_OUTPUT_KEYS = (("encoding", "srgb"), ("colormap", "gray"), ("colorbar", False), ("units", ""))
 
 
 def scene_hash(scene: Scene, camera: CameraSpec) -> str:
@@ -49,6 +50,14 @@ def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
     sections["volume"] = _plain(dataclasses.replace(scene.volume, path=None))
     sections["volume"]["source"] = _volume_source(scene)
     sections["output"] = {"bit_depth": scene.output.bit_depth, "range": _plain(scene.output.range)}
+    # the PNG keys added later change pixels too; at their defaults they hash as before
+    for key, default in _LATER_OUTPUT_KEYS:
+        if getattr(scene.output, key) != default:
+            sections["output"][key] = _plain(getattr(scene.output, key))
+    if scene.render.background is None:  # the default, once written (0, 0, 0, 0): its frames hash as before
+        sections["render"]["background"] = [0.0, 0.0, 0.0, 0.0]
+    elif scene.render.background == (0.0, 0.0, 0.0, 0.0):  # now a transparent PNG, which the default is not
+        sections["output"]["png_background"] = "transparent"
     return sections
 
 

@@ -88,7 +88,7 @@ def warn_if_ringing(scene: Scene, prepared: Prepared) -> None:
     """Warn where the sinc interpolant will ring (the runs call it once, after prepare): a fourier render of a volume whose
     spectrum is not band-limited (fdrender.renderer.bandlimit), with no window chosen. Not for phantoms:
     Marschner-Lobb is a test signal made to sit near the sampling rate, whose ringing the accuracy reports measure."""
-    spec = prepared.spectrum
+    spec = getattr(prepared, "spectrum", None)
     if (scene.render.method != "fourier" or scene.volume.window != "none" or scene.volume.phantom is not None
             or not isinstance(spec, spectrum.Spectrum)):
         return
