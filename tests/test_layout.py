@@ -25,7 +25,7 @@ LOWER = {
 HOMES = {
     "click": "cli", "distributed": "run/cluster.py", "dask": "run/cluster.py", "pyfftw": "backend/fft.py",
     "numba": "renderer/kernels.py", "OpenImageIO": "io/image.py", "threadpoolctl": "backend/determinism.py",
-    "finufft": "backend/nufft.py", "cmap": "io/colormap.py", "imageio_ffmpeg": "io/movie.py",
+    "finufft": "backend/nufft.py", "cmap": "renderer/colormap.py", "imageio_ffmpeg": "io/movie.py",
 }
 
 

@@ -12,7 +12,7 @@ from cli_support import run
 
 import fdrender.io.image as image
 from fdrender.errors import OutputError
-from fdrender.io import colormap
+from fdrender.renderer import colormap
 from fdrender.renderer import bandlimit, spectrum
 from fdrender.renderer.pipeline import Frame
 
@@ -400,3 +400,21 @@ def test_png_keys_enter_the_scene_hash_and_the_defaults_hash_as_before():
         scene, replace(scene, output=OutputSpec(colormap="viridis")), replace(scene, output=OutputSpec(encoding="linear")),
         replace(scene, render=RenderSpec(mode="mip", background=(0.0, 0.0, 0.0, 0.0))))}
     assert len(hashes) == 4
+
+
+def test_a_colormap_transfer_function_takes_the_maps_colours():
+    """transfer_function.colormap = "viridis" over [10, 20]: at 15 (the middle point) the colour is viridis(0.5)
+    decoded to linear light and the opacity half of 0.2; at 10 it is transparent; the range is required."""
+    from fdrender.errors import SceneError
+    from fdrender.renderer import optics
+    from fdrender.run.load import parse_scene
+
+    data = {"volume": {"phantom": "marschner-lobb", "shape": [8, 8, 8]},
+            "transfer_function": {"colormap": "viridis", "range": [10, 20]}}
+    tf = parse_scene(data).transfer_function
+    color, opacity = optics.classify(np.array([15.0, 10.0]), tf)
+    np.testing.assert_allclose(color[:, 0], colormap.srgb_decode(colormap.lookup("viridis", np.array(0.5))), rtol=1e-12)
+    np.testing.assert_allclose(opacity, [0.1, 0.0], atol=1e-12)
+    del data["transfer_function"]["range"]
+    with pytest.raises(SceneError, match="transfer_function.range: missing, required with transfer_function.colormap"):
+        parse_scene(data)

@@ -407,7 +407,7 @@ def test_gradient_weight_is_checked_beside_bad_points():
     lines = problems(scene_dict(transfer_function={"points": "x", "gradient_weight": [1, 0], "gradent_weight": 1}))
     assert any("transfer_function.points: not an array of tables" in l for l in lines)
     assert any("transfer_function.gradient_weight: empty range" in l for l in lines)
-    assert any('transfer_function.gradent_weight: unknown key, did you mean "gradient_weight"? (expected one of: points, gradient_weight, preset, range, paraview, integration)' in l for l in lines)
+    assert any('transfer_function.gradent_weight: unknown key, did you mean "gradient_weight"? (expected one of: points, gradient_weight, preset, range, paraview, integration, colormap)' in l for l in lines)
     assert len(lines) == 3
 
 

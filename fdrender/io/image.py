@@ -12,7 +12,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from fdrender.errors import FdrenderError, OutputError
-from fdrender.io import colormap
+from fdrender.renderer import colormap
 from fdrender.renderer import modes
 from fdrender.scene import OUTPUT_EXTENSIONS, PNG_BIT_DEPTHS
 
@@ -75,7 +75,7 @@ def write_frame(
         PNG only: 'srgb' writes sRGB-encoded code values and tags the file sRGB (sRGB, gAMA, cHRM chunks);
         'linear' writes the linear values as they are, tagged gAMA 1.0.
     colormap : str
-        PNG of a 'mip' or 'xray' frame: the colour map of fdrender.io.colormap the range maps onto.
+        PNG of a 'mip' or 'xray' frame: the colour map of fdrender.renderer.colormap the range maps onto.
     colorbar : str, optional
         PNG of a 'mip' or 'xray' frame: draw the colour map's legend, its range and this unit label in a
         strip right of the frame (the file is wider than the frame by `colorbar_width(height)`).

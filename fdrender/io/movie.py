@@ -96,7 +96,7 @@ def png_frames(paths: Sequence[Path]) -> list[np.ndarray]:
         pixels, channels, _ = image.read_image(Path(path))
         rgb = pixels[..., :3] if pixels.shape[2] >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
         if "A" in channels:  # straight alpha over black, in linear light
-            from fdrender.io import colormap  # noqa: PLC0415
+            from fdrender.renderer import colormap  # noqa: PLC0415
 
             alpha = pixels[..., channels.index("A"), None]
             rgb = colormap.srgb_encode(colormap.srgb_decode(rgb) * alpha)

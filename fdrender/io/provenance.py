@@ -29,7 +29,7 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
-_LATER_KEYS = (("transfer_function", "integration", "point"),)
+_LATER_KEYS = (("transfer_function", "integration", "point"), ("transfer_function", "colormap", None))
 _LATER_OUTPUT_KEYS = (("encoding", "srgb"), ("colormap", "gray"), ("colorbar", False), ("units", ""))
 
 

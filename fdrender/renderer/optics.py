@@ -91,7 +91,15 @@ def corrected_opacity(opacity: np.ndarray, path_length: float) -> np.ndarray:
 def tf_tables(tf: TransferFunction) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The transfer function as np.interp sees it: values, (r, g, b, opacity) rows, and numpy's slopes
     (a last zero slope keeps the kernels' lookups in bounds)."""
-    return _tables(tuple((float(p.value), *map(float, p.color), float(p.opacity)) for p in tf.points))
+    colors = [tuple(map(float, p.color)) for p in tf.points]
+    if tf.colormap is not None:  # each point's colour is the map's at its place in the range, in linear light
+        from fdrender.renderer import colormap  # noqa: PLC0415 - cmap: only for such transfer functions
+
+        values = np.array([p.value for p in tf.points], dtype=np.float64)
+        span = values[-1] - values[0]
+        t = (values - values[0]) / span if span > 0 else np.zeros_like(values)
+        colors = [tuple(map(float, c)) for c in colormap.srgb_decode(colormap.lookup(tf.colormap, t))]
+    return _tables(tuple((float(p.value), *c, float(p.opacity)) for p, c in zip(tf.points, colors, strict=True)))
 
 
 @lru_cache(maxsize=16)

@@ -28,9 +28,13 @@ PNG_BIT_DEPTHS = (8, 16)
 # how PNG code values stand for the linear values: "srgb" encoded with the sRGB curve and tagged sRGB (what
 # viewers show right), "linear" as they are, tagged gAMA 1.0 (fdrender.io.image)
 PNG_ENCODINGS = ("srgb", "linear")
-# the colour maps of scalar frames (mip, xray) in PNGs and movies: the cmap package's (fdrender.io.colormap)
+# the colour maps of scalar frames (mip, xray) in PNGs and movies, and of transfer_function.colormap: the cmap
+# package's (fdrender.renderer.colormap)
 COLORMAPS = ("gray", "viridis", "magma", "inferno", "plasma", "cividis", "turbo")
 MOVIE_EXTENSIONS = (".mp4", ".webm", ".gif")
+# transfer_function.colormap: this many points over its range, opacity rising linearly to COLORMAP_OPACITY
+COLORMAP_POINTS = 33
+COLORMAP_OPACITY = 0.2
 # how composite classifies the ray between samples: "point" the transfer function at each sample,
 # "preintegrated" each segment between two samples with the scalar linear along it (fdrender.renderer.optics)
 INTEGRATIONS = ("point", "preintegrated")
@@ -107,6 +111,8 @@ class TransferFunction:
     # hi, so only surfaces show in noisy data; None: no weighting
     gradient_weight: tuple[float, float] | None = None
     integration: str = "point"  # one of INTEGRATIONS
+    # one of COLORMAPS: the points' colours are the map's at their place in the range (fdrender.renderer.optics)
+    colormap: str | None = None
 
 
 @dataclass(frozen=True)

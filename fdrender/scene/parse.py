@@ -35,6 +35,8 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _vector,
 )
 from fdrender.scene.model import (
+    COLORMAP_OPACITY,
+    COLORMAP_POINTS,
     COLORMAPS,
     INTEGRATIONS,
     MAX_LIGHTS,
@@ -228,12 +230,12 @@ def _render(report: _Report, table: dict) -> RenderSpec:
     })
 
 
-_TF_SOURCES = ("points", "preset", "paraview")
+_TF_SOURCES = ("points", "preset", "paraview", "colormap")
 
 
 def _transfer_function(report: _Report, table: dict, base: Path) -> TransferFunction:
     report.unknown_keys("transfer_function", table,
-                        ("points", "gradient_weight", "preset", "range", "paraview", "integration"))
+                        ("points", "gradient_weight", "preset", "range", "paraview", "integration", "colormap"))
     tf = _transfer_function_points(report, table, base)
     if "integration" in table:
         integration = report.convert("transfer_function.integration", table["integration"], _choice(INTEGRATIONS))
@@ -252,11 +254,25 @@ def _transfer_function_points(report: _Report, table: dict, base: Path) -> Trans
     given = [key for key in _TF_SOURCES if key in table]
     if len(given) > 1:
         report.add("transfer_function", "more than one source of points (" + ", ".join(given) + ")",
-                   expected="one of points, preset, paraview")
+                   expected="one of points, preset, paraview, colormap")
         return TransferFunction(gradient_weight=weight)
-    if "range" in table and "preset" not in table:
-        report.add("transfer_function.range", "only used with a preset", table["range"],
-                   "no range, or an MRI preset (mri-...) with it")
+    if "range" in table and "preset" not in table and "colormap" not in table:
+        report.add("transfer_function.range", "only used with a preset or a colormap", table["range"],
+                   "no range, or an MRI preset (mri-...) or a colormap with it")
+    if "colormap" in table:
+        name = report.convert("transfer_function.colormap", table["colormap"], _choice(COLORMAPS))
+        if "range" not in table:
+            report.add("transfer_function.range", "missing, required with transfer_function.colormap",
+                       expected="[lo, hi], the data values the colour map spans (see fdrender info)")
+            return TransferFunction(gradient_weight=weight)
+        value_range = report.convert("transfer_function.range", table["range"], _value_range)
+        if name is _NOTHING or value_range is _NOTHING:
+            return TransferFunction(gradient_weight=weight)
+        lo, hi = value_range
+        steps = [i / (COLORMAP_POINTS - 1) for i in range(COLORMAP_POINTS)]
+        # white placeholders: the renderer takes each point's colour from the map (optics.tf_tables)
+        points = tuple(TFPoint(lo + t * (hi - lo), (1.0, 1.0, 1.0), t * COLORMAP_OPACITY) for t in steps)
+        return TransferFunction(points, gradient_weight=weight, colormap=name)
     if "preset" in table:
         name = report.convert("transfer_function.preset", table["preset"], _choice(presets.PRESETS))
         value_range = None
@@ -437,7 +453,7 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     if mode == "composite" and not any(key in tf for key in _TF_SOURCES):
         report.add("transfer_function.points", 'missing, required when render.mode = "composite"',
                    expected="at least one [[transfer_function.points]] table {value, color, opacity}, "
-                            "or transfer_function.preset, or transfer_function.paraview")
+                            "or transfer_function.preset, paraview or colormap")
     if mode == "iso" and "iso_value" not in render:
         report.add("render.iso_value", 'missing, required when render.mode = "iso"',
                    expected="a number, the value of the surface drawn")
