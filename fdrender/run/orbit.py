@@ -133,7 +133,7 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
     todo, skipped = _frames_to_render(scene, indices, skip_existing, reporter)
     if not todo:
         return Summary(requested=len(indices), workers=ONE_PROCESS, skipped=skipped,
-                       seconds=time.perf_counter() - started)
+                       seconds=time.perf_counter() - started, movie=frames_module.write_movie(scene))
     from fdrender.backend import determinism  # noqa: PLC0415 - numpy and pyfftw: only once there is a frame to render
 
     on_cluster = workers is not None or scheduler is not None
@@ -157,6 +157,8 @@ def render_to_files(scene: Scene, frames: slice | Iterable[int] | None = None, *
                                    started)
             if cache is not None and not deterministic:
                 cache.keep_wisdom()
+    if not summary.failed and summary.stopped is None:
+        summary.movie = frames_module.write_movie(scene)
     summary.seconds = time.perf_counter() - started
     return summary
 
@@ -196,9 +198,10 @@ def _frames_to_render(scene: Scene, indices: list[int], skip_existing: bool,
 def _render_here(scene: Scene, todo: list[int], skipped: list[int], requested: int, cache, memory_limit: int | None,
                  deterministic: bool, reporter: Reporter, started: float) -> Summary:
     """The frames one after another in this process; the first that fails raises."""
-    from fdrender.run.prepare import prepare  # noqa: PLC0415
+    from fdrender.run.prepare import prepare, warn_if_ringing  # noqa: PLC0415
 
     prepared = prepare(scene, cache=cache, memory_limit=memory_limit)
+    warn_if_ringing(scene, prepared)
     reporter.prepared(time.perf_counter() - started)
     summary = Summary(requested=requested, workers=ONE_PROCESS, skipped=skipped)
     with reporter.rendering(todo, summary.workers):

@@ -36,12 +36,17 @@ from fdrender.scene.checks import (  # noqa: PLC2701 - the scene package's own
     _vector,
 )
 from fdrender.scene.model import (
+    COLORMAP_OPACITY,
+    COLORMAP_POINTS,
+    COLORMAPS,
     INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
     MODES,
     PHANTOMS,
+    MOVIE_EXTENSIONS,
     PNG_BIT_DEPTHS,
+    PNG_ENCODINGS,
     PRECISIONS,
     WARP_FILTERS,
     WINDOWS,
@@ -82,12 +87,23 @@ def load_scene(path: Path, overrides: Sequence[str] = (), *, header_spacing: Hea
     (fdrender.run.load passes io's reader; None: the spacing defaults to 1 whatever the file says).
     """
     path = Path(path)
+    starter = (f"a volume file? `fdrender {path}` renders it with a starter scene, and `fdrender new {path} "
+               f"-o scene.toml` writes that scene to edit")
+    if path.is_dir():
+        raise SceneError(f"{path}: is a folder, not a scene file (expected a TOML scene; {starter})")
     try:
         text = path.read_bytes().decode("utf-8")
     except OSError as err:
         raise SceneError(f"{path}: cannot read scene file ({err.strerror or err})") from err
     except UnicodeDecodeError as err:
-        raise SceneError(f"{path}: scene file is not UTF-8 text ({err.reason} at byte {err.start})") from err
+        raise SceneError(f"{path}: not a scene file: not UTF-8 text ({err.reason} at byte {err.start}; expected a "
+                         f"TOML scene; {starter})") from err
+    return load_scene_text(text, path, overrides, header_spacing=header_spacing)
+
+
+def load_scene_text(text: str, path: Path, overrides: Sequence[str] = (), *,
+                    header_spacing: HeaderSpacing | None = None) -> Scene:
+    """`load_scene` of a scene's TOML `text` (relative paths in it are taken from `path`'s folder)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -172,7 +188,9 @@ def _volume(report: _Report, table: dict, base: Path, header_spacing: HeaderSpac
         report.add("volume", "no volume given", expected='volume.path = "<file>" or volume.phantom = "marschner-lobb"')
     missing = spec.path is not None and _not_there(spec.path)
     if missing:
-        report.add("volume.path", f"{missing}: {spec.path}", table["path"], "an existing file, relative to the scene file's folder")
+        relative = ("the current folder (a path given with --set is)" if "volume.path" in report.overridden
+                    else "the scene file's folder")
+        report.add("volume.path", f"{missing}: {spec.path}", table["path"], f"an existing file, relative to {relative}")
     is_raw = spec.path is not None and spec.path.suffix.lower() == ".raw"
     if (is_raw or "phantom" in table) and "shape" not in table:
         report.add("volume.shape", "missing", expected="[nx, ny, nz], required for .raw files and phantoms")
@@ -259,12 +277,12 @@ def _render(report: _Report, table: dict) -> RenderSpec:
     return replace(spec, clip=tuple(planes))
 
 
-_TF_SOURCES = ("points", "preset", "paraview")
+_TF_SOURCES = ("points", "preset", "paraview", "colormap")
 
 
 def _transfer_function(report: _Report, table: dict, base: Path) -> TransferFunction:
     report.unknown_keys("transfer_function", table,
-                        ("points", "gradient_weight", "preset", "range", "paraview", "integration"))
+                        ("points", "gradient_weight", "preset", "range", "paraview", "integration", "colormap"))
     tf = _transfer_function_points(report, table, base)
     if "integration" in table:
         integration = report.convert("transfer_function.integration", table["integration"], _choice(INTEGRATIONS))
@@ -283,11 +301,25 @@ def _transfer_function_points(report: _Report, table: dict, base: Path) -> Trans
     given = [key for key in _TF_SOURCES if key in table]
     if len(given) > 1:
         report.add("transfer_function", "more than one source of points (" + ", ".join(given) + ")",
-                   expected="one of points, preset, paraview")
+                   expected="one of points, preset, paraview, colormap")
         return TransferFunction(gradient_weight=weight)
-    if "range" in table and "preset" not in table:
-        report.add("transfer_function.range", "only used with a preset", table["range"],
-                   "no range, or an MRI preset (mri-...) with it")
+    if "range" in table and "preset" not in table and "colormap" not in table:
+        report.add("transfer_function.range", "only used with a preset or a colormap", table["range"],
+                   "no range, or an MRI preset (mri-...) or a colormap with it")
+    if "colormap" in table:
+        name = report.convert("transfer_function.colormap", table["colormap"], _choice(COLORMAPS))
+        if "range" not in table:
+            report.add("transfer_function.range", "missing, required with transfer_function.colormap",
+                       expected="[lo, hi], the data values the colour map spans (see fdrender info)")
+            return TransferFunction(gradient_weight=weight)
+        value_range = report.convert("transfer_function.range", table["range"], _value_range)
+        if name is _NOTHING or value_range is _NOTHING:
+            return TransferFunction(gradient_weight=weight)
+        lo, hi = value_range
+        steps = [i / (COLORMAP_POINTS - 1) for i in range(COLORMAP_POINTS)]
+        # white placeholders: the renderer takes each point's colour from the map (optics.tf_tables)
+        points = tuple(TFPoint(lo + t * (hi - lo), (1.0, 1.0, 1.0), t * COLORMAP_OPACITY) for t in steps)
+        return TransferFunction(points, gradient_weight=weight, colormap=name)
     if "preset" in table:
         name = report.convert("transfer_function.preset", table["preset"], _choice(presets.PRESETS))
         value_range = None
@@ -393,7 +425,22 @@ def _output(report: _Report, table: dict) -> OutputSpec:
         "path": _output_path,
         "bit_depth": _choice(PNG_BIT_DEPTHS),
         "range": _value_range,
+        "encoding": _choice(PNG_ENCODINGS),
+        "colormap": _choice(COLORMAPS),
+        "colorbar": _bool,
+        "units": _string,
+        "movie": _movie_path,
+        "fps": _number(0.1, 240),
+        "quality": _integer(1, 10),
+        "loop": _bool,
     })
+
+
+def _movie_path(value: Any) -> Path:
+    text = _string(value)
+    if Path(text).suffix.lower() not in MOVIE_EXTENSIONS:
+        raise _Invalid("unsupported movie extension", "a file name ending in " + " or ".join(MOVIE_EXTENSIONS))
+    return Path(text)
 
 
 def _orbit(report: _Report, table: dict) -> OrbitSpec:
@@ -465,6 +512,7 @@ def _parse(data: dict, source: Path | None, report: _Report, overridden: Collect
         lighting=_lighting(report, tables.get("lighting", {})),
         output=_output(report, tables.get("output", {})),
         orbit=_orbit(report, tables.get("orbit", {})),
+        overridden=frozenset(overridden),
     )
     if scene.camera.keyframes and "frames" not in tables.get("orbit", {}):
         # a path's frames run up to its last keyframe
@@ -493,7 +541,7 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
     if mode == "composite" and not any(key in tf for key in _TF_SOURCES):
         report.add("transfer_function.points", 'missing, required when render.mode = "composite"',
                    expected="at least one [[transfer_function.points]] table {value, color, opacity}, "
-                            "or transfer_function.preset, or transfer_function.paraview")
+                            "or transfer_function.preset, paraview or colormap")
     if mode == "iso" and "iso_value" not in render:
         report.add("render.iso_value", 'missing, required when render.mode = "iso"',
                    expected="a number, the value of the surface drawn")
@@ -511,11 +559,10 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
                    "preintegrated", 'integration = "point" with gradient_weight, or no gradient_weight')
     # valid but without effect: a warning, so that `--set render.mode=...` on a composite scene still works
     if mode not in (None, "composite"):
-        for key, table in (("render.background", render), ("transfer_function.gradient_weight", tf),
-                           ("transfer_function.integration", tf)):
+        for key, table in (("transfer_function.gradient_weight", tf), ("transfer_function.integration", tf)):
             if key.split(".")[1] in table and key not in report.bad:
-                # mip and xray frames hold raw values; iso frames have A = 0 where no surface is hit
                 report.warn(key, f'ignored with render.mode = "{mode}" (it applies to composite only)')
+    _check_output_keys(report, scene, tables.get("output", {}), mode)
     # keys a method ignores (classic shear-warp's sampling and warp) change nothing: a warning
     if "render.method" not in report.bad:
         method = METHODS.entry(scene.render.method)
@@ -548,3 +595,33 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
                 first, second, name = clash
                 report.add("output.path", f"frames {first} and {second} map to one file, {name}",
                            str(scene.output.path), "a {frame} format that gives every frame its own name")
+
+
+# output keys that only some frames use: ignored ones are warned of, one way for all of them
+_SCALAR_ONLY = ("range", "colormap", "colorbar", "units")  # they map a mip or xray frame's raw values
+_PNG_ONLY = ("bit_depth", "encoding", "range", "colormap", "colorbar")  # an EXR holds the linear float values
+
+
+def _check_output_keys(report: _Report, scene: Scene, output: dict, mode: str | None) -> None:
+    warned = set()
+    if mode not in (None, "mip", "xray"):
+        for key in _SCALAR_ONLY:
+            if key in output and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", f'ignored with render.mode = "{mode}" (it applies to mip and xray only)')
+                warned.add(key)
+    suffix = Path(str(scene.output.path)).suffix.lower()
+    if suffix == ".exr" and "output.path" not in report.bad:
+        for key in _PNG_ONLY:
+            if key in output and key not in warned and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", "ignored with an .exr output.path (it applies to PNG only; an EXR holds "
+                            "the linear float values)")
+    if scene.output.movie is None:
+        for key in ("fps", "quality", "loop"):
+            if key in output and f"output.{key}" not in report.bad:
+                report.warn(f"output.{key}", "ignored without output.movie")
+    else:
+        if suffix != ".png" and "output.path" not in report.bad:
+            report.add("output.movie", "needs PNG frames", str(scene.output.movie),
+                       f'an output.path ending in .png (got {str(scene.output.path)!r})')
+        if "loop" in output and scene.output.movie.suffix.lower() != ".gif":
+            report.warn("output.loop", "ignored unless output.movie is a .gif (mp4 and webm players choose)")
