@@ -136,7 +136,7 @@ def test_no_crossing_missed_that_a_dense_march_finds(kind, angles):
     fact = plan.fact
     step = np.asarray(fact.direction) / fact.direction[fact.k]
     sign = fact.front_to_back
-    k_in, k_out = refine.box_span(plan.origins, step, fact.k, (24, 24, 24))
+    k_in, k_out = view.kept_span(plan.origins, step, fact.k, view.box_region((24, 24, 24)))
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
     rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
     inside = np.flatnonzero((k_in < k_out).ravel())

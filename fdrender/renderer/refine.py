@@ -169,22 +169,6 @@ def evaluator_for(data, method, precision: str):
     return TensorFilter(data, method.filter)
 
 
-def box_span(origins: np.ndarray, step: np.ndarray, k_axis: int, shape_xyz) -> tuple[np.ndarray, np.ndarray]:
-    """(k_in, k_out) of each ray origin + (k - origin_k) step inside the box [-0.5, n - 0.5)^3 (empty: in > out)."""
-    k_in = np.full(origins.shape[:-1], -np.inf)
-    k_out = np.full(origins.shape[:-1], np.inf)
-    for axis in range(3):
-        lo, hi = -0.5, shape_xyz[axis] - 0.5
-        o = origins[..., axis] - origins[..., k_axis] * step[axis]  # the ray at k = 0
-        if abs(step[axis]) < 1e-15:
-            outside = (o < lo) | (o >= hi)
-            k_in, k_out = np.where(outside, np.inf, k_in), np.where(outside, -np.inf, k_out)
-            continue
-        t0, t1 = (lo - o) / step[axis], (hi - o) / step[axis]
-        k_in, k_out = np.maximum(k_in, np.minimum(t0, t1)), np.minimum(k_out, np.maximum(t0, t1))
-    return k_in, k_out
-
-
 class Rays:
     """Rays point(k) = origin + (k - origin_k) step in original (x, y, z) indices, k = sign s: s grows along
     the ray (front to back); evaluated at preprocessed (z, y, x) indices."""
