@@ -84,3 +84,16 @@ def test_memory_running_out_in_info_is_one_line(here, monkeypatch):
 
     monkeypatch.setattr(volume_module, "_load", exhausted)
     one_line(run("info", "v.npy"), f"{here / 'v.npy'}: too large to describe (got a numpy .npy volume of (4, 4, 4) float32; ")
+
+
+@pytest.mark.parametrize("command", [(), ("validate",)])
+def test_a_sampling_distance_that_asks_for_too_many_slices_is_refused_before_allocating(here, command):
+    """sampling_distance = 1e-6 lies in the documented range but asks for ~10^7 slices of a 24^3 box: render and
+    validate refuse it in one line naming the key and the smallest distance that fits, before the view's sample
+    arrays are made (they used to take gigabytes, then fail with advice about zoom), and nothing is written."""
+    (here / "s.toml").write_text('[volume]\nphantom = "marschner-lobb"\nshape = [24, 24, 24]\n'
+                                 '[render]\nmode = "mip"\nsampling_distance = 1e-6\n[output]\npath = "x.png"\n')
+    result = run(*command, "s.toml")
+    one_line(result, "s.toml: render.sampling_distance: this view would take ")
+    assert "(got 1e-06; expected at least " in result.stderr and "200000 slices at most" in result.stderr
+    assert not (here / "x.png").exists()

@@ -21,6 +21,10 @@ from fdrender.scene import CameraSpec, Scene
 SLAB_BYTES = 256 * 2**20
 # Beyond this a default image size (which fits the box from any direction) is surely a mistake.
 MAX_DEFAULT_SIZE = 16384
+# Slices of one view at most: a sampling distance that asks for more is refused before its sample arrays are
+# made (1e-6 voxel units would take 10^8 slices and gigabytes before any memory check); 512 voxels along a
+# diagonal at sampling 0.01 take 89,000.
+MAX_SLICES = 200_000
 # What the per-pixel arrays of a frame cost: ray origins, base-plane coordinates, warp coordinates
 # and output (float64 in scipy), the RGBA frame.
 _BYTES_PER_PIXEL = 160
@@ -131,6 +135,12 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
     standard = methods.get(render.method).voxel_slices  # the voxel slices themselves, whatever the scene's sampling
     sampling_distance = fact.step_length if standard else rates[1] if rates else render.sampling_distance
     lateral = None if standard else rates[0] if rates else camera.zoom * render.warp_oversampling
+    slices = math.ceil(n_k * fact.step_length / sampling_distance)
+    if slices > MAX_SLICES:
+        where = "command line" if "render.sampling_distance" in scene.overridden else (scene.source or "scene")
+        raise ResourceError(f"{where}: render.sampling_distance: this view would take {slices} slices (got "
+                            f"{sampling_distance:g}; expected at least {n_k * fact.step_length / MAX_SLICES:.3g} "
+                            f"voxel units, {MAX_SLICES} slices at most)")
     positions, cells, dk = view.ray_samples(n_k, fact.step_length, sampling_distance)
     if fact.front_to_back < 0:
         positions, cells = positions[::-1], cells[::-1]
