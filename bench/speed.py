@@ -122,23 +122,35 @@ class StageTimer:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.ffts: Counter = Counter()  # (input shape, dtype, output shape) -> calls
+        self.samples = 0  # handed to modes.accumulate (the compositing stage's ns per sample)
+        self.compositing_cpu = 0.0  # the compositing stage's CPU seconds (its thread's; a loaded machine's wall
+        # clock counts the time other processes hold the core)
         self._local = threading.local()
         self._lock = threading.Lock()
 
     def reset(self) -> None:
         self.seconds.clear()
         self.ffts.clear()
+        self.samples = 0
+        self.compositing_cpu = 0.0
 
     def wrap(self, stage: str, function):
         @functools.wraps(function)
         def timed(*args, **kwargs):
             inner = self._local.__dict__.setdefault("inner", [])
             inner.append(0.0)
+            if stage == "compositing":  # modes.accumulate(acc, values, ...)
+                with self._lock:
+                    self.samples += int(np.size(args[1]))
+            cpu = time.thread_time() if stage == "compositing" else 0.0
             started = time.perf_counter()
             try:
                 return function(*args, **kwargs)
             finally:
                 elapsed = time.perf_counter() - started
+                if stage == "compositing":
+                    with self._lock:
+                        self.compositing_cpu += time.thread_time() - cpu
                 with self._lock:
                     self.seconds[stage] += elapsed - inner.pop()
                 if inner:
@@ -184,6 +196,8 @@ class FrameTiming:
     seconds: float
     stages: dict[str, float]  # STAGES, and "rest" = seconds - their sum
     ffts: dict[tuple, int]
+    samples: int = 0  # composited
+    compositing_cpu: float = 0.0  # seconds
 
 
 def timed_frame(prepared, scene: Scene, camera: CameraSpec, timer: StageTimer):
@@ -196,7 +210,8 @@ def timed_frame(prepared, scene: Scene, camera: CameraSpec, timer: StageTimer):
     stages = {stage: timer.seconds.get(stage, 0.0) for stage in STAGES}
     stages["rest"] = seconds - sum(stages.values())
     stages.update({stage: timer.seconds.get(stage, 0.0) for stage in OVERLAPPED})
-    return FrameTiming(seconds=seconds, stages=stages, ffts=dict(timer.ffts)), frame
+    return FrameTiming(seconds=seconds, stages=stages, ffts=dict(timer.ffts), samples=timer.samples,
+                       compositing_cpu=timer.compositing_cpu), frame
 
 
 def fft_call_seconds(shapes, repeats: int = FFT_REPEATS) -> dict[tuple, float]:
@@ -257,7 +272,8 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
         "scene": spec.name, "prepare": prepare_seconds, "first": first.seconds,
         "frames": [t.seconds for t in orbit], "stages": [t.stages for t in orbit],
         "lower_bounds": [lower_bound(t.ffts, per_call) for t in orbit],
-        "fft_calls": [sum(t.ffts.values()) for t in orbit],
+        "fft_calls": [sum(t.ffts.values()) for t in orbit], "samples": [t.samples for t in orbit],
+        "compositing_cpu": [t.compositing_cpu for t in orbit],
         "fft_shapes": sorted({f"{k[2][0]}x{k[2][1]} (batch {k[0][0]})" for t in orbit for k in t.ffts}),
         "intermediate": [grid.count for grid in plan.grids], "slices": len(plan.positions),
         "padded_shape": list(prepared.spectrum.padded_shape),
@@ -316,6 +332,15 @@ def summarize(fd: dict, vt: dict | None) -> dict:
     return out
 
 
+def _per_sample(fd: dict, split: dict) -> list[str]:
+    """The compositing stage's samples (mean per orbit frame) and its ns per sample."""
+    samples = float(np.mean(fd.get("samples") or [0]))
+    if samples == 0:
+        return ["", "", ""]
+    cpu = float(np.mean(fd.get("compositing_cpu") or [0]))
+    return [f"{samples / 1e6:.1f} M", f"{split['compositing'] / samples * 1e9:.2f} ns", f"{cpu / samples * 1e9:.2f} ns"]
+
+
 def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int]) -> str:
     main_rows, split_rows, target_rows, detail_rows = [], [], [], []
     for name, (fd, vt) in results.items():
@@ -339,7 +364,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         split = s["split"]
         split_rows.append([name, *(f"{_s(split[k])} ({100 * split[k] / s['mean_frame']:.0f} %)"
                                    for k in (*STAGES, "rest")), _s(s["mean_frame"]),
-                           *(f"{_s(split[k])} ({100 * split[k] / s['mean_frame']:.0f} %)" for k in OVERLAPPED)])
+                           *(f"{_s(split[k])} ({100 * split[k] / s['mean_frame']:.0f} %)" for k in OVERLAPPED),
+                           *_per_sample(fd, split)])
         target_rows.append([name, "frame ≤ 2 × FFT lower bound", f"{s['ratio']:.2f} ×",
                             "met" if s["ratio"] <= 2 else "not met"])
         if name in ("S1", "S2"):
@@ -352,8 +378,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
                                 "met" if s["frame"] <= 0.25 else "not met"])
     main = table(["scene", "frame (median; min–max)", "first frame", "peak RSS", "FFT lower bound", "frame / bound",
                   "VTK frame (median)", "VTK peak RSS", "fdrender / VTK"], main_rows)
-    split = table(["scene", *STAGES, "rest", "frame (mean)", *(f"{k} (worker thread)" for k in OVERLAPPED)],
-                  split_rows)
+    split = table(["scene", *STAGES, "rest", "frame (mean)", *(f"{k} (worker thread)" for k in OVERLAPPED),
+                   "samples composited", "compositing per sample", "its CPU time per sample"], split_rows)
     targets = table(["scene", "target (issue 6)", "measured", ""], target_rows)
     details = table(["scene", "spectrum of (z×y×x)", "prepare", "slices (first view)", "intermediate image",
                      "inverse FFTs (orbit)"], detail_rows)
@@ -381,7 +407,9 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "add up to the frame. Compositing (`modes.accumulate`: classification, shading, blending; iso: the "
         "crossings; with the per-slice windows and gradient stacking) runs in a worker thread at the same time, "
         "on the second core: its seconds overlap the others', and the frame waits for it only where it is "
-        "the slower.\n\n"
+        "the slower. Samples composited: the values handed to `modes.accumulate` (each slice's window, opaque "
+        "rays and empty space included); per sample: the compositing stage's seconds over them, and its thread's CPU "
+        "seconds (time.thread_time) over them, which leave out the time other processes held the core.\n\n"
         f"{split}\n\n"
         "What each frame works on (the first view's slices along k and intermediate image; every inverse FFT "
         "shape of the orbit):\n\n"

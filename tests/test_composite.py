@@ -318,13 +318,13 @@ def test_numpy_composites_until_the_kernels_pay_for_their_start_up(monkeypatch):
     numba's start-up costs (estimated from sample counts), then with the kernels; True and False force."""
     used = []
     monkeypatch.setattr(modes, "_compiled_kernels", None)
-    monkeypatch.setattr(composite_mode, "_composite_compiled", lambda *args: used.append("kernels"))
+    monkeypatch.setattr(composite_mode, "_composite_table_compiled", lambda *args: used.append("kernels"))
 
-    def numpy_classify(values, tf):
+    def numpy_classify(values, path, table):
         used.append("numpy")
         return np.zeros((3,) + values.shape, values.dtype), np.zeros_like(values)
 
-    monkeypatch.setattr(optics, "classify", numpy_classify)
+    monkeypatch.setattr(optics, "classify_table", numpy_classify)
     values = np.full((10, 10), 0.5, np.float32)
     per_slice = values.size * modes._NUMPY_SECONDS_PER_SAMPLE["composite"]
     monkeypatch.setattr(modes, "_numpy_seconds", modes._KERNELS_START_UP - 1.5 * per_slice)

@@ -1,10 +1,14 @@
 """The only numba importer: compiled per-sample loops of compositing (fdrender.renderer.modes: the composite
 and iso modes).
 
-The kernels repeat the modes' numpy formulas (fdrender.renderer.modes.composite, .iso) sample by sample, with numpy's rounding: np.interp's
-segment and slope in float64, cast to the precision; the gradient weight and the blend in the
-precision; the shading in float64. The opacity correction stays numpy's own: its SIMD log1p and expm1
-are ~15x faster than scalar ones. composite's numpy code is the reference they are tested against
+The kernels repeat the modes' numpy formulas (fdrender.renderer.modes.composite, .iso) sample by sample, with numpy's rounding.
+The composite mode's point rule is one pass per slice window (composite_table, composite_table_shaded): each
+sample is classified through the frame's table (optics.classify_table: colour and corrected opacity linear
+between nodes, exact arithmetic but for numpy's own ops; no log1p or expm1 per sample), shaded where lit, blended,
+rays already opaque skipped and denormals flushed; the same bits as numpy's table lookup and blend unshaded
+(tests/test_classification_table.py). Gradient-weighted opacity, which no table of the value holds, keeps the
+three passes (opacity, numpy's SIMD log1p and expm1, blend or blend_shaded): np.interp's segment and slope in
+float64, cast to the precision; the weight and the blend in the precision; the shading in float64; numpy's bits
 (tests/test_composite.py).
 
 Serial on purpose (no parallel=True): numba's threading layers spin-wait like OpenMP and would fight
@@ -14,6 +18,7 @@ compiled code on disk (see _jit), so only the first run anywhere pays the compil
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numba
@@ -202,6 +207,163 @@ def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slop
                 r = values.dtype.type(np.float64(r) * lit[0] + highlight[0])
                 g = values.dtype.type(np.float64(g) * lit[1] + highlight[1])
                 b = values.dtype.type(np.float64(b) * lit[2] + highlight[2])
+            share = t * a
+            color[0, row, col] += r * share
+            color[1, row, col] += g * share
+            color[2, row, col] += b * share
+            t = t * (one - a)
+            transmittance[row, col] = zero if t < floor else t
+
+
+@_inline
+def _locate(x, lo, scale, last):
+    """optics.classify_table's node and fraction of one (not NaN) value."""
+    u = (x - lo) * scale
+    u = 0.0 if u < 0.0 else (last + 1.0 if u > last + 1.0 else u)
+    node = int(u)
+    node = last if node > last else node
+    return node, u - node
+
+
+@numba.njit(nogil=True, error_model="numpy", cache=True)
+def _power_table(beta, exponent, log2, exp2):
+    """optics.power for one value, the same operations in the same order (not inlined: the kernels call it only
+    for the few samples off the table, and inlined it slows their every sample)."""
+    if exponent == 0:
+        return 1.0
+    if not beta > 0:
+        return 0.0
+    size = log2.shape[0] - 1
+    mantissa, e = math.frexp(beta)
+    u = (mantissa - 0.5) * (2 * size)
+    i = int(u)
+    i = size - 1 if i > size - 1 else i
+    f = u - i
+    y = exponent * (e + (log2[i] * (1 - f) + log2[i + 1] * f))
+    y = -2000.0 if y < -2000.0 else y
+    n = np.floor(y)
+    v = (y - n) * size
+    k = int(v)
+    k = size - 1 if k > size - 1 else k
+    h = v - k
+    return math.ldexp(exp2[k] * (1 - h) + exp2[k + 1] * h, int(n))
+
+
+@_inline
+def _table_alpha(p, on_table, nodes, beta, node, f, log2, exp2):
+    """optics.classify_table's alpha at (node, f) for a path p (float64); on_table: p is the table's path.
+    nodes: the table's (N + 1, 4) flat."""
+    if p == 0:
+        return 0.0
+    alpha = nodes[4 * node + 3] * (1 - f) + nodes[4 * node + 7] * f
+    if on_table and alpha == alpha:
+        return alpha
+    return 1 - _power_table(beta[node] * (1 - f) + beta[node + 1] * f, p, log2, exp2)
+
+
+@_jit
+def composite_table(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes, beta,
+                    log2, exp2, visible_lo, visible_hi, floor):
+    """The composite mode's point rule in one pass over the window [top:, left:]: each sample classified through
+    optics.classify_table's table (the same bits), then the over operator in the precision: colour += C (T alpha),
+    T *= 1 - alpha, T below `floor` flushed to 0 (denormals). Rays already opaque (T = 0) are skipped before the
+    lookup, and so are values the table says are invisible (visible_lo, visible_hi), samples with alpha 0 after it
+    (they add colour x 0). path: (n_i, n_j), or (1, 1) where `uniform`."""
+    dtype = values.dtype.type
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    nan = np.nan
+    uniform_path = np.float64(path[0, 0])
+    on_table = uniform_path == table_path
+    last = nodes.shape[0] // 4 - 2
+    for i in range(values.shape[0]):
+        samples, through = values[i], transmittance[top + i]
+        red, green, blue = color[0, top + i], color[1, top + i], color[2, top + i]
+        for j in range(values.shape[1]):
+            t = through[left + j]
+            if t == 0:
+                continue
+            x = np.float64(samples[j])
+            if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
+                continue
+            p = uniform_path if uniform else np.float64(path[i, j])
+            if np.isnan(x):
+                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+            else:
+                node, f = _locate(x, lo, scale, last)
+                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
+                                       exp2))
+                if a == 0:
+                    continue
+                k = 4 * node
+                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
+            share = t * a
+            red[left + j] += r * share
+            green[left + j] += g * share
+            blue[left + j] += b * share
+            t = t * (one - a)
+            through[left + j] = zero if t < floor else t
+
+
+@_jit
+def composite_table_shaded(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes,
+                           beta, log2, exp2, visible_lo, visible_hi, floor, gradient,
+                           flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular, shininess,
+                           whole_shininess, zero_glint):
+    """composite_table with blend_shaded's Blinn-Phong colour (optics.shade's formulas in float64, cast to the
+    precision), in the same one pass."""
+    dtype = values.dtype.type
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    nan = np.nan
+    uniform_path = np.float64(path[0, 0])
+    on_table = uniform_path == table_path
+    last = nodes.shape[0] // 4 - 2
+    for i in range(values.shape[0]):
+        row = top + i
+        for j in range(values.shape[1]):
+            col = left + j
+            t = transmittance[row, col]
+            if t == 0:
+                continue
+            x = np.float64(values[i, j])
+            if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
+                continue
+            p = uniform_path if uniform else np.float64(path[i, j])
+            if np.isnan(x):
+                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+            else:
+                node, f = _locate(x, lo, scale, last)
+                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
+                                       exp2))
+                if a == 0:
+                    continue
+                k = 4 * node
+                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
+            d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
+            norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            if not norm <= flat_below:
+                n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
+                if eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0:
+                    n0, n1, n2 = -n0, -n1, -n2
+                lit0 = lit1 = lit2 = ambient
+                high0 = high1 = high2 = 0.0
+                for light in range(directions.shape[0]):
+                    facing = directions[light, 0] * n0 + directions[light, 1] * n1 + directions[light, 2] * n2
+                    facing = facing if facing > 0 else 0.0
+                    cosine = halfway[light, 0] * n0 + halfway[light, 1] * n1 + halfway[light, 2] * n2
+                    glint = _power(cosine, shininess, whole_shininess) if cosine > 0 else zero_glint
+                    lit0 += diffuse * facing * light_colors[light, 0]
+                    lit1 += diffuse * facing * light_colors[light, 1]
+                    lit2 += diffuse * facing * light_colors[light, 2]
+                    high0 += specular * glint * light_colors[light, 0]
+                    high1 += specular * glint * light_colors[light, 1]
+                    high2 += specular * glint * light_colors[light, 2]
+                r = dtype(np.float64(r) * lit0 + high0)
+                g = dtype(np.float64(g) * lit1 + high1)
+                b = dtype(np.float64(b) * lit2 + high2)
             share = t * a
             color[0, row, col] += r * share
             color[1, row, col] += g * share

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from fractions import Fraction
 from functools import lru_cache
 
 import numpy as np
@@ -374,3 +375,203 @@ def classify_segments(front: np.ndarray, back: np.ndarray, path, tf: TransferFun
     color = point_color if table is None else segment_color(table, front, back)
     return (np.where(equal, point_color, color.astype(dtype)),
             np.where(equal, point_alpha, alpha.astype(dtype)))
+
+
+# --- classification through a table (the composite mode's point rule) ------------------------------------
+#
+# The point rule's colour is np.interp over the points and its opacity 1 - (1 - alpha_tf)^s. A sample looks both
+# up in a table instead, built per transfer function and path length s (the frame's sampling distance): N equal
+# pieces over the points' span, linear in each. The resolution rule:
+# - N is at least CLASSIFICATION_PIECES, and at least what keeps the opacity's interpolation error below
+#   CLASSIFICATION_TOLERANCE (up to _MOST_PIECES): in a piece of width h where beta = 1 - alpha_tf is linear with
+#   slope m, 1 - beta^s errs by at most h^2/8 s|s - 1| m^2 max beta^(s-2);
+# - N is a multiple of the points' common denominator (their offsets from the first as fractions of the span),
+#   so that every point is a node (up to _MOST_PIECES; the points of nearly every transfer function are short
+#   decimals). Colour and beta, linear between the points, are then linear between the nodes: reproduced to
+#   rounding.
+# What the rule cannot meet is bounded per piece and stated by ClassificationTable.error: a point between two nodes
+# (|slope change| h / 4), a step (two points at one value) smeared over one piece.
+# A piece whose opacity bound stays above the tolerance (beta -> 0 with s < 2: towards an opaque point; its ends'
+# alpha are NaN in the table) and a sample whose path is not s (where its ray enters or leaves the box) take
+# 1 - beta^path from `power` instead. Everything is sums and products of table entries (frexp, ldexp and floor are
+# exact), so numpy (classify_table) and the compiled kernels (fdrender.renderer.kernels) make the same bits.
+
+CLASSIFICATION_PIECES = 4096
+CLASSIFICATION_TOLERANCE = 1e-7  # of the table's opacity against 1 - (1 - alpha_tf)^s in float64
+_MOST_PIECES = 1 << 16
+POWER_SIZE = 4096  # pieces of the log2 and exp2 tables of `power`
+
+
+@dataclass(frozen=True)
+class ClassificationTable:
+    """A transfer function as the point rule classifies with it, for samples `path` voxel units long (see above):
+    nodes (N + 1, 4) at lo + n / scale, columns r, g, b, alpha = 1 - beta^path (NaN: take `power`), and beta =
+    1 - alpha_tf (N + 1,) there (a node's four in one cache line or two: the kernels read them flat). error: the largest difference from the points' np.interp and 1 - beta^path in float64 that the rule
+    allows (colour and opacity alike)."""
+
+    lo: float
+    hi: float
+    path: float
+    scale: float
+    nodes: np.ndarray  # (N + 1, 4) float64
+    beta: np.ndarray  # (N + 1,) float64
+    columns: np.ndarray  # (4, N + 1): nodes' columns, contiguous (numpy's lookups)
+    error: float
+    # values below visible_lo or above visible_hi classify to alpha 0 for every path (two pieces from the first
+    # and last node whose alpha is not 0): the kernels skip them before the lookup
+    visible_lo: float
+    visible_hi: float
+    log2: np.ndarray  # (POWER_SIZE + 1,) log2 m at m = 0.5 ... 1
+    exp2: np.ndarray  # (POWER_SIZE + 1,) 2^g at g = 0 ... 1
+
+
+def classification_table(tf: TransferFunction, path: float) -> ClassificationTable:
+    """The table of `tf` for samples `path` voxel units long (cached: an orbit builds it once)."""
+    xs, table, _ = tf_tables(tf)
+    return _classification_table(xs.tobytes(), table.tobytes(), float(path))
+
+
+def _opacity_pieces(xs: np.ndarray, beta: np.ndarray, s: float) -> float:
+    """The pieces over the span that keep the opacity's interpolation below the tolerance (inf where an opaque
+    point leaves no number enough)."""
+    span = xs[-1] - xs[0]
+    most = 0.0
+    for m in range(len(xs) - 1):
+        if not xs[m + 1] > xs[m] or beta[m + 1] == beta[m] or s == 1.0:
+            continue
+        least = min(beta[m], beta[m + 1]) if s < 2 else max(beta[m], beta[m + 1])
+        if least <= 0:
+            continue  # the pieces near the opaque end take `power`
+        slope = (beta[m + 1] - beta[m]) / (xs[m + 1] - xs[m])
+        most = max(most, span * np.sqrt(s * abs(s - 1) * slope**2 * least ** (s - 2) / (8 * CLASSIFICATION_TOLERANCE)))
+    return most
+
+
+def _denominator(xs: np.ndarray) -> int | None:
+    """The least N that puts every point on a node of N equal pieces over their span (None: above _MOST_PIECES)."""
+    span = xs[-1] - xs[0]
+    common = 1
+    for x in xs[1:-1]:
+        share = (x - xs[0]) / span
+        fraction = Fraction(share).limit_denominator(_MOST_PIECES)
+        if abs(float(fraction) - share) > 1e-12:
+            return None
+        common = common * fraction.denominator // np.gcd(common, fraction.denominator)
+        if common > _MOST_PIECES:
+            return None
+    return common
+
+
+@lru_cache(maxsize=16)
+def _classification_table(xs_bytes: bytes, table_bytes: bytes, path: float) -> ClassificationTable:
+    xs = np.frombuffer(xs_bytes)
+    table = np.frombuffer(table_bytes).reshape(4, len(xs))
+    lo, hi = float(xs[0]), float(xs[-1])
+    span = hi - lo if hi > lo else 1.0
+    beta_points = 1 - table[3]
+    wanted = max(CLASSIFICATION_PIECES, min(_opacity_pieces(xs, beta_points, path), _MOST_PIECES)) if hi > lo else 1
+    common = _denominator(xs) if hi > lo else 1
+    pieces = int(np.ceil(wanted))
+    if common is not None:
+        pieces = common * max(1, min(int(np.ceil(wanted / common)), _MOST_PIECES // common))
+    scale = pieces / span
+    grid = lo + np.arange(pieces + 1) / scale
+    rows = np.stack([np.interp(grid, xs, table[c]) for c in range(3)] + [np.interp(grid, xs, beta_points)])
+    beta = rows[3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        alpha = np.where(beta > 0, -np.expm1(path * np.log(beta)), 1.0)
+        # each piece's opacity bound (see above), from its ends' beta and its slope
+        slope = np.diff(beta) * scale
+        least = np.minimum(beta[:-1], beta[1:]) if path < 2 else np.maximum(beta[:-1], beta[1:])
+        bound = (1 / scale) ** 2 / 8 * path * abs(path - 1) * slope**2 * least ** (path - 2)
+    loose = ~(bound <= CLASSIFICATION_TOLERANCE) & (slope != 0) & (path != 1)
+    alpha[np.append(loose, False) | np.append(False, loose)] = np.nan
+    # points off the nodes: the largest slope change at one, over 4 pieces; a step: its jump
+    error = CLASSIFICATION_TOLERANCE
+    where = (xs - lo) * scale
+    off = np.abs(where - np.round(where)) > 1e-6
+    if hi > lo and off.any():
+        rows_points = np.concatenate([table[:3], beta_points[None]])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            slopes = np.diff(rows_points, axis=1) / np.diff(xs)
+        slopes = np.where(np.isfinite(slopes), slopes, 0.0)
+        change = np.abs(np.diff(slopes, axis=1, prepend=0.0, append=0.0))  # at each point
+        beta_scale = max(path, 1.0)  # alpha changes by at most this much per unit of beta (beta^s' <= s for s >= 1)
+        change[3] *= beta_scale
+        error = max(error, float(np.max(change[:, off])) / (4 * scale))
+    jumps = np.flatnonzero(np.diff(xs) == 0)
+    if hi > lo and len(jumps):
+        jump = np.abs(np.concatenate([table[:3], beta_points[None]])[:, jumps + 1] - np.concatenate(
+            [table[:3], beta_points[None]])[:, jumps])
+        error = max(error, float(jump.max()) * max(path, 1.0))
+    seen = np.flatnonzero(alpha != 0)  # NaN included
+    visible_lo, visible_hi = np.inf, -np.inf
+    if len(seen):
+        visible_lo = lo + (seen[0] - 2) / scale if seen[0] >= 2 else -np.inf
+        visible_hi = lo + (seen[-1] + 2) / scale if seen[-1] <= pieces - 2 else np.inf
+    return ClassificationTable(
+        lo=lo, hi=hi, path=path, scale=scale, visible_lo=float(visible_lo), visible_hi=float(visible_hi), nodes=np.ascontiguousarray(np.concatenate([rows[:3], alpha[None]]).T),
+        beta=np.ascontiguousarray(beta), columns=np.concatenate([rows[:3], alpha[None]]), error=error, log2=np.log2(np.linspace(0.5, 1.0, POWER_SIZE + 1)),
+        exp2=np.exp2(np.linspace(0.0, 1.0, POWER_SIZE + 1)))
+
+
+def power(beta: np.ndarray, exponent: np.ndarray, log2: np.ndarray, exp2: np.ndarray) -> np.ndarray:
+    """beta^exponent (beta in [0, 1], exponent >= 0; 0^0 = 1) as 2^(exponent log2 beta) from two tables: frexp splits
+    beta into m 2^e (m in [0.5, 1)), log2 m and 2^g (g in [0, 1)) are linear in POWER_SIZE pieces. Relative error
+    below 1.1e-8 exponent + 7e-9 (the pieces' h^2/8 max|f''|); the same bits as kernels._power_table."""
+    beta, exponent = np.broadcast_arrays(np.asarray(beta, np.float64), np.asarray(exponent, np.float64))
+    size = log2.shape[0] - 1
+    mantissa, e = np.frexp(np.where(beta > 0, beta, 1.0))
+    u = (mantissa - 0.5) * (2 * size)
+    i = np.minimum(u.astype(np.intp), size - 1)
+    f = u - i
+    y = np.maximum(exponent * (e + (log2[i] * (1 - f) + log2[i + 1] * f)), -2000.0)  # beyond: 2^y is 0
+    n = np.floor(y)
+    v = (y - n) * size
+    k = np.minimum(v.astype(np.intp), size - 1)
+    h = v - k
+    result = np.ldexp(exp2[k] * (1 - h) + exp2[k + 1] * h, n.astype(np.int64))
+    return np.where(exponent == 0, 1.0, np.where(beta > 0, result, 0.0))
+
+
+def classify_table(values: np.ndarray, path, table: ClassificationTable) -> tuple[np.ndarray, np.ndarray]:
+    """(colour (3, ...), alpha (...)) of the samples `values`, each `path` voxel units long (scalar or array), in the
+    values' type: the point rule through `table` (see above); the compiled kernels repeat it bit for bit. NaN gives
+    NaN, as np.interp does."""
+    x = values.astype(np.float64)
+    nan = np.isnan(x)
+    has_nan = bool(nan.any())
+    if has_nan:
+        x[nan] = table.lo
+    last = table.nodes.shape[0] - 2
+    u = np.clip((x - table.lo) * table.scale, 0.0, last + 1.0, out=x)
+    node = np.minimum(u.astype(np.intp), last)
+    f = u - node
+    g = 1 - f
+
+    def at(column: np.ndarray) -> np.ndarray:
+        return column.take(node) * g + column.take(node + 1) * f
+
+    columns = table.columns
+    alpha = at(columns[3])
+    if np.ndim(path) == 0:
+        path64 = float(np.asarray(path, dtype=values.dtype))
+        slow = np.isnan(alpha) if path64 == table.path else np.ones(alpha.shape, dtype=bool)
+    else:
+        path64 = np.asarray(path, dtype=values.dtype).astype(np.float64)
+        slow = (path64 != table.path) | np.isnan(alpha)
+    if slow.any():
+        beta = at(table.beta)
+        alpha = np.where(slow, 1 - power(beta, path64, table.log2, table.exp2), alpha)
+    if np.ndim(path) == 0:
+        if path64 == 0:
+            alpha = np.zeros_like(alpha)
+    else:
+        alpha = np.where(path64 == 0, 0.0, alpha)
+    color = np.empty((3,) + values.shape, dtype=values.dtype)
+    for c in range(3):
+        color[c] = at(columns[c])
+    alpha = alpha.astype(values.dtype)
+    if has_nan:
+        color[:, nan], alpha[nan] = np.nan, np.nan
+    return color, alpha

@@ -42,6 +42,9 @@ class Composite(modes.Mode):
         if acc.tf.integration == "preintegrated":
             _composite_segments(acc, values, gradient, rows, cols, path)
             return
+        if acc.tf.gradient_weight is None:
+            _composite_table(acc, values, gradient, rows, cols, path)
+            return
         if modes.kernels_pay(acc, values.size):
             _composite_compiled(acc, values, gradient, rows, cols, path)
             return
@@ -77,6 +80,49 @@ class Composite(modes.Mode):
         back = np.asarray(background, dtype=np.float32)
         rgba += (1 - rgba[..., 3:4]) * np.append(back[:3] * back[3], back[3])
         return rgba
+
+
+def _composite_table(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
+    """The point rule through the frame's classification table (optics.classify_table: colour to rounding, opacity
+    within optics.CLASSIFICATION_TOLERANCE of np.interp and the opacity correction): in numpy until the kernels pay
+    (modes.kernels_pay), then in one compiled pass per window (kernels.composite_table: the same bits unshaded;
+    shaded, numpy's normals go through BLAS, the kernel's through scalar products, within float64 rounding)."""
+    table = optics.classification_table(acc.tf, values.dtype.type(acc.sampling_distance))
+    if modes.kernels_pay(acc, values.size):
+        _composite_table_compiled(acc, values, gradient, rows, cols, path, table)
+        return
+    color, alpha = optics.classify_table(values, path, table)
+    if acc.lights is not None:
+        color = optics.shade(color, gradient, acc.lights)
+    transmittance = acc.transmittance[rows, cols]
+    acc.color[:, rows, cols] += color * (transmittance * alpha)
+    transmittance *= 1 - alpha
+    transmittance[transmittance < optics.TRANSMITTANCE_FLOOR] = 0
+
+
+def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path,
+                              table: optics.ClassificationTable) -> None:
+    kernels, dtype = modes.compiled_kernels(), values.dtype.type
+    values = np.ascontiguousarray(values)
+    uniform = np.ndim(path) == 0
+    path = np.asarray(path, dtype=values.dtype).reshape(1, 1) if uniform else np.ascontiguousarray(path)
+    top, left = rows.indices(acc.transmittance.shape[0])[0], cols.indices(acc.transmittance.shape[1])[0]
+    arguments = (acc.color, acc.transmittance, top, left, values, path, uniform, table.lo, table.scale, table.path,
+                 table.nodes.reshape(-1), table.beta, table.log2, table.exp2, table.visible_lo,
+                 table.visible_hi, dtype(optics.TRANSMITTANCE_FLOOR))
+    lights = acc.lights
+    if lights is None:
+        kernels.composite_table(*arguments)
+        return
+    gradient = np.ascontiguousarray(gradient)
+    flat_below = 1e-12 * max(float(kernels.largest_gradient(gradient)), 1e-300)  # as shade decides flatness
+    shininess = float(lights.shininess)
+    with np.errstate(divide="ignore"):
+        zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
+    kernels.composite_table_shaded(*arguments, gradient, flat_below, lights.eye, lights.directions, lights.colors,
+                                   lights.halfway, float(lights.ambient), float(lights.diffuse),
+                                   float(lights.specular), shininess, shininess.is_integer() and 0 <= shininess <= 2**16,
+                                   float(zero_glint))
 
 
 def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
