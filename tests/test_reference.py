@@ -148,7 +148,9 @@ def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, re
     """fourier, boundary 'periodic', float64: the intermediate image (before the warp) is the same-quadrature
     reference on its own rays. Measured: 9e-16 relative RMS, 3e-14 at most (xray, whose values reach 40),
     at oblique views and fractional sampling distances. Rays that graze a face (a chord below 1e-6) are
-    left out: whether a ray lying in the face is inside is a tie the two settle differently."""
+    left out: whether a ray lying in the face is inside is a tie the two settle differently. composite
+    classifies through the frame's table, whose opacity is within 1e-7 of the exact rule the reference
+    applies (optics.classification_table): measured 2.7e-8 relative RMS, 4.1e-8 of the largest value at most."""
     scene = cosine_scene(mode, sampling_distance, **render)
     prepared = prepare(scene, cosine_volume)
     plan = pipeline.plan_view(prepared, scene, CameraSpec(**camera_view))
@@ -158,8 +160,9 @@ def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, re
     near, far = reference.box_interval(rays, plan.forward, SHAPE, SPACING)
     inside = far - near > 1e-6
     assert inside.sum() > 300
-    assert relative_rms(rendered[:, inside], channels[:, inside]) < 1e-12
-    assert np.abs(rendered[:, inside] - channels[:, inside]).max() < 1e-10 * np.abs(channels).max()
+    rms, most = (1e-7, 1e-7) if mode == "composite" else (1e-12, 1e-10)
+    assert relative_rms(rendered[:, inside], channels[:, inside]) < rms
+    assert np.abs(rendered[:, inside] - channels[:, inside]).max() < most * np.abs(channels).max()
 
 
 def test_pipeline_frame_at_an_identity_warp_is_the_reference_to_float32():

@@ -182,8 +182,9 @@ def _classify_segments_compiled(acc: modes.Accumulator, previous, values, path):
 
 
 def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
-    """The composite mode in three passes over the window: the opacity (compiled), its correction (numpy's
-    SIMD log1p and expm1, ~15x faster than scalar ones) and the blend (compiled; shaded where lit)."""
+    """The composite mode with gradient-weighted opacity (no table of the value holds it), in three passes over the
+    window: the opacity (compiled), its correction (numpy's SIMD log1p and expm1, ~15x faster than scalar ones)
+    and the blend (compiled; shaded where lit): numpy's bits."""
     kernels, dtype = modes.compiled_kernels(), values.dtype.type
     values = np.ascontiguousarray(values)
     tables = optics.tf_tables(acc.tf)
