@@ -225,7 +225,7 @@ def _locate(x, lo, scale, last):
     return node, u - node
 
 
-@numba.njit(nogil=True, error_model="numpy", cache=True)
+@_jit
 def _power_table(beta, exponent, log2, exp2):
     """optics.power for one value, the same operations in the same order (not inlined: the kernels call it only
     for the few samples off the table, and inlined it slows their every sample)."""
