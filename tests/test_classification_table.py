@@ -134,9 +134,11 @@ def test_the_one_pass_kernel_is_the_numpy_table_to_the_bit(name, dtype):
     the same colour and transmittance bits, on the table's path and off it, opaque rays and empty space included,
     so a process that switches to the kernels (modes.kernels_pay) renders what it rendered before."""
     tf = TransferFunction(points=TFS[name])
+    table = optics.classification_table(tf, dtype(0.4))
     if name == "window":
-        table = optics.classification_table(tf, dtype(0.4))
         assert 0.29 < table.visible_lo < 0.3 and 0.6 < table.visible_hi < 0.61
+    if name == "decimals":  # transparent at its first point only: values below it are skipped
+        assert 0.09 < table.visible_lo < 0.1 and table.visible_hi == np.inf
     reference, compiled = composite(tf, dtype, False, None), composite(tf, dtype, True, None)
     inside = reference.transmittance[2:23, 1:28]
     assert 0 < inside.max() and inside.min() < 1

@@ -417,7 +417,7 @@ class ClassificationTable:
     beta: np.ndarray  # (N + 1,) float64
     columns: np.ndarray  # (4, N + 1): nodes' columns, contiguous (numpy's lookups)
     error: float
-    # values below visible_lo or above visible_hi classify to alpha 0 for every path (two pieces from the first
+    # values below visible_lo or above visible_hi classify to alpha 0 for every path (two pieces beyond the first
     # and last node whose alpha is not 0): the kernels skip them before the lookup
     visible_lo: float
     visible_hi: float
@@ -507,8 +507,9 @@ def _classification_table(xs_bytes: bytes, table_bytes: bytes, path: float) -> C
     seen = np.flatnonzero(alpha != 0)  # NaN included
     visible_lo, visible_hi = np.inf, -np.inf
     if len(seen):
-        visible_lo = lo + (seen[0] - 2) / scale if seen[0] >= 2 else -np.inf
-        visible_hi = lo + (seen[-1] + 2) / scale if seen[-1] <= pieces - 2 else np.inf
+        # beyond the ends a value takes the end node's alpha (0 where the first or last node is not seen)
+        visible_lo = lo + (seen[0] - 2) / scale if seen[0] >= 1 else -np.inf
+        visible_hi = lo + (seen[-1] + 2) / scale if seen[-1] <= pieces - 1 else np.inf
     return ClassificationTable(
         lo=lo, hi=hi, path=path, scale=scale, visible_lo=float(visible_lo), visible_hi=float(visible_hi), nodes=np.ascontiguousarray(np.concatenate([rows[:3], alpha[None]]).T),
         beta=np.ascontiguousarray(beta), columns=np.concatenate([rows[:3], alpha[None]]), error=error, log2=np.log2(np.linspace(0.5, 1.0, POWER_SIZE + 1)),
