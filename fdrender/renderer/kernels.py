@@ -261,19 +261,6 @@ def _table_alpha(p, on_table, nodes, beta, node, f, log2, exp2):
     return 1 - _power_table(beta[node] * (1 - f) + beta[node + 1] * f, p, log2, exp2)
 
 
-@_inline
-def _classified(x, p, on_table, lo, scale, last, nodes, beta, log2, exp2, dtype):
-    """(alpha, r, g, b) of sample x standing for path p, from the table, in the precision (NaN for NaN)."""
-    if np.isnan(x):
-        nan = dtype(np.nan)
-        return nan, nan, nan, nan
-    node, f = _locate(x, lo, scale, last)
-    a = dtype(_table_alpha(p, on_table, nodes, beta, node, f, log2, exp2))
-    k = 4 * node
-    return (a, dtype(nodes[k] * (1 - f) + nodes[k + 4] * f), dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f),
-            dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f))
-
-
 @_jit
 def composite_table(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes, beta,
                     log2, exp2, visible_lo, visible_hi, floor):
@@ -284,6 +271,7 @@ def composite_table(color, transmittance, top, left, values, path, uniform, lo, 
     (they add colour x 0). path: (n_i, n_j), or (1, 1) where `uniform`."""
     dtype = values.dtype.type
     zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    nan = np.nan
     uniform_path = np.float64(path[0, 0])
     on_table = uniform_path == table_path
     last = nodes.shape[0] // 4 - 2
@@ -298,10 +286,18 @@ def composite_table(color, transmittance, top, left, values, path, uniform, lo, 
             if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
                 continue
             p = uniform_path if uniform else np.float64(path[i, j])
-            a, r, g, b = _classified(x, p, on_table if uniform else p == table_path, lo, scale, last, nodes, beta,
-                                     log2, exp2, dtype)
-            if a == 0:
-                continue
+            if np.isnan(x):
+                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+            else:
+                node, f = _locate(x, lo, scale, last)
+                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
+                                       exp2))
+                if a == 0:
+                    continue
+                k = 4 * node
+                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
             share = t * a
             red[left + j] += r * share
             green[left + j] += g * share
@@ -319,6 +315,7 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
     precision), in the same one pass."""
     dtype = values.dtype.type
     zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    nan = np.nan
     uniform_path = np.float64(path[0, 0])
     on_table = uniform_path == table_path
     last = nodes.shape[0] // 4 - 2
@@ -333,10 +330,18 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
             if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
                 continue
             p = uniform_path if uniform else np.float64(path[i, j])
-            a, r, g, b = _classified(x, p, on_table if uniform else p == table_path, lo, scale, last, nodes, beta,
-                                     log2, exp2, dtype)
-            if a == 0:
-                continue
+            if np.isnan(x):
+                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+            else:
+                node, f = _locate(x, lo, scale, last)
+                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
+                                       exp2))
+                if a == 0:
+                    continue
+                k = 4 * node
+                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
             d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
             norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
             if not norm <= flat_below:
