@@ -73,6 +73,7 @@ class FourierSeries:
         self.periods = np.array([nz, ny, nx], dtype=np.float64)
         self._derivatives = {}
         self._series = None  # the transform's plan, made on first use
+        self._sup = None
 
     def _set(self, which) -> np.ndarray:
         """The coefficients of the value (None), of d/d(axis) (0, 1, 2), or of the derivative along a
@@ -99,7 +100,10 @@ class FourierSeries:
         return [np.real(v * phase) for v in self._series.evaluate(x, [self._set(which) for which in sets])]
 
     def sup(self) -> float:
-        return float(np.sum(np.abs(self.coefficients)))
+        """The coefficients' l1 norm, a bound on the series' magnitude (a frame's bracket and refinement ask)."""
+        if self._sup is None:
+            self._sup = float(np.sum(np.abs(self.coefficients)))
+        return self._sup
 
 
 def _centred(data: np.ndarray, axis: int, n: int) -> np.ndarray:
@@ -144,8 +148,8 @@ class TensorFilter:
             slopes.append(dw)
         value = np.zeros(len(points))
         grads = np.zeros((3, len(points))) if gradient else None
-        for a, (tz, wz, dz) in enumerate(zip(taps[0], weights[0], slopes[0], strict=True)):
-            for b, (ty, wy, dy) in enumerate(zip(taps[1], weights[1], slopes[1], strict=True)):
+        for tz, wz, dz in zip(taps[0], weights[0], slopes[0], strict=True):
+            for ty, wy, dy in zip(taps[1], weights[1], slopes[1], strict=True):
                 row = (tz * shape[1] + ty) * shape[2]
                 for tx, wx, dx in zip(taps[2], weights[2], slopes[2], strict=True):
                     c = flat[row + tx].astype(np.float64)
@@ -201,8 +205,9 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
     chord comes within bend h^2 / 8 + rounding of iso, next to which the samples' differences turn (an
     extremum), may hide a dip through it and is cut in _SUBDIVIDE pieces, _DEPTH levels down (_resolve).
     Rays are sampled in three rounds at most (_PER_ROUND), so that a frame takes a few transforms of many
-    points (each transform pays for an FFT of the whole spectrum). Returns (found (R,) bool, a, b, value at a, value at b), value meaning value - iso: a sign
-    change between k = a and k = b where found.
+    points (each transform pays for an FFT of the whole spectrum). Returns (found (R,) bool, a, b, value at
+    a, value at b, at a - h, at b + h), value meaning value - iso: a sign change between k = a and k = b
+    where found (the last two NaN where they were not sampled h apart).
     """
     k_lo, k_hi = np.atleast_2d(np.asarray(k_lo, dtype=np.float64).T).T, np.atleast_2d(np.asarray(k_hi).T).T
     count, run_total = k_lo.shape
@@ -214,11 +219,7 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
     bend = np.zeros(count) if bend is None else np.asarray(bend, dtype=np.float64)
     run = np.zeros(count, dtype=np.int64)
     usable = k_lo < k_hi  # NaN: False
-    while True:  # each ray's first usable run
-        skip = (run < run_total) & ~usable[index, np.minimum(run, run_total - 1)]
-        if not skip.any():
-            break
-        run[skip] += 1
+    _to_usable(run, index, usable)  # each ray's first usable run
     active = run < run_total
     safe_run = np.minimum(run, run_total - 1)
     position, end = k_lo[index, safe_run].copy(), k_hi[index, safe_run].copy()
@@ -234,7 +235,8 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         steps = position[live, None] + h * np.arange(1, chunk + 1)[None, :]
         ends = np.minimum(steps, end[live, None])
         starts = np.concatenate([position[live, None], ends[:, :-1]], axis=1)
-        real = ends - starts > 0  # a prefix of each row: only the samples inside a ray's run are taken
+        lengths = ends - starts
+        real = lengths > 0  # a prefix of each row: only the samples inside a ray's run are taken
         rows, cols = np.nonzero(real)
         fresh = np.flatnonzero(np.isnan(value[live]))  # rays at a run's start: that sample too
         evaluated = evaluator.evaluate(rays.points(np.concatenate([live[fresh], live[rows]]),
@@ -254,7 +256,7 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
             curve = np.abs(np.diff(steps_d, axis=1))
             own = SAFETY * np.fmax(curve[:, :-1], curve[:, 1:]) / (h * h)
             local = np.fmax(bend[live, None], np.nan_to_num(own))
-            near = real & ~change & turns & _near(chain[:, :-1], chain[:, 1:], ends - starts, local, rounding)
+            near = real & ~change & turns & _near(chain[:, :-1], chain[:, 1:], lengths, local, rounding)
             ray_bend = np.max(np.where(near, local, 0.0), axis=1, initial=0.0)
         else:
             near, ray_bend = np.zeros_like(real), bend[live]
@@ -266,15 +268,14 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         # a bracket that is one of the round's own intervals, with equally spaced samples on both sides:
         # their values too, for the cubic that starts Newton
         rows_hit = np.flatnonzero(has)
-        lengths = ends - starts
         at = (starts[rows_hit] == ra[rows_hit, None]) & (ends[rows_hit] == rb[rows_hit, None])
         col = np.argmax(at, axis=1)
         step_h = np.abs(lengths - h) <= 1e-9 * h
-        own = at.any(axis=1) & step_h[rows_hit, col]
-        left = np.flatnonzero(own & (col >= 1))
+        in_round = at.any(axis=1) & step_h[rows_hit, col]
+        left = np.flatnonzero(in_round & (col >= 1))
         left = left[step_h[rows_hit[left], col[left] - 1]]
         vp[hit[left]] = chain[rows_hit[left], col[left] - 1]
-        right = np.flatnonzero(own & (col + 1 < chunk))
+        right = np.flatnonzero(in_round & (col + 1 < chunk))
         right = right[step_h[rows_hit[right], col[right] + 1] & real[rows_hit[right], col[right] + 1]]
         vn[hit[right]] = chain[rows_hit[right], col[right] + 2]
         taken = np.maximum(real.sum(axis=1), 1)
@@ -284,17 +285,23 @@ def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: n
         # rays at the end of a run go on at their next usable one
         over = live[~has & (position[live] >= end[live] - 1e-12)]
         run[over] += 1
-        while True:
-            skip = over[(run[over] < run_total) & ~usable[over, np.minimum(run[over], run_total - 1)]]
-            if not len(skip):
-                break
-            run[skip] += 1
+        _to_usable(run, over, usable)
         again = over[run[over] < run_total]
         position[again], end[again] = k_lo[again, run[again]], k_hi[again, run[again]]
         value[again], before[again] = np.nan, np.nan
         active[live] = ~has & (run[live] < run_total)
         chunk = min(chunk * _GROWTH, longest) if round_count < 2 else chunk
     return found, a, b, va, vb, vp, vn
+
+
+def _to_usable(run: np.ndarray, rays: np.ndarray, usable: np.ndarray) -> None:
+    """Move each of `rays` on from its run to its first usable one from there (run_total: none left)."""
+    run_total = usable.shape[1]
+    while True:
+        skip = rays[(run[rays] < run_total) & ~usable[rays, np.minimum(run[rays], run_total - 1)]]
+        if not len(skip):
+            return
+        run[skip] += 1
 
 
 def _near(v0, v1, length, bend, rounding: float) -> np.ndarray:
