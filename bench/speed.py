@@ -264,8 +264,7 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
         write_frame(png, image)
     orbit = [timed_frame(prepared, scene, replace(scene.camera, azimuth=azimuth), timer)[0]
              for azimuth in orbit_azimuths(frames)]
-    mode = modes.get(scene.render.mode)  # iso's slice pass brackets at its own rates
-    rates = mode.bracket_rates(scene, scene.camera) if hasattr(mode, "bracket_rates") else None
+    rates = modes.get(scene.render.mode).bracket_rates(scene, scene.camera)  # iso brackets at its own rates
     plan = pipeline.plan_view(prepared, scene, scene.camera, rates)  # the first view's sizes, for the report
     per_call = fft_call_seconds({key for timing in orbit for key in timing.ffts})
     return {

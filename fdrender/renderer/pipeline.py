@@ -175,9 +175,7 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                   progress: Callable[[int, int], None] | None) -> Frame:
     render = scene.render
     mode = modes.get(render.mode)
-    # iso: the slices only bracket each pixel's crossing, at the data's rate
-    plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera) if hasattr(mode, "bracket_rates")
-                     else None)
+    plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera))
     width, height = plan.size
     if plan.grids is None:
         channels = np.zeros((mode.channels, height, width), dtype=np.float32)
@@ -186,10 +184,7 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
         intermediate = intermediate_image(prepared, scene, plan, progress)
         rows, cols = (plan.base[0] - grid_i.start) / grid_i.delta, (plan.base[1] - grid_j.start) / grid_j.delta
         warp_filter = methods.get(render.method).warp_filter(render)
-        if hasattr(mode, "on_final_rays"):  # iso: each pixel's hit solved on its own ray (modes/iso.py)
-            channels = mode.on_final_rays(intermediate, rows, cols, warp_filter, prepared, scene, plan)
-        else:
-            channels = mode.warp(intermediate, rows, cols, warp_filter)
+        channels = mode.on_final_rays(intermediate, rows, cols, warp_filter, prepared, scene, plan)
 
     def coverage() -> np.ndarray:
         if plan.region is not None and plan.region.cut:  # where the ray keeps some of its path
@@ -219,8 +214,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
         iso_value=render.iso_value or 0.0, step=np.asarray(fact.direction) / fact.direction[fact.k] * prepared.spacing,
         cut=plan.region is not None and plan.region.cut)
-    if hasattr(modes.get(render.mode), "bracket"):  # iso: the slice pass brackets each ray's crossing
-        modes.get(render.mode).bracket(acc, prepared, scene, plan)
+    modes.get(render.mode).bracket(acc, prepared, scene, plan)
     fixed, per_slice = slab_costs(prepared, scene, plan)
     check_memory(fixed + per_slice, "the intermediate image and one batch of slices of this view", scene,
                  "reduce camera.zoom or camera.size", prepared.memory_limit,
@@ -231,7 +225,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                        view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref, bounds[1]), strict=True))
     # the clip planes' k interval on each intermediate ray: the samples' weights are cut to it
     spans = None if region is None else view.plane_spans(region, fact, plan.grids, plan.k_ref)
-    bracketing = hasattr(modes.get(render.mode), "bracket")  # iso's slice pass cuts each pixel's ray itself
+    bracketing = acc.bracket is not None  # iso's slice pass cuts each pixel's ray itself
     total = len(positions)
     # as many slices per pass over the spectrum as the budget holds (up to SLAB_BYTES); the images
     # do not depend on it

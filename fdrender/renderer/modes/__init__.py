@@ -49,6 +49,7 @@ class Accumulator:
     hit_k: np.ndarray | None = None
     hit_gradient: np.ndarray | None = None
     compiled: bool | None = None
+    bracket: object | None = None  # a mode's own state where its slice pass only brackets each pixel (iso)
 
 
 class Mode:
@@ -68,6 +69,15 @@ class Mode:
     def needs_lights(self, scene: Scene) -> bool:
         return False
 
+    def bracket_rates(self, scene: Scene, camera) -> tuple[float, float] | None:
+        """(samples per voxel unit across the rays, sampling distance along them) of a slice pass that only
+        brackets what each final pixel's own ray then solves (iso); None: the image's rates, the scene's
+        sampling distance."""
+        return None
+
+    def bracket(self, acc: Accumulator, prepared, scene: Scene, plan) -> None:
+        """Give `acc.bracket` the state of a bracketing slice pass (see bracket_rates); none by default."""
+
     def start(self, acc: Accumulator, shape: tuple[int, int], dtype) -> None:
         """Give `acc` the empty arrays this mode accumulates into."""
         raise NotImplementedError
@@ -84,6 +94,12 @@ class Mode:
     def finish(self, acc: Accumulator) -> np.ndarray:
         """The intermediate image's channels (self.channels, G_i, G_j)."""
         return acc.value[None]
+
+    def on_final_rays(self, intermediate: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str, prepared,
+                      scene: Scene, plan) -> np.ndarray:
+        """The channels at the final pixels: the intermediate image warped, unless the mode solves each
+        pixel's own ray from its bracket (iso)."""
+        return self.warp(intermediate, rows, cols, filter)
 
     def warp(self, intermediate: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str) -> np.ndarray:
         """The channels at the final pixels' positions in the intermediate image."""

@@ -73,7 +73,7 @@ class Iso(modes.Mode):
         acc.hit_gradient = np.zeros((3,) + shape, dtype=dtype)
 
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
-        if gradient is None:
+        if acc.bracket is not None:
             _bracket(acc, values, rows, cols, k)
             return
         (_find_crossings_compiled if modes.kernels_pay(acc, values.size) else _find_crossings)(
@@ -81,7 +81,7 @@ class Iso(modes.Mode):
 
     def finished(self, acc, region) -> bool:
         """Every ray has found its surface (bracketing: every pixel's ray in the region has surely crossed)."""
-        if getattr(acc, "bracket", None) is not None:
+        if acc.bracket is not None:
             b, (r, c) = acc.bracket, region
             inside = (b.rows > r.start - 1) & (b.rows < r.stop) & (b.cols > c.start - 1) & (b.cols < c.stop)
             return bool(np.isfinite(b.sure[inside]).all())
@@ -92,7 +92,7 @@ class Iso(modes.Mode):
         (2 + 2 _RUNS, H, W), the k of the first sample past a sure crossing (NaN: none), the curvature bound
         along k where it may cross, and the start and end k of each run of intervals where it may (NaN: none;
         see _Bracket)."""
-        if getattr(acc, "bracket", None) is not None:
+        if acc.bracket is not None:
             b = acc.bracket
             runs = b.runs.transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
             return np.concatenate([b.sure[None], b.bend[None], runs]).reshape((2 + 2 * _RUNS,) + b.shape)
