@@ -647,3 +647,89 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
             elif estimate < -width:
                 side[p] = -1
         before_previous[p], previous[p] = p1, estimate
+
+
+
+
+@_jit
+def _run(row, start, count, buffer):
+    """(array, offset) with array[offset + b] = row[(start + b) mod len(row)], b < count: the row itself where the
+    run does not wrap around the period, else the run copied into buffer."""
+    m = len(row)
+    if start >= 0 and start + count <= m:
+        return row, start
+    at = start % m
+    for b in range(count):
+        buffer[b] = row[at]
+        at = at + 1 if at + 1 < m else 0
+    return buffer, 0
+
+
+@_jit
+def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, coefficients, scale_i, scale_j,
+                        along_ray, slope_i, slope_j, per_k, k_values, lo, hi, axes, inverse_spacing, out):
+    """One slice window's gradient by central differences (fdrender.renderer.gradients.difference_gradient, its
+    numpy reference, says what each argument is); in float64, stored in out's type, 0 where the value is
+    outside [lo, hi]. A row at a time, each stencil row read as a contiguous run (copied only where the window
+    wraps around the period), so the differences are straight loops; rows with nothing visible are skipped."""
+    half = len(coefficients)
+    mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
+    centre = planes[mid]
+    height, width = out.shape[1], out.shape[2]
+    axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
+    wide_buffer = np.empty(width + 2 * half, dtype=centre.dtype)
+    buffer = np.empty(width, dtype=centre.dtype)
+    buffer_2 = np.empty(width, dtype=centre.dtype)
+    di = np.empty(width)
+    dj = np.empty(width)
+    dk = np.empty(width)
+    seen = np.empty(width)  # 1 where the value is in [lo, hi], else 0 (a product, not a branch per sample)
+    s_i, s_j, s_k = scale_i * inverse_spacing[axis_i], scale_j * inverse_spacing[axis_j], inverse_spacing[axis_k]
+    for a in range(height):
+        r = (first_i + a + whole_i[mid]) % m_i
+        c = first_j + whole_j[mid]
+        wide, w0 = _run(centre[r], c - half, width + 2 * half, wide_buffer)
+        w0 += half  # wide[w0 + b]: the window's sample b
+        out_i, out_j, out_k = out[axis_i, a], out[axis_j, a], out[axis_k, a]
+        count = 0.0
+        for b in range(width):
+            value = wide[w0 + b]
+            seen[b] = np.float64((value >= lo) & (value <= hi))
+            count += seen[b]
+        if count == 0:
+            for b in range(width):
+                out_i[b] = 0
+                out_j[b] = 0
+                out_k[b] = 0
+            continue
+        for b in range(width):
+            di[b] = 0.0
+            dj[b] = 0.0
+        for t in range(half):
+            weight = coefficients[t]
+            above, u0 = _run(centre[(r + t + 1) % m_i], c, width, buffer)
+            below, d0 = _run(centre[(r - t - 1) % m_i], c, width, buffer_2)
+            for b in range(width):
+                di[b] += weight * (np.float64(above[u0 + b]) - np.float64(below[d0 + b]))
+            for b in range(width):
+                dj[b] += weight * (np.float64(wide[w0 + b + t + 1]) - np.float64(wide[w0 + b - t - 1]))
+        if along_ray:
+            for b in range(width):
+                dk[b] = 0.0
+            for t in range(half):
+                weight = coefficients[t]
+                q, q_ = mid + t + 1, mid - t - 1
+                ahead, a0 = _run(planes[q][(first_i + a + whole_i[q]) % m_i], first_j + whole_j[q], width, buffer)
+                behind, b0 = _run(planes[q_][(first_i + a + whole_i[q_]) % m_i], first_j + whole_j[q_], width,
+                                  buffer_2)
+                for b in range(width):
+                    dk[b] += weight * (np.float64(ahead[a0 + b]) - np.float64(behind[b0 + b]))
+            for b in range(width):
+                dk[b] = dk[b] * per_k - slope_i * (di[b] * scale_i) - slope_j * (dj[b] * scale_j)
+        else:
+            for b in range(width):
+                dk[b] = k_values[a, b]
+        for b in range(width):
+            out_i[b] = di[b] * s_i * seen[b]
+            out_j[b] = dj[b] * s_j * seen[b]
+            out_k[b] = dk[b] * s_k * seen[b]

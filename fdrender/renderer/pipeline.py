@@ -12,7 +12,7 @@ import numpy as np
 from fdrender.backend import determinism, fft
 from fdrender.config import available_memory, format_size
 from fdrender.errors import ResourceError
-from fdrender.renderer import fourier, methods, modes, optics, spectrum, view
+from fdrender.renderer import fourier, gradients as gradient_options, methods, modes, optics, spectrum, view
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
@@ -209,6 +209,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     k_array = 2 - fact.k
     n_i, n_j = spec.padded_shape[2 - fact.i], spec.padded_shape[2 - fact.j]
     gradients = needs_gradients(scene)
+    option = render.gradients if gradients else None
+    derived = gradient_options.streams(option)  # the derivative streams zoomed besides the values
     acc = modes.new_accumulator(
         render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
         scene.transfer_function, lights=_lights(scene, plan), voxel_unit=view.voxel_unit(prepared.spacing),
@@ -242,6 +244,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     step = fourier.SLICES_PER_CALL
     remaining = _reach_of_remaining(windows)
 
+    differ = _Differences(scene, plan, prepared, option) if gradients and option != "spectral" else None
+
     def composite_batch(first_index: int, batch, real, by_axis, gradient_type) -> bool:
         """Composite one batch of zoomed slices, in order; False once nothing later can change the image."""
         if modes.finished(acc, remaining[first_index]):
@@ -251,7 +255,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 index = first_index + s
                 taps = _taps(wi.rows, wj.rows)
                 gradient = None
-                if gradients:  # one pass per stream, straight into the (3, ...) array
+                if differ is not None:
+                    gradient = differ.gradient(index, wi, wj, real[s], by_axis, s, taps, gradient_type)
+                elif gradients:  # one pass per stream, straight into the (3, ...) array
                     gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
                     for axis in range(3):
                         np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
@@ -271,6 +277,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
     with _Compositor(composite_batch) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
+        if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
+            differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
+                            grid_origin, grid_step)
         for start in range(0, total, slab):
             if compositor.finished:
                 break
@@ -279,7 +288,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
             slices = method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=False)
             # the derivative theorem along k changes the kernel of the resampling
             along_k = (method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=True)
-                       if gradients else None)
+                       if "k" in derived else None)
             for first in range(0, len(ks), step):
                 if compositor.finished:
                     break
@@ -294,15 +303,25 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                     real = method.zoom_shift(slices[unit], *zoomed)
                     by_axis, gradient_type = None, None
                     if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
-                        by_axis = {fact.i: method.zoom_shift(slices[unit], *zoomed, derivative=0),
-                                   fact.j: method.zoom_shift(slices[unit], *zoomed, derivative=1),
-                                   fact.k: method.zoom_shift(along_k[unit], *zoomed)}
+                        by_axis = {}
+                        if "i" in derived:
+                            by_axis[fact.i] = method.zoom_shift(slices[unit], *zoomed, derivative=0)
+                            by_axis[fact.j] = method.zoom_shift(slices[unit], *zoomed, derivative=1)
+                        if "k" in derived:
+                            by_axis[fact.k] = method.zoom_shift(along_k[unit], *zoomed)
                         # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
-                        gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
+                        gradient_type = np.result_type(*(np.result_type(by_axis.get(axis, real), prepared.spacing[axis])
                                                          for axis in range(3)))
-                compositor.submit(start + first, batch, real, by_axis, gradient_type)
+                if differ is not None and differ.along_ray:  # composited once its later neighbours are zoomed
+                    differ.hold(compositor, start + first, batch, real, by_axis, gradient_type)
+                else:
+                    compositor.submit(start + first, batch, real, by_axis, gradient_type)
             if progress is not None:
                 progress(min(total, start + slab), total)
+        if differ is not None and differ.along_ray and not compositor.finished:
+            differ.add_halo(total, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
+                            grid_origin, grid_step)
+            differ.release(compositor, final=True)
     return modes.finish(acc)
 
 
@@ -350,6 +369,90 @@ class _Compositor:
             self._executor.shutdown(wait=True, cancel_futures=True)
 
 
+class _Differences:
+    """The gradients of render.gradients = "slice" or "differences" (fdrender.renderer.gradients), and for
+    "differences" the zoomed slices each batch's stencils along the ray read: a batch is composited once the
+    p slices after it are zoomed (the last one with p halo slices past the end, as the first has p before it).
+    The halo slices are made once per frame by the same calls as any other, so the gradients do not depend on
+    the slab budget or the batch a slice falls in."""
+
+    def __init__(self, scene: Scene, plan: ViewPlan, prepared: Prepared, option: str):
+        fact, (grid_i, grid_j) = plan.fact, plan.grids
+        spec = prepared.spectrum
+        self.along_ray = option == "differences"
+        self.coefficients = gradient_options.coefficients()
+        self.half = len(self.coefficients) if self.along_ray else 0
+        n_i, n_j = spec.padded_shape[2 - fact.i], spec.padded_shape[2 - fact.j]
+        self.m = (grid_i.m, grid_j.m)
+        self.scale = (grid_i.m / n_i, grid_j.m / n_j)
+        self.slopes = (float(fact.slope[0]), float(fact.slope[1]))
+        self.axes = np.array([fact.i, fact.j, fact.k], dtype=np.int64)
+        self.inverse_spacing = 1.0 / np.asarray(prepared.spacing, dtype=np.float64)
+        self.visible = gradient_options.visible_range(scene, plan.sampling_distance)
+        positions, p = plan.positions, self.half
+        step = plan.dk if fact.front_to_back > 0 else -plan.dk  # as intermediate_image's grid_step
+        self.per_k = 1.0 / step
+        # the view k of every slice, p halo slices before and after
+        ks = np.concatenate([positions[0] + np.arange(-p, 0) * step, positions,
+                             positions[-1] + np.arange(1, p + 1) * step])
+        self.whole_i, self.shift_i = gradient_options.whole_and_shift(grid_i.start, grid_i.offset, grid_i.delta,
+                                                                      fact.slope[0], ks, plan.k_ref)
+        self.whole_j, self.shift_j = gradient_options.whole_and_shift(grid_j.start, grid_j.offset, grid_j.delta,
+                                                                      fact.slope[1], ks, plan.k_ref)
+        self.ring = gradient_options.Ring()
+        self.pending: list[tuple] = []
+        self.compiled = None
+
+    def add_halo(self, first: int, method, spec, k_array: int, n_j: int, n, m, positions, grid_origin, grid_step):
+        """Zoom the p halo slices first.. (first = -p before the frame, len(positions) after it)."""
+        p = self.half
+        index = np.arange(first, first + p)
+        ks = grid_origin + index * grid_step
+        slices = method.resample_along_k(spec, k_array, ks, n_j, (grid_origin, grid_step, first), derivative=False)
+        shifts = np.stack([self.shift_i[index + p], self.shift_j[index + p]], axis=1)
+        with fft.thread_limit(fft.THREADS):
+            self.ring.add(first, method.zoom_shift(slices, n, m, shifts))
+
+    def hold(self, compositor, first, batch, real, by_axis, gradient_type) -> None:
+        self.ring.add(first, real)
+        self.pending.append((first, batch, real, by_axis, gradient_type))
+        self.release(compositor)
+
+    def release(self, compositor, final: bool = False) -> None:
+        """Submit the held batches whose stencils are all zoomed (all of them when final)."""
+        while self.pending and (final or self.pending[0][0] + len(self.pending[0][1]) + self.half
+                                <= self.ring.reaches()):
+            first, *rest = self.pending.pop(0)
+            compositor.submit(first, *rest)  # waits for the batch before: nothing reads below first - p any more
+            self.ring.drop_before(first - self.half)
+
+    def gradient(self, index: int, wi, wj, real_slice, by_axis, s: int, taps, gradient_type) -> np.ndarray:
+        """The window's world gradient (3, h, w) of slice `index` (s of its batch)."""
+        p = self.half
+        if self.along_ray:
+            planes = tuple(self.ring.plane(index + t) for t in range(-p, p + 1))
+        else:
+            planes = (real_slice,)
+        out = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
+        k_values = (np.ascontiguousarray(by_axis[int(self.axes[2])][s][taps]) if not self.along_ray
+                    else np.zeros((1, 1), dtype=real_slice.dtype))
+        rows = slice(index, index + 2 * p + 1)
+        whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
+        arguments = (planes, whole_i, whole_j, wi.first, wj.first)
+        if self.compiled is not False:
+            from fdrender.renderer import kernels  # noqa: PLC0415 - numba loads with the first shaded frame
+
+            kernels.difference_gradient(*arguments, self.m[0], self.m[1], self.coefficients, self.scale[0],
+                                        self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k,
+                                        k_values, float(self.visible[0]), float(self.visible[1]), self.axes,
+                                        self.inverse_spacing, out)
+        else:
+            gradient_options.difference_gradient(planes, whole_i, whole_j, wi.first, wj.first, self.coefficients,
+                                                 self.scale, self.along_ray, self.slopes, self.per_k, k_values,
+                                                 self.visible, tuple(self.axes), self.inverse_spacing ** -1, out)
+        return out
+
+
 def needs_gradients(scene: Scene) -> bool:
     """Gradients cost three more slice streams: only the modes that shade or weigh by them pay."""
     return modes.get(scene.render.mode).needs_gradients(scene)
@@ -372,11 +475,13 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
     complex_size = spec.data.dtype.itemsize
     real_size = np.dtype(scene.render.precision).itemsize
     n_i, n_j = spec.padded_shape[2 - plan.fact.i], spec.padded_shape[2 - plan.fact.j]
-    streams = 4 if needs_gradients(scene) else 1  # value, and d/di, d/dj, d/dk
+    derived = gradient_options.streams(scene.render.gradients) if needs_gradients(scene) else ()
+    # value and the derivative streams; "differences" holds a batch and its neighbours' slices instead
+    streams = 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
     zoomed = fourier.SLICES_PER_CALL * (complex_size * 3 * grid_i.m * (grid_j.m // 2 + 1)
                                         + real_size * (1 + 2 * streams) * grid_i.m * grid_j.m)
     images = real_size * grid_i.count * grid_j.count * (8 + 4 * streams) + plan.size[0] * plan.size[1] * _BYTES_PER_PIXEL
-    return zoomed + images, complex_size * 3 * n_i * n_j * (2 if streams > 1 else 1)
+    return zoomed + images, complex_size * 3 * n_i * n_j * (2 if "k" in derived else 1)
 
 
 def _taps(rows_i: np.ndarray, rows_j: np.ndarray):

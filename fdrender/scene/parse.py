@@ -39,6 +39,7 @@ from fdrender.scene.model import (
     COLORMAP_OPACITY,
     COLORMAP_POINTS,
     COLORMAPS,
+    GRADIENTS,
     INTEGRATIONS,
     MAX_LIGHTS,
     METHODS,
@@ -257,6 +258,7 @@ def _render(report: _Report, table: dict) -> RenderSpec:
         "warp": _choice(WARP_FILTERS),
         "shading": _bool,
         "iso_value": _FLOAT,
+        "gradients": _choice(GRADIENTS),
         "warp_oversampling": _number(1, 8),
     }, checked_elsewhere=("clip",))
     if "clip" not in table:
