@@ -7,6 +7,7 @@ The frame cost is a separate, uninstrumented frame of each option, with its inve
 
     .venv/bin/python bench/gradients.py            # writes bench/results/gradients.csv and gradients.png
     .venv/bin/python bench/gradients.py --chart    # the PNG again from the CSV
+    .venv/bin/python bench/gradients.py --s2       # bench/speed.py's S2 frame with each option, in one process
 
 The chart's cost axis is the frame's inverse 2D FFT calls, a count; the CSV has the seconds beside it, which on a
 shared machine are noisier than the differences between the options.
@@ -26,13 +27,21 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from _common import RESULTS  # noqa: E402
+from _common import RESULTS
 
-from fdrender.backend import fft  # noqa: E402
-from fdrender.renderer import fourier, gradients, modes, pipeline  # noqa: E402
-from fdrender.run.prepare import prepare  # noqa: E402
-from fdrender.scene import CameraSpec, LightingSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec  # noqa: E402
-from fdrender.verify.reference import GaussianBlobs  # noqa: E402
+from fdrender.backend import fft
+from fdrender.renderer import fourier, gradients, modes, pipeline
+from fdrender.run.prepare import prepare
+from fdrender.scene import (
+    CameraSpec,
+    LightingSpec,
+    RenderSpec,
+    Scene,
+    TFPoint,
+    TransferFunction,
+    VolumeSpec,
+)
+from fdrender.verify.reference import GaussianBlobs
 
 # (label, render.gradients, difference half-width p)
 OPTIONS = [("spectral", "spectral", None), ("slice p=4", "slice", 4), ("differences p=2", "differences", 2),
@@ -146,7 +155,11 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--chart", action="store_true", help="only draw the PNG from the CSV")
+    parser.add_argument("--s2", action="store_true", help="S2 (bench/speed.py) with each option, back to back")
     args = parser.parse_args(argv)
+    if args.s2:
+        s2()
+        return
     if args.chart:
         with open(args.out / "gradients.csv", newline="") as table:
             chart(list(csv.DictReader(table)), args.out / "gradients.png")
@@ -173,11 +186,37 @@ def main(argv=None) -> None:
     chart(rows, args.out / "gradients.png")
 
 
+def s2(options=("spectral", "slice", "differences")) -> None:
+    """bench/speed.py's S2, one orbit frame after the first, with each option in turn in this process: the frame,
+    its inverse FFT calls and stage split (printed as JSON lines)."""
+    import json
+    import tempfile
+
+    import speed
+
+    spec, original = speed.SCENES["S2"], speed.SpeedScene.scene
+    try:
+        with tempfile.TemporaryDirectory(prefix="fdrender-gradients-") as work:
+            for option in options:
+                def scene(self, size=None, option=option):
+                    base = original(self, size)
+                    return replace(base, render=replace(base.render, gradients=option))
+
+                speed.SpeedScene.scene = scene
+                measured = speed.measure_fdrender(spec, 1, Path(work))
+                print(json.dumps({"option": option, "first": round(measured["first"], 3),
+                                  "frame": round(measured["frames"][0], 3), "fft_calls": measured["fft_calls"][0],
+                                  "compositing_cpu": round(measured["compositing_cpu"][0], 3),
+                                  "stages": {k: round(v, 3) for k, v in measured["stages"][0].items()}}), flush=True)
+    finally:
+        speed.SpeedScene.scene = original
+
+
 def chart(rows, path: Path) -> None:
-    import matplotlib  # noqa: PLC0415
+    import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(CASES), figsize=(5 * len(CASES), 4.2), sharey=True)
     markers = dict(zip([o[0] for o in OPTIONS], "osv^D", strict=True))

@@ -2,14 +2,24 @@
 the cheap options against the spectral one, the compiled differences against numpy's, and the frames' bits
 whatever the slab budget."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from fdrender.errors import SceneError
 from fdrender.renderer import gradients, kernels, modes, pipeline, view
 from fdrender.run.prepare import prepare
-from fdrender.scene import CameraSpec, LightingSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
-from fdrender.scene import parse_scene
+from fdrender.scene import (
+    CameraSpec,
+    LightingSpec,
+    RenderSpec,
+    Scene,
+    TFPoint,
+    TransferFunction,
+    VolumeSpec,
+    parse_scene,
+)
 from fdrender.verify.reference import GaussianBlobs
 
 N = 32
@@ -94,12 +104,14 @@ def test_cheap_gradients_agree_with_the_spectral_ones(volume, option, azimuth):
     """Two methods, one answer: at every visible sample the differences' gradient is the derivative theorem's to 1e-3
     of the largest gradient, and the frames agree to 1e-4 (RMS); invisible samples get gradient 0, which they never
     use (their opacity is 0)."""
-    world, spectral, opacity, frame = captured(volume, "spectral", azimuth)
+    world, spectral, _, frame = captured(volume, "spectral", azimuth)
     _, cheap, _, cheap_frame = captured(volume, option, azimuth)
     value = FIELD.value(world)
     visible = (value > 0.11) & (value < 0.89)  # inside the transfer function's support, with room for the rounding
     scale = np.abs(spectral).max()
     assert np.abs(cheap[visible] - spectral[visible]).max() < 1e-3 * scale
+    invisible = (value < 0.05) | (value > 0.95)
+    assert invisible.sum() > 1000 and not np.any(cheap[invisible])
     rms = np.sqrt(np.mean((cheap_frame.rgba - frame.rgba) ** 2))
     assert rms < 1e-4, rms
     assert frame.rgba[..., 3].max() > 0.3
@@ -175,10 +187,30 @@ def test_frames_are_identical_at_three_budgets(volume, option):
 
 
 def test_an_unknown_option_is_refused():
-    """render.gradients takes one of the three names, with the usual one-line message."""
+    """render.gradients takes one of the four names, with the usual one-line message."""
     with pytest.raises(SceneError) as info:
         parse_scene({"volume": {"phantom": "marschner-lobb"}, "render": {"gradients": "fast"},
                      "transfer_function": {"points": [{"value": 0, "opacity": 0.1}]}})
-    assert ('render.gradients: unknown value (got "fast"; expected one of "spectral", "slice", "differences")'
+    assert ('render.gradients: unknown value (got "fast"; expected one of "auto", "spectral", "slice", "differences")'
             in str(info.value))
 
+
+
+def test_auto_takes_differences_where_the_grids_are_fine_enough(volume):
+    """"auto" (the default) takes the differences at zoom 2 and sampling 0.5 (the chart's case where they matched the
+    derivative theorem), the in-slice differences with the k stream at sampling 1, and the derivative theorem at zoom
+    1; "standard" keeps its own central differences whatever the key says; a frame that shades nothing needs none."""
+    assert RenderSpec().gradients == "auto"
+    chosen = {}
+    for zoom, distance in ((2.0, 0.5), (2.0, 1.0), (1.0, 0.5), (1.5, 0.25)):
+        scene, camera = scene_of("auto", zoom=zoom)
+        scene = replace(scene, render=replace(scene.render, sampling_distance=distance))
+        chosen[zoom, distance] = pipeline.gradient_option(scene, pipeline.plan_view(prepare(scene, volume), scene,
+                                                                                    camera))
+    assert chosen == {(2.0, 0.5): "differences", (2.0, 1.0): "slice", (1.0, 0.5): "spectral", (1.5, 0.25): "spectral"}
+    scene, camera = scene_of("differences")
+    standard = replace(scene, render=replace(scene.render, method="standard"))
+    assert pipeline.gradient_option(standard, pipeline.plan_view(prepare(standard, volume), standard, camera)) \
+        == "spectral"
+    unshaded = replace(scene, render=replace(scene.render, shading=False))
+    assert pipeline.gradient_option(unshaded, pipeline.plan_view(prepare(unshaded, volume), unshaded, camera)) is None

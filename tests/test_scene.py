@@ -635,10 +635,11 @@ def test_overridden_volume_path_is_relative_to_the_current_folder(tmp_path, monk
     assert scene.volume.path == tmp_path / "here.npy"
 
 
-@pytest.mark.parametrize("key, value", [("sampling_distance", 0.25), ("warp", "linear"), ("warp_oversampling", 2)])
+@pytest.mark.parametrize("key, value", [("sampling_distance", 0.25), ("warp", "linear"), ("warp_oversampling", 2),
+                                        ("gradients", "spectral")])
 def test_standard_method_warns_about_the_keys_it_ignores(key, value):
-    """With method 'standard', setting sampling_distance, warp or warp_oversampling warns that the key is ignored,
-    and the scene still parses."""
+    """With method 'standard', setting sampling_distance, warp, warp_oversampling or gradients warns that the key is
+    ignored, and the scene still parses."""
     with pytest.warns(FdrenderWarning, match=f'render.{key}: ignored with render.method = "standard"'):
         scene = parse_scene(scene_dict(render={"method": "standard", key: value}))
     assert scene.render.method == "standard"

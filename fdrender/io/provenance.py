@@ -30,7 +30,10 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
 _LATER_KEYS = (("transfer_function", "integration", "point"), ("volume", "crop", None), ("render", "clip", []),
-               ("camera", "keyframes", []), ("transfer_function", "colormap", None))
+               ("camera", "keyframes", []), ("transfer_function", "colormap", None),
+               # "spectral" is how every frame's gradients were made before the key (the default "auto" may choose
+               # otherwise: it is hashed, unless the frame needs no gradients; see canonical_scene)
+               ("render", "gradients", "spectral"))
 _LATER_OUTPUT_KEYS = (("encoding", "srgb"), ("colormap", "gray"), ("colorbar", False), ("units", ""))
 
 
@@ -49,6 +52,11 @@ def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
     for section, key, default in _LATER_KEYS:
         if sections[section].get(key) == default:
             del sections[section][key]
+    if "gradients" in sections["render"]:
+        from fdrender.renderer.pipeline import needs_gradients  # noqa: PLC0415 - numpy, only for this
+
+        if not needs_gradients(scene):  # how gradients would be made changes nothing that needs none
+            del sections["render"]["gradients"]
     sections["volume"].pop("allow_external_data", None)  # what may be read, not what is rendered
     if not sections["volume"].get("skip_unreadable"):  # at its default, hashed as before the key existed
         sections["volume"].pop("skip_unreadable", None)

@@ -1,10 +1,10 @@
-"""render.gradients: how a shaded frame finds each sample's gradient from the zoomed slices (docs/speed.md, Gradients).
+"""render.gradients: how a shaded frame finds each sample's gradient from the zoomed slices (docs/speed.md, Shading gradients).
 
 "spectral": the derivative theorem on every axis, three more zoomed streams per slice (and a second resampling
 along k). "slice": d/di and d/dj by a central difference of the zoomed value slice, d/dk by the derivative theorem
 (one more stream). "differences": d/di and d/dj as "slice", and the derivative along the ray by a central
 difference of the neighbouring slices at the same intermediate pixel, d/dk = d/dray - slope_i d/di - slope_j d/dj
-(no more streams).
+(no more streams). "auto", the default, chooses per frame from its grids (choose).
 
 A zoomed slice is the band-limited interpolant sampled m/n times denser than the voxels, periodic in m, so a wide
 central difference on it (and on the ray's samples, sampling_distance apart) is close to the exact derivative
@@ -34,6 +34,21 @@ def coefficients(half_width: int | None = None) -> np.ndarray:
 def streams(option: str | None) -> tuple[str, ...]:
     """The derivative streams an option zooms: ("i", "j", "k") spectral, ("k",) slice, () differences or none."""
     return {"spectral": ("i", "j", "k"), "slice": ("k",)}.get(option, ())
+
+
+# "auto" takes differences across the slices where the intermediate image samples them at least this finely (in
+# voxels), and along the rays where the slices are at most this far apart along k: there the chart's normals
+# matched the derivative theorem's to float32's floor, coarser they were up to 60x further off (docs/speed.md)
+FINE_ENOUGH = 0.5
+
+
+def choose(delta: float, dk: float) -> str:
+    """render.gradients = "auto" for a frame whose intermediate samples are `delta` voxels apart (the coarser axis)
+    and whose slices `dk` voxels apart along k: "differences" where both are fine enough, "slice" where only the
+    slices' grid is, else "spectral"."""
+    if delta > FINE_ENOUGH * (1 + 1e-9):
+        return "spectral"
+    return "differences" if dk <= FINE_ENOUGH * (1 + 1e-9) else "slice"
 
 
 def whole_and_shift(start: float, offset: int, delta: float, slope: float, ks: np.ndarray,

@@ -209,7 +209,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     k_array = 2 - fact.k
     n_i, n_j = spec.padded_shape[2 - fact.i], spec.padded_shape[2 - fact.j]
     gradients = needs_gradients(scene)
-    option = render.gradients if gradients else None
+    option = gradient_option(scene, plan)
     derived = gradient_options.streams(option)  # the derivative streams zoomed besides the values
     acc = modes.new_accumulator(
         render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision), plan.sampling_distance,
@@ -401,7 +401,6 @@ class _Differences:
                                                                       fact.slope[1], ks, plan.k_ref)
         self.ring = gradient_options.Ring()
         self.pending: list[tuple] = []
-        self.compiled = None
 
     def add_halo(self, first: int, method, spec, k_array: int, n_j: int, n, m, positions, grid_origin, grid_step):
         """Zoom the p halo slices first.. (first = -p before the frame, len(positions) after it)."""
@@ -438,19 +437,26 @@ class _Differences:
                     else np.zeros((1, 1), dtype=real_slice.dtype))
         rows = slice(index, index + 2 * p + 1)
         whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
-        arguments = (planes, whole_i, whole_j, wi.first, wj.first)
-        if self.compiled is not False:
-            from fdrender.renderer import kernels  # noqa: PLC0415 - numba loads with the first shaded frame
-
-            kernels.difference_gradient(*arguments, self.m[0], self.m[1], self.coefficients, self.scale[0],
-                                        self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k,
-                                        k_values, float(self.visible[0]), float(self.visible[1]), self.axes,
-                                        self.inverse_spacing, out)
-        else:
-            gradient_options.difference_gradient(planes, whole_i, whole_j, wi.first, wj.first, self.coefficients,
-                                                 self.scale, self.along_ray, self.slopes, self.per_k, k_values,
-                                                 self.visible, tuple(self.axes), self.inverse_spacing ** -1, out)
+        # compiled always: numpy's reference (gradients.difference_gradient) gathers every stencil sample by index
+        modes.compiled_kernels().difference_gradient(
+            planes, whole_i, whole_j, wi.first, wj.first, self.m[0], self.m[1], self.coefficients, self.scale[0],
+            self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k, k_values,
+            float(self.visible[0]), float(self.visible[1]), self.axes, self.inverse_spacing, out)
         return out
+
+
+def gradient_option(scene: Scene, plan: ViewPlan) -> str | None:
+    """How this frame's gradients are made: render.gradients, or for "auto" the cheapest option whose normals the
+    chart in docs/speed.md (Shading gradients) found as accurate as the derivative theorem's; None where the
+    frame needs none. Classic shear-warp keeps its central differences at the voxels ("spectral": the method's own
+    derivative streams)."""
+    if not needs_gradients(scene):
+        return None
+    if methods.get(scene.render.method).voxel_slices:
+        return "spectral"
+    if scene.render.gradients != "auto":
+        return scene.render.gradients
+    return gradient_options.choose(max(grid.delta for grid in plan.grids), plan.dk)
 
 
 def needs_gradients(scene: Scene) -> bool:
@@ -475,7 +481,7 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
     complex_size = spec.data.dtype.itemsize
     real_size = np.dtype(scene.render.precision).itemsize
     n_i, n_j = spec.padded_shape[2 - plan.fact.i], spec.padded_shape[2 - plan.fact.j]
-    derived = gradient_options.streams(scene.render.gradients) if needs_gradients(scene) else ()
+    derived = gradient_options.streams(gradient_option(scene, plan))
     # value and the derivative streams; "differences" holds a batch and its neighbours' slices instead
     streams = 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
     zoomed = fourier.SLICES_PER_CALL * (complex_size * 3 * grid_i.m * (grid_j.m // 2 + 1)

@@ -41,8 +41,8 @@ COLORMAP_OPACITY = 0.2
 INTEGRATIONS = ("point", "preintegrated")
 # how shading finds each sample's gradient (fdrender.renderer.gradients): "spectral" the derivative theorem on
 # all three axes (three more slice streams), "slice" differences in the zoomed slice and the derivative theorem
-# along k (one more), "differences" differences in the slice and along the ray (none more)
-GRADIENTS = ("spectral", "slice", "differences")
+# along k (one more), "differences" differences in the slice and along the ray (none more), "auto" per frame
+GRADIENTS = ("auto", "spectral", "slice", "differences")
 MAX_LIGHTS = 8
 # Voxel spacing outside this box, or more anisotropic than this, makes the resampling grids absurd
 # (1e300 never finishes, 1e-300 divides by zero far from here), so the scene refuses it up front.
@@ -118,7 +118,7 @@ class RenderSpec:
     warp: str = "bspline5"
     shading: bool = False  # composite: Blinn-Phong lighting of every sample ([lighting]); iso is always shaded
     iso_value: float | None = None  # iso: the surface drawn (required there)
-    gradients: str = "differences"  # one of GRADIENTS, where shading or gradient weights need them
+    gradients: str = "auto"  # one of GRADIENTS, where shading or gradient weights need them
     # intermediate-image samples per final pixel: the warp's error falls with the feature size in
     # intermediate samples (quintic: 1e-5 on 2-pixel features at 1, 2e-7 at 2), its cost rises squared
     warp_oversampling: float = 1.0

@@ -20,8 +20,8 @@ class Standard(SpatialFilter):
     resolution; the zoom is done by the bilinear warp."""
 
     summary = "classic shear-warp: one bilinear sample per voxel slice, central differences, a bilinear warp"
-    ignores = ("render.sampling_distance", "render.warp", "render.warp_oversampling")
-    ignores_because = "it samples each voxel slice once and warps bilinearly"
+    ignores = ("render.sampling_distance", "render.warp", "render.warp_oversampling", "render.gradients")
+    ignores_because = "it samples each voxel slice once, warps bilinearly and takes central differences at the voxels"
     voxel_slices = True
 
     def __init__(self):
