@@ -25,7 +25,8 @@ def test_the_vocabularies_are_the_registries_in_their_listing_order():
     assert list(MODES) == ["composite", "mip", "xray", "iso"]
     assert list(WARP_FILTERS) == ["bspline5", "bspline3", "catmull-rom", "d0c3-4ef", "linear"]
     assert (set(METHODS), set(MODES), set(WARP_FILTERS)) == (set(methods.METHODS), set(modes.MODES), set(warp.FILTERS))
-    assert METHODS.entry("standard").ignores == ("render.sampling_distance", "render.warp", "render.warp_oversampling")
+    assert METHODS.entry("standard").ignores == ("render.sampling_distance", "render.warp", "render.warp_oversampling",
+                                                 "render.gradients")
     assert all(METHODS.entry(name).summary for name in METHODS)
 
 
