@@ -30,7 +30,8 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
 _LATER_KEYS = (("transfer_function", "integration", "point"), ("volume", "crop", None), ("render", "clip", []),
-               ("camera", "keyframes", []), ("transfer_function", "colormap", None))
+               ("camera", "keyframes", []), ("transfer_function", "colormap", None),
+               ("camera", "projection", "orthographic"), ("camera", "distance", None))
 _LATER_OUTPUT_KEYS = (("encoding", "srgb"), ("colormap", "gray"), ("colorbar", False), ("units", ""))
 
 

@@ -408,3 +408,42 @@ def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarra
     plane = np.fft.rfft(np.asarray(signal)[None, :])  # (1, n//2+1): a slice with n_i = 1
     out = fourier_zoom_shift(plane[None].astype(np.complex128), (1, n), (1, m), np.array([[0.0, shift]]))
     return out[0, 0]
+
+
+def fourier_sample_slice(spectrum: np.ndarray, n: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
+                         derivative: int | None = None, spacing: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+    """The band-limited interpolant of one real slice at the grid rows x cols (any real positions, in samples).
+
+    A matrix Fourier transform: out = Re(E_rows @ X @ E_colsᵀ), the slice's inverse DFT evaluated on an arbitrary
+    grid per axis (two matrix products), so a zoom by any factor and any shift are exact, where the zero-padding
+    of fourier_zoom_shift takes whole ratios of FFT lengths. The perspective shear-warp scales every slice by its
+    own factor (docs/design.md §2).
+
+    spectrum : (n_i, n_j // 2 + 1) complex half spectrum (last axis halved) of the real (n_i, n_j) slice.
+    derivative : {None, 0, 1}: the derivative along i or j (per sample) instead.
+    spacing : (along i, along j) the grid's spacing in samples: where it is above 1 the frequencies above the
+        grid's Nyquist are dropped (an ideal low-pass), so a minified slice does not alias.
+    """
+    n_i, n_j = n
+    rows_matrix = resample_matrix(n_i, rows, np.complex128, derivative == 0)
+    cols_matrix = resample_matrix(n_j, cols, np.complex128, derivative == 1)[:, : n_j // 2 + 1]
+    # the half axis: bins 1 .. (n_j - 1) // 2 stand for their conjugate twins too; 0 and an even n_j's Nyquist
+    # (already split by resample_matrix into a real cosine) once
+    twice = np.full(n_j // 2 + 1, 2.0)
+    twice[0] = 1.0
+    if n_j % 2 == 0:
+        twice[-1] = 1.0
+    cols_matrix *= twice[None, :]
+    for matrix, length, step in ((rows_matrix, n_i, spacing[0]), (cols_matrix, n_j, spacing[1])):
+        if step > 1:
+            freqs = np.abs(_signed_frequencies(length))[: matrix.shape[1]]
+            matrix[:, freqs > length / (2 * step)] = 0
+    dtype = spectrum.dtype
+    rows_matrix, cols_matrix = rows_matrix.astype(dtype), cols_matrix.astype(dtype)
+    width = spectrum.shape[1]
+    # the cheaper order of the two products
+    if len(rows) * n_i * width + len(rows) * width * len(cols) <= n_i * width * len(cols) + len(rows) * n_i * len(cols):
+        out = (rows_matrix @ spectrum) @ cols_matrix.T
+    else:
+        out = rows_matrix @ (spectrum @ cols_matrix.T)
+    return np.ascontiguousarray(out.real)

@@ -174,6 +174,11 @@ def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
 def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                   progress: Callable[[int, int], None] | None) -> Frame:
     render = scene.render
+    if camera.projection == "perspective":
+        from fdrender.renderer import perspective  # noqa: PLC0415 - only perspective frames need it
+
+        rgba, aovs = perspective.render(prepared, scene, camera, progress)
+        return Frame(rgba=rgba, mode=render.mode, aovs=aovs)
     mode = modes.get(render.mode)
     plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera))
     width, height = plan.size

@@ -100,6 +100,8 @@ class CameraSpec:
     size: tuple[int, int] | None = None  # (W, H); None: the whole volume fits from any direction
     target: tuple[float, float, float] = (0.0, 0.0, 0.0)  # world point at the image centre
     keyframes: tuple[Keyframe, ...] = ()  # sorted by frame; a frame's camera: fdrender.scene.paths
+    projection: str = "orthographic"  # or "perspective": rays from the eye target + distance e (docs/design.md §1)
+    distance: float | None = None  # world units from the eye to target; required for perspective
 
 
 @dataclass(frozen=True)

@@ -225,8 +225,20 @@ _CAMERA_KEYS = {
 }
 
 
+PROJECTIONS = ("orthographic", "perspective")
+
+
 def _camera(report: _Report, table: dict) -> CameraSpec:
-    spec = _build(report, "camera", table, CameraSpec, _CAMERA_KEYS, checked_elsewhere=("keyframes",))
+    # projection and distance hold for the whole path: keyframes do not take them
+    spec = _build(report, "camera", table, CameraSpec,
+                  {**_CAMERA_KEYS, "projection": _choice(PROJECTIONS), "distance": _number(0, low_open=True)},
+                  checked_elsewhere=("keyframes",))
+    if spec.projection == "perspective" and "distance" not in table:
+        report.add("camera.distance", 'missing, required when camera.projection = "perspective"',
+                   expected="a number > 0, the world distance from the eye to camera.target")
+    elif (spec.projection == "orthographic" and "distance" in table
+          and not {"camera.distance", "camera.projection"} & set(report.bad)):
+        report.warn("camera.distance", 'ignored with camera.projection = "orthographic" (it places a perspective eye)')
     if "keyframes" not in table:
         return spec
     raw = table["keyframes"]

@@ -10,7 +10,7 @@ import numpy as np
 from scipy.special import ndtr
 
 from fdrender.io import phantoms
-from fdrender.renderer import optics, view
+from fdrender.renderer import optics, perspective, view
 from fdrender.renderer.pipeline import Frame
 from fdrender.scene import CameraSpec, Scene
 
@@ -89,7 +89,8 @@ class GaussianBlobs:
         out = np.zeros(np.shape(t0))
         for centre, sigma, amplitude in self.blobs:
             to_centre = np.asarray(centre, dtype=np.float64) - origins
-            t_c = to_centre @ forward
+            # forward (3,), or one direction per ray (..., 3): a perspective view's
+            t_c = to_centre @ forward if np.ndim(forward) == 1 else np.sum(to_centre * forward, axis=-1)
             d2 = np.sum(to_centre**2, axis=-1) - t_c**2
             along = ndtr((t1 - t_c) / sigma) - ndtr((t0 - t_c) / sigma)
             out += amplitude * math.sqrt(2 * math.pi) * sigma * np.exp(-d2 / (2 * sigma**2)) * along
@@ -220,9 +221,15 @@ def gaussian_xray(camera: CameraSpec, size: tuple[int, int], shape_xyz, spacing,
     a sqrt(2 pi) sigma exp(-d^2 / 2 sigma^2) [Phi((t1 - tc) / sigma) - Phi((t0 - tc) / sigma)],
     d the distance from c to the ray, tc the t closest to c and [t0, t1] the part of the ray in the box.
     """
-    forward, _, _ = view.camera_frame(camera)
-    origins = view.pixel_origins(camera, size, spacing)
-    t_near, t_far = box_interval(origins, forward, shape_xyz, spacing)
+    if camera.projection == "perspective":  # from the eye along each pixel's own direction (docs/design.md §1)
+        eye, forward = perspective.pixel_rays(camera, size, spacing)
+        origins = np.broadcast_to(eye, forward.shape)
+        half = np.asarray(shape_xyz, dtype=np.float64) * np.asarray(spacing, dtype=np.float64) / 2
+        t_near, t_far = perspective.ray_spans(eye, forward, view.Region(low=tuple(-half), high=tuple(half)))
+    else:
+        forward, _, _ = view.camera_frame(camera)
+        origins = view.pixel_origins(camera, size, spacing)
+        t_near, t_far = box_interval(origins, forward, shape_xyz, spacing)
     hit = t_near < t_far
     image = GaussianBlobs(tuple(blobs)).line_integral(origins, forward, np.where(hit, t_near, 0), np.where(hit, t_far, 0))
     return np.where(hit, image, 0) / view.voxel_unit(spacing)
