@@ -13,7 +13,7 @@ from fdrender.verify import accuracy
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """One quick run through the CLI, shared by the tests below (about 6 s: three panels, every method)."""
+    """One quick run through the CLI, shared by the tests below (about 8 s: four panels, every method)."""
     out = tmp_path_factory.mktemp("accuracy")
     result = run("bench", "accuracy", "--quick", "--out", str(out))
     return out, result
@@ -42,7 +42,8 @@ def test_csv_has_a_row_per_setting_with_finite_positive_values(quick):
     settings = accuracy.QUICK
     distances = {m: ([accuracy.SLICE] if m == "standard" else [f"{sd:g}" for sd in settings.sampling_distances])
                  for m in METHODS}
-    expected = {(p, m, sd, z) for p in accuracy.PANELS for m in METHODS for sd in distances[m] for z in settings.zooms}
+    expected = {(p, m, sd, z) for p in accuracy.PANELS for m in METHODS for sd in distances[m] for z in settings.zooms
+                if not (p == "perspective" and m == "standard")}  # classic shear-warp has no perspective
     keys = [(r["panel"], r["method"], r["sampling_distance"], float(r["zoom"])) for r in rows]
     assert sorted(keys) == sorted(expected)  # each exactly once; 'standard' once per zoom, sd "slice"
     for r in rows:
@@ -75,6 +76,20 @@ def test_fourier_has_the_lowest_xray_error_at_every_setting(quick):
         assert errors["fourier"] * 5 < best_spatial, (setting, errors)
         assert errors["fourier"] < 2e-5, (setting, errors)
         assert errors["fourier"] * 100 < standard[setting[1]], (setting, errors, standard)
+
+
+def test_perspective_panel_keeps_fourier_ahead(quick):
+    """On the perspective x-ray panel (the eye 1.5 radii away, the closed form along each pixel's ray) fourier's
+    error stays below 2e-5 and five times below the best spatial filter at every setting, as orthographic."""
+    out, _ = quick
+    by_setting = {}
+    for r in rows_of(out):
+        if r["panel"] == "perspective":
+            by_setting.setdefault((r["sampling_distance"], r["zoom"]), {})[r["method"]] = float(r["error"])
+    assert by_setting and all("standard" not in errors for errors in by_setting.values())
+    for setting, errors in by_setting.items():
+        assert errors["fourier"] < 2e-5, (setting, errors)
+        assert errors["fourier"] * 5 < min(e for m, e in errors.items() if m != "fourier"), (setting, errors)
 
 
 def test_ml_panels_measure_the_whole_error_against_the_analytic_field(quick):

@@ -217,15 +217,71 @@ def test_scene_keys_and_their_messages():
 
 
 def test_eye_inside_the_box_and_unsupported_combinations_are_refused(prepared):
-    """An eye inside the volume's box is refused naming camera.distance with the distance that would do; the
-    modes and methods perspective does not render are refused naming camera.projection, never rendered
-    orthographic."""
+    """An eye inside the volume's box is refused naming camera.distance with the distance that would do; classic
+    shear-warp ("standard", one sample per voxel slice), which perspective does not render, is refused naming
+    camera.projection, never rendered orthographic."""
     scene, prep = prepared
     scene = dataclasses.replace(scene, source="x.toml")
     with pytest.raises(SceneError, match=r"^x.toml: camera.distance: puts the eye inside the volume's box \(got 20; "
                                          r"expected more than 24 world units"):
         pipeline.render_frame(prep, scene, perspective_camera(distance=20, azimuth=0, elevation=0))
-    for render, what in ((RenderSpec(mode="iso", iso_value=0.5), 'render.mode = "iso"'),
-                         (RenderSpec(mode="xray", method="cubic"), 'render.method = "cubic"')):
+    for render, what in ((RenderSpec(mode="iso", iso_value=0.5, method="standard"), 'render.method = "standard"'),
+                         (RenderSpec(mode="xray", method="standard"), 'render.method = "standard"')):
         with pytest.raises(SceneError, match=f"^x.toml: camera.projection: .*got {what}"):
             pipeline.render_frame(prep, dataclasses.replace(scene, render=render), perspective_camera())
+
+
+@pytest.mark.parametrize("spacing, angles", [((1.0, 1.0, 1.0), (30, 20)), ((0.9, 1.0, 1.3), (300, 10))],
+                         ids=["cubic-30x20", "anisotropic-300x10"])
+def test_perspective_iso_hits_and_normals_are_exact(spacing, angles):
+    """Under a strong perspective (eye 1.5 radii away) each pixel's hit E + Z d, solved on its own ray, lies on
+    the analytic surface of tests/test_iso_exact.py's blobs within 1e-5 voxel on average, its normal within
+    0.001 degrees (measured: 6-7e-7 voxel, mostly Z's float32 rounding at 70 world units from the eye, and
+    2e-5 degrees, as orthographic views), and a dense march of every fourth pixel's ray finds a crossing exactly
+    where the frame has a hit."""
+    import test_iso_exact as exact  # noqa: PLC0415 - its blobs and field
+
+    shape = exact.shape_for(spacing)
+    scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing), render=RenderSpec(mode="iso", iso_value=exact.ISO))
+    camera = perspective_camera(distance=0.75 * float(np.linalg.norm(exact.EXTENT)), azimuth=angles[0],
+                                elevation=angles[1], zoom=2.5, size=exact.SIZE)
+    frame = pipeline.render_frame(prepare(scene, phantoms.gaussian_blobs(shape, spacing, exact.BLOBS)), scene, camera)
+    hit = frame.rgba[..., 3] > 0
+    eye, directions = perspective.pixel_rays(camera, exact.SIZE, spacing)
+    value, gradient = exact.field(eye + np.where(hit, frame.aovs["Z"], 0)[..., None] * directions)
+    normal = np.stack([frame.aovs[n] for n in ("N.X", "N.Y", "N.Z")], axis=-1)
+    assert hit.sum() > 800
+    assert exact.angle_between(normal, -gradient)[hit].mean() <= 0.001
+    assert ((np.abs(value - exact.ISO) / np.linalg.norm(gradient, axis=-1))[hit] / min(spacing)).mean() <= 1e-5
+    assert set(np.unique(frame.rgba[..., 3])) <= {0.0, 1.0} and np.all(np.isinf(frame.aovs["Z"][~hit]))
+    half = np.array(shape) * np.array(spacing) / 2
+    t0, t1 = perspective.ray_spans(eye, directions, view.Region(low=tuple(-half), high=tuple(half)))
+    for q, c in zip(*np.nonzero(t0[::4, ::4] < t1[::4, ::4]), strict=True):
+        q, c = 4 * q, 4 * c
+        march = exact.field(eye + np.linspace(t0[q, c], t1[q, c], 4000)[:, None] * directions[q, c])[0]
+        assert bool((march > exact.ISO).any()) == bool(hit[q, c])
+
+
+def test_spatial_methods_and_the_ray_caster_have_perspective_too(prepared):
+    """The tricubic ray caster (verify/raycast.py) and the spatial methods render perspective frames whose error
+    against the closed form is their orthographic one within 10 % (measured: raycast and cubic 1.92e-4 against
+    1.93e-4, linear 1.71e-2 against 1.73e-2): the projection adds no error of its own, so the accuracy chart and the
+    stability suite compare methods under perspective as they do orthographic."""
+    from fdrender.verify import raycast  # noqa: PLC0415
+
+    scene, _ = prepared
+    volume = phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS)
+    camera = perspective_camera(azimuth=30, elevation=20)
+    flat = dataclasses.replace(camera, projection="orthographic")
+    size = view.default_size(SHAPE, SPACING, 1.0)
+    ref, ref_flat = (reference.gaussian_xray(c, size, SHAPE, SPACING, BLOBS) for c in (camera, flat))
+    errors = {"raycast": [relative_rms(raycast.raycast(volume, scene, c).rgba[..., 0], r)
+                          for c, r in ((camera, ref), (flat, ref_flat))]}
+    for method in ("cubic", "linear"):
+        other = dataclasses.replace(scene, render=dataclasses.replace(scene.render, method=method))
+        prep = prepare(other, volume)
+        errors[method] = [relative_rms(pipeline.render_frame(prep, other, c).rgba[..., 0], r)
+                          for c, r in ((camera, ref), (flat, ref_flat))]
+    for name, (in_perspective, orthographic) in errors.items():
+        assert in_perspective <= 1.1 * orthographic, (name, errors)
+    assert errors["raycast"][0] < 3e-4 and errors["cubic"][0] < 3e-4

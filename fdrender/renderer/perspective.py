@@ -99,13 +99,13 @@ def check_supported(scene: Scene, camera: CameraSpec) -> None:
     if camera.distance is None:
         raise SceneError(f'{source}: camera.distance: missing, required when camera.projection = "perspective" '
                          "(expected a number > 0, the world distance from the eye to camera.target)")
-    if scene.render.method != "fourier":
-        raise SceneError(f'{source}: camera.projection: "perspective" is rendered by render.method = "fourier" only '
-                         f'(got render.method = "{scene.render.method}"; expected "fourier", or camera.projection = '
-                         '"orthographic")')
-    if scene.render.mode not in ("xray", "mip", "composite"):
-        raise SceneError(f'{source}: camera.projection: "perspective" renders render.mode = "xray", "mip" and '
-                         f'"composite" (got render.mode = "{scene.render.mode}"; expected one of those, or '
+    if methods.get(scene.render.method).voxel_slices:
+        raise SceneError(f'{source}: camera.projection: "perspective" needs a method that resamples its slices '
+                         f'(got render.method = "{scene.render.method}"; expected "fourier" or a spatial filter, or '
+                         'camera.projection = "orthographic")')
+    if scene.render.mode not in ("xray", "mip", "composite", "iso"):
+        raise SceneError(f'{source}: camera.projection: "perspective" renders render.mode = "xray", "mip", '
+                         f'"composite" and "iso" (got render.mode = "{scene.render.mode}"; expected one of those, or '
                          'camera.projection = "orthographic")')
 
 
@@ -142,6 +142,21 @@ class PerspectivePlan:
     forward: np.ndarray  # f, world: the lights' view direction
     slopes: tuple[np.ndarray, np.ndarray] | None = None  # (Δi (G_i,), Δj (G_j,)): ray displacement per unit of k
     lengths: np.ndarray | None = None  # (G_i, G_j) voxel units of path per unit of k of each intermediate ray
+    directions: np.ndarray | None = None  # (H, W, 3) each pixel's direction in index space (d / spacing)
+    sampling_distance: float = 0.5  # the longest ray's, voxel units
+
+    @property
+    def sign(self) -> int:
+        """+1 where the rays run towards increasing k."""
+        return 1 if self.eye[self.k] < self.k_ref else -1
+
+    def pixel_spans(self) -> tuple[np.ndarray, np.ndarray]:
+        """(k_in, k_out) of each pixel's ray (flat) inside the region, k_in <= k_out where it keeps some."""
+        t_in, t_out = ray_spans(self.eye, self.directions, self.region)
+        rate = self.directions[..., self.k]
+        ends = self.eye[self.k] + np.stack([t_in, t_out]) * rate
+        kept = t_in < t_out
+        return (np.where(kept, ends.min(axis=0), np.inf).ravel(), np.where(kept, ends.max(axis=0), -np.inf).ravel())
 
 
 def _principal_axis(eye: np.ndarray, forward_index: np.ndarray, shape_xyz) -> int:
@@ -151,7 +166,10 @@ def _principal_axis(eye: np.ndarray, forward_index: np.ndarray, shape_xyz) -> in
 
 
 def plan_view(prepared, scene: Scene, camera: CameraSpec) -> PerspectivePlan:
-    """Factorize a perspective view: principal axis, slices, the intermediate grid and each pixel's place on it."""
+    """Factorize a perspective view: principal axis, slices, the intermediate grid and each pixel's place on it.
+
+    iso brackets at the data's rate (Mode.bracket_rates), each final pixel then solved on its own ray: its
+    intermediate rays are at most the orthographic bracket's spacing apart on every slice, not the pixels'."""
     spec, spacing, render = prepared.spectrum, prepared.spacing, scene.render
     source = str(scene.source or "scene")
     check_supported(scene, camera)
@@ -187,6 +205,10 @@ def plan_view(prepared, scene: Scene, camera: CameraSpec) -> PerspectivePlan:
     # the base-plane positions any ray through the region reaches: the region's corners seen from the eye
     corners = np.array(np.meshgrid(*[(region.low[a], region.high[a]) for a in range(3)], indexing="ij")).reshape(3, -1).T
     reach = (k_ref - eye[k]) / (corners[:, k] - eye[k])
+    rates = modes.get(render.mode).bracket_rates(scene, camera)
+    sampling_distance = render.sampling_distance
+    if rates is not None:  # on slice k the rays are σ(k) times the base plane's spacing apart: the farthest sets it
+        pixel, sampling_distance = h / rates[0] * float(reach.min()), rates[1]
     grids = []
     for axis, along in ((i, base_i), (j, base_j)):
         swept = eye[axis] + reach * (corners[:, axis] - eye[axis])
@@ -214,7 +236,6 @@ def plan_view(prepared, scene: Scene, camera: CameraSpec) -> PerspectivePlan:
     if not meets.any():
         return empty
     longest = float(lengths[meets].max())
-    sampling_distance = render.sampling_distance
     slices = math.ceil(n_k * longest / sampling_distance)
     if slices > MAX_SLICES:
         raise ResourceError(f"{source}: render.sampling_distance: this view would take {slices} slices (got "
@@ -231,7 +252,7 @@ def plan_view(prepared, scene: Scene, camera: CameraSpec) -> PerspectivePlan:
     cols = np.where(toward, (base_j - grids[1].start) / grids[1].delta, _OUTSIDE)
     return PerspectivePlan(size=size, k=k, i=i, j=j, eye=eye, k_ref=k_ref, positions=positions, cells=cells, dk=dk,
                            grids=tuple(grids), rows=rows, cols=cols, covered=covered, region=region, forward=forward,
-                           slopes=(slope_i, slope_j), lengths=lengths)
+                           slopes=(slope_i, slope_j), lengths=lengths, directions=d, sampling_distance=sampling_distance)
 
 
 def _inside(eye_axis: float, eye_k: float, slope: np.ndarray, lo: float, hi: float) -> np.ndarray:
@@ -257,13 +278,67 @@ def render(prepared, scene: Scene, camera: CameraSpec,
     mode = modes.get(scene.render.mode)
     plan = plan_view(prepared, scene, camera)
     width, height = plan.size
+    iso = scene.render.mode == "iso"
     if plan.grids is None or len(plan.positions) == 0:
         channels = np.zeros((mode.channels, height, width), dtype=np.float32)
+    elif iso:
+        channels = _refine(intermediate_image(prepared, scene, plan, progress), prepared, scene, plan)
     else:
         intermediate = intermediate_image(prepared, scene, plan, progress)
         channels = mode.warp(intermediate, plan.rows, plan.cols, methods.get(scene.render.method).warp_filter(scene.render))
     lights = optics.frame_lights(scene.lighting, plan.forward) if mode.needs_lights(scene) else None
+    if iso:
+        from fdrender.renderer.modes import iso as iso_mode  # noqa: PLC0415
+
+        tf = scene.transfer_function
+        color = tuple(optics.classify(np.array([scene.render.iso_value]), tf)[0][:, 0]) if tf.points else (1.0, 1.0, 1.0)
+        # Z = (k - E_k) / (d_k / s_k): the world distance from the eye along the pixel's unit direction d
+        rate = plan.directions[..., plan.k]
+        return iso_mode.iso_frame(channels, np.float64(plan.eye[plan.k]), np.where(rate == 0, 1.0, rate), lights,
+                                  color)
     return mode.frame(channels, scene, plan, lights, lambda: plan.covered)
+
+
+def _iso_bracket(acc, prepared, scene: Scene, plan: PerspectivePlan) -> None:
+    """The bracketing state of iso's slice pass (modes/iso.py's, on the perspective pixels' rows and cols: a
+    pixel's ray is one intermediate ray, so it stays at one place of the intermediate image on every slice)."""
+    from fdrender.renderer.modes import iso as iso_mode  # noqa: PLC0415
+
+    rows, cols = plan.rows.ravel().copy(), plan.cols.ravel().copy()
+    count = rows.size
+    span = plan.pixel_spans() if plan.region.cut else (np.full(count, -np.inf), np.full(count, np.inf))
+    runs = iso_mode._RUNS
+    acc.bracket = iso_mode._Bracket(
+        dk=plan.dk * plan.sign, shape=plan.rows.shape, rows=rows, cols=cols,
+        rounding=iso_mode._ROUNDING[scene.render.precision] * iso_mode._evaluator(prepared, scene).sup(),
+        runs=np.full((count, runs, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
+        gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, dtype=np.int8),
+        bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=span)
+
+
+def _refine(intermediate, prepared, scene: Scene, plan: PerspectivePlan) -> np.ndarray:
+    """Each pixel's own ray E + t d, from its bracket to its hit (refine.py, with one step per ray)."""
+    from fdrender.renderer import refine  # noqa: PLC0415
+    from fdrender.renderer.modes import iso as iso_mode  # noqa: PLC0415
+
+    evaluator = iso_mode._evaluator(prepared, scene)
+    height, width = plan.rows.shape
+    runs, sign = iso_mode._RUNS, plan.sign
+    sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
+    start, end = sign * intermediate[2:].reshape(2, runs, -1)
+    k_in, k_out = plan.pixel_spans()
+    k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
+    k_lo = np.maximum(start - plan.dk / 2, k_in)
+    k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out)
+    k_lo[~(k_lo < k_hi)] = np.nan
+    rounding = (iso_mode._ROUNDING[scene.render.precision] + evaluator.eps) * evaluator.sup()
+    d = plan.directions.reshape(-1, 3)
+    rate = d[:, plan.k]
+    step = np.where((rate != 0)[:, None], d / np.where(rate == 0, 1.0, rate)[:, None], 0.0)
+    rays = refine.Rays(np.broadcast_to(plan.eye, d.shape), step, plan.k, prepared.spectrum.offset, sign)
+    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo.T, k_hi.T, plan.dk, bend,
+                                   rounding, prepared.spacing)
+    return channels.reshape(5, height, width)
 
 
 def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
@@ -281,8 +356,12 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
     gradients = mode.needs_gradients(scene)
     lights = optics.frame_lights(scene.lighting, plan.forward) if mode.needs_lights(scene) else None
     acc = modes.new_accumulator(render.mode, (grid_i.count, grid_j.count), np.dtype(render.precision),
-                                render.sampling_distance, scene.transfer_function, lights=lights,
-                                voxel_unit=view.voxel_unit(prepared.spacing), cut=True)
+                                plan.sampling_distance, scene.transfer_function, lights=lights,
+                                voxel_unit=view.voxel_unit(prepared.spacing), iso_value=render.iso_value or 0.0,
+                                cut=True)
+    if render.mode == "iso":
+        _iso_bracket(acc, prepared, scene, plan)
+    bracketing = acc.bracket is not None
     region = plan.region
     slope_i, slope_j = plan.slopes
     inside_i = _inside(eye[i], eye[k], slope_i, region.low[i], region.high[i])
@@ -298,7 +377,7 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
         kept = t_in < t_out
         spans = (np.where(kept, ends.min(axis=0), np.inf), np.where(kept, ends.max(axis=0), -np.inf))
     # each sample weighs its ray's own path: a whole cell is dk L voxel units, sampling_distance for the longest
-    lengths = (plan.lengths * (plan.dk / render.sampling_distance)).astype(render.precision)
+    lengths = (plan.lengths * (plan.dk / plan.sampling_distance)).astype(render.precision)
     positions, cells = plan.positions, plan.cells
     total = len(positions)
     per_slice = spec.data.dtype.itemsize * n_i * (n_j // 2 + 1) * (2 if gradients else 1)
@@ -329,21 +408,23 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
             rows_at = eye[i] + scale * (base_i[a0:a1] - eye[i]) + offset_i
             cols_at = eye[j] + scale * (base_j[b0:b1] - eye[j]) + offset_j
             step = (scale * grid_i.delta, scale * grid_j.delta)
-            values = fourier.fourier_sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, spacing=step)
+            values = method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, spacing=step)
             weights = view.cell_weights(cells[index], plan.dk, inside_i[a0:a1], inside_j[b0:b1])
             if spans is not None:
                 weights = view.clipped_weights(np.broadcast_to(weights, (a1 - a0, b1 - b0)), cells[index], plan.dk,
                                                inside_i[a0:a1], inside_j[b0:b1], spans[0][a0:a1, b0:b1],
                                                spans[1][a0:a1, b0:b1])
-                if weights is None:
-                    continue
+                if weights is None:  # the planes keep nothing of this slice's samples
+                    if not bracketing:
+                        continue
+                    weights = np.zeros((a1 - a0, b1 - b0))
             weights = weights * lengths[a0:a1, b0:b1]
             gradient = None
             if gradients:
                 gradient = np.empty((3,) + values.shape, dtype=values.dtype)
-                for axis, stream in ((i, fourier.fourier_sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 0, step)),
-                                     (j, fourier.fourier_sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 1, step)),
-                                     (k, fourier.fourier_sample_slice(along_k[s], (n_i, n_j), rows_at, cols_at,
+                for axis, stream in ((i, method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 0, step)),
+                                     (j, method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 1, step)),
+                                     (k, method.sample_slice(along_k[s], (n_i, n_j), rows_at, cols_at,
                                                                       spacing=step))):
                     gradient[axis] = stream / prepared.spacing[axis]
             modes.accumulate(acc, values.astype(render.precision, copy=False), slice(a0, a1), slice(b0, b1),

@@ -175,25 +175,42 @@ def evaluator_for(data, method, precision: str):
 
 class Rays:
     """Rays point(k) = origin + (k - origin_k) step in original (x, y, z) indices, k = sign s: s grows along
-    the ray (front to back); evaluated at preprocessed (z, y, x) indices."""
+    the ray (front to back); evaluated at preprocessed (z, y, x) indices. step (3,) is every ray's, or (R, 3)
+    one per ray (a perspective view's rays diverge from the eye)."""
 
     def __init__(self, origins: np.ndarray, step: np.ndarray, k_axis: int, offset_zyx, sign: int = 1):
         self.origins, self.step, self.k_axis, self.sign = origins, step, k_axis, sign
         self.offset = np.asarray(offset_zyx, dtype=np.float64)
 
     def subset(self, rays: np.ndarray) -> Rays:
-        return Rays(self.origins[rays], self.step, self.k_axis, self.offset, self.sign)
+        return Rays(self.origins[rays], self.step[rays] if np.ndim(self.step) == 2 else self.step, self.k_axis,
+                    self.offset, self.sign)
 
     @property
     def forward(self) -> tuple[float, float, float]:
-        """d point / d s in (z, y, x) preprocessed indices."""
+        """d point / d s in (z, y, x) preprocessed indices (rays sharing one step)."""
         return tuple(float(v) * self.sign for v in self.step[::-1])
 
     def points(self, rays: np.ndarray, s: np.ndarray) -> np.ndarray:
         """(M, 3) preprocessed (z, y, x) indices of rays[m] at s[m]."""
         o = self.origins[rays]
-        p = o + (self.sign * s - o[:, self.k_axis])[:, None] * self.step[None, :]
+        step = self.step[rays] if np.ndim(self.step) == 2 else self.step[None, :]
+        p = o + (self.sign * s - o[:, self.k_axis])[:, None] * step
         return p[:, ::-1] + self.offset
+
+    def value_and_slope(self, evaluator, rays: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The value and its derivative along s of rays[m] at s[m]: one directional set where the rays share
+        their step, else the gradient's three along each ray's own."""
+        if np.ndim(self.step) != 2:
+            return tuple(evaluator.evaluate(self.points(rays, s), [None, self.forward]))
+        value, *gradient = evaluator.evaluate(self.points(rays, s), [None, 0, 1, 2])
+        return value, self.along(rays, np.stack(gradient))
+
+    def along(self, rays: np.ndarray, gradient_zyx: np.ndarray) -> np.ndarray:
+        """d value / d s of rays[m] from its gradient (3, M) in (z, y, x)."""
+        if np.ndim(self.step) != 2:
+            return np.asarray(self.forward) @ gradient_zyx
+        return np.sum(self.sign * self.step[rays][:, ::-1].T * gradient_zyx, axis=0)
 
 
 def first_crossings(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.ndarray, h: float,
@@ -390,7 +407,6 @@ def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: 
     value and the full gradient, which is the normal's (again where the step moved the hit:
     _NORMAL_TOLERANCE).
     """
-    direction = np.asarray(rays.forward)
     count = len(a)
     lo, hi = a.astype(np.float64).copy(), b.astype(np.float64).copy()
     v_lo, v_hi = va.astype(np.float64).copy(), vb.astype(np.float64).copy()
@@ -403,7 +419,7 @@ def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: 
         live = np.flatnonzero(~settled)
         if not len(live):
             break
-        value, slope = evaluator.evaluate(rays.points(live, k[live]), [None, tuple(direction)])
+        value, slope = rays.value_and_slope(evaluator, live, k[live])
         value -= iso
         below = (value <= 0) == rising[live]
         lo[live], v_lo[live] = np.where(below, k[live], lo[live]), np.where(below, value, v_lo[live])
@@ -435,7 +451,7 @@ def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: 
     for _ in range(_FINAL_STEPS):
         value, *at = evaluator.evaluate(rays.points(pending, k[pending]), [None, 0, 1, 2])
         gradient[:, pending] = np.stack(at)
-        slope = direction @ gradient[:, pending]
+        slope = rays.along(pending, gradient[:, pending])
         with np.errstate(divide="ignore", invalid="ignore"):
             step = k[pending] - (value - iso) / slope
         step = np.where(np.isfinite(step) & (step >= lo[pending]) & (step <= hi[pending]), step, k[pending])

@@ -130,3 +130,26 @@ def spatial_zoom_shift(slices: np.ndarray, out_shape: tuple[int, int], shift: np
             result += weight.astype(slices.dtype)[:, :, None] * moved[rows, taps]
         out = np.moveaxis(result, 1, axis)
     return out
+
+
+def tap_matrix(n: int, positions: np.ndarray, filter: str, derivative: bool = False) -> np.ndarray:
+    """W with (W @ x)[s] = the filter's reconstruction of the periodic samples x (n) at positions[s]."""
+    positions = np.asarray(positions, dtype=np.float64)
+    base = np.floor(positions)
+    offsets, weights = kernel_taps(filter, positions - base, derivative)
+    matrix = np.zeros((len(positions), n))
+    rows = np.arange(len(positions))
+    for offset, weight in zip(offsets, weights, strict=True):
+        np.add.at(matrix, (rows, (base.astype(np.int64) + offset) % n), weight)
+    return matrix
+
+
+def spatial_sample_slice(slice_: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str,
+                         derivative: int | None = None) -> np.ndarray:
+    """The filter's reconstruction of a real periodic slice (n_i, n_j) on the grid rows x cols (any positions, in
+    samples): W_rows @ slice @ W_colsᵀ, the twin of fourier.fourier_sample_slice (the perspective shear-warp's
+    per-slice scale). derivative : {None, 0, 1}, along i or j (per sample)."""
+    n_i, n_j = slice_.shape
+    w_rows = tap_matrix(n_i, rows, filter, derivative == 0).astype(slice_.dtype)
+    w_cols = tap_matrix(n_j, cols, filter, derivative == 1).astype(slice_.dtype)
+    return (w_rows @ slice_) @ w_cols.T

@@ -9,6 +9,9 @@ Three panels, each measured for every method, sampling distance and zoom against
 - ``iso``: the iso-surface ρ_ml = 0.5 on 41³, boundary 'mirror'; error = relative RMS of the shaded RGBA
   frame, normal_error = mean angle in degrees between the rendered normals and the analytic ones, over the
   pixels both cover fully (A = 1) whose depths agree within a voxel unit (the same surface).
+- ``perspective``: the ``xray`` panel under perspective, the eye PERSPECTIVE_DISTANCE box radii from the
+  target (docs/design.md §1); error against the closed form along each pixel's ray. Not 'standard' (classic
+  shear-warp has no perspective here).
 
 CSV columns (`COLUMNS`; later columns may be added, so read them by name): panel, method,
 sampling_distance (voxel units; "slice" for 'standard', which samples each voxel slice once whatever
@@ -43,7 +46,9 @@ from fdrender.scene import (
 from fdrender.verify import reference
 
 COLUMNS = ("panel", "method", "sampling_distance", "zoom", "seconds", "error", "normal_error")
-PANELS = ("xray", "shaded", "iso")
+PANELS = ("xray", "shaded", "iso", "perspective")
+# The perspective panel's eye, in radii of the box (half its diagonal) from the target: a strong perspective.
+PERSPECTIVE_DISTANCE = 1.5
 REPEATS = 3  # timed renders per view, after one warm-up (FFTW plans, caches)
 # Oblique views, none near a principal-axis tie, one with a roll.
 VIEWS = ({"azimuth": 30, "elevation": 20}, {"azimuth": 110, "elevation": -35, "roll": 30},
@@ -141,6 +146,8 @@ def panels(settings: Settings) -> list[Panel]:
               VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
         Panel("shaded", ml, ml.sample(), ml_volume, {"mode": "composite", "shading": True}, ML_TF),
         Panel("iso", ml, ml.sample(), ml_volume, {"mode": "iso", "iso_value": ML_ISO}),
+        Panel("perspective", gaussians, phantoms.gaussian_blobs((n,) * 3, (1.0, 1.0, 1.0), blobs(n)),
+              VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
     ]
 
 
@@ -179,9 +186,12 @@ def measure(panel: Panel, method: str, sampling_distance: float | None, zoom: fl
     angles = []
     for view in settings.views:
         camera = CameraSpec(zoom=zoom, **view)
+        if panel.name == "perspective":
+            camera = CameraSpec(zoom=zoom, **view, projection="perspective",
+                                distance=PERSPECTIVE_DISTANCE * settings.n * math.sqrt(3) / 2)
         frame, seconds = timed_frame(prepared, scene, camera, settings.repeats)
         total_seconds += seconds
-        if panel.name == "xray":  # the closed form, in the raw value of R
+        if panel.name in ("xray", "perspective"):  # the closed form, in the raw value of R
             image = frame.rgba[..., 0]
             ref = reference.gaussian_xray(camera, image.shape[::-1], (settings.n,) * 3, (1.0, 1.0, 1.0),
                                           blobs(settings.n))
@@ -202,6 +212,8 @@ def measure_all(settings: Settings) -> list[Row]:
     rows, references = [], References(settings.reference_step)
     for panel in panels(settings):
         for method in METHODS:
+            if panel.name == "perspective" and method == "standard":
+                continue
             distances = (None,) if method == "standard" else settings.sampling_distances
             # the spectrum does not depend on the sampling distance or zoom: prepared once per method
             prepared = prepare(panel.scene(method, distances[0]), panel.volume)
@@ -236,6 +248,8 @@ _PANEL_AXES = {
     "xray": ("error", "relative RMS error\n(x-ray of blobs vs closed form)", "log"),
     "shaded": ("error", "relative RMS error\n(shaded composite of ρ_ml vs analytic)", "linear"),
     "iso": ("normal_error", "mean normal error, degrees\n(iso ρ_ml = 0.5 vs analytic)", "linear"),
+    "perspective": ("error", f"relative RMS error (x-ray of blobs, perspective,\neye {PERSPECTIVE_DISTANCE:g} radii "
+                    "away, vs closed form)", "log"),
 }
 
 
@@ -291,7 +305,7 @@ def run(out_dir: Path, quick: bool = False) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = measure_all(settings)
-    title = (f"x-ray of {len(blobs(settings.n))} Gaussian blobs on {settings.n}^3; shaded composite and iso 0.5 of "
+    title = (f"x-ray of {len(blobs(settings.n))} Gaussian blobs on {settings.n}^3 (and in perspective); shaded composite and iso 0.5 of "
              f"rho_ml on {settings.ml_n}^3 (mirror); {len(settings.views)} oblique view(s)\neach line: sampling "
              f"distance (sd) {', '.join(f'{s:g}' for s in settings.sampling_distances)}; 'standard': one sample "
              "per slice; spectrum/prefilter not timed")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from fdrender.renderer import modes, optics, spectrum, view
+from fdrender.renderer import modes, optics, perspective, spectrum, view
 from fdrender.renderer.pipeline import Frame
 from fdrender.scene import CameraSpec, Scene
 from fdrender.verify import reference
@@ -22,7 +22,8 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
     """Render one view of the (z, y, x) volume by marching every pixel's ray (docs/design.md §1).
 
     mode : {'composite', 'mip', 'xray'}; no shading or gradient-weighted opacity. Samples lie at
-    t = m * sampling_distance (voxel units) from the image plane through the target; each stands for the
+    t = m * sampling_distance (voxel units) from the image plane through the target (perspective: from the eye,
+    along each pixel's own ray); each stands for the
     interval of the ray around it, cut to the volume's box. Slow (a tricubic lookup per sample), float64.
     """
     render, tf = scene.render, scene.transfer_function
@@ -36,8 +37,16 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
     # The camera and pixel conventions are shared with the pipeline on purpose (that is what the
     # comparison checks); everything after the ray origins is independent of the shear-warp code.
     forward = view.camera_frame(camera)[0]
-    origins = view.pixel_origins(camera, size, tuple(spacing)).reshape(-1, 3)
-    t_near, t_far = reference.box_interval(origins, forward, shape_xyz, tuple(spacing))
+    if camera.projection == "perspective":  # each pixel's own ray from the eye; samples t = m ds from the eye
+        eye, directions = perspective.pixel_rays(camera, size, tuple(spacing))
+        directions = directions.reshape(-1, 3)
+        origins = np.broadcast_to(eye, directions.shape)
+        half = np.asarray(shape_xyz, dtype=np.float64) * spacing / 2
+        t_near, t_far = perspective.ray_spans(eye, directions, view.Region(low=tuple(-half), high=tuple(half)))
+    else:
+        origins = view.pixel_origins(camera, size, tuple(spacing)).reshape(-1, 3)
+        directions = np.broadcast_to(forward, origins.shape)
+        t_near, t_far = reference.box_interval(origins, forward, shape_xyz, tuple(spacing))
     cval = float(scene.volume.pad_value)
     coefficients, offset, mode = _coefficients(volume, scene.volume.boundary, cval)
 
@@ -56,7 +65,7 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
             live &= transmittance > 0
         if not live.any():
             continue
-        index = view.world_to_index(origins[live] + t * forward, shape_xyz, tuple(spacing))
+        index = view.world_to_index(origins[live] + t * directions[live], shape_xyz, tuple(spacing))
         samples = ndimage.map_coordinates(coefficients, index[:, ::-1].T + offset, order=3, mode=mode,
                                           cval=cval, prefilter=False)
         if render.mode == "xray":

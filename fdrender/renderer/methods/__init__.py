@@ -54,6 +54,12 @@ class Method:
         """A batch of slices zoomed and shifted to the intermediate grid, real (derivative: along i (0) or j (1))."""
         raise NotImplementedError
 
+    def sample_slice(self, slice_, n: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
+                     derivative: int | None = None, spacing: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+        """One slice (as resample_along_k returns it) on the grid rows x cols (any positions, in samples of the
+        slice; spacing: the grid's, in samples): the perspective shear-warp's own scale for every slice."""
+        raise NotImplementedError
+
 
 METHODS: dict[str, Method] = {}
 

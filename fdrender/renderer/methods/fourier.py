@@ -42,5 +42,10 @@ class Fourier(Method):
 
         return fourier.fourier_zoom_shift(slices, n, out_shape, shifts, derivative)
 
+    def sample_slice(self, slice_, n, rows, cols, derivative=None, spacing=(1.0, 1.0)) -> np.ndarray:
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        return fourier.fourier_sample_slice(slice_, n, rows, cols, derivative, spacing)
+
 
 register(Fourier())

@@ -37,6 +37,9 @@ class SpatialFilter(Method):
     def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
         return spatial.spatial_zoom_shift(slices, out_shape, shifts, self.filter, derivative)
 
+    def sample_slice(self, slice_, n, rows, cols, derivative=None, spacing=(1.0, 1.0)) -> np.ndarray:
+        return spatial.spatial_sample_slice(slice_, rows, cols, self.filter, derivative)
+
 
 for _position, _name in enumerate(spatial.FILTERS, start=2):
     register(SpatialFilter(_name, _position))
