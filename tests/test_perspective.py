@@ -11,7 +11,7 @@ from fdrender.errors import SceneError
 from fdrender.io import phantoms
 from fdrender.renderer import perspective, pipeline, view
 from fdrender.run.prepare import prepare
-from fdrender.scene import CameraSpec, ClipPlane, RenderSpec, Scene, VolumeSpec
+from fdrender.scene import CameraSpec, ClipPlane, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 from fdrender.scene.parse import parse_camera, parse_scene
 from fdrender.verify import reference
 
@@ -285,3 +285,23 @@ def test_spatial_methods_and_the_ray_caster_have_perspective_too(prepared):
     for name, (in_perspective, orthographic) in errors.items():
         assert in_perspective <= 1.1 * orthographic, (name, errors)
     assert errors["raycast"][0] < 3e-4 and errors["cubic"][0] < 3e-4
+
+
+def test_shaded_composite_of_a_far_eye_is_the_orthographic_frame(prepared):
+    """Shading takes the gradient's three streams (d/di, d/dj on each slice's own grid, d/dk from the resampling
+    along k): with the eye 10^5 radii away the shaded composite is the orthographic frame within 1e-3 of full
+    scale (measured 4e-4; three intermediate samples a pixel, as the two projections' intermediate grids differ
+    and a sharp transfer function's composite is the warp's largest error: 4e-2 at one), so each stream lands on
+    its own world axis; a strong perspective's frame differs from it (> 1e-2)."""
+    scene, _ = prepared
+    tf = TransferFunction(points=(TFPoint(0.0, (0.2, 0.4, 1.0), 0.0), TFPoint(0.3, (1.0, 0.6, 0.2), 0.05),
+                                  TFPoint(1.0, (1.0, 1.0, 0.8), 0.3)))
+    shaded = dataclasses.replace(scene, render=RenderSpec(mode="composite", shading=True, sampling_distance=0.5,
+                                                          warp_oversampling=3.0), transfer_function=tf)
+    prep = prepare(shaded, phantoms.gaussian_blobs(SHAPE, SPACING, BLOBS))
+    camera = perspective_camera(distance=1e5 * RADIUS, azimuth=100, elevation=35, roll=30, size=(64, 64))
+    far = pipeline.render_frame(prep, shaded, camera).rgba
+    flat = pipeline.render_frame(prep, shaded, dataclasses.replace(camera, projection="orthographic")).rgba
+    near = pipeline.render_frame(prep, shaded, dataclasses.replace(camera, distance=STRONG)).rgba
+    assert np.abs(far - flat).max() <= 1e-3 * flat.max()
+    assert np.abs(near - flat).max() > 1e-2

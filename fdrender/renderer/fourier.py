@@ -410,12 +410,23 @@ def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarra
     return out[0, 0]
 
 
+def _grid_kernel(n: int, positions: np.ndarray, derivative: bool, step: float) -> np.ndarray:
+    """sinc_matrix(n, positions), low-passed to the grid's Nyquist where its spacing `step` (samples) exceeds 1."""
+    matrix = resample_matrix(n, positions, np.complex128, derivative)
+    if step > 1:
+        matrix[:, np.abs(_signed_frequencies(n)) > n / (2 * step)] = 0
+    return np.fft.fft(matrix, axis=1).real
+
+
 def fourier_sample_slice(spectrum: np.ndarray, n: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
-                         derivative: int | None = None, spacing: tuple[float, float] = (1.0, 1.0)) -> np.ndarray:
+                         derivative: int | None = None, spacing: tuple[float, float] = (1.0, 1.0),
+                         gradient: np.ndarray | None = None):
     """The band-limited interpolant of one real slice at the grid rows x cols (any real positions, in samples).
 
-    A matrix Fourier transform: out = Re(E_rows @ X @ E_colsᵀ), the slice's inverse DFT evaluated on an arbitrary
-    grid per axis (two matrix products), so a zoom by any factor and any shift are exact, where the zero-padding
+    A matrix Fourier transform: the slice's inverse DFT evaluated on an arbitrary grid per axis, written in the
+    spatial domain as D_rows @ slice @ D_colsᵀ with D the periodic sinc (the real form of e^{2πi f x / n}, an even
+    n's Nyquist split as resample_matrix splits it): two real matrix products after one inverse FFT, half the
+    arithmetic of the complex products, so a zoom by any factor and any shift are exact, where the zero-padding
     of fourier_zoom_shift takes whole ratios of FFT lengths. The perspective shear-warp scales every slice by its
     own factor (docs/design.md §2).
 
@@ -423,27 +434,24 @@ def fourier_sample_slice(spectrum: np.ndarray, n: tuple[int, int], rows: np.ndar
     derivative : {None, 0, 1}: the derivative along i or j (per sample) instead.
     spacing : (along i, along j) the grid's spacing in samples: where it is above 1 the frequencies above the
         grid's Nyquist are dropped (an ideal low-pass), so a minified slice does not alias.
+    gradient : the same slice's derivative along k (its half spectrum), or None. Given: (value, d/di, d/dj,
+        d/dk) at once, sharing the grid's kernels and the value's product along j.
     """
     n_i, n_j = n
-    rows_matrix = resample_matrix(n_i, rows, np.complex128, derivative == 0)
-    cols_matrix = resample_matrix(n_j, cols, np.complex128, derivative == 1)[:, : n_j // 2 + 1]
-    # the half axis: bins 1 .. (n_j - 1) // 2 stand for their conjugate twins too; 0 and an even n_j's Nyquist
-    # (already split by resample_matrix into a real cosine) once
-    twice = np.full(n_j // 2 + 1, 2.0)
-    twice[0] = 1.0
-    if n_j % 2 == 0:
-        twice[-1] = 1.0
-    cols_matrix *= twice[None, :]
-    for matrix, length, step in ((rows_matrix, n_i, spacing[0]), (cols_matrix, n_j, spacing[1])):
-        if step > 1:
-            freqs = np.abs(_signed_frequencies(length))[: matrix.shape[1]]
-            matrix[:, freqs > length / (2 * step)] = 0
-    dtype = spectrum.dtype
-    rows_matrix, cols_matrix = rows_matrix.astype(dtype), cols_matrix.astype(dtype)
-    width = spectrum.shape[1]
-    # the cheaper order of the two products
-    if len(rows) * n_i * width + len(rows) * width * len(cols) <= n_i * width * len(cols) + len(rows) * n_i * len(cols):
-        out = (rows_matrix @ spectrum) @ cols_matrix.T
-    else:
-        out = rows_matrix @ (spectrum @ cols_matrix.T)
-    return np.ascontiguousarray(out.real)
+    real = np.fft.irfft2(spectrum, s=(n_i, n_j))  # the samples: the spectrum is numpy-convention, unnormalised
+    dtype = real.dtype
+    if gradient is None:
+        rows_kernel = _grid_kernel(n_i, rows, derivative == 0, spacing[0]).astype(dtype)
+        cols_kernel = _grid_kernel(n_j, cols, derivative == 1, spacing[1]).astype(dtype)
+        if len(rows) * n_i * n_j + len(rows) * n_j * len(cols) <= n_i * n_j * len(cols) + len(rows) * n_i * len(cols):
+            return (rows_kernel @ real) @ cols_kernel.T
+        return rows_kernel @ (real @ cols_kernel.T)
+    rows_kernel = _grid_kernel(n_i, rows, False, spacing[0]).astype(dtype)
+    rows_slope = _grid_kernel(n_i, rows, True, spacing[0]).astype(dtype)
+    cols_both = np.concatenate([_grid_kernel(n_j, cols, False, spacing[1]),
+                                _grid_kernel(n_j, cols, True, spacing[1])]).astype(dtype)
+    along_j = real @ cols_both.T  # (n_i, 2 len(cols)): the value and d/dj along j, still samples along i
+    both = rows_kernel @ along_j
+    width = len(cols)
+    along_k = rows_kernel @ (np.fft.irfft2(gradient, s=(n_i, n_j)) @ cols_both[:width].T)
+    return both[:, :width], rows_slope @ along_j[:, :width], both[:, width:], along_k

@@ -408,7 +408,11 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
             rows_at = eye[i] + scale * (base_i[a0:a1] - eye[i]) + offset_i
             cols_at = eye[j] + scale * (base_j[b0:b1] - eye[j]) + offset_j
             step = (scale * grid_i.delta, scale * grid_j.delta)
-            values = method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, spacing=step)
+            if gradients:
+                values, along_i, along_j, along_k_values = method.sample_slice_gradient(
+                    slices[s], along_k[s], (n_i, n_j), rows_at, cols_at, step)
+            else:
+                values = method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, spacing=step)
             weights = view.cell_weights(cells[index], plan.dk, inside_i[a0:a1], inside_j[b0:b1])
             if spans is not None:
                 weights = view.clipped_weights(np.broadcast_to(weights, (a1 - a0, b1 - b0)), cells[index], plan.dk,
@@ -422,10 +426,7 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
             gradient = None
             if gradients:
                 gradient = np.empty((3,) + values.shape, dtype=values.dtype)
-                for axis, stream in ((i, method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 0, step)),
-                                     (j, method.sample_slice(slices[s], (n_i, n_j), rows_at, cols_at, 1, step)),
-                                     (k, method.sample_slice(along_k[s], (n_i, n_j), rows_at, cols_at,
-                                                                      spacing=step))):
+                for axis, stream in ((i, along_i), (j, along_j), (k, along_k_values)):
                     gradient[axis] = stream / prepared.spacing[axis]
             modes.accumulate(acc, values.astype(render.precision, copy=False), slice(a0, a1), slice(b0, b1),
                              weights, gradient, kk)

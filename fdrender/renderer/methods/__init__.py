@@ -60,6 +60,13 @@ class Method:
         slice; spacing: the grid's, in samples): the perspective shear-warp's own scale for every slice."""
         raise NotImplementedError
 
+    def sample_slice_gradient(self, slice_, along_k, n: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
+                              spacing: tuple[float, float] = (1.0, 1.0)) -> tuple[np.ndarray, ...]:
+        """(value, d/di, d/dj, d/dk) of sample_slice at once, along_k the slice's k derivative (a method may share
+        work between them)."""
+        return (*(self.sample_slice(slice_, n, rows, cols, d, spacing) for d in (None, 0, 1)),
+                self.sample_slice(along_k, n, rows, cols, None, spacing))
+
 
 METHODS: dict[str, Method] = {}
 

@@ -47,5 +47,10 @@ class Fourier(Method):
 
         return fourier.fourier_sample_slice(slice_, n, rows, cols, derivative, spacing)
 
+    def sample_slice_gradient(self, slice_, along_k, n, rows, cols, spacing=(1.0, 1.0)):
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        return fourier.fourier_sample_slice(slice_, n, rows, cols, spacing=spacing, gradient=along_k)
+
 
 register(Fourier())
