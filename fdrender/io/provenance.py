@@ -31,6 +31,7 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
 _LATER_KEYS = (("transfer_function", "integration", "point"), ("volume", "crop", None), ("render", "clip", []),
                ("camera", "keyframes", []), ("transfer_function", "colormap", None),
+               ("camera", "projection", "orthographic"), ("camera", "distance", None),
                # "spectral" is how every frame's gradients were made before the key (the default "auto" may choose
                # otherwise: it is hashed, unless the frame needs no gradients; see canonical_scene)
                ("render", "gradients", "spectral"))
