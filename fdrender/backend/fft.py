@@ -233,3 +233,51 @@ def restore_wisdom(blob: bytes) -> bool:
         return False
     pyfftw.import_wisdom(tuple(parts))
     return True
+
+
+# Rows per c2r call of irfft2_rows: every row goes through one plan of this batch, at the same place in an
+# aligned buffer, so a row's bits do not depend on which other rows a frame computes.
+ROWS_PER_CALL = 64
+
+
+class _RowInverse:
+    """irfft2_rows' two plans for (S, M_i, C) half spectra (zero beyond column C) and M_j real columns."""
+
+    def __init__(self, shape: tuple[int, int, int], dtype: np.dtype, m_j: int):
+        batch, m_i, cols = shape
+        real = np.finfo(dtype).dtype
+        self.spectra = pyfftw.empty_aligned(shape, dtype=dtype)
+        self.columns = pyfftw.empty_aligned(shape, dtype=dtype)
+        self.along_i = pyfftw.FFTW(self.spectra, self.columns, axes=(1,), direction="FFTW_BACKWARD",
+                                   flags=(PLANNER_EFFORT,), threads=_threads_for(batch * m_i * cols // 8))
+        self.rows = pyfftw.zeros_aligned((ROWS_PER_CALL, m_j // 2 + 1), dtype=dtype)
+        self.out = pyfftw.empty_aligned((ROWS_PER_CALL, m_j), dtype=real)
+        self.along_j = pyfftw.FFTW(self.rows, self.out, axes=(1,), direction="FFTW_BACKWARD",
+                                   flags=(PLANNER_EFFORT,),
+                                   threads=_threads_for(ROWS_PER_CALL * m_j // 8))
+        self.cols = cols
+
+    def __call__(self, spectra: np.ndarray, slices: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
+        self.spectra[...] = spectra
+        self.along_i()  # normalised by 1/M_i
+        for start in range(0, len(rows), ROWS_PER_CALL):
+            s, r = slices[start:start + ROWS_PER_CALL], rows[start:start + ROWS_PER_CALL]
+            self.rows[:len(r), :self.cols] = self.columns[s, r]
+            self.along_j()  # and by 1/M_j
+            out[s, r] = self.out[:len(r)]
+
+
+def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """irfft2 of (S, M_i, C) half spectra (zero beyond column C <= M_j // 2 + 1) at the rows (slices[t], rows[t])
+    of the (S, M_i, M_j) result only, written into `out` (its other rows are left as they are): a c2c pass along
+    i on the C live columns, then c2r passes along j on the rows asked for, ROWS_PER_CALL at a time. A row's bits
+    are the same whichever rows are asked for with it."""
+    key = ("rows-irfft2", tuple(spectra.shape), np.dtype(spectra.dtype).str, m_j, _limit)
+    plan = _plans.get(key)
+    if plan is None:
+        plan = _plans[key] = _RowInverse(tuple(spectra.shape), np.dtype(spectra.dtype), m_j)
+        while len(_plans) > _MAX_PLANS:
+            _plans.popitem(last=False)
+    _plans.move_to_end(key)
+    plan(spectra, np.asarray(slices), np.asarray(rows), out)
+    return out

@@ -357,6 +357,41 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
     (n_i, n_j), (m_i, m_j) = n, out_shape
     if m_i < 1 or m_j < 1:
         raise ValueError(f"a zoomed slice needs at least one sample per axis: {n} -> {out_shape}")
+    slices, unit = spectra.shape[0], SLICES_PER_CALL
+    # whole batches, so that FFTW writes each one straight into it; the padding slices are cut off at the end
+    out = np.empty((-(-slices // unit) * unit, m_i, m_j), dtype=np.finfo(spectra.dtype).dtype)
+    cols = min(n_j, m_j) // 2 + 1
+    # Zoomed by f, only ~1/f of the spectrum's columns are non-zero: the inverse then runs along i on
+    # those columns alone (fft.irfft2's narrow form). At zoom ~2 the two 1D passes cost what one 2D
+    # transform does (measured 0.7-1.05x at 520^2, 1.7-2.4x at 1080^2 from 135^2), so only from zoom 3.
+    width = cols if 3 * cols <= m_j // 2 + 1 else m_j // 2 + 1
+    for start, padded in _zoomed_spectra(spectra, n, out_shape, shift, derivative, width):
+        fft.irfft2(padded, (m_i, m_j), out=out[start:start + unit])
+    return out[:slices]
+
+
+def fourier_zoom_shift_rows(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[int, int], shift: np.ndarray,
+                            rows: list[np.ndarray], fill: float, derivative: int | None = None) -> np.ndarray:
+    """fourier_zoom_shift at the rows rows[s] (indices < M_i) of each slice s only (fft.irfft2_rows: a pruned
+    inverse); the other rows hold `fill`. A row's bits do not depend on which other rows are computed."""
+    (n_i, n_j), (m_i, m_j) = n, out_shape
+    if m_i < 1 or m_j < 1:
+        raise ValueError(f"a zoomed slice needs at least one sample per axis: {n} -> {out_shape}")
+    slices, unit = spectra.shape[0], SLICES_PER_CALL
+    out = np.full((-(-slices // unit) * unit, m_i, m_j), fill, dtype=np.finfo(spectra.dtype).dtype)
+    cols = min(n_j, m_j) // 2 + 1
+    for start, padded in _zoomed_spectra(spectra, n, out_shape, shift, derivative, cols):
+        chosen = rows[start:start + unit]
+        which = np.repeat(np.arange(len(chosen)), [len(r) for r in chosen])
+        fft.irfft2_rows(padded, m_j, which, np.concatenate(chosen).astype(np.intp), out[start:start + unit])
+    return out[:slices]
+
+
+def _zoomed_spectra(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[int, int], shift: np.ndarray,
+                    derivative: int | None, width: int):
+    """(first slice, (SLICES_PER_CALL, M_i, width) half spectra) of each batch of fourier_zoom_shift's slices,
+    resized and phase-ramped, the last batch padded with zeros."""
+    (n_i, n_j), (m_i, m_j) = n, out_shape
     shift = np.asarray(shift, dtype=np.float64).reshape(-1, 2)
     slices, cdtype, unit = spectra.shape[0], spectra.dtype, SLICES_PER_CALL
     src, dst, factor_i = _full_axis_terms(n_i, m_i, shift[:, 0], derivative == 0)
@@ -368,12 +403,6 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
     first = np.unique(dst, return_index=True)[1]  # one term per output bin, then the leftovers added
     rest = np.setdiff1d(np.arange(len(dst)), first)
     mirror_i = -np.arange(m_i) % m_i
-    # whole batches, so that FFTW writes each one straight into it; the padding slices are cut off at the end
-    out = np.empty((-(-slices // unit) * unit, m_i, m_j), dtype=np.finfo(cdtype).dtype)
-    # Zoomed by f, only ~1/f of the spectrum's columns are non-zero: the inverse then runs along i on
-    # those columns alone (fft.irfft2's narrow form). At zoom ~2 the two 1D passes cost what one 2D
-    # transform does (measured 0.7-1.05x at 520^2, 1.7-2.4x at 1080^2 from 135^2), so only from zoom 3.
-    width = cols if 3 * cols <= m_j // 2 + 1 else m_j // 2 + 1
     # SLICES_PER_CALL slices per FFT (the last batch padded with zeros): one plan, and the same
     # rounding, for every slice whatever the caller's batch; memory for one batch of zoomed slices
     for start in range(0, slices, unit):
@@ -395,8 +424,7 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
             # i frequency) is joined to it, which leaves the column Hermitian, as an inverse rFFT reads it
             column = live[:, :, cols - 1]
             live[:, :, cols - 1] = column + np.conj(column[:, mirror_i])
-        fft.irfft2(padded, (m_i, m_j), out=out[start:start + unit])
-    return out[:slices]
+        yield start, padded
 
 
 def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarray:

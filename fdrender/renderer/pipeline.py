@@ -12,7 +12,7 @@ import numpy as np
 from fdrender.backend import determinism, fft
 from fdrender.config import available_memory, format_size
 from fdrender.errors import ResourceError
-from fdrender.renderer import fourier, methods, modes, optics, spectrum, view
+from fdrender.renderer import fourier, methods, modes, optics, skip, spectrum, view
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
@@ -241,12 +241,15 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         slab = slab // chunk * chunk
     step = fourier.SLICES_PER_CALL
     remaining = _reach_of_remaining(windows)
+    pruning = skip.pruning(prepared, scene, plan, windows)  # None: every row of every zoomed slice
 
     def composite_batch(first_index: int, batch, real, by_axis, gradient_type) -> bool:
         """Composite one batch of zoomed slices, in order; False once nothing later can change the image."""
         if modes.finished(acc, remaining[first_index]):
             return False
         for s, (wi, wj) in enumerate(batch):
+            if pruning is not None and s > 0:
+                pruning.composited(first_index + s, acc)
             if wi.stop > wi.first and wj.stop > wj.first:
                 index = first_index + s
                 taps = _taps(wi.rows, wj.rows)
@@ -266,6 +269,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                         weights = 0.0
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
                                      weights, gradient, positions[index])
+        if pruning is not None:
+            pruning.composited(first_index + len(batch), acc)
         return True
 
     cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
@@ -287,16 +292,19 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 shifts = np.array([[wi.shift, wj.shift] for wi, wj in batch])
                 unit = slice(first, first + step)
                 zoomed = (n_i, n_j), (grid_i.m, grid_j.m), shifts
+                # skip.Pruning: only the rows that may add something (the others hold values that add nothing)
+                zoom = method.zoom_shift if pruning is None else pruning.zoom(start + first, len(batch))
                 # the transforms take every core while the compositing thread waits for work, and leave it
                 # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); FFTW's
                 # thread count changes no bits
                 with fft.thread_limit(cores if compositor.idle else cores - 1):
-                    real = method.zoom_shift(slices[unit], *zoomed)
+                    real = zoom(slices[unit], *zoomed)
                     by_axis, gradient_type = None, None
                     if gradients:  # index derivatives per voxel of each axis; world gradient (x, y, z) later
-                        by_axis = {fact.i: method.zoom_shift(slices[unit], *zoomed, derivative=0),
-                                   fact.j: method.zoom_shift(slices[unit], *zoomed, derivative=1),
-                                   fact.k: method.zoom_shift(along_k[unit], *zoomed)}
+                        zoom = zoom if pruning is None else pruning.zoom(start + first, len(batch), fill=0.0)
+                        by_axis = {fact.i: zoom(slices[unit], *zoomed, derivative=0),
+                                   fact.j: zoom(slices[unit], *zoomed, derivative=1),
+                                   fact.k: zoom(along_k[unit], *zoomed)}
                         # the type np.stack of the quotients had: NumPy's promotion of each stream with its spacing
                         gradient_type = np.result_type(*(np.result_type(by_axis[axis], prepared.spacing[axis])
                                                          for axis in range(3)))

@@ -1,0 +1,308 @@
+"""What of a composite frame is provably invisible: bounds of the band-limited interpolant per brick, and the rows
+of each zoomed slice that must be computed (docs/speed.md, "Skipping what is provably invisible").
+
+The rule (docs/speed.md states and tests/test_skip.py checks it). The fourier method's samples are the
+trigonometric interpolant p of the preprocessed volume's n samples per axis (the spectrum's band, |f| <= n/2).
+Its samples y on the grid twice as fine (the spectrum zero-padded: exact) are oversampled by 2, so p is also
+sum_m y_m K(x - m) for any fine-grid kernel K whose spectrum is 1 on that band, and K may fall smoothly to 0
+outside it: its sum of |K| over the shifts, L, is close to 1 and its tails decay fast (the Dirichlet kernel of
+the original grid would have the Lebesgue constant, ~ (2/pi) ln n per axis). With c the middle and h the half
+range of the fine samples within R fine samples of a brick, and G the largest |y - c| over the whole grid,
+
+    |p(x) - c| <= h L^3 + 3 L^2 tau G + slack      for every x in the brick,
+
+where tau bounds the |K| mass beyond R - 1 fine samples (positions rounded up to half a voxel outside the
+brick are covered) and slack = 1e-4 max|y| covers the float32 rounding of the frame's resampling. A brick
+whose bound misses the transfer function's visible range holds no sample that adds anything.
+"""
+
+from __future__ import annotations
+
+import functools
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+# Voxels per brick edge; the bound looks BRICK voxels beyond a brick on every side (R = 2 BRICK fine samples).
+BRICK = 4
+# Phases per fine sample at which the kernel's mass is evaluated, and the margin on the largest.
+_PHASES = 256
+_MARGIN = 1.05
+# Relative slack for the frame's float32 arithmetic (k-resampling, zoom FFTs) against the exact interpolant.
+_ROUNDING = 1e-4
+
+
+@dataclass(frozen=True)
+class BrickBounds:
+    """lo, hi : (bricks z, y, x) bounds of the interpolant over each brick [q b, (q + 1) b) of the preprocessed
+    (periodic) grid; brick : b per array axis (z, y, x), in voxels, a divisor of the axis's length."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    brick: tuple[int, int, int]
+
+
+def brick_size(n: int, target: int = BRICK) -> int:
+    """The divisor of n nearest `target` from 4 to 2 target (padded lengths are 2-3-5-7-smooth: one is
+    there); n itself (one brick along the axis) where none is."""
+    divisors = [d for d in range(4, 2 * target + 1) if n % d == 0]
+    return min(divisors, key=lambda d: (abs(d - target), d)) if divisors else n
+
+
+def _taper(nu: np.ndarray) -> np.ndarray:
+    """1 for |nu| <= 1/4 (cycles per fine sample), 0 from 1/2, the quintic smoothstep between: of the tapers
+    tried (linear, cosine, quintic, C-infinity) the one with the least bound (L = 1.60, mass beyond 16 fine
+    samples 1.1e-3, beyond 48 3.3e-5)."""
+    u = np.clip((np.abs(nu) - 0.25) / 0.25, 0.0, 1.0)
+    return 1 - u**3 * (10 - 15 * u + 6 * u**2)
+
+
+@functools.lru_cache(maxsize=64)
+def kernel_constants(n: int, reach: int) -> tuple[float, float]:
+    """(L, tau) of the fine-grid kernel of an axis of n samples (2n fine): the largest sum of |K(t - m)| over the
+    fine samples m, and the largest over those further than `reach` fine samples from t, over 0 <= t < 1
+    (_PHASES phases, the largest times _MARGIN)."""
+    fine = 2 * n
+    f = np.fft.rfftfreq(fine, d=1.0 / fine)
+    gains = _taper(f / fine)
+    gains[f <= n / 2] = 1.0  # the band exactly (an even n's Nyquist pair included)
+    phases = np.arange(_PHASES) / _PHASES
+    # K(t - m) for m = 0 .. fine - 1: the inverse transform of the gains times the shift's phase ramp
+    values = np.fft.irfft(gains[None, :] * np.exp(2j * np.pi * f[None, :] * phases[:, None] / fine), fine, axis=1)
+    distance = np.abs(phases[:, None] - np.arange(fine)[None, :])
+    distance = np.minimum(distance, fine - distance)  # periodic
+    total = np.abs(values).sum(axis=1).max()
+    tail = np.where(distance > reach - 1, np.abs(values), 0.0).sum(axis=1).max()
+    return float(total * _MARGIN), float(tail * _MARGIN)
+
+
+def _fine_axis(spectrum: np.ndarray, axis: int, n: int) -> np.ndarray:
+    """Zero-pad a full (complex, numpy order) spectral axis from n to 2n bins, an even n's Nyquist split."""
+    shape = list(spectrum.shape)
+    shape[axis] = 2 * n
+    out = np.zeros(shape, dtype=spectrum.dtype)
+    low, high = (n + 1) // 2, n // 2  # bins 0 .. low-1 and -high .. -1 (even n: bin n/2 is split below)
+
+    def at(array, index):
+        return (slice(None),) * axis + (index,)
+
+    out[at(out, slice(0, low))] = spectrum[at(spectrum, slice(0, low))]
+    out[at(out, slice(2 * n - high, 2 * n))] = spectrum[at(spectrum, slice(n - high, n))]
+    if n % 2 == 0:
+        nyquist = spectrum[at(spectrum, slice(n // 2, n // 2 + 1))]
+        out[at(out, slice(n // 2, n // 2 + 1))] = nyquist / 2
+        out[at(out, slice(3 * n // 2, 3 * n // 2 + 1))] = nyquist / 2
+    return out
+
+
+def _cells(array: np.ndarray, axis: int, width: int, function) -> np.ndarray:
+    """function (np.min or np.max) over consecutive runs of `width` samples along `axis` (width divides it)."""
+    shape = array.shape[:axis] + (array.shape[axis] // width, width) + array.shape[axis + 1:]
+    return function(array.reshape(shape), axis=axis + 1)
+
+
+def _dilate(cells: np.ndarray, radius: int, function) -> np.ndarray:
+    """function over the (2 radius + 1)^3 cells around each cell, periodic."""
+    out = cells
+    for axis in range(3):
+        radius_here = min(radius, (cells.shape[axis] - 1) // 2)
+        rolled = [np.roll(out, shift, axis=axis) for shift in range(-radius_here, radius_here + 1)]
+        out = function(np.stack(rolled), axis=0) if len(rolled) > 1 else out
+        if radius_here < radius and cells.shape[axis] > 1:  # the rings wrap around the whole axis
+            out = np.broadcast_to(function(out, axis=axis, keepdims=True), out.shape)
+    return np.ascontiguousarray(out)
+
+
+def fine_samples_cells(spec, brick: tuple[int, int, int], planes: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of the fine samples (the interpolant at half-voxel steps) in each brick, (bricks z, y, x); from
+    the spectrum, a few fine z planes at a time."""
+    nz, ny, nx = spec.padded_shape
+    bz, by, bx = (2 * b for b in brick)  # fine samples per brick edge
+    scale = 1.0 / (nz * ny * nx)  # the spectrum is unnormalised; the fine inverses below are not normalised
+    along_z = np.fft.ifft(_fine_axis(np.asarray(spec.data), 0, nz), axis=0, norm="forward")
+    planes = max(bz, planes // bz * bz)
+    lo = np.empty((2 * nz // bz, 2 * ny // by, 2 * nx // bx))
+    hi = np.empty_like(lo)
+    for start in range(0, 2 * nz, planes):
+        block = np.fft.ifft(_fine_axis(along_z[start:start + planes], 1, ny), axis=1, norm="forward")
+        # the half axis x: bins 0 .. nx//2 of nx to bins 0 .. nx of 2nx (an even nx's Nyquist halved: its twin
+        # at -nx/2 is implicit in the inverse rFFT)
+        half = np.zeros(block.shape[:2] + (nx + 1,), dtype=block.dtype)
+        half[..., :nx // 2 + 1] = block
+        if nx % 2 == 0:
+            half[..., nx // 2] /= 2
+        fine = np.fft.irfft(half, 2 * nx, axis=2, norm="forward") * scale
+        rows = slice(start // bz, (start + fine.shape[0]) // bz)
+        for out, function in ((lo, np.min), (hi, np.max)):
+            out[rows] = _cells(_cells(_cells(fine, 2, bx, function), 1, by, function), 0, bz, function)
+    return lo, hi
+
+
+# The rings (in bricks) beyond the near one whose own ranges bound the kernel's tails there; beyond the last,
+# the whole grid's range.
+RINGS = (1, 2, 4, 8)
+
+
+def interpolant_bounds(spec, target: int = BRICK) -> BrickBounds:
+    """Conservative (lo, hi) of the band-limited interpolant over each brick of the spectrum's grid (the rule
+    in the module's docstring, with a ring of bricks per entry of RINGS)."""
+    brick = tuple(brick_size(n, target) for n in spec.padded_shape)
+    cell_lo, cell_hi = fine_samples_cells(spec, brick)
+    low, high = float(cell_lo.min()), float(cell_hi.max())
+    totals = [kernel_constants(n, 1)[0] for n in spec.padded_shape]
+    lebesgue = float(np.prod(totals))
+
+    def tail(radius: int) -> float:
+        """sup over a brick's points of the |K^3| mass beyond `radius` bricks in some axis."""
+        return sum(kernel_constants(n, 2 * radius * b)[1] * lebesgue / totals[a]
+                   for a, (n, b) in enumerate(zip(spec.padded_shape, brick, strict=True)))
+
+    near_lo, near_hi = _dilate(cell_lo, RINGS[0], np.min), _dilate(cell_hi, RINGS[0], np.max)
+    c, h = (near_lo + near_hi) / 2, (near_hi - near_lo) / 2
+    extent = h * lebesgue + _ROUNDING * max(abs(low), abs(high))
+    for inner, outer in zip(RINGS, RINGS[1:], strict=False):
+        ring_lo, ring_hi = _dilate(cell_lo, outer, np.min), _dilate(cell_hi, outer, np.max)
+        extent += tail(inner) * np.maximum(ring_hi - c, c - ring_lo)
+    extent += tail(RINGS[-1]) * np.maximum(high - c, c - low)
+    return BrickBounds(lo=c - extent, hi=c + extent, brick=brick)
+
+
+_cache: dict[int, BrickBounds] = {}
+
+
+def bounds_of(spec) -> BrickBounds:
+    """interpolant_bounds of a prepared spectrum, computed once while it lives (an orbit's frames share it)."""
+    key = id(spec)
+    if key not in _cache:
+        _cache[key] = interpolant_bounds(spec)
+        weakref.finalize(spec, _cache.pop, key, None)
+    return _cache[key]
+
+
+# "prune": the zoomed slices' rows that are provably invisible or whose rays are opaque are not computed;
+# "rows": the same pruned transforms with every row of each slice's window (the reference pruning is held to);
+# "off": fourier_zoom_shift's whole slices. Tests switch it; frames use "prune".
+MODE = "prune"
+# rows computed, rows in the slices' windows, rows of the whole zoomed slices (the FFT's); summed over frames
+COUNTS = {"computed": 0, "window": 0, "zoomed": 0, "invisible": 0, "opaque": 0}
+
+
+def pruning(prepared, scene, plan, windows) -> Pruning | None:
+    """The frame's Pruning, or None where it does not apply: only the composite mode's point rule with the
+    value's table (the pre-integrated rule reads each ray's previous sample, the gradient weight the
+    gradient), through the fourier method (whose samples the bounds are of)."""
+    tf, render = scene.transfer_function, scene.render
+    if (MODE == "off" or render.mode != "composite" or render.method != "fourier" or tf.integration != "point"
+            or tf.gradient_weight is not None):
+        return None
+    return Pruning(prepared, scene, plan, windows)
+
+
+# A ray whose transmittance is below this adds less than float32 resolves next to 1 (the composite mode's
+# `finished` rule): its samples are not computed. What it would have added is below its transmittance.
+OPAQUE = 2.0**-24
+# Opacity is read every SNAPSHOT slices; slice s is pruned with the transmittance after slices
+# [0, SNAPSHOT floor(s / SNAPSHOT) - 2 SNAPSHOT), which the compositing thread has surely finished (it is at most
+# one batch of SLICES_PER_CALL behind), whatever the slabs and the threads' timing.
+SNAPSHOT = 8
+
+
+class Pruning:
+    """Which rows of each zoomed slice a composite frame needs: those of its window (intermediate pixels its
+    rays reach) that cross, in some brick column, both a brick whose bound meets the transfer function's visible
+    range and a ray not yet opaque (transmittance >= OPAQUE, from the snapshot SNAPSHOT describes)."""
+
+    def __init__(self, prepared, scene, plan, windows):
+        from fdrender.renderer import optics  # noqa: PLC0415
+
+        spec, fact = prepared.spectrum, plan.fact
+        self.windows, self.plan = windows, plan
+        self.grids = plan.grids
+        self.offsets = [spec.offset[2 - axis] for axis in (fact.k, fact.i, fact.j)]
+        table = optics.classification_table(scene.transfer_function,
+                                            np.dtype(scene.render.precision).type(plan.sampling_distance))
+        lo, hi = table.visible_lo, table.visible_hi
+        # a value every sample of a skipped row could stand for: alpha 0 for every path (below or above the
+        # visible range); any finite value where rows are skipped only for opaque rays
+        self.fill = (lo - (1 + abs(lo)) if np.isfinite(lo) else hi + (1 + abs(hi)) if np.isfinite(hi) else 0.0)
+        magnifying = all(grid.m >= spec.padded_shape[2 - axis] for grid, axis in zip(self.grids, (fact.i, fact.j)))
+        self.visible, self.brick = None, (max(spec.padded_shape),) * 3  # (k, i, j)
+        if MODE == "prune" and lo > hi:  # nothing is visible
+            self.visible = np.zeros((1, 1, 1), dtype=bool)
+        elif MODE == "prune" and magnifying and (np.isfinite(lo) or np.isfinite(hi)):
+            bounds = bounds_of(spec)
+            visible = ~((bounds.hi < lo) | (bounds.lo > hi))
+            self.visible = visible.transpose(2 - fact.k, 2 - fact.i, 2 - fact.j)
+            self.brick = tuple(bounds.brick[2 - axis] for axis in (fact.k, fact.i, fact.j))
+        self._open: dict[int, np.ndarray] = {}  # B -> prefix sums along j of (T >= OPAQUE) after slices [0, B)
+        self._rows: dict[tuple[int, int], list[np.ndarray]] = {}
+
+    def composited(self, count: int, acc) -> None:
+        """Called by the compositing thread once slices [0, count) are composited (or skipped)."""
+        if MODE == "prune" and count % SNAPSHOT == 0:
+            open_rays = ~(acc.transmittance < OPAQUE)  # NaN stays open
+            prefix = np.zeros((open_rays.shape[0], open_rays.shape[1] + 1), dtype=np.int32)
+            np.cumsum(open_rays, axis=1, out=prefix[:, 1:])
+            self._open[count] = prefix
+
+    def rows(self, first_index: int, count: int) -> list[np.ndarray]:
+        """The zoomed rows to compute of slices first_index .. first_index + count - 1."""
+        key = (first_index, count)
+        if key not in self._rows:
+            oldest = SNAPSHOT * (first_index // SNAPSHOT) - 2 * SNAPSHOT
+            for old in [b for b in self._open if b < oldest]:
+                del self._open[old]
+            self._rows = {key: [self._slice_rows(index) for index in range(first_index, first_index + count)]}
+        return self._rows[key]
+
+    def _slice_rows(self, index: int) -> np.ndarray:
+        wi, wj = self.windows[index]
+        grid_i, grid_j = self.grids
+        COUNTS["zoomed"] += grid_i.m
+        COUNTS["window"] += wi.stop - wi.first
+        if wi.stop <= wi.first or wj.stop <= wj.first:
+            return wi.rows[:0]
+        prefix = self._open.get(SNAPSHOT * (index // SNAPSHOT) - 2 * SNAPSHOT)
+        if self.visible is None and prefix is None:
+            COUNTS["computed"] += wi.stop - wi.first
+            return wi.rows
+        plan, fact, (b_k, b_i, b_j) = self.plan, self.plan.fact, self.brick
+        offset_k, offset_i, offset_j = self.offsets
+        at = plan.positions[index] - plan.k_ref
+        # the window's columns in runs of one brick column each (padded-grid positions, increasing)
+        columns = np.arange(wj.first, wj.stop)
+        brick_j = np.floor((grid_j.start + columns * grid_j.delta + fact.slope[1] * at + offset_j) / b_j).astype(np.intp)
+        starts = np.concatenate([[0], np.flatnonzero(np.diff(brick_j)) + 1])
+        ends = np.append(starts[1:], len(columns))
+        candidate = np.ones((wi.stop - wi.first, len(starts)), dtype=bool)
+        if self.visible is not None:
+            nk, ni, nj = self.visible.shape
+            brick_k = int(np.floor((plan.positions[index] + offset_k) / b_k)) % nk
+            row_i = grid_i.start + np.arange(wi.first, wi.stop) * grid_i.delta + fact.slope[0] * at + offset_i
+            brick_i = np.floor(row_i / b_i).astype(np.intp) % ni
+            candidate = self.visible[brick_k][brick_i][:, brick_j[starts] % nj]
+            invisible = ~candidate.any(axis=1)
+            COUNTS["invisible"] += int(invisible.sum())
+        if prefix is not None:
+            window = prefix[wi.first:wi.stop]
+            open_runs = window[:, wj.first + ends] > window[:, wj.first + starts]
+            before = candidate.any(axis=1)
+            candidate = candidate & open_runs
+            COUNTS["opaque"] += int((before & ~candidate.any(axis=1)).sum())
+        keep = candidate.any(axis=1)
+        COUNTS["computed"] += int(keep.sum())
+        return wi.rows[keep]
+
+    def zoom(self, first_index: int, count: int, fill: float | None = None):
+        """A zoom_shift for the batch of slices first_index .. + count: fourier_zoom_shift_rows at its rows,
+        the others `fill` (the value's fill by default; 0 for the gradient streams)."""
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        chosen = self.rows(first_index, count)
+        fill = self.fill if fill is None else fill
+
+        def zoom_shift(slices, n, out_shape, shifts, derivative=None):
+            return fourier.fourier_zoom_shift_rows(slices, n, out_shape, shifts, chosen, fill, derivative)
+
+        return zoom_shift
