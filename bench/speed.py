@@ -35,7 +35,7 @@ from _common import blob_volume, publish, table  # noqa: E402
 
 from fdrender.backend import fft
 from fdrender.io import phantoms
-from fdrender.renderer import fourier, modes, pipeline  # noqa: E402
+from fdrender.renderer import fourier, modes, pipeline, skip  # noqa: E402
 from fdrender.renderer import warp as warp_module  # noqa: E402
 from fdrender.renderer.modes import iso as iso_mode  # noqa: E402
 from fdrender.run.prepare import prepare
@@ -44,7 +44,7 @@ from fdrender.scene import CameraSpec, LightingSpec, RenderSpec, Scene, TFPoint,
 ELEVATION = 20.0
 FIRST_AZIMUTH = 30.0
 # One orbit frame costs 1-2 s (S1), ~25 s (S2), ~80 s (S3) on the 2-core machine: the slow ones get fewer.
-DEFAULT_FRAMES = {"S1": 8, "S2": 5, "S3": 3}
+DEFAULT_FRAMES = {"S1": 8, "S2": 5, "S3": 3, "CT": 3}
 FFT_REPEATS = 12  # standalone calls timed per FFT shape for the lower bound (their median, times the count)
 # The frame's thread: these and "rest" add up to the frame. Compositing runs in pipeline's worker thread
 # beside them (OVERLAPPED); the frame's thread waits for it only where it is behind ("waiting").
@@ -84,6 +84,68 @@ class SpeedScene:
     def vtk_points(self) -> list[tuple[float, tuple[float, float, float], float]]:
         return [(p.value, p.color, p.opacity) for p in self.points]
 
+    spacing = (1.0, 1.0, 1.0)
+
+    def vtk_volume(self, work: Path) -> np.ndarray:
+        return self.volume(work)
+
+
+@dataclass(frozen=True)
+class FileScene:
+    """A benchmark scene read from a scene file of the repository (its volume from a package: `make data`), at the
+    benchmark's image size, zoom, sampling distance and orbit; the rest (transfer function, shading, crop and clip)
+    the file's."""
+
+    name: str
+    what: str
+    path: Path
+    size: int
+    zoom: float
+    sampling_distance: float
+    mode: str = "composite"
+
+    def scene(self, size: int | None = None) -> Scene:
+        from fdrender.run.load import load_scene  # noqa: PLC0415
+
+        size = size or self.size
+        return load_scene(self.path, [f"render.sampling_distance={self.sampling_distance}",
+                                      f"camera.size=[{size}, {size}]", f"camera.zoom={self.zoom}",
+                                      f"camera.azimuth={FIRST_AZIMUTH}", f"camera.elevation={ELEVATION}",
+                                      "render.background=[0, 0, 0, 1]"])
+
+    @property
+    def shading(self) -> bool:
+        return self.scene().render.shading
+
+    @property
+    def spacing(self) -> tuple[float, float, float]:
+        return self.scene().volume.spacing
+
+    def volume(self, work: Path, n: int | None = None) -> np.ndarray:
+        from fdrender.io.volume import load_volume  # noqa: PLC0415
+
+        return np.asarray(load_volume(self.scene().volume), dtype=np.float32)
+
+    def vtk_volume(self, work: Path) -> np.ndarray:
+        """The volume with what the scene's crop box and clip planes cut away set to its pad value (air), so that
+        VTK, which is given neither, shows the same part of it."""
+        from fdrender.renderer import view  # noqa: PLC0415
+
+        scene, volume = self.scene(), self.volume(work)
+        nz, ny, nx = volume.shape
+        region = view.kept_region(scene.volume.crop, scene.render.clip, (nx, ny, nz), scene.volume.spacing)
+        z, y, x = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+        index = (x, y, z)
+        kept = np.ones(volume.shape, dtype=bool)
+        for axis in range(3):
+            kept &= (index[axis] >= region.low[axis]) & (index[axis] <= region.high[axis])
+        for normal, c in region.planes:
+            kept &= normal[0] * x + normal[1] * y + normal[2] * z >= c
+        return np.where(kept, volume, np.float32(scene.volume.pad_value))
+
+    def vtk_points(self) -> list[tuple[float, tuple[float, float, float], float]]:
+        return [(p.value, p.color, p.opacity) for p in self.scene().transfer_function.points]
+
 
 # S1: a soft shell around rho_ml = 0.5 (the surface of the paper's Figure 7, semi-transparent): about 0.1 of
 # the light gets through 175 voxel units of rays, so no ray terminates early.
@@ -103,6 +165,9 @@ SCENES = {s.name: s for s in (
                "composite", True, _BLOBS_SOFT),
     SpeedScene("S3", "128³ Marschner-Lobb, 1024², zoom 8, sampling 0.1, iso 0.5", 128, 1024, 8.0, 0.1,
                "iso", True, _ISO_STEP, iso_value=0.5),
+    # the box's diagonal (383 mm, 400 voxel units) fits 512 pixels at zoom 1.25 from every azimuth
+    FileScene("CT", "CT head (scenes/ct_head_bone.toml, 256×256×108), 512², zoom 1.25, sampling 0.5, ct-bone, shaded",
+              Path(__file__).resolve().parent.parent / "scenes" / "ct_head_bone.toml", 512, 1.25, 0.5),
 )}
 
 
@@ -122,6 +187,7 @@ class StageTimer:
     def __init__(self) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
         self.ffts: Counter = Counter()  # (input shape, dtype, output shape) -> calls
+        self.row_ffts: Counter = Counter()  # fft.irfft2_rows' (input shape, dtype, M_j) -> calls; ("rows", ...) -> rows
         self.samples = 0  # handed to modes.accumulate (the compositing stage's ns per sample)
         self.compositing_cpu = 0.0  # the compositing stage's CPU seconds (its thread's; a loaded machine's wall
         # clock counts the time other processes hold the core)
@@ -131,6 +197,7 @@ class StageTimer:
     def reset(self) -> None:
         self.seconds.clear()
         self.ffts.clear()
+        self.row_ffts.clear()
         self.samples = 0
         self.compositing_cpu = 0.0
 
@@ -167,11 +234,26 @@ class StageTimer:
             return timed(spectra, shape, **kwargs)
         return counted
 
+    def wrap_fft_rows(self, function):
+        """fft.irfft2_rows (the pruned inverse of skipping frames): timed with the 2D inverse FFTs, its calls and
+        rows counted per shape."""
+        timed = self.wrap("2D inverse FFTs", function)
+
+        @functools.wraps(function)
+        def counted(spectra, m_j, slices, rows, out):
+            key = (tuple(spectra.shape), spectra.dtype.str, int(m_j))
+            with self._lock:
+                self.row_ffts[key] += 1
+                self.row_ffts[("rows", *key)] += len(rows)
+            return timed(spectra, m_j, slices, rows, out)
+        return counted
+
 
 # Where the stages are looked up when a frame runs: the fourier method calls fourier.*, the pipeline
 # modes.accumulate, the modes warp.warp and warp.warp_surface, all through their modules (warp_surface calls
 # warp.warp through its own module).
 _PATCHES = ((fourier, "fourier_resample_axis", "k-resampling"), (fourier, "fourier_zoom_shift", "phase/zoom"),
+            (fourier, "fourier_zoom_shift_rows", "phase/zoom"),
             (modes, "accumulate", "compositing"), (pipeline._Compositor, "_wait", "waiting for compositing"),
             (warp_module, "warp_surface", "warp"), (warp_module, "warp", "warp"),
             (iso_mode, "_refine", "warp"))  # iso's final stage: each pixel's own ray solved instead of a warp
@@ -180,11 +262,13 @@ _PATCHES = ((fourier, "fourier_resample_axis", "k-resampling"), (fourier, "fouri
 @contextlib.contextmanager
 def instrumented(timer: StageTimer):
     """Install the timers for the duration, and put the library's functions back after."""
-    saved = [(module, name, getattr(module, name)) for module, name, _ in _PATCHES] + [(fft, "irfft2", fft.irfft2)]
+    saved = [(module, name, getattr(module, name)) for module, name, _ in _PATCHES] + [
+        (fft, "irfft2", fft.irfft2), (fft, "irfft2_rows", fft.irfft2_rows)]
     try:
         for module, name, stage in _PATCHES:
             setattr(module, name, timer.wrap(stage, getattr(module, name)))
         fft.irfft2 = timer.wrap_fft(fft.irfft2)
+        fft.irfft2_rows = timer.wrap_fft_rows(fft.irfft2_rows)
         yield timer
     finally:
         for module, name, function in saved:
@@ -197,6 +281,7 @@ class FrameTiming:
     stages: dict[str, float]  # STAGES, and "rest" = seconds - their sum
     ffts: dict[tuple, int]
     samples: int = 0  # composited
+    row_ffts: dict | None = None  # fft.irfft2_rows: (shape, dtype, M_j) -> calls, ("rows", ...) -> rows
     compositing_cpu: float = 0.0  # seconds
 
 
@@ -211,7 +296,7 @@ def timed_frame(prepared, scene: Scene, camera: CameraSpec, timer: StageTimer):
     stages["rest"] = seconds - sum(stages.values())
     stages.update({stage: timer.seconds.get(stage, 0.0) for stage in OVERLAPPED})
     return FrameTiming(seconds=seconds, stages=stages, ffts=dict(timer.ffts), samples=timer.samples,
-                       compositing_cpu=timer.compositing_cpu), frame
+                       compositing_cpu=timer.compositing_cpu, row_ffts=dict(timer.row_ffts)), frame
 
 
 def fft_call_seconds(shapes, repeats: int = FFT_REPEATS) -> dict[tuple, float]:
@@ -230,9 +315,39 @@ def fft_call_seconds(shapes, repeats: int = FFT_REPEATS) -> dict[tuple, float]:
     return seconds
 
 
-def lower_bound(ffts: dict[tuple, int], per_call: dict[tuple, float]) -> float:
-    """Seconds the frame's inverse FFTs alone take: its calls, each at the standalone time of its shape."""
-    return sum(count * per_call[key] for key, count in ffts.items())
+def lower_bound(ffts: dict[tuple, int], per_call: dict[tuple, float], row_ffts: dict | None = None,
+                per_row_call: dict[tuple, tuple[float, float]] | None = None) -> float:
+    """Seconds the frame's inverse FFTs alone take: its calls, each at the standalone time of its shape; a pruned
+    call (fft.irfft2_rows) at its shape's time with no rows plus its share of the time with every row."""
+    bound = sum(count * per_call[key] for key, count in ffts.items())
+    for key, calls in (row_ffts or {}).items():
+        if key[0] != "rows":
+            none, every = per_row_call[key]
+            shape = key[0]
+            bound += calls * none + row_ffts[("rows", *key)] * (every - none) / (shape[0] * shape[1])
+    return bound
+
+
+def row_call_seconds(keys, repeats: int = FFT_REPEATS) -> dict[tuple, tuple[float, float]]:
+    """Median seconds of one fft.irfft2_rows call of each (input shape, dtype, M_j) on zeros, with no rows and with
+    every row, plan warm."""
+    seconds = {}
+    for key in keys:
+        shape, dtype, m_j = key
+        zeros = np.zeros(shape, dtype=np.dtype(dtype))
+        out = np.empty((shape[0], shape[1], m_j), dtype=np.finfo(np.dtype(dtype)).dtype)
+        times = []
+        for rows in (0, shape[0] * shape[1]):
+            slices, index = np.repeat(np.arange(shape[0]), shape[1])[:rows], np.tile(np.arange(shape[1]), shape[0])[:rows]
+            fft.irfft2_rows(zeros, m_j, slices, index, out)
+            runs = []
+            for _ in range(repeats):
+                started = time.perf_counter()
+                fft.irfft2_rows(zeros, m_j, slices, index, out)
+                runs.append(time.perf_counter() - started)
+            times.append(float(np.median(runs)))
+        seconds[key] = tuple(times)
+    return seconds
 
 
 def peak_rss() -> int:
@@ -262,21 +377,27 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
         from fdrender.io.image import write_frame  # noqa: PLC0415 - only when a picture is asked for
 
         write_frame(png, image)
+    skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
     orbit = [timed_frame(prepared, scene, replace(scene.camera, azimuth=azimuth), timer)[0]
              for azimuth in orbit_azimuths(frames)]
+    rows = {key: value / max(1, len(orbit)) for key, value in skip.COUNTS.items()}  # per orbit frame
     rates = modes.get(scene.render.mode).bracket_rates(scene, scene.camera)  # iso brackets at its own rates
     plan = pipeline.plan_view(prepared, scene, scene.camera, rates)  # the first view's sizes, for the report
     per_call = fft_call_seconds({key for timing in orbit for key in timing.ffts})
+    per_row_call = row_call_seconds({key for timing in orbit for key in timing.row_ffts or {} if key[0] != "rows"})
     return {
         "scene": spec.name, "prepare": prepare_seconds, "first": first.seconds,
         "frames": [t.seconds for t in orbit], "stages": [t.stages for t in orbit],
-        "lower_bounds": [lower_bound(t.ffts, per_call) for t in orbit],
-        "fft_calls": [sum(t.ffts.values()) for t in orbit], "samples": [t.samples for t in orbit],
+        "lower_bounds": [lower_bound(t.ffts, per_call, t.row_ffts, per_row_call) for t in orbit],
+        "fft_calls": [sum(t.ffts.values()) + sum(c for k, c in (t.row_ffts or {}).items() if k[0] != "rows")
+                      for t in orbit], "samples": [t.samples for t in orbit],
         "compositing_cpu": [t.compositing_cpu for t in orbit],
-        "fft_shapes": sorted({f"{k[2][0]}x{k[2][1]} (batch {k[0][0]})" for t in orbit for k in t.ffts}),
+        "fft_shapes": sorted({f"{k[2][0]}x{k[2][1]} (batch {k[0][0]})" for t in orbit for k in t.ffts}
+                             | {f"{k[0][1]}x{k[2]} rows (batch {k[0][0]})" for t in orbit for k in t.row_ffts or {}
+                                if k[0] != "rows"}),
         "intermediate": [grid.count for grid in plan.grids], "slices": len(plan.positions),
         "padded_shape": list(prepared.spectrum.padded_shape),
-        "peak_rss": peak_rss(), "threads": fft.THREADS,
+        "peak_rss": peak_rss(), "threads": fft.THREADS, "skip": skip.MODE, "rows": rows,
     }
 
 
@@ -289,7 +410,7 @@ def measure_vtk(spec: SpeedScene, frames: int, work: Path, png: Path | None = No
         return {"scene": spec.name, "unavailable": reason}
     lighting = LightingSpec()
     result = vtk_raycast.render_orbit(
-        spec.volume(work), (1.0, 1.0, 1.0), (spec.size, spec.size), spec.zoom, spec.sampling_distance,
+        spec.vtk_volume(work), spec.spacing, (spec.size, spec.size), spec.zoom, spec.sampling_distance,
         spec.vtk_points(), spec.shading,
         {"ambient": lighting.ambient, "diffuse": lighting.diffuse, "specular": lighting.specular,
          "shininess": lighting.shininess},
@@ -297,10 +418,10 @@ def measure_vtk(spec: SpeedScene, frames: int, work: Path, png: Path | None = No
     return {"scene": spec.name, **result, "peak_rss": peak_rss()}
 
 
-def run_child(engine: str, name: str, frames: int, work: Path, png_dir: Path | None) -> dict:
+def run_child(engine: str, name: str, frames: int, work: Path, png_dir: Path | None, skipping: str = "prune") -> dict:
     """Run one scene on one engine in a fresh interpreter; its JSON, or {"unavailable": why} if it failed."""
     command = [sys.executable, __file__, "--child", engine, "--scene", name, "--frames", str(frames),
-               "--work", str(work)] + (["--png-dir", str(png_dir)] if png_dir else [])
+               "--work", str(work), "--skip", skipping] + (["--png-dir", str(png_dir)] if png_dir else [])
     proc = subprocess.run(command, capture_output=True, text=True)
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["no message"])[-1]
@@ -367,6 +488,9 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
                            *_per_sample(fd, split)])
         target_rows.append([name, "frame ≤ 2 × FFT lower bound", f"{s['ratio']:.2f} ×",
                             "met" if s["ratio"] <= 2 else "not met"])
+        if name == "CT" and "vtk" in s:
+            target_rows.append([name, "≤ 1.0 × VTK's time", f"{s['frame'] / s['vtk']:.2f} × VTK's time",
+                                "met" if s["frame"] <= s["vtk"] else "not met"])
         if name in ("S1", "S2"):
             met = "vtk" in s and s["frame"] < s["vtk"]
             target_rows.append([name, "faster than VTK's CPU ray caster",
@@ -460,6 +584,32 @@ def main(work: Path, names: list[str] | None = None, frames: int | None = None, 
         print(f"{load}\n\n{body}")
 
 
+def compare_skipping(names: list[str], frames: int | None, vtk: bool, work: Path) -> str:
+    """Each scene's orbit without skipping (skip.MODE "off") and with it, back to back in fresh processes (and VTK
+    once): frame medians, their ratio, the rows of zoomed slices computed, and fdrender / VTK."""
+    rows = []
+    for name in names:
+        used = frames or DEFAULT_FRAMES[name]
+        print(f"speed: {name} off / prune, {used} orbit frames ...", file=sys.stderr, flush=True)
+        off = run_child("fdrender", name, used, work, None, "off")
+        on = run_child("fdrender", name, used, work, None, "prune")
+        vt = run_child("vtk", name, used, work, None) if vtk else None
+        if "unavailable" in off or "unavailable" in on:
+            rows.append([name, f"failed: {off.get('unavailable') or on.get('unavailable')}"] + [""] * 6)
+            continue
+        before, after = float(np.median(off["frames"])), float(np.median(on["frames"]))
+        counts = on["rows"]
+        vtk_seconds = float(np.median(vt["seconds"])) if vt and "seconds" in vt else None
+        rows.append([name, _s(before), _s(after), f"{after / before:.2f}",
+                     f"{counts['computed'] / max(1, counts['zoomed']):.0%} of {counts['zoomed']:.0f}",
+                     f"{counts['invisible']:.0f} / {counts['opaque']:.0f}",
+                     _s(vtk_seconds) if vtk_seconds else "not run",
+                     f"{before / vtk_seconds:.2f} → {after / vtk_seconds:.2f}" if vtk_seconds else ""])
+    return table(["scene", "frame, skipping off (median)", "skipping on", "on / off",
+                  "zoomed rows computed (per frame)", "rows skipped: invisible / opaque", "VTK", "fdrender / VTK"],
+                 rows)
+
+
 def _cpu_model() -> str:
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -475,6 +625,10 @@ def _arguments(argv=None):
     parser.add_argument("--no-vtk", action="store_true", help="leave out VTK's ray caster")
     parser.add_argument("--png-dir", type=Path, default=Path("/tmp"),
                         help="where each scene's first frame is saved (speed_S1_fdrender.png, ...)")
+    parser.add_argument("--compare-skip", action="store_true",
+                        help="each scene with skipping off and on, back to back (and VTK): prints the comparison")
+    parser.add_argument("--skip", choices=("prune", "off"), default="prune",
+                        help="skip.MODE of the fdrender runs: prune (the default) or off (before skipping)")
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--child", choices=("fdrender", "vtk"), help=argparse.SUPPRESS)
     return parser.parse_args(argv)
@@ -484,9 +638,15 @@ if __name__ == "__main__":
     args = _arguments()
     if args.child:
         spec = SCENES[args.scene[0]]
+        skip.MODE = args.skip
         png = args.png_dir / f"speed_{spec.name}_{args.child}.png" if args.png_dir else None
         measured = (measure_fdrender if args.child == "fdrender" else measure_vtk)(spec, args.frames, args.work, png)
         print(json.dumps(measured))
     else:
         with tempfile.TemporaryDirectory(prefix="fdrender-speed-") as scratch:
-            main(Path(scratch), args.scene, args.frames, not args.no_vtk, args.png_dir)
+            if args.compare_skip:
+                load = os.getloadavg()[0]
+                text = compare_skipping(args.scene or list(SCENES), args.frames, not args.no_vtk, Path(scratch))
+                print(f"Load average (1 min) {load:.2f} before, {os.getloadavg()[0]:.2f} after.\n\n{text}")
+            else:
+                main(Path(scratch), args.scene, args.frames, not args.no_vtk, args.png_dir)

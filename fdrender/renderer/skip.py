@@ -58,22 +58,30 @@ def _taper(nu: np.ndarray) -> np.ndarray:
     return 1 - u**3 * (10 - 15 * u + 6 * u**2)
 
 
-@functools.lru_cache(maxsize=64)
-def kernel_constants(n: int, reach: int) -> tuple[float, float]:
-    """(L, tau) of the fine-grid kernel of an axis of n samples (2n fine): the largest sum of |K(t - m)| over the
-    fine samples m, and the largest over those further than `reach` fine samples from t, over 0 <= t < 1
-    (_PHASES phases, the largest times _MARGIN)."""
+def fine_kernel(n: int, phases: np.ndarray) -> np.ndarray:
+    """K(t - m), (len(phases), 2n): the fine-grid kernel of an axis of n samples (2n fine samples m, t = phases in
+    fine samples): its spectrum 1 on the interpolant's band |f| <= n/2 (an even n's Nyquist pair included),
+    _taper's fall beyond it, so that sum_m y_m K(t - m) is the interpolant at t for the fine samples y."""
     fine = 2 * n
     f = np.fft.rfftfreq(fine, d=1.0 / fine)
     gains = _taper(f / fine)
-    gains[f <= n / 2] = 1.0  # the band exactly (an even n's Nyquist pair included)
+    gains[f <= n / 2] = 1.0
+    ramp = np.exp(-2j * np.pi * f[None, :] * np.asarray(phases, dtype=np.float64)[:, None] / fine)  # K(m - t)
+    return np.fft.irfft(gains[None, :] * ramp, fine, axis=1)
+
+
+@functools.lru_cache(maxsize=64)
+def kernel_constants(n: int, reach: int) -> tuple[float, float]:
+    """(L, tau) of fine_kernel(n): the largest sum of |K(t - m)| over the fine samples m, and the largest over
+    those further than reach - 1 fine samples from t, over 0 <= t < 1 (_PHASES phases, the largest times
+    _MARGIN)."""
+    fine = 2 * n
     phases = np.arange(_PHASES) / _PHASES
-    # K(t - m) for m = 0 .. fine - 1: the inverse transform of the gains times the shift's phase ramp
-    values = np.fft.irfft(gains[None, :] * np.exp(2j * np.pi * f[None, :] * phases[:, None] / fine), fine, axis=1)
+    values = np.abs(fine_kernel(n, phases))
     distance = np.abs(phases[:, None] - np.arange(fine)[None, :])
     distance = np.minimum(distance, fine - distance)  # periodic
-    total = np.abs(values).sum(axis=1).max()
-    tail = np.where(distance > reach - 1, np.abs(values), 0.0).sum(axis=1).max()
+    total = values.sum(axis=1).max()
+    tail = np.where(distance > reach - 1, values, 0.0).sum(axis=1).max()
     return float(total * _MARGIN), float(tail * _MARGIN)
 
 
