@@ -601,7 +601,8 @@ def compare_skipping(names: list[str], frames: int | None, vtk: bool, work: Path
         counts = on["rows"]
         vtk_seconds = float(np.median(vt["seconds"])) if vt and "seconds" in vt else None
         rows.append([name, _s(before), _s(after), f"{after / before:.2f}",
-                     f"{counts['computed'] / max(1, counts['zoomed']):.0%} of {counts['zoomed']:.0f}",
+                     (f"{counts['computed'] / counts['zoomed']:.0%} of {counts['zoomed']:.0f}" if counts["zoomed"]
+                      else "all (whole slices: pruning would not pay)"),
                      f"{counts['invisible']:.0f} / {counts['opaque']:.0f}",
                      _s(vtk_seconds) if vtk_seconds else "not run",
                      f"{before / vtk_seconds:.2f} → {after / vtk_seconds:.2f}" if vtk_seconds else ""])

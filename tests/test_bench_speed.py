@@ -36,6 +36,24 @@ def test_scenes_have_the_issue_sizes(name, n, size, zoom, sampling, mode, shadin
         assert len(scene.transfer_function.points) >= 2
 
 
+def test_the_ct_scene_is_the_scene_file_at_the_bench_settings(tmp_path):
+    """The real-data scene renders scenes/ct_head_bone.toml at 512², sampling 0.5, shaded with its ct-bone points,
+    and hands VTK the same points and the volume with what the crop box and clip planes cut away set to air, so
+    both frames show the same skull (and not the head holder)."""
+    spec = speed.SCENES["CT"]
+    if not Path(spec.scene().volume.path).exists():
+        pytest.skip("data/Cranium.inv3 missing: run `make data`")
+    scene = spec.scene()
+    assert (scene.camera.size, scene.render.sampling_distance, scene.render.shading) == ((512, 512), 0.5, True)
+    assert scene.render.method == "fourier" and scene.render.mode == "composite"
+    assert spec.vtk_points() == [(p.value, p.color, p.opacity) for p in scene.transfer_function.points]
+    assert spec.vtk_points()[0][0] == 150.0 and spec.spacing == scene.volume.spacing
+    volume, masked = spec.volume(tmp_path), spec.vtk_volume(tmp_path)
+    cut = masked != volume
+    assert np.all(masked[cut] == -1000) and 0.05 < cut.mean() < 0.6
+    assert masked[54, 128, 128] == volume[54, 128, 128]  # the middle of the head is kept
+
+
 def test_volumes_are_cubes_of_the_asked_size(tmp_path):
     """The scene builders return cubes of the asked size (S1 at 128³; S2's float32 blobs at a smaller n, peak above
     0.3), so the tests' small n builds the same kind of volume as the benchmark."""

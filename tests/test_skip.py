@@ -8,7 +8,7 @@ import pytest
 
 from fdrender.backend import determinism, fft
 from fdrender.io import phantoms
-from fdrender.renderer import fourier, pipeline, skip, spectrum
+from fdrender.renderer import fourier, pipeline, skip, spectrum, view
 from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 
@@ -87,7 +87,7 @@ def test_the_bounds_hold_where_the_interpolant_overshoots(kind):
         volume[12:28, 8:32, 8:32] = 40 + 10 * rng.standard_normal((16, 24, 24))
         volume[12:28, 8:32, 8:10] = 2000
         volume = gaussian_filter(volume, 1.0, mode="nearest")
-    bounds, spec = assert_bounds_hold(volume, shifts=2, pad_value=-1000.0 if kind == "ct" else 0.0)
+    bounds, _ = assert_bounds_hold(volume, shifts=2, pad_value=-1000.0 if kind == "ct" else 0.0)
     if kind == "ct":  # and they are of use: a share of the bricks is provably below the ct-bone preset's 150 HU
         assert (bounds.hi < 150).mean() > 0.2
 
@@ -108,7 +108,9 @@ def blob_scene(opacity: float, shading: bool, walls: bool = False):
 
 
 def render(prepared, scene, camera, mode, monkeypatch):
+    """The frame and skip.COUNTS with skip.MODE `mode`, pruning wherever it applies (not only where it pays)."""
     monkeypatch.setattr(skip, "MODE", mode)
+    monkeypatch.setattr(skip, "PAYS_BELOW", 1.01)
     skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
     return pipeline.render_frame(prepared, scene, camera).rgba, dict(skip.COUNTS)
 
@@ -169,6 +171,7 @@ def test_skipping_frames_do_not_depend_on_threads_or_slabs(shading, monkeypatch)
 def test_what_does_not_skip(monkeypatch):
     """Pre-integrated segments (each needs its ray's previous sample), gradient-weighted opacity, the spatial
     methods and the other modes compute whole slices; skip.MODE "off" turns it off for composite frames too."""
+    monkeypatch.setattr(skip, "PAYS_BELOW", 1.01)  # whatever the frame's share (it has no windows here)
     scene, volume = blob_scene(0.02, False)
     prepared = prepare(scene, volume)
     plan = pipeline.plan_view(prepared, scene, CameraSpec(azimuth=30, elevation=20, zoom=2))
@@ -181,3 +184,23 @@ def test_what_does_not_skip(monkeypatch):
         assert skip.pruning(prepared, changed, plan, []) is None
     monkeypatch.setattr(skip, "MODE", "off")
     assert skip.pruning(prepared, scene, plan, []) is None
+
+
+def test_frames_prune_only_where_it_pays(monkeypatch):
+    """Where the bounds prove less than 1 - skip.PAYS_BELOW of a frame's zoomed rows unneeded, the frame keeps the
+    whole slices' transforms: the same bits as with skipping off. These blobs fill only part of the volume: about
+    half of the rows are proved invisible, and the frame prunes."""
+    scene, volume = blob_scene(0.02, False)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    prepared = prepare(scene, volume)
+    plan = pipeline.plan_view(prepared, scene, camera)
+    windows = list(zip(*(view.slice_windows(grid, slope, plan.positions, plan.cells, plan.k_ref)
+                         for grid, slope in zip(plan.grids, plan.fact.slope, strict=True)), strict=True))
+    share = skip.Pruning(prepared, scene, plan, windows).predicted_share()
+    assert 0.3 < share < skip.PAYS_BELOW
+    assert skip.pruning(prepared, scene, plan, windows) is not None
+    monkeypatch.setattr(skip, "PAYS_BELOW", share - 0.01)
+    assert skip.pruning(prepared, scene, plan, windows) is None
+    kept = pipeline.render_frame(prepared, scene, camera).rgba
+    monkeypatch.setattr(skip, "MODE", "off")
+    np.testing.assert_array_equal(kept, pipeline.render_frame(prepared, scene, camera).rgba)

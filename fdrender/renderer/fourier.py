@@ -354,7 +354,7 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
     -------
     (S, M_i, M_j) real slices.
     """
-    (n_i, n_j), (m_i, m_j) = n, out_shape
+    n_j, (m_i, m_j) = n[1], out_shape
     if m_i < 1 or m_j < 1:
         raise ValueError(f"a zoomed slice needs at least one sample per axis: {n} -> {out_shape}")
     slices, unit = spectra.shape[0], SLICES_PER_CALL
@@ -374,7 +374,7 @@ def fourier_zoom_shift_rows(spectra: np.ndarray, n: tuple[int, int], out_shape: 
                             rows: list[np.ndarray], fill: float, derivative: int | None = None) -> np.ndarray:
     """fourier_zoom_shift at the rows rows[s] (indices < M_i) of each slice s only (fft.irfft2_rows: a pruned
     inverse); the other rows hold `fill`. A row's bits do not depend on which other rows are computed."""
-    (n_i, n_j), (m_i, m_j) = n, out_shape
+    n_j, (m_i, m_j) = n[1], out_shape
     if m_i < 1 or m_j < 1:
         raise ValueError(f"a zoomed slice needs at least one sample per axis: {n} -> {out_shape}")
     slices, unit = spectra.shape[0], SLICES_PER_CALL

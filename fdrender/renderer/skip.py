@@ -1,24 +1,29 @@
 """What of a composite frame is provably invisible: bounds of the band-limited interpolant per brick, and the rows
 of each zoomed slice that must be computed (docs/speed.md, "Skipping what is provably invisible").
 
-The rule (docs/speed.md states and tests/test_skip.py checks it). The fourier method's samples are the
-trigonometric interpolant p of the preprocessed volume's n samples per axis (the spectrum's band, |f| <= n/2).
-Its samples y on the grid twice as fine (the spectrum zero-padded: exact) are oversampled by 2, so p is also
-sum_m y_m K(x - m) for any fine-grid kernel K whose spectrum is 1 on that band, and K may fall smoothly to 0
-outside it: its sum of |K| over the shifts, L, is close to 1 and its tails decay fast (the Dirichlet kernel of
-the original grid would have the Lebesgue constant, ~ (2/pi) ln n per axis). With c the middle and h the half
-range of the fine samples within R fine samples of a brick, and G the largest |y - c| over the whole grid,
+The rule (docs/speed.md states it, tests/test_skip.py checks it). The fourier method's samples are the
+trigonometric interpolant p of the preprocessed volume's n samples per axis (its band |f| <= n/2). Its samples y
+on the grid twice as fine (the spectrum zero-padded: exact) are oversampled by 2, so p = sum_m y_m K(x - m) for
+any fine-grid kernel K whose spectrum is 1 on that band; K's spectrum falls smoothly to 0 beyond it (fine_kernel),
+so that the sum of |K| over the shifts, L (1.68 per axis), stays small and its tails decay fast. (The original
+grid's own kernel, the Dirichlet kernel, would weigh the samples by its Lebesgue constant, ~ (2/pi) ln n per
+axis, and its tails as 1/distance.) For a brick B (b voxels a side, b a divisor of the axis), with c and h the
+middle and half range of the fine samples within one brick of B, and G_r the largest |y - c| within r bricks
+(r = 2, 4, 8) and over the whole grid:
 
-    |p(x) - c| <= h L^3 + 3 L^2 tau G + slack      for every x in the brick,
+    |p(x) - c| <= h L^3 + T(1) G_2 + T(2) G_4 + T(4) G_8 + T(8) G + 1e-4 max|y|      for every x in B,
 
-where tau bounds the |K| mass beyond R - 1 fine samples (positions rounded up to half a voxel outside the
-brick are covered) and slack = 1e-4 max|y| covers the float32 rounding of the frame's resampling. A brick
-whose bound misses the transfer function's visible range holds no sample that adds anything.
+where T(r) = sum over the axes a of tau_a(r) L^2 bounds the |K^3| mass beyond r bricks along some axis (tau: the
+1D mass beyond 2 r b - 1 fine samples, so positions half a voxel outside B are covered too), and the last term
+covers the float32 rounding of the frame's resampling against the exact interpolant. L and tau are evaluated at
+256 phases per fine sample and taken 5 % larger. A brick whose bound misses the transfer function's visible
+range (optics.ClassificationTable.visible_lo, visible_hi) holds no sample that adds anything.
 """
 
 from __future__ import annotations
 
 import functools
+import itertools
 import weakref
 from dataclasses import dataclass
 
@@ -169,7 +174,7 @@ def interpolant_bounds(spec, target: int = BRICK) -> BrickBounds:
     near_lo, near_hi = _dilate(cell_lo, RINGS[0], np.min), _dilate(cell_hi, RINGS[0], np.max)
     c, h = (near_lo + near_hi) / 2, (near_hi - near_lo) / 2
     extent = h * lebesgue + _ROUNDING * max(abs(low), abs(high))
-    for inner, outer in zip(RINGS, RINGS[1:], strict=False):
+    for inner, outer in itertools.pairwise(RINGS):
         ring_lo, ring_hi = _dilate(cell_lo, outer, np.min), _dilate(cell_hi, outer, np.max)
         extent += tail(inner) * np.maximum(ring_hi - c, c - ring_lo)
     extent += tail(RINGS[-1]) * np.maximum(high - c, c - low)
@@ -204,7 +209,17 @@ def pruning(prepared, scene, plan, windows) -> Pruning | None:
     if (MODE == "off" or render.mode != "composite" or render.method != "fourier" or tf.integration != "point"
             or tf.gradient_weight is not None):
         return None
-    return Pruning(prepared, scene, plan, windows)
+    pruning = Pruning(prepared, scene, plan, windows)
+    if MODE == "prune" and pruning.predicted_share() > PAYS_BELOW:
+        return None
+    return pruning
+
+
+# The pruned transforms and their bookkeeping pay for themselves where a frame's bounds prove at least this share
+# of its zoomed rows unneeded (every 8th slice's rows predicted from the bricks alone): on the 2-core machine, S1
+# (95 % of the rows needed) and the CT head (96 %) rendered 10 % slower in process CPU time with them, S2 (63 %)
+# 10 % faster. Below it, the frame's transforms are the whole slices', as without skipping (the same bits).
+PAYS_BELOW = 0.8
 
 
 # A ray whose transmittance is below this adds less than float32 resolves next to 1 (the composite mode's
@@ -246,6 +261,14 @@ class Pruning:
         self._open: dict[int, np.ndarray] = {}  # B -> prefix sums along j of (T >= OPAQUE) after slices [0, B)
         self._rows: dict[tuple[int, int], list[np.ndarray]] = {}
 
+    def predicted_share(self) -> float:
+        """The share of the zoomed rows (M_i per slice) that every 8th slice needs by the bricks alone."""
+        sampled = range(0, len(self.windows), 8)
+        if not sampled:
+            return 1.0
+        needed = sum(len(self._slice_rows(index, count=False)) for index in sampled)
+        return needed / (len(sampled) * self.grids[0].m)
+
     def composited(self, count: int, acc) -> None:
         """Called by the compositing thread once slices [0, count) are composited (or skipped)."""
         if MODE == "prune" and count % SNAPSHOT == 0:
@@ -264,16 +287,18 @@ class Pruning:
             self._rows = {key: [self._slice_rows(index) for index in range(first_index, first_index + count)]}
         return self._rows[key]
 
-    def _slice_rows(self, index: int) -> np.ndarray:
+    def _slice_rows(self, index: int, count: bool = True) -> np.ndarray:
+        """Slice index's rows to compute; count: add them to COUNTS (not for predicted_share)."""
         wi, wj = self.windows[index]
         grid_i, grid_j = self.grids
-        COUNTS["zoomed"] += grid_i.m
-        COUNTS["window"] += wi.stop - wi.first
+        counts = COUNTS if count else dict.fromkeys(COUNTS, 0)
+        counts["zoomed"] += grid_i.m
+        counts["window"] += wi.stop - wi.first
         if wi.stop <= wi.first or wj.stop <= wj.first:
             return wi.rows[:0]
-        prefix = self._open.get(SNAPSHOT * (index // SNAPSHOT) - 2 * SNAPSHOT)
+        prefix = self._open.get(SNAPSHOT * (index // SNAPSHOT) - 2 * SNAPSHOT) if count else None
         if self.visible is None and prefix is None:
-            COUNTS["computed"] += wi.stop - wi.first
+            counts["computed"] += wi.stop - wi.first
             return wi.rows
         plan, fact, (b_k, b_i, b_j) = self.plan, self.plan.fact, self.brick
         offset_k, offset_i, offset_j = self.offsets
@@ -291,15 +316,15 @@ class Pruning:
             brick_i = np.floor(row_i / b_i).astype(np.intp) % ni
             candidate = self.visible[brick_k][brick_i][:, brick_j[starts] % nj]
             invisible = ~candidate.any(axis=1)
-            COUNTS["invisible"] += int(invisible.sum())
+            counts["invisible"] += int(invisible.sum())
         if prefix is not None:
             window = prefix[wi.first:wi.stop]
             open_runs = window[:, wj.first + ends] > window[:, wj.first + starts]
             before = candidate.any(axis=1)
             candidate = candidate & open_runs
-            COUNTS["opaque"] += int((before & ~candidate.any(axis=1)).sum())
+            counts["opaque"] += int((before & ~candidate.any(axis=1)).sum())
         keep = candidate.any(axis=1)
-        COUNTS["computed"] += int(keep.sum())
+        counts["computed"] += int(keep.sum())
         return wi.rows[keep]
 
     def zoom(self, first_index: int, count: int, fill: float | None = None):
