@@ -1,5 +1,5 @@
-"""Benchmark (issue 6): seconds per frame of scenes S1-S3, split by stage, against the frame's FFT lower bound
-and VTK's CPU ray caster.
+"""Benchmark (issue 6): seconds per frame of scenes S1-S3 and the CT head, split by stage, against the frame's FFT
+lower bound and VTK's CPU ray caster.
 
 Each scene runs in its own process (its peak RSS is that process's VmHWM), fdrender and VTK apart. The
 stages are timed by wrapping the library's module functions in the benchmark process; the library is
@@ -338,7 +338,8 @@ def row_call_seconds(keys, repeats: int = FFT_REPEATS) -> dict[tuple, tuple[floa
         out = np.empty((shape[0], shape[1], m_j), dtype=np.finfo(np.dtype(dtype)).dtype)
         times = []
         for rows in (0, shape[0] * shape[1]):
-            slices, index = np.repeat(np.arange(shape[0]), shape[1])[:rows], np.tile(np.arange(shape[1]), shape[0])[:rows]
+            slices = np.repeat(np.arange(shape[0]), shape[1])[:rows]
+            index = np.tile(np.arange(shape[1]), shape[0])[:rows]
             fft.irfft2_rows(zeros, m_j, slices, index, out)
             runs = []
             for _ in range(repeats):
@@ -510,7 +511,9 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
     fd_any = next((fd for fd, _ in results.values() if "threads" in fd), {})
     vt_any = next((vt for _, vt in results.values() if vt and "version" in vt), {})
     return (
-        "Scenes made by the code (nothing downloaded), elevation 20°, orthographic. Frame: median over an orbit "
+        "S1-S3 made by the code; CT is scenes/ct_head_bone.toml (its volume from Debian's invesalius-examples, linked "
+        "by `make data`; nothing downloaded) with its crop box and clip planes, which VTK gets as air (-1000 HU) "
+        "in the volume. Elevation 20°, orthographic. Frame: median over an orbit "
         f"of evenly spaced azimuths from {FIRST_AZIMUTH:g}° ({orbit}) after `prepare` (fdrender.run.prepare) once (spectrum in "
         "memory, i.e. the cache warm); the first frame is timed separately and includes FFTW's planning. Peak RSS: "
         "VmHWM of the process that ran the scene (fdrender and VTK each in their own). fdrender: method fourier, "
@@ -547,7 +550,8 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "composites an opaque white step at the iso value (shaded), which stops each ray at the surface.\n\n"
         "Transfer functions: S1 a soft shell around ρ_ml = 0.5 (opacity 0 at 0.25 and 0.75, 0.03 per voxel unit at "
         "0.5); S2 bench/_common's soft blob function (0 at 0.1, 0.02 at 0.5, 0.05 at 1.5); both leave light through "
-        "the whole volume, so early ray termination does not shorten the frames. S3: iso 0.5, white, shaded.\n\n"
+        "the whole volume, so early ray termination does not shorten the frames. S3: iso 0.5, white, shaded. CT: the "
+        "scene's ct-bone preset (opacity 0 at 150 HU, 0.35 at 300, 0.85 at 600, 0.9 at 3000), shaded.\n\n"
         f"{targets}"
     )
 

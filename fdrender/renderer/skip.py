@@ -305,7 +305,8 @@ class Pruning:
         at = plan.positions[index] - plan.k_ref
         # the window's columns in runs of one brick column each (padded-grid positions, increasing)
         columns = np.arange(wj.first, wj.stop)
-        brick_j = np.floor((grid_j.start + columns * grid_j.delta + fact.slope[1] * at + offset_j) / b_j).astype(np.intp)
+        column_j = grid_j.start + columns * grid_j.delta + fact.slope[1] * at + offset_j
+        brick_j = np.floor(column_j / b_j).astype(np.intp)
         starts = np.concatenate([[0], np.flatnonzero(np.diff(brick_j)) + 1])
         ends = np.append(starts[1:], len(columns))
         candidate = np.ones((wi.stop - wi.first, len(starts)), dtype=bool)
