@@ -615,6 +615,33 @@ def compare_skipping(names: list[str], frames: int | None, vtk: bool, work: Path
                  rows)
 
 
+def alternate_skipping(name: str, repeats: int, work: Path) -> str:
+    """One scene's first view in this process, frames alternating skip.MODE "off" and "prune" (after one warm frame
+    of each: plans, kernels, bounds), `repeats` of each: median wall-clock and process CPU seconds, and the rows."""
+    spec = SCENES[name]
+    scene = spec.scene()
+    prepared = prepare(scene, spec.volume(work))
+    for mode in ("off", "prune"):
+        skip.MODE = mode
+        pipeline.render_frame(prepared, scene, scene.camera)
+    runs = {"off": [], "prune": []}
+    for repeat in range(repeats):
+        for mode in ("off", "prune") if repeat % 2 == 0 else ("prune", "off"):
+            skip.MODE = mode
+            skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
+            wall, cpu = time.perf_counter(), time.process_time()
+            pipeline.render_frame(prepared, scene, scene.camera)
+            runs[mode].append((time.perf_counter() - wall, time.process_time() - cpu, dict(skip.COUNTS)))
+    medians = {mode: (float(np.median([r[0] for r in rs])), float(np.median([r[1] for r in rs])))
+               for mode, rs in runs.items()}
+    counts = runs["prune"][-1][2]
+    rows = (f"{counts['computed']} of {counts['zoomed']} zoomed rows computed, {counts['invisible']} proved invisible, "
+            f"{counts['opaque']} opaque" if counts["zoomed"] else "whole slices (pruning would not pay)")
+    (off_wall, off_cpu), (on_wall, on_cpu) = medians["off"], medians["prune"]
+    return (f"{name}: skipping off {off_wall:.3f} s (CPU {off_cpu:.3f} s), on {on_wall:.3f} s (CPU {on_cpu:.3f} s): "
+            f"{on_wall / off_wall:.2f} wall, {on_cpu / off_cpu:.2f} CPU; {rows}")
+
+
 def _cpu_model() -> str:
     with contextlib.suppress(OSError):
         for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -630,6 +657,8 @@ def _arguments(argv=None):
     parser.add_argument("--no-vtk", action="store_true", help="leave out VTK's ray caster")
     parser.add_argument("--png-dir", type=Path, default=Path("/tmp"),
                         help="where each scene's first frame is saved (speed_S1_fdrender.png, ...)")
+    parser.add_argument("--alternate-skip", type=int, metavar="N",
+                        help="in this process, N frames each with skipping off and on, alternating: prints the medians")
     parser.add_argument("--compare-skip", action="store_true",
                         help="each scene with skipping off and on, back to back (and VTK): prints the comparison")
     parser.add_argument("--skip", choices=("prune", "off"), default="prune",
@@ -649,7 +678,12 @@ if __name__ == "__main__":
         print(json.dumps(measured))
     else:
         with tempfile.TemporaryDirectory(prefix="fdrender-speed-") as scratch:
-            if args.compare_skip:
+            if args.alternate_skip:
+                for name in args.scene or ["S1", "S2", "CT"]:
+                    load = os.getloadavg()[0]
+                    text = alternate_skipping(name, args.alternate_skip, Path(scratch))
+                    print(f"{text} (load {load:.2f} before, {os.getloadavg()[0]:.2f} after)", flush=True)
+            elif args.compare_skip:
                 load = os.getloadavg()[0]
                 text = compare_skipping(args.scene or list(SCENES), args.frames, not args.no_vtk, Path(scratch))
                 print(f"Load average (1 min) {load:.2f} before, {os.getloadavg()[0]:.2f} after.\n\n{text}")

@@ -92,6 +92,27 @@ def test_the_bounds_hold_where_the_interpolant_overshoots(kind):
         assert (bounds.hi < 150).mean() > 0.2
 
 
+@pytest.mark.parametrize("n, m", [((135, 140), (270, 288)), ((40, 41), (81, 80)), ((64, 63), (41, 30))])
+def test_the_pruned_transform_is_the_zoom_at_the_rows_asked_for(n, m):
+    """fourier_zoom_shift_rows is fourier_zoom_shift (magnifying and minifying) to float32 rounding at the rows asked
+    for and `fill` elsewhere, and a row's bits do not depend on which rows are computed with it, nor on the FFT
+    thread count."""
+    rng = np.random.default_rng(3)
+    slices = 11
+    spectra = (rng.standard_normal((slices, n[0], n[1] // 2 + 1))
+               + 1j * rng.standard_normal((slices, n[0], n[1] // 2 + 1))).astype(np.complex64)
+    shifts = rng.random((slices, 2))
+    whole = fourier.fourier_zoom_shift(spectra, n, m, shifts)
+    every = fourier.fourier_zoom_shift_rows(spectra, n, m, shifts, [np.arange(m[0])] * slices, 0.0)
+    np.testing.assert_allclose(every, whole, rtol=0, atol=1e-6 * np.abs(whole).max())
+    some = [np.sort(rng.choice(m[0], size=rng.integers(1, m[0]), replace=False)) for _ in range(slices)]
+    with fft.thread_limit(1):
+        pruned = fourier.fourier_zoom_shift_rows(spectra, n, m, shifts, some, -7.0)
+    for s, rows in enumerate(some):
+        np.testing.assert_array_equal(pruned[s, rows], every[s, rows])
+        assert (np.delete(pruned[s], rows, axis=0) == -7).all()
+
+
 def blob_scene(opacity: float, shading: bool, walls: bool = False):
     """Two blobs; walls: between two slabs across half the (periodic) volume (z < 20; x 4..11 and 28..35), which rays
     looking along x cannot cross without turning opaque when the opacity is high, while the other half's stay open."""

@@ -28,6 +28,9 @@ import weakref
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
+
+from fdrender.backend import fft
 
 # Voxels per brick edge; the bound looks BRICK voxels beyond a brick on every side (R = 2 BRICK fine samples).
 BRICK = 4
@@ -133,22 +136,26 @@ def fine_samples_cells(spec, brick: tuple[int, int, int], planes: int = 16) -> t
     nz, ny, nx = spec.padded_shape
     bz, by, bx = (2 * b for b in brick)  # fine samples per brick edge
     scale = 1.0 / (nz * ny * nx)  # the spectrum is unnormalised; the fine inverses below are not normalised
-    along_z = np.fft.ifft(_fine_axis(np.asarray(spec.data), 0, nz), axis=0, norm="forward")
+    workers = fft.THREADS  # scipy's FFTs in threads (numpy's are serial); once per spectrum
+    along_z = scipy.fft.ifft(_fine_axis(np.asarray(spec.data), 0, nz), axis=0, norm="forward", workers=workers)
     planes = max(bz, planes // bz * bz)
     lo = np.empty((2 * nz // bz, 2 * ny // by, 2 * nx // bx))
     hi = np.empty_like(lo)
     for start in range(0, 2 * nz, planes):
-        block = np.fft.ifft(_fine_axis(along_z[start:start + planes], 1, ny), axis=1, norm="forward")
+        block = scipy.fft.ifft(_fine_axis(along_z[start:start + planes], 1, ny), axis=1, norm="forward",
+                               workers=workers)
         # the half axis x: bins 0 .. nx//2 of nx to bins 0 .. nx of 2nx (an even nx's Nyquist halved: its twin
         # at -nx/2 is implicit in the inverse rFFT)
         half = np.zeros(block.shape[:2] + (nx + 1,), dtype=block.dtype)
         half[..., :nx // 2 + 1] = block
         if nx % 2 == 0:
             half[..., nx // 2] /= 2
-        fine = np.fft.irfft(half, 2 * nx, axis=2, norm="forward") * scale
+        fine = scipy.fft.irfft(half, 2 * nx, axis=2, norm="forward", workers=workers)
+        fine *= scale
         rows = slice(start // bz, (start + fine.shape[0]) // bz)
         for out, function in ((lo, np.min), (hi, np.max)):
-            out[rows] = _cells(_cells(_cells(fine, 2, bx, function), 1, by, function), 0, bz, function)
+            # z first, then y: runs over whole contiguous planes and rows (the small x runs last, on little)
+            out[rows] = _cells(_cells(_cells(fine, 0, bz, function), 1, by, function), 2, bx, function)
     return lo, hi
 
 
@@ -181,14 +188,31 @@ def interpolant_bounds(spec, target: int = BRICK) -> BrickBounds:
     return BrickBounds(lo=c - extent, hi=c + extent, brick=brick)
 
 
-_cache: dict[int, BrickBounds] = {}
+def sample_ranges(spec, target: int = BRICK) -> BrickBounds:
+    """A forecast of interpolant_bounds from the samples themselves (the padded grid's, one inverse FFT: an eighth
+    of the bounds' cost), the near term of the rule on them: c +- h L^3 over one brick around each brick. No bound
+    (the rings' terms are left out, and the samples are not the fine samples): a frame asks it first, and the
+    bounds only where pruning may pay by it."""
+    brick = tuple(brick_size(n, target) for n in spec.padded_shape)
+    samples = scipy.fft.irfftn(np.asarray(spec.data), s=spec.padded_shape, axes=(0, 1, 2), workers=fft.THREADS)
+    ranges = []
+    for function in (np.min, np.max):
+        cells = _cells(_cells(_cells(samples, 0, brick[0], function), 1, brick[1], function), 2, brick[2], function)
+        ranges.append(_dilate(cells, RINGS[0], function))
+    lebesgue = float(np.prod([kernel_constants(n, 1)[0] for n in spec.padded_shape]))
+    c, h = (ranges[0] + ranges[1]) / 2, (ranges[1] - ranges[0]) / 2
+    return BrickBounds(lo=c - h * lebesgue, hi=c + h * lebesgue, brick=brick)
 
 
-def bounds_of(spec) -> BrickBounds:
-    """interpolant_bounds of a prepared spectrum, computed once while it lives (an orbit's frames share it)."""
-    key = id(spec)
+_cache: dict[tuple[int, str], BrickBounds] = {}
+
+
+def bounds_of(spec, kind: str = "bounds") -> BrickBounds:
+    """interpolant_bounds ("bounds") or sample_ranges ("samples") of a prepared spectrum, computed once while it lives
+    (an orbit's frames share them)."""
+    key = (id(spec), kind)
     if key not in _cache:
-        _cache[key] = interpolant_bounds(spec)
+        _cache[key] = (interpolant_bounds if kind == "bounds" else sample_ranges)(spec)
         weakref.finalize(spec, _cache.pop, key, None)
     return _cache[key]
 
@@ -209,6 +233,10 @@ def pruning(prepared, scene, plan, windows) -> Pruning | None:
     if (MODE == "off" or render.mode != "composite" or render.method != "fourier" or tf.integration != "point"
             or tf.gradient_weight is not None):
         return None
+    if MODE == "prune":  # where the forecast from the samples leaves too much to compute, the bounds are not made
+        best = Pruning(prepared, scene, plan, windows, "samples")
+        if best.visible is not None and best.predicted_share() > PAYS_BELOW:
+            return None
     pruning = Pruning(prepared, scene, plan, windows)
     if MODE == "prune" and pruning.predicted_share() > PAYS_BELOW:
         return None
@@ -236,7 +264,9 @@ class Pruning:
     rays reach) that cross, in some brick column, both a brick whose bound meets the transfer function's visible
     range and a ray not yet opaque (transmittance >= OPAQUE, from the snapshot SNAPSHOT describes)."""
 
-    def __init__(self, prepared, scene, plan, windows):
+    def __init__(self, prepared, scene, plan, windows, ranges: str = "bounds"):
+        """ranges: which brick ranges decide visibility: "bounds" (interpolant_bounds, the rule) or "samples"
+        (sample_ranges: only to forecast the share the bounds would leave)."""
         from fdrender.renderer import optics  # noqa: PLC0415
 
         spec, fact = prepared.spectrum, plan.fact
@@ -254,7 +284,7 @@ class Pruning:
         if MODE == "prune" and lo > hi:  # nothing is visible
             self.visible = np.zeros((1, 1, 1), dtype=bool)
         elif MODE == "prune" and magnifying and (np.isfinite(lo) or np.isfinite(hi)):
-            bounds = bounds_of(spec)
+            bounds = bounds_of(spec, ranges)
             visible = ~((bounds.hi < lo) | (bounds.lo > hi))
             self.visible = visible.transpose(2 - fact.k, 2 - fact.i, 2 - fact.j)
             self.brick = tuple(bounds.brick[2 - axis] for axis in (fact.k, fact.i, fact.j))
