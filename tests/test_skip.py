@@ -113,9 +113,11 @@ def test_the_pruned_transform_is_the_zoom_at_the_rows_asked_for(n, m):
         assert (np.delete(pruned[s], rows, axis=0) == -7).all()
 
 
-def blob_scene(opacity: float, shading: bool, walls: bool = False):
+def blob_scene(opacity: float, shading: bool, walls: bool = False, gradients: str = "spectral"):
     """Two blobs; walls: between two slabs across half the (periodic) volume (z < 20; x 4..11 and 28..35), which rays
-    looking along x cannot cross without turning opaque when the opacity is high, while the other half's stay open."""
+    looking along x cannot cross without turning opaque when the opacity is high, while the other half's stay open.
+    Shaded, the gradients of the derivative streams, which pruning leaves out with the rows (differences of the
+    zoomed values read the rows around each sample, and frames that take them do not prune)."""
     shape = (40, 44, 36)
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((-6, 0, 0), 3.0, 1.0), ((8, -4, 5), 2.0, 0.6)])
     if walls:
@@ -123,7 +125,7 @@ def blob_scene(opacity: float, shading: bool, walls: bool = False):
     tf = TransferFunction(points=(TFPoint(0.25, (0.2, 0.4, 1.0), 0.0), TFPoint(0.6, (1.0, 0.6, 0.2), opacity),
                                   TFPoint(1.0, (1.0, 1.0, 1.0), opacity)))
     scene = Scene(volume=VolumeSpec(shape=shape, boundary="periodic" if walls else "zero"),
-                  render=RenderSpec(sampling_distance=0.5, shading=shading),
+                  render=RenderSpec(sampling_distance=0.5, shading=shading, gradients=gradients),
                   transfer_function=tf)
     return scene, volume
 
@@ -152,6 +154,19 @@ def test_skipping_invisible_rows_changes_no_bit(shading, monkeypatch):
     np.testing.assert_array_equal(pruned, every)
     np.testing.assert_allclose(pruned, whole, rtol=0, atol=1e-6)
     assert pruned[..., 3].max() > 0.1
+
+
+@pytest.mark.parametrize("gradients", ["differences", "slice"])
+def test_frames_with_difference_gradients_do_not_prune(gradients, monkeypatch):
+    """Gradients by differences of the zoomed values read the rows (and slices) beside each sample: such a frame
+    computes every row of its windows' slices, and is the frame without skipping, bit for bit."""
+    scene, volume = blob_scene(0.02, True, gradients=gradients)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    prepared = prepare(scene, volume)
+    pruned, counts = render(prepared, scene, camera, "prune", monkeypatch)
+    whole, _ = render(prepared, scene, camera, "off", monkeypatch)
+    assert counts["invisible"] == counts["computed"] == 0
+    np.testing.assert_array_equal(pruned, whole)
 
 
 def test_skipping_opaque_rows_changes_less_than_float32_resolves(monkeypatch):
