@@ -41,7 +41,7 @@ def test_the_ct_scene_is_the_scene_file_at_the_bench_settings(tmp_path):
     and hands VTK the same points and the volume with what the crop box and clip planes cut away set to air, so
     both frames show the same skull (and not the head holder)."""
     spec = speed.SCENES["CT"]
-    if not Path(spec.scene().volume.path).exists():
+    if not (spec.path.parent.parent / "data" / "Cranium.inv3").exists():  # the scene's volume.path
         pytest.skip("data/Cranium.inv3 missing: run `make data`")
     scene = spec.scene()
     assert (scene.camera.size, scene.render.sampling_distance, scene.render.shading) == ((512, 512), 0.5, True)
