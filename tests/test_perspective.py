@@ -3,6 +3,7 @@
 import dataclasses
 import math
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -214,6 +215,13 @@ def test_scene_keys_and_their_messages():
         assert str(err.value) == message
     with pytest.warns(UserWarning, match="camera.distance: ignored with camera.projection"):
         parse_camera({"distance": 3.0}, "x.toml")
+    table = {"volume": {"phantom": "marschner-lobb", "shape": [8, 8, 8]}, "render": {"mode": "xray", "method": "standard"},
+             "camera": {"projection": "perspective", "distance": 30}}
+    with pytest.raises(SceneError) as err:
+        parse_scene(table, Path("x.toml"))
+    assert str(err.value) == ('x.toml: camera.projection: "perspective" needs a method that resamples its slices (got '
+                              '"perspective"; expected render.method = "fourier" or a spatial filter, or '
+                              'camera.projection = "orthographic")')
 
 
 def test_eye_inside_the_box_and_unsupported_combinations_are_refused(prepared):

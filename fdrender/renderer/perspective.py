@@ -4,8 +4,8 @@ Index space as in renderer/view.py. The eye E sits outside the box along the pri
 outside the box's k range), so every ray that meets the box crosses the slices in one order, and the ray
 through intermediate sample (a, b) of the base plane k = k_ref is at E + (k - E_k) (Δi_a, Δj_b, 1) on slice k:
 slice k is the base plane scaled by σ(k) = (k - E_k) / (k_ref - E_k) about the eye's projection. Each slice's
-band-limited interpolant is evaluated exactly on its own scaled and shifted grid (fourier.fourier_sample_slice),
-and the final pixels read the intermediate image where their rays cross the base plane (a projective map of the
+interpolant is evaluated exactly on its own scaled and shifted grid (Method.sample_slice: fourier's matrix
+transform, fourier.fourier_sample_slice, or a spatial filter's taps), and the final pixels read the intermediate image where their rays cross the base plane (a projective map of the
 pixel grid, computed per pixel).
 
 Sampling rule along the diverging rays: the slices are one uniform grid Δk apart, Δk = sampling_distance /

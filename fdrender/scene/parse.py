@@ -586,6 +586,12 @@ def _check_across_sections(report: _Report, scene: Scene, tables: dict) -> None:
         # classic shear-warp finds its surface in the intermediate image, sample by sample, with no ray to cut
         report.add("render.clip", 'not with render.method = "standard" in render.mode = "iso"', expected=
                    'another render.method (iso then solves each pixel\'s ray, cut to the planes), or no clip planes')
+    if scene.camera.projection == "perspective" and "render.method" not in report.bad and \
+            METHODS.entry(scene.render.method).name == "standard":
+        # classic shear-warp samples each voxel slice on its own grid: no slice of it is scaled about the eye
+        report.add("camera.projection", '"perspective" needs a method that resamples its slices',
+                   "perspective", 'render.method = "fourier" or a spatial filter, or camera.projection = '
+                   '"orthographic"')
     keyframes, orbit = scene.camera.keyframes, tables.get("orbit", {})
     if keyframes:
         for key in ("degrees", "axis", "elevation"):
