@@ -285,6 +285,35 @@ def view_case(method: str, view_name: str, settings: Settings) -> tuple[float, f
     return value, cap, f"{value / oblique:.2f}x of oblique"
 
 
+# Perspective views (docs/design.md §1): the eye PERSPECTIVE_RADII box radii from the target, or one voxel unit
+# outside a face ("face"), in views where the perspective factorization has its own cases.
+PERSPECTIVE_RADII = 1.5
+PERSPECTIVE_VIEWS = {
+    "oblique (30, 20), eye 1.5 radii": ({"azimuth": 30, "elevation": 20}, PERSPECTIVE_RADII),
+    "axis +x (0, 0), eye 1 voxel from the face": ({"azimuth": 0, "elevation": 0}, "face"),
+    "elevation +90, eye 1 voxel from the face": ({"azimuth": 0, "elevation": 90}, "face"),
+    "before the x/y switch (44.9, 0), eye 1.5 radii": ({"azimuth": 44.9, "elevation": 0}, PERSPECTIVE_RADII),
+    "after the x/y switch (45.1, 0), eye 1.5 radii": ({"azimuth": 45.1, "elevation": 0}, PERSPECTIVE_RADII),
+}
+
+
+def perspective_case(method: str, view_name: str, settings: Settings) -> tuple[float, float, str]:
+    """X-ray of the inner blobs in perspective against the closed form along each pixel's ray: within the method's
+    view tolerance and VIEW_RATIO_MAX x its orthographic oblique error (in parentheses)."""
+    n = settings.blobs
+    angles, distance = PERSPECTIVE_VIEWS[view_name]
+    if distance == "face":
+        distance = n / 2 + 1.0
+    else:
+        distance = distance * n * math.sqrt(3) / 2
+    camera = CameraSpec(**angles, projection="perspective", distance=distance)
+    value = xray_error((n, n, n), inner_blobs(n), camera, method)
+    oblique = view_error(method, "oblique (30, 20)", settings)
+    if value > max(VIEW_RATIO_MAX * oblique, VIEW_FLOOR):
+        raise _Worse(f"{value:.3g} is more than {VIEW_RATIO_MAX:g}x the orthographic oblique view's {oblique:.3g}", value)
+    return value, tolerance(VIEW_ERROR, method), f"{value / oblique:.2f}x of oblique"
+
+
 # --- tiny, odd, prime-sized and flat volumes ----------------------------------------------------------
 
 def shape_frames(method: str, shape: tuple[int, int, int]) -> float:
@@ -400,6 +429,9 @@ def measure_all(settings: Settings, methods=METHODS, windows=WINDOWS) -> list[Ou
         for view_name in settings.views:
             out.append(attempt("views", method, view_name, "x-ray relative RMS vs closed form",
                                lambda m=method, v=view_name: view_case(m, v, settings)))
+        for view_name in PERSPECTIVE_VIEWS:
+            out.append(attempt("perspective", method, view_name, "x-ray relative RMS vs closed form",
+                               lambda m=method, v=view_name: perspective_case(m, v, settings)))
         for shape in settings.shapes:
             out.append(attempt("shapes", method, "x".join(map(str, shape)), "frames with nothing in view (of 9)",
                                lambda m=method, s=shape: shape_frames(m, s), 0.0))
@@ -446,6 +478,11 @@ CASES = {
              "(reference.gaussian_xray), relative RMS: axis-aligned views, the poles, rolls and exact "
              f"principal-axis ties. Each must be within {VIEW_RATIO_MAX:g}x the same method's error at the "
              "ordinary oblique view (in parentheses) and within the method's tolerance (the last row).",
+    "perspective": "X-ray of the same blobs in perspective (the eye 1.5 box radii from the target, or one voxel "
+                   "unit outside a face), against the closed form along each pixel's ray: an oblique view, views "
+                   "along an axis with the eye at the face, and 0.1 degrees either side of the x/y principal-axis "
+                   f"switch. Each within {VIEW_RATIO_MAX:g}x the method's orthographic oblique error (in "
+                   "parentheses) and the views' tolerance; 'standard' has no perspective (refused).",
     "shapes": "Tiny, odd, prime-sized and flat volumes of seeded noise, composite/x-ray/MIP from 3 views "
               "(a pole, an oblique roll, a side): frames with nothing in view. NaN/inf anywhere is a failure.",
     "flat x-ray": "Flat volumes (thin axis mirrored, so the data is constant across it), x-ray of a wide blob "
