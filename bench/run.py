@@ -11,8 +11,8 @@ import memory
 import orbit
 import speed
 
-# speed: scenes S1-S3 by stage, against the FFT lower bound and VTK (issue 6); VTK missing only leaves its column
-# cluster: a 36-frame orbit on 1 and 2 local Dask workers against the plain loop (issue 9)
+# speed: scenes S1-S3 by stage, against the FFT lower bound and VTK; VTK missing only leaves its column
+# cluster: a 36-frame orbit on 1 and 2 local Dask workers against the plain loop
 BENCHMARKS = {"orbit": orbit.main, "memory": memory.main, "speed": speed.main, "cluster": cluster.main}
 
 if __name__ == "__main__":

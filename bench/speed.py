@@ -1,4 +1,4 @@
-"""Benchmark (issue 6): seconds per frame of scenes S1-S3 and the CT head, split by stage, against the frame's FFT
+"""Benchmark: seconds per frame of scenes S1-S3 and the CT head, split by stage, against the frame's FFT
 lower bound and VTK's CPU ray caster.
 
 Each scene runs in its own process (its peak RSS is that process's VmHWM), fdrender and VTK apart. The
@@ -504,7 +504,7 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
                   "VTK frame (median)", "VTK peak RSS", "fdrender / VTK"], main_rows)
     split = table(["scene", *STAGES, "rest", "frame (mean)", *(f"{k} (worker thread)" for k in OVERLAPPED),
                    "samples composited", "compositing per sample", "its CPU time per sample"], split_rows)
-    targets = table(["scene", "target (issue 6)", "measured", ""], target_rows)
+    targets = table(["scene", "target", "measured", ""], target_rows)
     details = table(["scene", "spectrum of (z×y×x)", "prepare", "slices (first view)", "intermediate image",
                      "inverse FFTs (orbit)"], detail_rows)
     orbit = ", ".join(f"{name} {frames[name]} azimuths" for name in results)

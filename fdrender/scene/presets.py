@@ -16,7 +16,7 @@ _BONE = (0.96, 0.92, 0.84)
 _SKIN = (0.93, 0.70, 0.57)
 _FLESH = (0.78, 0.33, 0.26)
 
-# CT presets in HU: air is -1000, fat about -100, water 0, soft tissue 20..80, bone 300..3000.
+# CT presets in HU: air is -1000, fat about -100, water 0, soft tissue from 20 to 80, bone from 300 to 3000.
 # Each is zero outside its ramp, so what it does not name stays invisible.
 CT_PRESETS: dict[str, tuple[Point, ...]] = {
     "ct-bone": (
