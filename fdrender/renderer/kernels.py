@@ -647,3 +647,49 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
             elif estimate < -width:
                 side[p] = -1
         before_previous[p], previous[p] = p1, estimate
+
+
+@_jit
+def sample_on_rays(channels, top, left, rows, cols, order, k_in, k_out, c0, c1, dk, transmittance, out, weights):
+    """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
+    renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
+    it), and its value there is the Lagrange interpolant of degree order - 1 through order x order window
+    samples around it (a stencil beside the window's edge moves inside it, so one-sided there; a window
+    narrower than order uses all it has). weights[p]: the share of the cell [c0, c1] (k) the ray spends in
+    its kept k interval [k_in[p], k_out[p]], per dk; 0 (and out 0) where it spends none or the ray is opaque
+    (transmittance[p] == 0). Interpolation in float64, out in its own dtype."""
+    n_c, n_i, n_j = channels.shape
+    size_i, size_j = min(order, n_i), min(order, n_j)
+    wr = np.empty(order)
+    wc = np.empty(order)
+    for p in range(rows.shape[0]):
+        w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
+        fr, fc = rows[p] - top, cols[p] - left
+        if not w > 0 or transmittance[p] == 0 or n_i == 0 or n_j == 0 or fr < -1 or fc < -1 or fr > n_i or fc > n_j:
+            weights[p] = 0
+            for c in range(n_c):
+                out[c, p] = 0
+            continue
+        weights[p] = w
+        si = min(max(int(np.floor(fr)) - (size_i - 1) // 2, 0), n_i - size_i)
+        sj = min(max(int(np.floor(fc)) - (size_j - 1) // 2, 0), n_j - size_j)
+        for a in range(size_i):
+            weight = 1.0
+            for b in range(size_i):
+                if b != a:
+                    weight *= (fr - (si + b)) / (a - b)
+            wr[a] = weight
+        for a in range(size_j):
+            weight = 1.0
+            for b in range(size_j):
+                if b != a:
+                    weight *= (fc - (sj + b)) / (a - b)
+            wc[a] = weight
+        for c in range(n_c):
+            total = 0.0
+            for a in range(size_i):
+                row = 0.0
+                for b in range(size_j):
+                    row += wc[b] * np.float64(channels[c, si + a, sj + b])
+                total += wr[a] * row
+            out[c, p] = total

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fdrender.errors import SceneError
-from fdrender.renderer import modes, optics
+from fdrender.renderer import final_rays, modes, optics
 from fdrender.scene import Scene
 
 # Below this transmittance (2^-24, float32's resolution next to 1) a ray is opaque.
@@ -38,7 +38,21 @@ class Composite(modes.Mode):
             if acc.lights is not None:
                 acc.gradient = np.zeros((3,) + shape, dtype=dtype)
 
+    def bracket(self, acc, prepared, scene: Scene, plan) -> None:
+        """Composite on each final pixel's own ray where the transfer function is sharp against the data and the
+        image's rate (renderer/final_rays.py); else into the intermediate image, warped."""
+        if final_rays.chosen(prepared, scene, plan):
+            acc.bracket = final_rays.start(acc, prepared, scene, plan, self.needs_gradients(scene))
+
+    def on_final_rays(self, intermediate, rows, cols, filter, prepared, scene: Scene, plan) -> np.ndarray:
+        if final_rays.chosen(prepared, scene, plan):  # composited on the final rays already
+            return intermediate
+        return self.warp(intermediate, rows, cols, filter)
+
     def accumulate(self, acc, values, rows, cols, path, gradient, k) -> None:
+        if acc.bracket is not None:
+            final_rays.accumulate(acc.bracket, values, rows, cols, gradient, k)
+            return
         if acc.tf.integration == "preintegrated":
             _composite_segments(acc, values, gradient, rows, cols, path)
             return
@@ -63,11 +77,15 @@ class Composite(modes.Mode):
 
     def finished(self, acc, region) -> bool:
         """Every ray is opaque: what lies behind adds less than float32 resolves."""
+        if acc.bracket is not None:
+            return final_rays.finished(acc.bracket, _OPAQUE)
         transmittance = acc.transmittance[region]
         return transmittance.size == 0 or float(transmittance.max()) < _OPAQUE
 
     def finish(self, acc) -> np.ndarray:
-        """Premultiplied RGBA (4, ...)."""
+        """Premultiplied RGBA (4, ...); on the final rays, the final image's."""
+        if acc.bracket is not None:
+            return final_rays.finish(acc.bracket)
         return np.concatenate([acc.color, (1 - acc.transmittance)[None]])
 
     def rgba(self, channels, coverage, background) -> np.ndarray:

@@ -1,0 +1,158 @@
+"""Composite on each final pixel's own ray: the rule that chooses it over warping a composited intermediate image,
+and the per-pixel compositing state (docs/accuracy.md, "Sharp transfer functions").
+
+A composited intermediate image holds what the transfer function made of the slices: where the transfer function
+is sharp against the data, that image has edges finer than its samples, and the final warp's resampling of it is
+the frame's largest error (0.25 relative RMS on blobs under a triangular opacity peak of half-width 0.02, whatever
+the sampling distance). The slices themselves are band-limited and sampled at the image's rate: interpolated at
+each final pixel's ray before classification (kernels.sample_on_rays, Lagrange of degree ORDER - 1), every sample
+is classified where the pixel's own ray P + t f is (docs/design.md §1), and nothing classified is resampled.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from fdrender.renderer import methods, modes, view
+from fdrender.scene import Scene, TransferFunction
+
+# Samples per axis of the interpolation on the final rays: degree 5, whose error on a Gaussian of sigma 1.5
+# intermediate samples is below 1e-4 of its peak (tests/test_final_rays.py); 4 (cubic) was 10x worse there.
+ORDER = 6
+# The rule: composite on the final rays where the transfer function's steepest opacity or premultiplied colour
+# slope (per unit value), times the data's steepest gradient (value per voxel unit), over the intermediate image's
+# samples per voxel unit, exceeds this: the change of classified opacity per intermediate sample past which the
+# warp's error was measured to exceed pre-integrated sampling's at sampling distance 0.5 (docs/accuracy.md).
+SHARP = 0.05
+_GRADIENTS: dict = {}
+
+
+def sharpness(tf: TransferFunction) -> float:
+    """The steepest slope of the transfer function's opacity or premultiplied colour, per unit value (inf at a
+    step: two points at one value with different opacity or colour)."""
+    points = tf.points
+    steepest = 0.0
+    for a, b in zip(points, points[1:]):
+        change = max([abs(b.opacity - a.opacity)]
+                     + [abs(cb * b.opacity - ca * a.opacity) for ca, cb in zip(a.color, b.color, strict=True)])
+        if change == 0:
+            continue
+        width = b.value - a.value
+        steepest = max(steepest, change / width if width > 0 else math.inf)
+    return steepest
+
+
+def data_gradient(prepared) -> float:
+    """The data's steepest gradient, value per voxel unit: the largest difference of neighbouring samples per axis
+    (the spectrum's inverse for fourier, the spatial filters' data otherwise), per the axis's spacing, combined
+    over the axes (an upper bound of the samples' gradient norm). Kept while the prepared data lives."""
+    data = prepared.spectrum
+    cached = _GRADIENTS.get("entry")
+    if cached is not None and cached[0]() is data:
+        return cached[1]
+    if np.iscomplexobj(data.data):
+        samples = np.fft.irfftn(data.data, s=data.padded_shape)
+    else:
+        samples = data.data
+    region = tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape, strict=True))
+    samples = samples[region]
+    unit = view.voxel_unit(prepared.spacing)
+    steepest = 0.0
+    for array_axis in range(3):
+        if samples.shape[array_axis] > 1:
+            largest = float(np.abs(np.diff(samples, axis=array_axis)).max())
+            steepest += (largest / float(prepared.spacing[2 - array_axis]) * unit) ** 2
+    gradient = math.sqrt(steepest)
+    _GRADIENTS["entry"] = (weakref.ref(data), gradient)
+    return gradient
+
+
+def image_rate(prepared, plan) -> float:
+    """Intermediate samples per voxel unit, the coarser axis's (camera.zoom times render.warp_oversampling, or
+    a little more: the grids are FFT-friendly lengths)."""
+    unit = view.voxel_unit(prepared.spacing)
+    return min(unit / (grid.delta * float(prepared.spacing[axis]))
+               for grid, axis in zip(plan.grids, (plan.fact.i, plan.fact.j), strict=True))
+
+
+def change_per_sample(prepared, scene: Scene, plan) -> float:
+    """The rule's measure: classified opacity change per intermediate sample where the data is steepest."""
+    return sharpness(scene.transfer_function) * data_gradient(prepared) / image_rate(prepared, plan)
+
+
+def chosen(prepared, scene: Scene, plan) -> bool:
+    """Whether this composite frame composites on its final rays (SHARP). Not for classic shear-warp (its own
+    algorithm), nor where a crop box or clip planes cut the rays (the warp keeps those)."""
+    render = scene.render
+    if render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None:
+        return False
+    if plan.region is not None and plan.region.cut:
+        return False
+    return change_per_sample(prepared, scene, plan) > SHARP
+
+
+@dataclass
+class FinalRays:
+    """Per final pixel (flat): its intermediate-image coordinates, the k interval its ray keeps, and the final
+    image being composited (`image`, an accumulator of the frame's shape)."""
+
+    image: modes.Accumulator
+    rows: np.ndarray
+    cols: np.ndarray
+    k_in: np.ndarray
+    k_out: np.ndarray
+    cells: dict  # slice position k -> its cell (k0, k1)
+    dk: float
+    shaded: bool  # the gradients are sampled too
+
+
+def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool) -> FinalRays:
+    """The final-ray state of a frame whose slice pass composites on its final pixels."""
+    grid_i, grid_j = plan.grids
+    fact = plan.fact
+    shape = plan.base[0].shape
+    rows = ((plan.base[0] - grid_i.start) / grid_i.delta).ravel()
+    cols = ((plan.base[1] - grid_j.start) / grid_j.delta).ravel()
+    step = np.asarray(fact.direction) / fact.direction[fact.k]
+    region = plan.region if plan.region is not None else view.box_region(prepared.spectrum.shape[::-1])
+    k_in, k_out = view.kept_span(plan.origins, step, fact.k, region)
+    image = modes.new_accumulator("composite", shape, acc.transmittance.dtype, acc.sampling_distance, acc.tf,
+                                  lights=acc.lights, voxel_unit=acc.voxel_unit, cut=True)
+    image.compiled = acc.compiled
+    cells = {float(k): (float(c[0]), float(c[1])) for k, c in zip(plan.positions, plan.cells, strict=True)}
+    return FinalRays(image=image, rows=rows, cols=cols, k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
+                     k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
+                     shaded=gradients)
+
+
+def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, gradient, k: float) -> None:
+    """Composite one slice window (values at intermediate [rows, cols]) on the final rays."""
+    image = state.image
+    top, left = rows.start or 0, cols.start or 0
+    stack = values[None] if gradient is None or not state.shaded else np.concatenate(
+        [values[None], np.asarray(gradient, dtype=values.dtype)])
+    stack = np.ascontiguousarray(stack)
+    count = state.rows.size
+    out = np.empty((stack.shape[0], count), dtype=values.dtype)
+    weights = np.empty(count, dtype=values.dtype)
+    c0, c1 = state.cells[float(k)]
+    modes.compiled_kernels().sample_on_rays(stack, float(top), float(left), state.rows, state.cols, ORDER,
+                                            state.k_in, state.k_out, c0, c1, state.dk,
+                                            image.transmittance.reshape(-1), out, weights)
+    shape = image.transmittance.shape
+    sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
+    modes.accumulate(image, out[0].reshape(shape), slice(None), slice(None), weights.reshape(shape),
+                     sampled_gradient, k)
+
+
+def finished(state: FinalRays, opaque: float) -> bool:
+    return float(state.image.transmittance.max()) < opaque
+
+
+def finish(state: FinalRays) -> np.ndarray:
+    """The final image's premultiplied RGBA (4, H, W), as the warp would have given it."""
+    return np.concatenate([state.image.color, (1 - state.image.transmittance)[None]])
