@@ -20,9 +20,11 @@ import numpy as np
 from fdrender.renderer import methods, modes, view
 from fdrender.scene import Scene, TransferFunction
 
-# Samples per axis of the interpolation on the final rays: degree 5, whose error on a Gaussian of sigma 1.5
-# intermediate samples is below 1e-4 of its peak (tests/test_final_rays.py); 4 (cubic) was 10x worse there.
-ORDER = 6
+# Samples per axis of the interpolation on the final rays (cubic Lagrange). On blobs under a peak of half-width
+# 0.02 at sampling distance 0.5 (pre-integrated) the frame's error was 6.5e-3 (cubic) against 6.1e-3 (quintic) at
+# 1 intermediate sample per voxel unit, 7.0e-3 against 5.6e-3 at 0.6: the slices' own error dominates, and
+# cubic takes 16 taps a sample to quintic's 36.
+ORDER = 4
 # The rule: composite on the final rays where the transfer function's steepest opacity or premultiplied colour
 # slope (per unit value), times the data's steepest gradient (value per voxel unit), over the intermediate image's
 # samples per voxel unit, exceeds this: the change of classified opacity per intermediate sample past which the
@@ -95,6 +97,19 @@ def chosen(prepared, scene: Scene, plan) -> bool:
     return change_per_sample(prepared, scene, plan) > SHARP
 
 
+def visible_range(tf: TransferFunction) -> tuple[float, float]:
+    """(lo, hi): outside it the transfer function's opacity is 0 (the points beside the first and last point of
+    nonzero opacity; +-inf where the end points themselves are opaque: they hold beyond)."""
+    points = tf.points
+    opaque = [n for n, point in enumerate(points) if point.opacity > 0]
+    if not opaque:
+        return math.inf, -math.inf
+    first, last = opaque[0], opaque[-1]
+    lo = -math.inf if first == 0 else points[first - 1].value
+    hi = math.inf if last == len(points) - 1 else points[last + 1].value
+    return float(lo), float(hi)
+
+
 @dataclass
 class FinalRays:
     """Per final pixel (flat): its intermediate-image coordinates, the k interval its ray keeps, and the final
@@ -108,6 +123,11 @@ class FinalRays:
     cells: dict  # slice position k -> its cell (k0, k1)
     dk: float
     shaded: bool  # the gradients are sampled too
+    visible: tuple[float, float]  # the values where the transfer function's opacity is not 0 (visible_range)
+    first_i: np.ndarray  # each pixel's stencil (kernels.lagrange_weights of rows and cols)
+    first_j: np.ndarray
+    weights_i: np.ndarray
+    weights_j: np.ndarray
 
 
 def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool) -> FinalRays:
@@ -124,9 +144,16 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
                                   lights=acc.lights, voxel_unit=acc.voxel_unit, cut=True)
     image.compiled = acc.compiled
     cells = {float(k): (float(c[0]), float(c[1])) for k, c in zip(plan.positions, plan.cells, strict=True)}
-    return FinalRays(image=image, rows=rows, cols=cols, k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
+    kernels = modes.compiled_kernels()
+    stencils = []
+    for positions in (rows, cols):
+        first, weights = np.empty(positions.size, dtype=np.int64), np.empty((positions.size, ORDER))
+        kernels.lagrange_weights(positions, ORDER, first, weights)
+        stencils += [first, weights]
+    return FinalRays(image=image, rows=rows, cols=cols, first_i=stencils[0], weights_i=stencils[1],
+                     first_j=stencils[2], weights_j=stencils[3], k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
-                     shaded=gradients)
+                     shaded=gradients, visible=visible_range(acc.tf))
 
 
 def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, gradient, k: float) -> None:
@@ -140,9 +167,10 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     out = np.empty((stack.shape[0], count), dtype=values.dtype)
     weights = np.empty(count, dtype=values.dtype)
     c0, c1 = state.cells[float(k)]
-    modes.compiled_kernels().sample_on_rays(stack, float(top), float(left), state.rows, state.cols, ORDER,
-                                            state.k_in, state.k_out, c0, c1, state.dk,
-                                            image.transmittance.reshape(-1), out, weights)
+    previous = image.value.reshape(-1) if image.value is not None else np.full(count, np.nan, dtype=values.dtype)
+    modes.compiled_kernels().sample_on_rays(stack, int(top), int(left), state.rows, state.cols, state.first_i,
+                                            state.first_j, state.weights_i, state.weights_j, state.k_in, state.k_out, c0, c1, state.dk,
+                                            image.transmittance.reshape(-1), previous, *state.visible, out, weights)
     shape = image.transmittance.shape
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
     modes.accumulate(image, out[0].reshape(shape), slice(None), slice(None), weights.reshape(shape),

@@ -649,16 +649,43 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
         before_previous[p], previous[p] = p1, estimate
 
 
+@_inline
+def _lagrange(x, start, size, out):
+    """Lagrange weights at x of the nodes start .. start + size - 1."""
+    for a in range(size):
+        weight = 1.0
+        for b in range(size):
+            if b != a:
+                weight *= (x - (start + b)) / (a - b)
+        out[a] = weight
+
+
 @_jit
-def sample_on_rays(channels, top, left, rows, cols, order, k_in, k_out, c0, c1, dk, transmittance, out, weights):
+def lagrange_weights(positions, order, first, weights):
+    """Per position: the first node of its centred stencil of `order` nodes, floor(x) - (order - 1) // 2, and
+    the Lagrange weights at x of that stencil (the slices' windows move by whole samples, so these hold for
+    every window whose stencil lies inside it)."""
+    for p in range(positions.shape[0]):
+        x = positions[p]
+        first[p] = int(np.floor(x)) - (order - 1) // 2
+        _lagrange(x, first[p], order, weights[p])
+
+
+@_jit
+def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
+                   transmittance, previous, visible_lo, visible_hi, out, weights):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
-    it), and its value there is the Lagrange interpolant of degree order - 1 through order x order window
-    samples around it (a stencil beside the window's edge moves inside it, so one-sided there; a window
-    narrower than order uses all it has). weights[p]: the share of the cell [c0, c1] (k) the ray spends in
-    its kept k interval [k_in[p], k_out[p]], per dk; 0 (and out 0) where it spends none or the ray is opaque
-    (transmittance[p] == 0). Interpolation in float64, out in its own dtype."""
+    it), and its value there is the Lagrange interpolant through order x order window samples around it
+    (first_*, weights_*: lagrange_weights of rows and cols; a stencil beside the window's edge moves inside it,
+    one-sided there, and a window narrower than order uses all it has). weights[p]: the share of the cell
+    [c0, c1] (k) the ray spends in its kept k interval [k_in[p], k_out[p]], per dk; 0 (and out 0) where it
+    spends none or the ray is opaque (transmittance[p] == 0). Channels after the first (the gradient) only where
+    the value, or the segment from previous[p] (NaN: none) to it, meets [visible_lo, visible_hi], where the
+    transfer function's opacity is not 0 (elsewhere 0: nothing shows to be shaded or weighed). Interpolation in
+    float64, out in its dtype."""
     n_c, n_i, n_j = channels.shape
+    order = weights_i.shape[1]
     size_i, size_j = min(order, n_i), min(order, n_j)
     wr = np.empty(order)
     wc = np.empty(order)
@@ -671,25 +698,36 @@ def sample_on_rays(channels, top, left, rows, cols, order, k_in, k_out, c0, c1, 
                 out[c, p] = 0
             continue
         weights[p] = w
-        si = min(max(int(np.floor(fr)) - (size_i - 1) // 2, 0), n_i - size_i)
-        sj = min(max(int(np.floor(fc)) - (size_j - 1) // 2, 0), n_j - size_j)
-        for a in range(size_i):
-            weight = 1.0
-            for b in range(size_i):
-                if b != a:
-                    weight *= (fr - (si + b)) / (a - b)
-            wr[a] = weight
-        for a in range(size_j):
-            weight = 1.0
-            for b in range(size_j):
-                if b != a:
-                    weight *= (fc - (sj + b)) / (a - b)
-            wc[a] = weight
+        si, sj = first_i[p] - top, first_j[p] - left
+        inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
+        if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
+            for a in range(4):
+                wr[a], wc[a] = weights_i[p, a], weights_j[p, a]
+        else:
+            si = min(max(si, 0), n_i - size_i)
+            sj = min(max(sj, 0), n_j - size_j)
+            _lagrange(fr, si, size_i, wr)
+            _lagrange(fc, sj, size_j, wc)
         for c in range(n_c):
+            if c == 1:
+                low, high = out[0, p], out[0, p]
+                if not np.isnan(previous[p]):
+                    low, high = min(low, previous[p]), max(high, previous[p])
+                if high < visible_lo or low > visible_hi:
+                    for d in range(1, n_c):
+                        out[d, p] = 0
+                    break
             total = 0.0
-            for a in range(size_i):
-                row = 0.0
-                for b in range(size_j):
-                    row += wc[b] * np.float64(channels[c, si + a, sj + b])
-                total += wr[a] * row
+            if inner:
+                w0, w1, w2, w3 = wc[0], wc[1], wc[2], wc[3]
+                for a in range(4):
+                    r = channels[c, si + a]
+                    total += wr[a] * (w0 * np.float64(r[sj]) + w1 * np.float64(r[sj + 1]) + w2 * np.float64(r[sj + 2])
+                                      + w3 * np.float64(r[sj + 3]))
+            else:
+                for a in range(size_i):
+                    row = 0.0
+                    for b in range(size_j):
+                        row += wc[b] * np.float64(channels[c, si + a, sj + b])
+                    total += wr[a] * row
             out[c, p] = total
