@@ -32,7 +32,7 @@ def paper(out_dir: Path, quick: bool) -> None:
 @out_dir_opt
 @click.option("--quick", is_flag=True, help="A small grid of settings (for tests).")
 def accuracy(out_dir: Path, quick: bool) -> None:
-    """Error against seconds per frame for every method: x-ray of Gaussian blobs, shaded composite and iso of rho_ml, against analytic references."""
+    """Error against seconds per frame for every method: x-ray of Gaussian blobs, composite of blobs under a sharp transfer function, iso of rho_ml; against analytic references."""
     from fdrender.verify import accuracy as chart  # noqa: PLC0415
     for path in chart.run(out_dir, quick=quick):
         click.echo(f"wrote {path}")

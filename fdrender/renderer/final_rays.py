@@ -57,7 +57,7 @@ def data_gradient(prepared) -> float:
     if cached is not None and cached[0]() is data:
         return cached[1]
     if np.iscomplexobj(data.data):
-        samples = np.fft.irfftn(data.data, s=data.padded_shape)
+        samples = np.fft.irfftn(data.data, s=data.padded_shape, axes=(0, 1, 2))
     else:
         samples = data.data
     region = tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape, strict=True))
