@@ -1,0 +1,132 @@
+"""Composite on each final pixel's own ray (fdrender/renderer/final_rays.py): the interpolation onto the rays, the
+frame under a sharp transfer function against the converged per-pixel ray integral, and the rule that chooses it."""
+
+import math
+
+import numpy as np
+import pytest
+
+from fdrender.renderer import final_rays, kernels, pipeline
+from fdrender.run.prepare import prepare
+from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.verify import accuracy, reference
+
+N = 48  # the sharp chart panel's blobs (sigma 4 to 7 voxels: band-limited)
+CAMERA = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+SOFT = TransferFunction(points=(TFPoint(0.0, (1.0, 0.5, 0.2), 0.0), TFPoint(1.0, (0.2, 0.5, 1.0), 0.3)))
+
+
+@pytest.fixture(scope="module")
+def blobs():
+    field = reference.GaussianBlobs(tuple(accuracy.sharp_blobs(N)))
+    return field, field.sample((N,) * 3, (1.0, 1.0, 1.0)).astype(np.float32)
+
+
+def scene_for(tf: TransferFunction, sampling_distance: float = 0.5, **render) -> Scene:
+    return Scene(volume=VolumeSpec(shape=(N,) * 3), render=RenderSpec(sampling_distance=sampling_distance, **render),
+                 transfer_function=tf)
+
+
+def relative_rms(frame, ref) -> float:
+    return float(np.sqrt(np.mean((frame - ref) ** 2)) / np.sqrt(np.mean(ref**2)))
+
+
+def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
+    """The cubic Lagrange stencil reproduces a cubic in (i, j) to rounding wherever a ray sits, in the window or up to
+    a sample beside it (the stencil moves inside, one-sided); each ray's weight is the share of the cell it keeps,
+    and an opaque ray or one whose kept interval misses the cell gets weight 0 and value 0."""
+    n_i, n_j = 9, 7
+    i, j = np.meshgrid(np.arange(n_i, dtype=np.float64), np.arange(n_j, dtype=np.float64), indexing="ij")
+
+    def cubic(a, b):
+        return 0.3 + 0.2 * a - 0.05 * a**2 + 0.004 * a**3 - 0.1 * b + 0.02 * a * b**2 + 0.003 * b**3
+
+    channels = np.stack([cubic(i, j), 2 * cubic(j, i)])  # two channels (the value and a gradient component)
+    top, left = 3, 5  # the window's place in the intermediate image
+    rows = top + np.array([0.0, 2.3, 4.5, 8.9, -0.7, 8.6, 4.0, 4.0, 1.0])
+    cols = left + np.array([0.0, 1.7, 3.2, 6.0, 2.0, -0.5, 6.8, 3.0, 3.0])
+    count = rows.size
+    first_i, first_j = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+    weights_i, weights_j = np.empty((count, 4)), np.empty((count, 4))
+    kernels.lagrange_weights(rows, 4, first_i, weights_i)
+    kernels.lagrange_weights(cols, 4, first_j, weights_j)
+    k_in, k_out = np.full(count, -10.0), np.full(count, 10.0)
+    k_in[6], k_out[7] = 2.25, 1.0  # ray 6 keeps the last three quarters of the cell [2, 3], ray 7 none of it
+    transmittance = np.ones(count)
+    transmittance[8] = 0
+    out, weights = np.empty((2, count)), np.empty(count)
+    kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out,
+                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, out, weights)
+    a, b = rows - top, cols - left
+    kept = slice(0, 7)
+    np.testing.assert_allclose(out[0, kept], cubic(a, b)[kept], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out[1, kept], 2 * cubic(b, a)[kept], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(weights, [1, 1, 1, 1, 1, 1, 0.75, 0, 0])
+    np.testing.assert_array_equal(out[:, 7:], 0)
+
+
+def test_sharp_transfer_function_within_2e_2_of_the_per_pixel_ray_integral(blobs):
+    """Blobs under a triangular opacity peak of half-width 0.02 at sampling distance 0.5, pre-integrated: within 2e-2
+    relative RMS of the converged per-pixel ray integral (measured 5.0e-3, 4.9e-3 against a reference at step 1/128;
+    the default step 1/32 is 8.5e-4 from that). The warp of a composited intermediate image, what the frame was
+    before, is 0.34 off: the classified image is sharper than its samples."""
+    field, volume = blobs
+    scene = scene_for(accuracy.sharp_transfer_function("preintegrated"))
+    prepared = prepare(scene, volume)
+    assert final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, CAMERA))
+    ref = reference.render(field, scene, CAMERA).rgba
+    error = relative_rms(pipeline.render_frame(prepared, scene, CAMERA).rgba, ref)
+    assert error < 2e-2, error
+    warped = relative_rms(_warped(prepared, scene), ref)
+    assert warped > 10 * error, (warped, error)
+
+
+def _warped(prepared, scene, camera=CAMERA) -> np.ndarray:
+    saved = final_rays.SHARP
+    final_rays.SHARP = math.inf
+    try:
+        return pipeline.render_frame(prepared, scene, camera).rgba
+    finally:
+        final_rays.SHARP = saved
+
+
+def test_rule_keeps_the_warp_for_a_soft_transfer_function(blobs):
+    """A transfer function that ramps over the whole value range (0.3 opacity per unit value) times the data's
+    steepest gradient (0.195 per voxel unit) changes opacity by 0.06 per voxel unit: 0.03 per intermediate sample at
+    zoom 2, below final_rays.SHARP, so the frame is warped as before, to the bit and at no extra cost. The sharp
+    peak's measure is 83x that (2.44), far above it."""
+    _, volume = blobs
+    soft, sharp = scene_for(SOFT), scene_for(accuracy.sharp_transfer_function())
+    prepared = prepare(soft, volume)
+    zoom2 = CameraSpec(azimuth=30, elevation=20, zoom=2, size=(36, 36))
+    plan = pipeline.plan_view(prepared, soft, zoom2)
+    assert final_rays.change_per_sample(prepared, soft, plan) < final_rays.SHARP
+    assert not final_rays.chosen(prepared, soft, plan)
+    np.testing.assert_array_equal(pipeline.render_frame(prepared, soft, zoom2).rgba, _warped(prepared, soft, zoom2))
+    assert final_rays.change_per_sample(prepared, sharp, plan) > 40 * final_rays.SHARP
+    assert final_rays.chosen(prepared, sharp, plan)
+
+
+def test_rule_leaves_cropped_frames_and_classic_shear_warp_to_the_warp(blobs):
+    """A crop box (its clipped spans are the warp path's) and 'standard' (classic shear-warp, its own algorithm) are
+    never composited on the final rays, however sharp the transfer function."""
+    _, volume = blobs
+    tf = accuracy.sharp_transfer_function()
+    cropped = Scene(volume=VolumeSpec(shape=(N,) * 3, crop=((-10.0, -10.0, -10.0), (10.0, 10.0, 10.0))),
+                    render=RenderSpec(sampling_distance=0.5), transfer_function=tf)
+    standard = scene_for(tf, method="standard")
+    for scene in (cropped, standard):
+        prepared = prepare(scene, volume)
+        assert not final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, CAMERA))
+
+
+def test_sharpness_and_visible_range_of_a_transfer_function():
+    """The steepest opacity or premultiplied colour slope per unit value (a step: inf), and the values outside which
+    opacity is 0."""
+    peak = accuracy.sharp_transfer_function(half_width=0.02)
+    assert final_rays.sharpness(peak) == pytest.approx(0.5 / 0.02)
+    assert final_rays.visible_range(peak) == (0.48, 0.52)
+    assert final_rays.sharpness(SOFT) == pytest.approx(0.3)
+    assert final_rays.visible_range(SOFT) == (0.0, math.inf)
+    step = TransferFunction(points=(TFPoint(0.2, opacity=0.0), TFPoint(0.2, opacity=0.4)))
+    assert final_rays.sharpness(step) == math.inf
