@@ -13,7 +13,7 @@ from fdrender.verify import accuracy
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """One quick run through the CLI, shared by the tests below (about 6 s: three panels, every method)."""
+    """One quick run through the CLI, shared by the tests below (about 15 s: three panels, every method)."""
     out = tmp_path_factory.mktemp("accuracy")
     result = run("bench", "accuracy", "--quick", "--out", str(out))
     return out, result
@@ -33,17 +33,22 @@ def rows_of(out):
 
 
 def test_csv_has_a_row_per_setting_with_finite_positive_values(quick):
-    """The CSV's header is accuracy.COLUMNS and it has exactly one row per panel, method, sampling distance and zoom
-    of the quick settings ('standard' once per zoom); every time and error is finite and positive, normal errors only
-    for iso and below 90 degrees."""
+    """The CSV's header is accuracy.COLUMNS and it has exactly one row per panel, method, sampling distance, zoom and
+    (sharp panel) integration of the quick settings ('standard' once per zoom and integration); every time and
+    error is finite and positive, normal errors only for iso and below 90 degrees."""
     out, _ = quick
     rows = rows_of(out)
     assert list(rows[0]) == list(accuracy.COLUMNS)
     settings = accuracy.QUICK
-    distances = {m: ([accuracy.SLICE] if m == "standard" else [f"{sd:g}" for sd in settings.sampling_distances])
-                 for m in METHODS}
-    expected = {(p, m, sd, z) for p in accuracy.PANELS for m in METHODS for sd in distances[m] for z in settings.zooms}
-    keys = [(r["panel"], r["method"], r["sampling_distance"], float(r["zoom"])) for r in rows]
+
+    def distances(panel, method):
+        if method == "standard":
+            return [accuracy.SLICE]
+        return [f"{sd:g}" for sd in (settings.sharp_distances if panel == "sharp" else settings.sampling_distances)]
+
+    expected = {(p, m, sd, z, i) for p in accuracy.PANELS for m in METHODS for sd in distances(p, m)
+                for z in settings.zooms for i in (accuracy.INTEGRATIONS if p == "sharp" else ("",))}
+    keys = [(r["panel"], r["method"], r["sampling_distance"], float(r["zoom"]), r["integration"]) for r in rows]
     assert sorted(keys) == sorted(expected)  # each exactly once; 'standard' once per zoom, sd "slice"
     for r in rows:
         columns = ("seconds", "error", "normal_error") if r["panel"] == "iso" else ("seconds", "error")
@@ -77,19 +82,49 @@ def test_fourier_has_the_lowest_xray_error_at_every_setting(quick):
         assert errors["fourier"] * 100 < standard[setting[1]], (setting, errors, standard)
 
 
-def test_ml_panels_measure_the_whole_error_against_the_analytic_field(quick):
+def test_iso_panel_measures_the_whole_error_against_the_analytic_field(quick):
     """rho_ml on 17^3 (quick) is mostly aliasing: every method is far from the analytic field (measured
-    relative RMS 0.21 to 0.26 shaded, 0.47 to 0.59 iso; normals 55 to 76 degrees off), but not at random:
-    the approximating B-spline, which blurs, is the worst of the shear-warp filters in both."""
+    relative RMS 0.47 to 0.59 iso; normals 55 to 76 degrees off), but not at random: the approximating
+    B-spline, which blurs, is the worst of the shear-warp filters."""
     out, _ = quick
-    rows = [r for r in rows_of(out) if r["panel"] in ("shaded", "iso")]
+    rows = [r for r in rows_of(out) if r["panel"] == "iso"]
     for r in rows:
         assert 0.1 < float(r["error"]) < 1, r
-    for panel in ("shaded", "iso"):
-        for zoom in ("1", "2"):
-            errors = {r["method"]: float(r["error"]) for r in rows
-                      if r["panel"] == panel and r["zoom"] == zoom and r["sampling_distance"] == "0.5"}
-            assert max(errors, key=errors.get) == "bspline", (panel, zoom, errors)
+    for zoom in ("1", "2"):
+        errors = {r["method"]: float(r["error"]) for r in rows if r["zoom"] == zoom and r["sampling_distance"] == "0.5"}
+        assert max(errors, key=errors.get) == "bspline", (zoom, errors)
+
+
+def test_sharp_panel_pre_integration_beats_point_sampling_for_every_method(quick):
+    """Under the sharp peak the point rule misses what lies between samples: every method's pre-integrated frame
+    is closer to the converged ray integral than its point-sampled one at each setting, and the interpolating
+    filters' at least 4x (quick, 24^3 blobs of sigma 2 to 3.5: 5x to 8.7x; fourier 0.41 point against 0.054
+    pre-integrated at sd 0.5, zoom 1). The blurring ones gain less (bspline 1.6x to 2.4x, linear 2.1x to 3.1x,
+    'standard' 1.4x to 1.7x): their own interpolation error is most of theirs. Fourier's pre-integrated error
+    halves from sd 1 to sd 0.5 (0.126 to 0.054)."""
+    out, _ = quick
+    rows = [r for r in rows_of(out) if r["panel"] == "sharp"]
+    by = {(r["method"], r["sampling_distance"], r["zoom"], r["integration"]): float(r["error"]) for r in rows}
+    for (method, distance, zoom, integration), error in by.items():
+        if integration == "preintegrated":
+            gain = 1.2 if method in ("bspline", "linear", "standard") else 4
+            assert gain * error < by[(method, distance, zoom, "point")], (method, distance, zoom, error)
+    for zoom in ("1", "2"):
+        assert 2 * by[("fourier", "0.5", zoom, "preintegrated")] < by[("fourier", "1", zoom, "preintegrated")]
+
+
+def test_equal_error_speedups_take_each_methods_fastest_setting_that_reaches_the_error():
+    """For each level, each method's fastest row at or below it (any sampling distance or integration), or None."""
+    Row = accuracy.Row
+    rows = [Row("fourier", 1.0, 1.0, 0.1, 0.3, "sharp", integration="point"),
+            Row("fourier", 0.5, 1.0, 0.2, 0.05, "sharp", integration="preintegrated"),
+            Row("fourier", 0.25, 1.0, 0.4, 0.01, "sharp", integration="preintegrated"),
+            Row("linear", 0.5, 1.0, 0.15, 0.04, "sharp", integration="preintegrated"),
+            Row("linear", 0.25, 1.0, 0.3, 0.03, "sharp", integration="point")]
+    (zoom, level, fourier, others), = accuracy.equal_error_speedups(rows, (0.05,))
+    assert (zoom, level, fourier) == (1.0, 0.05, rows[1])
+    assert others["linear"] == rows[3]
+    assert others["cubic"] is None
 
 
 def test_chart_is_a_png(quick):
