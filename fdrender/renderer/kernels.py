@@ -731,3 +731,22 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
                         row += wc[b] * np.float64(channels[c, si + a, sj + b])
                     total += wr[a] * row
             out[c, p] = total
+
+
+@_jit
+def largest_steps(samples, out):
+    """out[a]: the largest |difference| of neighbouring samples along array axis a of the 3D samples (one pass,
+    no temporaries; final_rays.data_gradient)."""
+    n0, n1, n2 = samples.shape
+    s0 = s1 = s2 = 0.0
+    for a in range(n0):
+        for b in range(n1):
+            for c in range(n2):
+                v = np.float64(samples[a, b, c])
+                if a + 1 < n0:
+                    s0 = max(s0, abs(np.float64(samples[a + 1, b, c]) - v))
+                if b + 1 < n1:
+                    s1 = max(s1, abs(np.float64(samples[a, b + 1, c]) - v))
+                if c + 1 < n2:
+                    s2 = max(s2, abs(np.float64(samples[a, b, c + 1]) - v))
+    out[0], out[1], out[2] = s0, s1, s2
