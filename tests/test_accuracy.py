@@ -13,7 +13,7 @@ from fdrender.verify import accuracy
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
-    """One quick run through the CLI, shared by the tests below (about 15 s: three panels, every method)."""
+    """One quick run through the CLI, shared by the tests below (40 s on the loaded 2-core machine: three panels, every method)."""
     out = tmp_path_factory.mktemp("accuracy")
     result = run("bench", "accuracy", "--quick", "--out", str(out))
     return out, result

@@ -330,7 +330,7 @@ def draw_chart(rows: list[Row], path: Path, title: str) -> Path:
               "cubic": ("C4", "D"), "d0c3-4ef": ("C5", "P"), "standard": ("k", "*")}
     zooms = sorted({r.zoom for r in rows})
     names = [p for p in PANELS if any(r.panel == p for r in rows)]
-    figure = Figure(figsize=(5.2 * len(zooms), 4.2 * len(names)), layout="constrained")
+    figure = Figure(figsize=(5.6 * len(zooms), 4.4 * len(names)), layout="constrained")
     FigureCanvasAgg(figure)
     grid = figure.subplots(len(names), len(zooms), sharey="row", squeeze=False)
     for axes, name in zip(grid, names, strict=True):
@@ -354,7 +354,7 @@ def draw_chart(rows: list[Row], path: Path, title: str) -> Path:
             if "point" in integrations:
                 ax.plot([], [], color="0.3", ls="-", label="pre-integrated")
                 ax.plot([], [], color="0.3", ls="--", mfc="none", marker="o", label="point-sampled")
-                ax.legend(fontsize=7, loc="lower left", ncols=2)
+                ax.legend(fontsize=7, loc="lower left", ncols=2, framealpha=0.6)
             # one line's sampling distances
             for r in (r for r in measured if r.method == METHODS[0] and r.integration == integrations[0]):
                 ax.annotate(f"sd {r.sampling_distance:g}", (r.seconds, r.error), textcoords="offset points",
@@ -379,8 +379,8 @@ def run(out_dir: Path, quick: bool = False) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = measure_all(settings)
     title = (f"x-ray of {len(blobs(settings.n))} Gaussian blobs on {settings.n}^3 and iso 0.5 of rho_ml on "
-             f"{settings.ml_n}^3 (mirror), {len(settings.views)} oblique view(s), sd "
-             f"{', '.join(f'{s:g}' for s in settings.sampling_distances)}; sharp: unshaded composite of "
+             f"{settings.ml_n}^3 (mirror): {len(settings.views)} oblique view(s), sd "
+             f"{', '.join(f'{s:g}' for s in settings.sampling_distances)}\nsharp: unshaded composite of "
              f"{len(SHARP_BLOBS)} blobs on {settings.sharp_n}^3 under a triangular opacity peak of half-width "
              f"{SHARP_HALF_WIDTH:g}, one view, sd {', '.join(f'{s:g}' for s in settings.sharp_distances)}\n"
              "'standard': one sample per slice; spectrum/prefilter not timed")
