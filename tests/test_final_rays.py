@@ -8,7 +8,14 @@ import pytest
 
 from fdrender.renderer import final_rays, kernels, pipeline
 from fdrender.run.prepare import prepare
-from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
+from fdrender.scene import (
+    CameraSpec,
+    RenderSpec,
+    Scene,
+    TFPoint,
+    TransferFunction,
+    VolumeSpec,
+)
 from fdrender.verify import accuracy, reference
 
 N = 48  # the sharp chart panel's blobs (sigma 4 to 7 voxels: band-limited)
