@@ -152,7 +152,8 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
         kernels.lagrange_weights(positions, ORDER, first, weights)
         stencils += [first, weights]
     return FinalRays(image=image, rows=rows, cols=cols, first_i=stencils[0], weights_i=stencils[1],
-                     first_j=stencils[2], weights_j=stencils[3], k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
+                     first_j=stencils[2], weights_j=stencils[3],
+                     k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
                      shaded=gradients, visible=visible_range(acc.tf))
 
@@ -169,9 +170,10 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     weights = np.empty(count, dtype=values.dtype)
     c0, c1 = state.cells[float(k)]
     previous = image.value.reshape(-1) if image.value is not None else np.full(count, np.nan, dtype=values.dtype)
-    modes.compiled_kernels().sample_on_rays(stack, int(top), int(left), state.rows, state.cols, state.first_i,
-                                            state.first_j, state.weights_i, state.weights_j, state.k_in, state.k_out, c0, c1, state.dk,
-                                            image.transmittance.reshape(-1), previous, *state.visible, out, weights)
+    modes.compiled_kernels().sample_on_rays(
+        stack, int(top), int(left), state.rows, state.cols, state.first_i, state.first_j, state.weights_i,
+        state.weights_j, state.k_in, state.k_out, c0, c1, state.dk, image.transmittance.reshape(-1), previous,
+        *state.visible, out, weights)
     shape = image.transmittance.shape
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
     modes.accumulate(image, out[0].reshape(shape), slice(None), slice(None), weights.reshape(shape),
