@@ -19,7 +19,7 @@ from fdrender.scene import (
 from fdrender.verify import accuracy, reference
 
 N = 48  # the sharp chart panel's blobs (sigma 4 to 7 voxels: band-limited)
-CAMERA = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+CAMERA = CameraSpec(azimuth=30, elevation=20, zoom=1.5, size=(36, 36))
 SOFT = TransferFunction(points=(TFPoint(0.0, (1.0, 0.5, 0.2), 0.0), TFPoint(1.0, (0.2, 0.5, 1.0), 0.3)))
 
 
@@ -74,9 +74,9 @@ def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
 
 def test_sharp_transfer_function_within_2e_2_of_the_per_pixel_ray_integral(blobs):
     """Blobs under a triangular opacity peak of half-width 0.02 at sampling distance 0.5, pre-integrated: within 2e-2
-    relative RMS of the converged per-pixel ray integral (measured 5.0e-3, 4.9e-3 against a reference at step 1/128;
-    the default step 1/32 is 8.5e-4 from that). The warp of a composited intermediate image, what the frame was
-    before, is 0.34 off: the classified image is sharper than its samples."""
+    relative RMS of the converged per-pixel ray integral (measured 5.3e-3, 5.2e-3 against a reference at step 1/128;
+    the default step 1/32 is 9.0e-4 from that). The warp of a composited intermediate image, what the frame was
+    before, is 0.21 off: the classified image is sharper than its samples."""
     field, volume = blobs
     scene = scene_for(accuracy.sharp_transfer_function("preintegrated"))
     prepared = prepare(scene, volume)
@@ -114,17 +114,20 @@ def test_rule_keeps_the_warp_for_a_soft_transfer_function(blobs):
     assert final_rays.chosen(prepared, sharp, plan)
 
 
-def test_rule_leaves_cropped_frames_and_classic_shear_warp_to_the_warp(blobs):
-    """A crop box (its clipped spans are the warp path's) and 'standard' (classic shear-warp, its own algorithm) are
-    never composited on the final rays, however sharp the transfer function."""
+def test_rule_leaves_low_rates_and_classic_shear_warp_to_the_warp(blobs):
+    """Below final_rays.MIN_RATE intermediate samples per voxel unit (zoom 0.75 here) the slices' values are too
+    coarse to interpolate onto the rays, and 'standard' is classic shear-warp: both keep the warp, however sharp
+    the transfer function. A crop box does not: each final ray is cut to its own kept interval."""
     _, volume = blobs
     tf = accuracy.sharp_transfer_function()
+    standard, sharp = scene_for(tf, method="standard"), scene_for(tf)
     cropped = Scene(volume=VolumeSpec(shape=(N,) * 3, crop=((-10.0, -10.0, -10.0), (10.0, 10.0, 10.0))),
                     render=RenderSpec(sampling_distance=0.5), transfer_function=tf)
-    standard = scene_for(tf, method="standard")
-    for scene in (cropped, standard):
+    low = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+    for scene, camera, expected in ((standard, CAMERA, False), (sharp, low, False), (sharp, CAMERA, True),
+                                    (cropped, CAMERA, True)):
         prepared = prepare(scene, volume)
-        assert not final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, CAMERA))
+        assert final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, camera)) is expected
 
 
 def test_sharpness_and_visible_range_of_a_transfer_function():

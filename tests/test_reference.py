@@ -3,11 +3,13 @@
 The renders are checked in closed form, against fine numerical integrals, and against the pipeline where the
 pipeline must be exact (band-limited periodic data) or where it cannot be (ρ_ml, with the errors measured)."""
 
+import math
+
 import numpy as np
 import pytest
 
 from fdrender.io import phantoms
-from fdrender.renderer import pipeline, view
+from fdrender.renderer import final_rays, pipeline, view
 from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 from fdrender.verify import reference
@@ -135,6 +137,13 @@ def test_converged_composite_converges_as_the_step_squared():
             assert steps[2] < 2e-5 and steps[2] < steps[0] / 3
 
 
+@pytest.fixture
+def warp_path(monkeypatch):
+    """Composite into the intermediate image and warp it, whatever the transfer function (final_rays.SHARP = inf):
+    the tests of the intermediate image and of the warp."""
+    monkeypatch.setattr(final_rays, "SHARP", math.inf)
+
+
 def intermediate_rays(plan, shape, spacing):
     """World origins of the rays of the pipeline's intermediate image (on the plane k = k_ref)."""
     return (pipeline.intermediate_origins(plan) - (np.array(shape) - 1) / 2) * np.array(spacing)
@@ -144,7 +153,8 @@ def intermediate_rays(plan, shape, spacing):
                          ids=["xray", "mip", "composite", "shaded"])
 @pytest.mark.parametrize("sampling_distance", [1.0, 0.37])
 @pytest.mark.parametrize("camera_view", OBLIQUE, ids=["az30", "az100-roll30-zoom1.7"])
-def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, render, sampling_distance, camera_view):
+def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, render, sampling_distance, camera_view,
+                                                        warp_path):
     """fourier, boundary 'periodic', float64: the intermediate image (before the warp) is the same-quadrature
     reference on its own rays. Measured: 9e-16 relative RMS, 3e-14 at most (xray, whose values reach 40),
     at oblique views and fractional sampling distances. Rays that graze a face (a chord below 1e-6) are
@@ -227,7 +237,7 @@ def away_from_box_edges(camera, size, shape, spacing, pixels):
     return nearest > pixels
 
 
-def test_pipeline_frame_with_a_warp_is_bounded_by_the_warp():
+def test_pipeline_frame_with_a_warp_is_bounded_by_the_warp(warp_path):
     """At an oblique view the intermediate image is exact (above) and the frame differs from the
     same-quadrature reference by the warp alone. A shaded composite image is not band-limited (the
     transfer function's kinks, the specular power 32), so the quintic warp costs more than on an x-ray:

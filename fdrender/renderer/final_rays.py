@@ -30,6 +30,12 @@ ORDER = 4
 # samples per voxel unit, exceeds this: the change of classified opacity per intermediate sample past which the
 # warp's error was measured to exceed pre-integrated sampling's at sampling distance 0.5 (docs/accuracy.md).
 SHARP = 0.05
+# ...and where the slices hold at least this many samples per voxel unit: the rays interpolate the slices' values,
+# which near one sample per voxel carry data up to their Nyquist rate, where a cubic misses. Measured on rho_ml at
+# 41^3 (content up to 0.94 of Nyquist), shaded, against the converged integral: warped / on the final rays 0.122 /
+# 0.157 at zoom 0.8, 0.100 / 0.128 at 1, 0.086 / 0.087 at 1.5, 0.050 / 0.050 at 3 (band-limited blobs gain at
+# every zoom: 0.31 / 0.005 at zoom 0.75).
+MIN_RATE = 1.5
 _GRADIENTS: dict = {}
 
 
@@ -88,12 +94,13 @@ def change_per_sample(prepared, scene: Scene, plan) -> float:
 
 
 def chosen(prepared, scene: Scene, plan) -> bool:
-    """Whether this composite frame composites on its final rays (SHARP). Not for classic shear-warp (its own
-    algorithm), nor where a crop box or clip planes cut the rays (the warp keeps those)."""
+    """Whether this composite frame composites on its final rays (SHARP, MIN_RATE); not classic shear-warp (its own
+    algorithm). A crop box or clip planes cut each final ray to its own kept interval (view.kept_span), as the
+    warp path cuts the intermediate rays."""
     render = scene.render
     if render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None:
         return False
-    if plan.region is not None and plan.region.cut:
+    if image_rate(prepared, plan) < MIN_RATE:
         return False
     return change_per_sample(prepared, scene, plan) > SHARP
 
