@@ -97,20 +97,22 @@ def test_iso_panel_measures_the_whole_error_against_the_analytic_field(quick):
 
 def test_sharp_panel_pre_integration_beats_point_sampling_for_every_method(quick):
     """Under the sharp peak the point rule misses what lies between samples: every method's pre-integrated frame
-    is closer to the converged ray integral than its point-sampled one at each setting, and the interpolating
-    filters' at least 4x (quick, 24^3 blobs of sigma 2 to 3.5: 5x to 8.7x; fourier 0.41 point against 0.054
-    pre-integrated at sd 0.5, zoom 1). The blurring ones gain less (bspline 1.6x to 2.4x, linear 2.1x to 3.1x,
-    'standard' 1.4x to 1.7x): their own interpolation error is most of theirs. Fourier's pre-integrated error
-    halves from sd 1 to sd 0.5 (0.126 to 0.054)."""
+    is closer to the converged ray integral than its point-sampled one at each setting. At zoom 2 (on the final
+    rays) the interpolating filters gain at least 4x (quick, 24^3 blobs of sigma 2 to 3.5: 6x to 8.7x; fourier
+    0.46 point against 0.053 pre-integrated at sd 0.5), the blurring ones less (bspline 1.75x to 2.4x, linear
+    2.4x to 3.1x, 'standard' 1.4x): their own interpolation error is most of theirs; and fourier's error halves
+    from sd 1 to sd 0.5 (0.118 to 0.053). At zoom 1 the rule keeps the warp (final_rays.MIN_RATE), whose floor
+    every method shares (0.50 to 0.53 pre-integrated; 1.28x to 1.63x below point sampling)."""
     out, _ = quick
     rows = [r for r in rows_of(out) if r["panel"] == "sharp"]
     by = {(r["method"], r["sampling_distance"], r["zoom"], r["integration"]): float(r["error"]) for r in rows}
     for (method, distance, zoom, integration), error in by.items():
         if integration == "preintegrated":
-            gain = 1.2 if method in ("bspline", "linear", "standard") else 4
+            gain = 4 if zoom == "2" and method not in ("bspline", "linear", "standard") else 1.2
             assert gain * error < by[(method, distance, zoom, "point")], (method, distance, zoom, error)
-    for zoom in ("1", "2"):
-        assert 2 * by[("fourier", "0.5", zoom, "preintegrated")] < by[("fourier", "1", zoom, "preintegrated")]
+            if zoom == "1" and method != "standard":
+                assert 0.45 < error < 0.6, (method, distance, error)
+    assert 2 * by[("fourier", "0.5", "2", "preintegrated")] < by[("fourier", "1", "2", "preintegrated")]
 
 
 def test_equal_error_speedups_take_each_methods_fastest_setting_that_reaches_the_error():
