@@ -733,3 +733,105 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
             out_i[b] = di[b] * s_i * seen[b]
             out_j[b] = dj[b] * s_j * seen[b]
             out_k[b] = dk[b] * s_k * seen[b]
+
+@_inline
+def _lagrange(x, start, size, out):
+    """Lagrange weights at x of the nodes start .. start + size - 1."""
+    for a in range(size):
+        weight = 1.0
+        for b in range(size):
+            if b != a:
+                weight *= (x - (start + b)) / (a - b)
+        out[a] = weight
+
+
+@_jit
+def lagrange_weights(positions, order, first, weights):
+    """Per position: the first node of its centred stencil of `order` nodes, floor(x) - (order - 1) // 2, and
+    the Lagrange weights at x of that stencil (the slices' windows move by whole samples, so these hold for
+    every window whose stencil lies inside it)."""
+    for p in range(positions.shape[0]):
+        x = positions[p]
+        first[p] = int(np.floor(x)) - (order - 1) // 2
+        _lagrange(x, first[p], order, weights[p])
+
+
+@_jit
+def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
+                   transmittance, previous, visible_lo, visible_hi, out, weights):
+    """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
+    renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
+    it), and its value there is the Lagrange interpolant through order x order window samples around it
+    (first_*, weights_*: lagrange_weights of rows and cols; a stencil beside the window's edge moves inside it,
+    one-sided there, and a window narrower than order uses all it has). weights[p]: the share of the cell
+    [c0, c1] (k) the ray spends in its kept k interval [k_in[p], k_out[p]], per dk; 0 (and out 0) where it
+    spends none or the ray is opaque (transmittance[p] == 0). Channels after the first (the gradient) only where
+    the value, or the segment from previous[p] (NaN: none) to it, meets [visible_lo, visible_hi], where the
+    transfer function's opacity is not 0 (elsewhere 0: nothing shows to be shaded or weighed). Interpolation in
+    float64, out in its dtype."""
+    n_c, n_i, n_j = channels.shape
+    order = weights_i.shape[1]
+    size_i, size_j = min(order, n_i), min(order, n_j)
+    wr = np.empty(order)
+    wc = np.empty(order)
+    for p in range(rows.shape[0]):
+        w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
+        fr, fc = rows[p] - top, cols[p] - left
+        if not w > 0 or transmittance[p] == 0 or n_i == 0 or n_j == 0 or fr < -1 or fc < -1 or fr > n_i or fc > n_j:
+            weights[p] = 0
+            for c in range(n_c):
+                out[c, p] = 0
+            continue
+        weights[p] = w
+        si, sj = first_i[p] - top, first_j[p] - left
+        inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
+        if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
+            for a in range(4):
+                wr[a], wc[a] = weights_i[p, a], weights_j[p, a]
+        else:
+            si = min(max(si, 0), n_i - size_i)
+            sj = min(max(sj, 0), n_j - size_j)
+            _lagrange(fr, si, size_i, wr)
+            _lagrange(fc, sj, size_j, wc)
+        for c in range(n_c):
+            if c == 1:
+                low, high = out[0, p], out[0, p]
+                if not np.isnan(previous[p]):
+                    low, high = min(low, previous[p]), max(high, previous[p])
+                if high < visible_lo or low > visible_hi:
+                    for d in range(1, n_c):
+                        out[d, p] = 0
+                    break
+            total = 0.0
+            if inner:
+                w0, w1, w2, w3 = wc[0], wc[1], wc[2], wc[3]
+                for a in range(4):
+                    r = channels[c, si + a]
+                    total += wr[a] * (w0 * np.float64(r[sj]) + w1 * np.float64(r[sj + 1]) + w2 * np.float64(r[sj + 2])
+                                      + w3 * np.float64(r[sj + 3]))
+            else:
+                for a in range(size_i):
+                    row = 0.0
+                    for b in range(size_j):
+                        row += wc[b] * np.float64(channels[c, si + a, sj + b])
+                    total += wr[a] * row
+            out[c, p] = total
+
+
+@_jit
+def largest_steps(samples, out):
+    """out[a]: the largest |difference| of neighbouring samples along array axis a of the 3D samples (one pass,
+    no temporaries; final_rays.data_gradient)."""
+    n0, n1, n2 = samples.shape
+    s0 = s1 = s2 = 0.0
+    for a in range(n0):
+        for b in range(n1):
+            for c in range(n2):
+                v = np.float64(samples[a, b, c])
+                if a + 1 < n0:
+                    s0 = max(s0, abs(np.float64(samples[a + 1, b, c]) - v))
+                if b + 1 < n1:
+                    s1 = max(s1, abs(np.float64(samples[a, b + 1, c]) - v))
+                if c + 1 < n2:
+                    s2 = max(s2, abs(np.float64(samples[a, b, c + 1]) - v))
+    out[0], out[1], out[2] = s0, s1, s2
