@@ -130,8 +130,14 @@ def blob_scene(opacity: float, shading: bool, walls: bool = False, gradients: st
     return scene, volume
 
 
-def render(prepared, scene, camera, mode, monkeypatch):
-    """The frame and skip.COUNTS with skip.MODE `mode`, pruning wherever it applies (not only where it pays)."""
+def render(prepared, scene, camera, mode, monkeypatch, final_rays_allowed=False):
+    """The frame and skip.COUNTS with skip.MODE `mode`, pruning wherever it applies (not only where it pays); on
+    the warp path unless final_rays_allowed (sharp transfer functions composite on the final rays otherwise, which
+    never prune)."""
+    from fdrender.renderer import final_rays  # noqa: PLC0415
+
+    if not final_rays_allowed:
+        monkeypatch.setattr(final_rays, "SHARP", np.inf)
     monkeypatch.setattr(skip, "MODE", mode)
     monkeypatch.setattr(skip, "PAYS_BELOW", 1.01)
     skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
@@ -167,6 +173,26 @@ def test_frames_with_difference_gradients_do_not_prune(gradients, monkeypatch):
     whole, _ = render(prepared, scene, camera, "off", monkeypatch)
     assert counts["invisible"] == counts["computed"] == 0
     np.testing.assert_array_equal(pruned, whole)
+
+
+def test_frames_on_the_final_rays_do_not_prune(monkeypatch):
+    """Under a sharp peak the slices are interpolated at each final pixel's ray (renderer/final_rays.py), whose
+    stencils reach rows beside those the windows' rays need: such a frame computes every row, bit for bit the
+    frame without skipping."""
+    from fdrender.renderer import final_rays  # noqa: PLC0415
+
+    scene, volume = blob_scene(0.02, False)
+    tf = TransferFunction(points=(TFPoint(0.48, (1.0, 0.6, 0.2), 0.0), TFPoint(0.5, (1.0, 0.6, 0.2), 0.5),
+                                  TFPoint(0.52, (1.0, 0.6, 0.2), 0.0)))
+    scene = replace(scene, transfer_function=tf)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    prepared = prepare(scene, volume)
+    assert final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, camera))
+    pruned, counts = render(prepared, scene, camera, "prune", monkeypatch, final_rays_allowed=True)
+    whole, _ = render(prepared, scene, camera, "off", monkeypatch, final_rays_allowed=True)
+    assert counts["invisible"] == counts["computed"] == 0
+    np.testing.assert_array_equal(pruned, whole)
+    assert pruned[..., 3].max() > 0.05
 
 
 def test_skipping_opaque_rows_changes_less_than_float32_resolves(monkeypatch):

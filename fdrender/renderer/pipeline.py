@@ -249,8 +249,10 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     step = fourier.SLICES_PER_CALL
     remaining = _reach_of_remaining(windows)
     # skip.Pruning: None, every row of every zoomed slice; so too where gradients are differences of the
-    # zoomed values, whose stencils read the rows and slices around each sample
-    pruning = skip.pruning(prepared, scene, plan, windows) if not gradients or option == "spectral" else None
+    # zoomed values, whose stencils read the rows and slices around each sample, and where the slices are
+    # interpolated at the final rays (final_rays: its stencils reach beyond the rows the windows' rays need)
+    prunable = (not gradients or option == "spectral") and acc.bracket is None
+    pruning = skip.pruning(prepared, scene, plan, windows) if prunable else None
 
     differ = _Differences(scene, plan, prepared, option) if gradients and option != "spectral" else None
 
