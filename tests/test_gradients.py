@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fdrender.errors import SceneError
-from fdrender.renderer import gradients, kernels, modes, pipeline, view
+from fdrender.renderer import final_rays, gradients, kernels, modes, pipeline, view
 from fdrender.run.prepare import prepare
 from fdrender.scene import (
     CameraSpec,
@@ -65,11 +65,14 @@ def captured(volume, option: str, azimuth: float = 30, zoom: float = 2.0):
         grads.append(np.moveaxis(np.asarray(gradient, dtype=np.float64), 0, -1).reshape(-1, 3))
         return accumulate(acc, values, rows, cols, weights, gradient, k)
 
-    pipeline.plan_view, modes.accumulate = planned, kept
+    # the intermediate image's samples are what this captures: the warp path, whatever the transfer function
+    # (a sharp one composites on the final rays otherwise, renderer/final_rays.py)
+    pipeline.plan_view, modes.accumulate, sharp = planned, kept, final_rays.SHARP
+    final_rays.SHARP = np.inf
     try:
         frame = pipeline.render_frame(prepared, scene, camera)
     finally:
-        pipeline.plan_view, modes.accumulate = plan_view, accumulate
+        pipeline.plan_view, modes.accumulate, final_rays.SHARP = plan_view, accumulate, sharp
     world, got = np.concatenate(points), np.concatenate(grads)
     opacity = np.interp(FIELD.value(world), [p.value for p in TF.points], [p.opacity for p in TF.points])
     return world, got, opacity, frame
