@@ -15,29 +15,14 @@ from fdrender.run.prepare import prepare
 from fdrender.scene import CameraSpec, ClipPlane, RenderSpec, Scene, TFPoint, TransferFunction, VolumeSpec
 from fdrender.scene.parse import parse_camera, parse_scene
 from fdrender.verify import reference
+from test_xray import BLOBS, SHAPE, SPACING, VIEWS, relative_rms
 
-# As tests/test_xray.py: a non-cubic volume, anisotropic spacing, blobs band-limited to ~1e-9 inside the box.
-SHAPE = (48, 56, 36)
-SPACING = (1.0, 0.8, 1.6)
-BLOBS = [((0.0, 0.0, 0.0), 3.4, 1.0), ((5.0, -4.0, 3.0), 3.2, 0.7), ((-4.0, 5.0, -4.0), 3.3, -0.5)]
+# tests/test_xray.py's volume and views: a non-cubic volume, anisotropic spacing, blobs band-limited to ~1e-9
+# inside the box, and oblique views, a principal-axis tie, both poles, a roll and two zooms.
 RADIUS = 0.5 * math.sqrt(sum((n * s) ** 2 for n, s in zip(SHAPE, SPACING)))  # the box's half diagonal
 STRONG = 1.5 * RADIUS  # the eye 1.5 radii from the target: every ray diverges from its neighbours markedly
 # the azimuth where the principal axis switches from x to y at elevation 0: |cos φ| / sx = |sin φ| / sy
 SWITCH = math.degrees(math.atan2(SPACING[1], SPACING[0]))
-
-VIEWS = [
-    dict(azimuth=30, elevation=20),
-    dict(azimuth=45, elevation=0),
-    dict(azimuth=0, elevation=90),  # along an axis: the eye above the z face
-    dict(azimuth=10, elevation=-90),
-    dict(azimuth=100, elevation=35, roll=30),
-    dict(azimuth=200, elevation=-50, zoom=2.5),
-    dict(azimuth=-70, elevation=10, zoom=0.7),
-]
-
-
-def relative_rms(image, ref):
-    return float(np.sqrt(np.mean((image - ref) ** 2)) / np.sqrt(np.mean(ref**2)))
 
 
 def perspective_camera(distance=STRONG, **view_keys):
