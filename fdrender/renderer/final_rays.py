@@ -12,12 +12,11 @@ is classified where the pixel's own ray P + t f is (docs/design.md §1), and not
 from __future__ import annotations
 
 import math
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
-from fdrender.renderer import methods, modes, view
+from fdrender.renderer import methods, modes, spectrum, view
 from fdrender.scene import Scene, TransferFunction
 
 # Samples per axis of the interpolation on the final rays (cubic Lagrange). On blobs under a peak of half-width
@@ -36,7 +35,6 @@ SHARP = 0.05
 # 0.157 at zoom 0.8, 0.100 / 0.128 at 1, 0.086 / 0.087 at 1.5, 0.050 / 0.050 at 3 (band-limited blobs gain at
 # every zoom: 0.31 / 0.005 at zoom 0.75).
 MIN_RATE = 1.5
-_GRADIENTS: dict = {}
 
 
 def sharpness(tf: TransferFunction) -> float:
@@ -58,10 +56,12 @@ def data_gradient(prepared) -> float:
     """The data's steepest gradient, value per voxel unit: the largest difference of neighbouring samples per axis
     (the spectrum's inverse for fourier, the spatial filters' data otherwise), per the axis's spacing, combined
     over the axes (an upper bound of the samples' gradient norm). Kept while the prepared data lives."""
+    return spectrum.kept(prepared.spectrum, "data gradient", prepared.spacing, lambda: _steepest(prepared))
+
+
+def _steepest(prepared) -> float:
+    """data_gradient, computed."""
     data = prepared.spectrum
-    cached = _GRADIENTS.get("entry")
-    if cached is not None and cached[0]() is data:
-        return cached[1]
     if np.iscomplexobj(data.data):
         from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first sharp frame
 
@@ -75,9 +75,7 @@ def data_gradient(prepared) -> float:
     unit = view.voxel_unit(prepared.spacing)
     steepest = sum((float(steps[array_axis]) / float(prepared.spacing[2 - array_axis]) * unit) ** 2
                    for array_axis in range(3))
-    gradient = math.sqrt(steepest)
-    _GRADIENTS["entry"] = (weakref.ref(data), gradient)
-    return gradient
+    return math.sqrt(steepest)
 
 
 def image_rate(prepared, plan) -> float:

@@ -24,13 +24,13 @@ from __future__ import annotations
 
 import functools
 import itertools
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
 
 from fdrender.backend import fft
+from fdrender.renderer.spectrum import kept
 
 # Voxels per brick edge; the bound looks BRICK voxels beyond a brick on every side (R = 2 BRICK fine samples).
 BRICK = 4
@@ -204,17 +204,11 @@ def sample_ranges(spec, target: int = BRICK) -> BrickBounds:
     return BrickBounds(lo=c - h * lebesgue, hi=c + h * lebesgue, brick=brick)
 
 
-_cache: dict[tuple[int, str], BrickBounds] = {}
-
-
 def bounds_of(spec, kind: str = "bounds") -> BrickBounds:
     """interpolant_bounds ("bounds") or sample_ranges ("samples") of a prepared spectrum, computed once while it lives
     (an orbit's frames share them)."""
-    key = (id(spec), kind)
-    if key not in _cache:
-        _cache[key] = (interpolant_bounds if kind == "bounds" else sample_ranges)(spec)
-        weakref.finalize(spec, _cache.pop, key, None)
-    return _cache[key]
+    compute = interpolant_bounds if kind == "bounds" else sample_ranges
+    return kept(spec, f"skip {kind}", None, lambda: compute(spec))
 
 
 # "prune": the zoomed slices' rows that are provably invisible or whose rays are opaque are not computed;

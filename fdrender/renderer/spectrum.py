@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -14,6 +15,23 @@ from fdrender.scene import WINDOWS
 # The least zero padding per axis (split over both ends) that keeps a volume apart from its periodic
 # replicas: the sinc interpolant then passes from the data to its neighbour through background.
 _MIN_ZERO_PAD = 4
+
+
+# What frames derive from prepared data and reuse (iso's interpolant, the data's steepest gradient, the skip
+# bounds): per name, the last data's value, held by a weak reference to that data (see kept)
+_KEPT: dict = {}
+
+
+def kept(data, name: str, key, compute):
+    """compute() for `data`, kept under `name` while that data lives: a frame's stages and an orbit's frames
+    share it. One entry per name, the last data's; other data, or another `key` (the settings it depends on),
+    computes it anew."""
+    entry = _KEPT.get(name)
+    if entry is not None and entry[0]() is data and entry[1] == key:
+        return entry[2]
+    value = compute()
+    _KEPT[name] = (weakref.ref(data), key, value)
+    return value
 
 
 @dataclass(frozen=True)

@@ -8,12 +8,11 @@ the crossing in the intermediate image, its depth and gradient images warped.
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
 
 import numpy as np
 
-from fdrender.renderer import methods, modes, optics, refine, view
+from fdrender.renderer import methods, modes, optics, refine, spectrum, view
 from fdrender.scene import Scene
 
 # A jump in the surface's depth (voxels along k) between neighbouring intermediate samples that is an
@@ -174,20 +173,12 @@ def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float)
         float(k), float(b.dk), float(acc.iso_value), refine.SAFETY, b.rounding)
 
 
-_EVALUATORS: dict = {}  # one entry: the last prepared data's interpolant
-
-
 def _evaluator(prepared, scene: Scene):
     """The prepared data's interpolant, kept while that data lives (a frame's bracket and its refinement,
     and an orbit's frames, share it)."""
-    data = prepared.spectrum
-    key = (scene.render.method, scene.render.precision)
-    cached = _EVALUATORS.get("entry")
-    if cached is not None and cached[0]() is data and cached[1] == key:
-        return cached[2]
-    evaluator = refine.evaluator_for(data, methods.get(scene.render.method), scene.render.precision)
-    _EVALUATORS["entry"] = (weakref.ref(data), key, evaluator)
-    return evaluator
+    method, precision = scene.render.method, scene.render.precision
+    return spectrum.kept(prepared.spectrum, "iso interpolant", (method, precision),
+                         lambda: refine.evaluator_for(prepared.spectrum, methods.get(method), precision))
 
 
 def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
