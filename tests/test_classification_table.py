@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fdrender.renderer import modes, optics
-from fdrender.scene import LightingSpec, TFPoint, TransferFunction
+from fdrender.scene import LightingSpec, LightSpec, TFPoint, TransferFunction
 
 # every branch of the rule: short decimals (points on nodes), an opaque point (pieces that take `power`), a step
 # (two points at one value: scenes refuse it, Python may build it), points no grid of at most 2^16 pieces holds (a bounded error), a single point
@@ -146,13 +146,22 @@ def test_the_one_pass_kernel_is_the_numpy_table_to_the_bit(name, dtype):
     np.testing.assert_array_equal(compiled.transmittance, reference.transmittance)
 
 
+# a headlight with a whole shininess (the kernel's repeated squaring), and two coloured lights with a fractional one
+# (its pow), one of them behind the samples' normals as often as in front
+LIGHTINGS = {"headlight": LightingSpec(ambient=0.15, diffuse=0.6, specular=0.4, shininess=20.0),
+             "two lights": LightingSpec(ambient=0.1, diffuse=0.5, specular=0.5, shininess=7.5, lights=(
+                 LightSpec(direction=(0.3, -0.2, 0.9), color=(1.0, 0.8, 0.6), intensity=0.9),
+                 LightSpec(direction=(-0.5, 0.6, -0.4), color=(0.4, 0.6, 1.0), intensity=0.5)))}
+
+
+@pytest.mark.parametrize("lighting", list(LIGHTINGS))
 @pytest.mark.parametrize("name", ["decimals", "opaque", "window"])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_the_shaded_one_pass_kernel_agrees_with_numpy(name, dtype):
+def test_the_shaded_one_pass_kernel_agrees_with_numpy(name, dtype, lighting):
     """Shaded, numpy's normals go through BLAS (tensordot), the kernel's through scalar products: both within float64
     rounding, so the colours agree to 4 ulp of the precision and the transmittance to the bit."""
     tf = TransferFunction(points=TFS[name])
-    lighting = LightingSpec(ambient=0.15, diffuse=0.6, specular=0.4, shininess=20.0)
+    lighting = LIGHTINGS[lighting]
     lights = optics.frame_lights(lighting, np.array([0.2, 0.3, -0.93]) / np.linalg.norm([0.2, 0.3, -0.93]))
     reference, compiled = composite(tf, dtype, False, lights), composite(tf, dtype, True, lights)
     tolerance = 4 * np.finfo(dtype).eps
@@ -174,3 +183,17 @@ def test_the_table_composites_as_the_point_rule():
         through *= 1 - alpha
     np.testing.assert_allclose(acc.color, color, rtol=0, atol=1e-6)
     np.testing.assert_allclose(acc.transmittance, transmittance, rtol=0, atol=1e-6)
+
+
+def test_the_largest_gradient_is_numpys():
+    """kernels.largest_gradient (eight running maxima) is the largest |gradient| of the window in float64, as one
+    maximum over every sample: widths that are and are not multiples of 8, the largest in the last columns, NaN
+    samples passed over."""
+    rng = np.random.default_rng(4)
+    kernels = modes.compiled_kernels()
+    for width in (8, 13, 1, 30):
+        gradient = rng.normal(0, 1, (3, 5, width)).astype(np.float32)
+        gradient[:, 2, -1] = 9.0
+        expected = np.sqrt(np.max(np.sum(gradient.astype(np.float64) ** 2, axis=0)))
+        gradient[1, 0, 0] = np.nan
+        assert kernels.largest_gradient(gradient) == expected

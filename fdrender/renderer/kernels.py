@@ -153,14 +153,27 @@ def _power(base, exponent, whole):
 
 @_jit
 def largest_gradient(gradient):
-    """max |gradient| over the window, in float64 (optics.shade's reference for a flat sample)."""
-    largest = 0.0
+    """max |gradient| over the window, in float64 (optics.shade's reference for a flat sample). Eight running
+    maxima, one per column modulo 8, then theirs: independent chains the compiler keeps in vector registers
+    (one chain waits on each comparison); the same value, as a maximum is exact in any order."""
+    lanes = np.zeros(8)
+    width = gradient.shape[2]
+    whole = width - width % 8
     for i in range(gradient.shape[1]):
         g0, g1, g2 = gradient[0, i], gradient[1, i], gradient[2, i]
-        for j in range(gradient.shape[2]):
+        for start in range(0, whole, 8):
+            for lane in range(8):
+                j = start + lane
+                d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
+                squared = d0 * d0 + d1 * d1 + d2 * d2
+                lanes[lane] = squared if squared > lanes[lane] else lanes[lane]
+        for j in range(whole, width):
             d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
             squared = d0 * d0 + d1 * d1 + d2 * d2
-            largest = squared if squared > largest else largest
+            lanes[0] = squared if squared > lanes[0] else lanes[0]
+    largest = 0.0
+    for lane in range(8):
+        largest = lanes[lane] if lanes[lane] > largest else largest
     return np.sqrt(largest)
 
 
@@ -312,18 +325,33 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
                            flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular, shininess,
                            whole_shininess, zero_glint):
     """composite_table with blend_shaded's Blinn-Phong colour (optics.shade's formulas in float64, cast to the
-    precision), in the same one pass."""
+    precision), a row of the window at a time in three passes: the samples that add something (ray not opaque,
+    value visible, alpha not 0) classified and gathered with their gradients; their lighting, one loop per step
+    and light over the gathered samples, which the compiler makes SIMD (a sample's arithmetic is the same as one
+    at a time, so are its bits); the blend. Lit one at a time, a visible sample cost ~50 ns (S2)."""
     dtype = values.dtype.type
     zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
     nan = np.nan
     uniform_path = np.float64(path[0, 0])
     on_table = uniform_path == table_path
     last = nodes.shape[0] // 4 - 2
+    width = values.shape[1]
+    at = np.empty(width, dtype=np.int64)  # the gathered samples' columns in the window
+    alpha = np.empty(width, dtype=values.dtype)
+    reds, greens, blues = (np.empty(width, dtype=values.dtype), np.empty(width, dtype=values.dtype),
+                           np.empty(width, dtype=values.dtype))
+    g0, g1, g2 = np.empty(width), np.empty(width), np.empty(width)  # gradient, then unit normal facing the eye
+    lit0, lit1, lit2 = np.empty(width), np.empty(width), np.empty(width)
+    high0, high1, high2 = np.empty(width), np.empty(width), np.empty(width)
+    lit = np.empty(width, dtype=np.bool_)  # not flat (optics.shade leaves a flat sample's colour as it is)
+    glint, square = np.empty(width), np.empty(width)
+    whole = int(shininess) if whole_shininess else 0
     for i in range(values.shape[0]):
         row = top + i
-        for j in range(values.shape[1]):
-            col = left + j
-            t = transmittance[row, col]
+        through = transmittance[row]
+        n = 0
+        for j in range(width):
+            t = through[left + j]
             if t == 0:
                 continue
             x = np.float64(values[i, j])
@@ -342,34 +370,67 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
                 r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
                 g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
                 b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
-            d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
+            at[n], alpha[n], reds[n], greens[n], blues[n] = j, a, r, g, b
+            g0[n] = np.float64(gradient[0, i, j])
+            g1[n] = np.float64(gradient[1, i, j])
+            g2[n] = np.float64(gradient[2, i, j])
+            n += 1
+        if n == 0:
+            continue
+        for q in range(n):
+            d0, d1, d2 = g0[q], g1[q], g2[q]
             norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            if not norm <= flat_below:
-                n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
-                if eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0:
-                    n0, n1, n2 = -n0, -n1, -n2
-                lit0 = lit1 = lit2 = ambient
-                high0 = high1 = high2 = 0.0
-                for light in range(directions.shape[0]):
-                    facing = directions[light, 0] * n0 + directions[light, 1] * n1 + directions[light, 2] * n2
-                    facing = facing if facing > 0 else 0.0
-                    cosine = halfway[light, 0] * n0 + halfway[light, 1] * n1 + halfway[light, 2] * n2
-                    glint = _power(cosine, shininess, whole_shininess) if cosine > 0 else zero_glint
-                    lit0 += diffuse * facing * light_colors[light, 0]
-                    lit1 += diffuse * facing * light_colors[light, 1]
-                    lit2 += diffuse * facing * light_colors[light, 2]
-                    high0 += specular * glint * light_colors[light, 0]
-                    high1 += specular * glint * light_colors[light, 1]
-                    high2 += specular * glint * light_colors[light, 2]
-                r = dtype(np.float64(r) * lit0 + high0)
-                g = dtype(np.float64(g) * lit1 + high1)
-                b = dtype(np.float64(b) * lit2 + high2)
-            share = t * a
-            color[0, row, col] += r * share
-            color[1, row, col] += g * share
-            color[2, row, col] += b * share
-            t = t * (one - a)
-            transmittance[row, col] = zero if t < floor else t
+            lit[q] = not norm <= flat_below
+            n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
+            away = eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0
+            g0[q], g1[q], g2[q] = (-n0, -n1, -n2) if away else (n0, n1, n2)
+            lit0[q] = lit1[q] = lit2[q] = ambient
+            high0[q] = high1[q] = high2[q] = 0.0
+        for light in range(directions.shape[0]):
+            l0, l1, l2 = directions[light, 0], directions[light, 1], directions[light, 2]
+            h0, h1, h2 = halfway[light, 0], halfway[light, 1], halfway[light, 2]
+            c0, c1, c2 = light_colors[light, 0], light_colors[light, 1], light_colors[light, 2]
+            for q in range(n):
+                square[q] = h0 * g0[q] + h1 * g1[q] + h2 * g2[q]
+                glint[q] = 1.0
+            if whole_shininess:  # _power's squarings, each a loop over the samples
+                e = whole
+                while e:
+                    if e & 1:
+                        for q in range(n):
+                            glint[q] *= square[q]
+                    for q in range(n):
+                        square[q] *= square[q]
+                    e >>= 1
+            else:
+                for q in range(n):
+                    glint[q] = square[q] ** shininess
+            for q in range(n):
+                facing = l0 * g0[q] + l1 * g1[q] + l2 * g2[q]
+                facing = facing if facing > 0 else 0.0
+                cosine = h0 * g0[q] + h1 * g1[q] + h2 * g2[q]
+                shine = glint[q] if cosine > 0 else zero_glint
+                lit0[q] += diffuse * facing * c0
+                lit1[q] += diffuse * facing * c1
+                lit2[q] += diffuse * facing * c2
+                high0[q] += specular * shine * c0
+                high1[q] += specular * shine * c1
+                high2[q] += specular * shine * c2
+        red, green, blue = color[0, row], color[1, row], color[2, row]
+        for q in range(n):
+            r, g, b = reds[q], greens[q], blues[q]
+            if lit[q]:
+                r = dtype(np.float64(r) * lit0[q] + high0[q])
+                g = dtype(np.float64(g) * lit1[q] + high1[q])
+                b = dtype(np.float64(b) * lit2[q] + high2[q])
+            col = left + at[q]
+            t = through[col]
+            share = t * alpha[q]
+            red[col] += r * share
+            green[col] += g * share
+            blue[col] += b * share
+            t = t * (one - alpha[q])
+            through[col] = zero if t < floor else t
 
 
 @_jit
