@@ -14,10 +14,12 @@ from fdrender.errors import FdrenderError
 # band-limited blobs, not 2e-7. float64 scenes get 1e-12, which needs factor 2 (at 1.25 finufft's kernel
 # would need more than its 16 taps).
 PRECISION = {"float32": ("complex128", 1e-7, 1.25), "float64": ("complex128", 1e-12, 2.0)}
-# A call with more points than the series has modes upsamples by 2: its FFT grid is 4x larger, but its
-# kernel is narrower, and the kernel is what many points pay for (measured at 135 x 135 x 68 modes: 1e6
-# points about even, 3e6 points 1.5x faster at 2). Chosen by the count, so a frame's bits do not vary.
+# A call with many points upsamples by 2: its FFT grid is 4x larger, but its kernel is narrower, and the kernel
+# is what each point pays for. Timed on S3's own hit points (135 x 135 x 68 modes, 2 threads): 0.75 us a point
+# at 1.25 against 0.55 at 2 for 9.5e5 points, even at ~5e5 points, and 1.25 ahead below (its FFT 80 ms
+# against 240). So the switch is at 0.4 points per mode. Chosen by the count, so a frame's bits do not vary.
 _MANY_POINTS_UPSAMPLING = 2.0
+_MANY_POINTS_PER_MODE = 0.4
 EPS = {name: eps for name, (_, eps, _) in PRECISION.items()}
 
 # Threads of every transform; deterministic mode pins one (backend/determinism.py): finufft's result
@@ -56,7 +58,7 @@ class Series:
         self._plans = {}
 
     def _plan(self, points: int):
-        many = points >= int(np.prod(self._modes))
+        many = points >= _MANY_POINTS_PER_MODE * int(np.prod(self._modes))
         key = (threads(), many)
         if key not in self._plans:
             upsampling = max(self._upsampling, _MANY_POINTS_UPSAMPLING) if many else self._upsampling
