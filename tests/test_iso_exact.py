@@ -169,3 +169,42 @@ def test_a_missing_finufft_is_a_clear_error(monkeypatch):
     monkeypatch.setitem(sys.modules, "finufft", None)
     with pytest.raises(FdrenderError, match="needs the finufft package"):
         nufft.Series((4, 4, 3), "float32").evaluate(np.zeros((1, 3)), [np.zeros((4, 4, 3))])
+
+
+def test_a_batch_of_slices_brackets_as_slices_one_at_a_time():
+    """kernels.iso_bracket over a batch of slices (each pixel taking them in turn) leaves every pixel's state as
+    the same slices handed over one call each: runs, sure crossings, sides, bends, last estimates, to the bit.
+    Windows of different shapes and places, pixels beside them, kept spans cut by a crop on some rays."""
+    rng = np.random.default_rng(7)
+    count, slices = 600, 9
+    rows, cols = rng.uniform(-2, 14, count), rng.uniform(-2, 17, count)
+    span_in = np.where(rng.uniform(size=count) < 0.3, rng.uniform(0, 3, count), -np.inf)
+    span_out = np.where(rng.uniform(size=count) < 0.3, rng.uniform(3, 6, count), np.inf)
+    windows = []
+    for t in range(slices):
+        h, w = rng.integers(8, 14), rng.integers(10, 16)
+        x = np.linspace(0, 3, w)[None, :] + np.linspace(0, 2, h)[:, None] + 0.5 * t
+        values = (np.sin(x) + 0.3 * rng.standard_normal((h, w))).astype(np.float32)
+        windows.append((values, int(rng.integers(0, 3)), int(rng.integers(0, 3)), 0.6 * t))
+
+    def state():
+        return dict(runs=np.full((count, 4, 2), np.nan), run_count=np.zeros(count, np.int64),
+                    gap=np.zeros(count, np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, np.int8),
+                    bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan))
+
+    def bracket(s, batch):
+        flats = [v.ravel() for v, *_ in batch]
+        modes.compiled_kernels().iso_bracket(
+            rows, cols, *s.values(), span_in, span_out, np.array([top for _, top, _, _ in batch]),
+            np.array([left for _, _, left, _ in batch]), np.array([v.shape[0] for v, *_ in batch]),
+            np.array([v.shape[1] for v, *_ in batch]), np.cumsum([0] + [f.size for f in flats[:-1]]),
+            np.concatenate(flats), np.array([k for *_, k in batch]), 0.6, 0.1, 4.0, 1e-6)
+
+    batched, single = state(), state()
+    bracket(batched, windows[:8])
+    bracket(batched, windows[8:])
+    for window in windows:
+        bracket(single, [window])
+    for name in batched:
+        np.testing.assert_array_equal(batched[name], single[name], err_msg=name)
+    assert np.isfinite(batched["sure"]).sum() > 10 and (batched["run_count"] > 1).sum() > 10

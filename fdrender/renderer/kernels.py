@@ -617,9 +617,21 @@ def _may_cross(runs, run_count, gap, p, start, end):
     gap[p] = False
 
 
+@_inline
+def _curvature(flat, base, n_i, n_j, i, j):
+    """The larger |second difference| across the rays at sample (i, j) of a slice stored flat from `base`."""
+    at = base + i * n_j + j
+    largest = 0.0
+    if 0 < i < n_i - 1:
+        largest = abs(np.float64(flat[at - n_j]) - 2 * np.float64(flat[at]) + np.float64(flat[at + n_j]))
+    if 0 < j < n_j - 1:
+        largest = max(largest, abs(np.float64(flat[at - 1]) - 2 * np.float64(flat[at]) + np.float64(flat[at + 1])))
+    return largest
+
+
 @_jit
 def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, span_in, span_out,
-                top, left, values, k, dk, iso, safety, rounding):
+                tops, lefts, heights, widths, starts, flat, ks, dk, iso, safety, rounding):
     """modes.iso's bracket for one slice: each final pixel's ray (at intermediate-image coordinates rows,
     cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
     within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
@@ -636,80 +648,86 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     may cross: the margin the refinement on the ray widens its chords by. Only samples in the k interval
     [span_in, span_out] that the pixel's ray keeps (a crop box, clip planes; +-inf: all) count, and an
     interval that crosses an end of it may always cross.
+
+    A batch of slices in one call, in order: slice s is flat[starts[s]:] (heights[s] x widths[s], C order) with
+    its window at (tops[s], lefts[s]) and its k ks[s]. Each pixel takes the batch's slices one after another
+    (its state read once a batch, not once a slice: the state of a million pixels is ~70 MB), which is what
+    slice-at-a-time calls did to it: the same bits.
     """
-    n_i, n_j = values.shape
-    # per cell of four rays, the bilinear bound from the largest second difference across the rays at its
-    # corners (computed once per slice: there are several pixels to a cell)
-    curve = np.zeros((n_i, n_j))
-    for i in range(n_i):
-        for j in range(n_j):
-            largest = 0.0
-            if 0 < i < n_i - 1:
-                largest = abs(np.float64(values[i - 1, j]) - 2 * np.float64(values[i, j]) + np.float64(values[i + 1, j]))
-            if 0 < j < n_j - 1:
-                largest = max(largest, abs(np.float64(values[i, j - 1]) - 2 * np.float64(values[i, j])
-                                           + np.float64(values[i, j + 1])))
-            curve[i, j] = largest
-    cell_width = np.empty((max(n_i - 1, 1), max(n_j - 1, 1)))
-    for i in range(n_i - 1):
-        for j in range(n_j - 1):
-            largest = max(max(curve[i, j], curve[i + 1, j]), max(curve[i, j + 1], curve[i + 1, j + 1]))
-            cell_width[i, j] = safety * 2 * largest / 8 + rounding
+    count = ks.shape[0]
+    # per slice and cell of four rays, the bilinear bound from the largest second difference across the rays
+    # at its corners (computed once per slice: there are several pixels to a cell)
+    cell_starts = np.zeros(count + 1, dtype=np.int64)
+    for t in range(count):
+        cell_starts[t + 1] = cell_starts[t] + max(heights[t] - 1, 1) * max(widths[t] - 1, 1)
+    cell_width = np.empty(cell_starts[count])
+    for t in range(count):
+        n_i, n_j, base = heights[t], widths[t], starts[t]
+        curve = np.empty((n_i, n_j))
+        for i in range(n_i):
+            for j in range(n_j):
+                curve[i, j] = _curvature(flat, base, n_i, n_j, i, j)
+        cells = cell_starts[t]
+        for i in range(n_i - 1):
+            for j in range(n_j - 1):
+                largest = max(max(curve[i, j], curve[i + 1, j]), max(curve[i, j + 1], curve[i + 1, j + 1]))
+                cell_width[cells + i * (n_j - 1) + j] = safety * 2 * largest / 8 + rounding
     for p in range(rows.shape[0]):
-        if not np.isnan(sure[p]):
-            continue
-        entering = False
-        if span_in[p] > -np.inf or span_out[p] < np.inf:
-            if not span_in[p] <= k <= span_out[p]:  # not on the kept ray: what it may hold there does not count
-                if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+        for t in range(count):
+            if not np.isnan(sure[p]):
+                break
+            k, n_i, n_j, base = ks[t], heights[t], widths[t], starts[t]
+            entering = False
+            if span_in[p] > -np.inf or span_out[p] < np.inf:
+                if not span_in[p] <= k <= span_out[p]:  # not on the kept ray: what it may hold there does not count
+                    if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+                        _may_cross(runs, run_count, gap, p, k - dk, k)
+                    previous[p], before_previous[p] = np.nan, np.nan
+                    continue
+                entering = not span_in[p] <= k - dk <= span_out[p]
+            fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
+            r0, c0 = int(np.floor(fr)), int(np.floor(fc))
+            if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
+                if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
                     _may_cross(runs, run_count, gap, p, k - dk, k)
                 previous[p], before_previous[p] = np.nan, np.nan
                 continue
-            entering = not span_in[p] <= k - dk <= span_out[p]
-        fr, fc = rows[p] - top, cols[p] - left
-        r0, c0 = int(np.floor(fr)), int(np.floor(fc))
-        if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
-            if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
-                _may_cross(runs, run_count, gap, p, k - dk, k)
-            previous[p], before_previous[p] = np.nan, np.nan
-            continue
-        u, v = fr - r0, fc - c0
-        a = np.float64(values[r0, c0]) - iso
-        b = np.float64(values[r0 + 1, c0]) - iso
-        c = np.float64(values[r0, c0 + 1]) - iso
-        e = np.float64(values[r0 + 1, c0 + 1]) - iso
-        estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
-        width = cell_width[r0, c0]
-        p1, p2 = previous[p], before_previous[p]
-        if np.isnan(p1):  # the ray's first sample inside the window
-            if entering or abs(estimate) <= width:
-                _may_cross(runs, run_count, gap, p, k - dk, k)
-        else:
-            if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
-                # the second sample: the ray may have crossed between the box's face and its first sample,
-                # up to a slice before it, where no sample was; its slope stands for what it did there
-                _may_cross(runs, run_count, gap, p, k - 2 * dk, k - dk)
-            turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
-            along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
-            wide = width + (safety * along / 8 if turns else 0.0)
-            if min(p1, estimate) - wide <= 0 and max(p1, estimate) + wide >= 0:
-                _may_cross(runs, run_count, gap, p, k - 2 * dk if turns else k - dk, k)
-                if turns:
-                    bend[p] = max(bend[p], safety * along / (dk * dk))
+            u, v = fr - r0, fc - c0
+            at = base + r0 * n_j + c0
+            a = np.float64(flat[at]) - iso
+            b = np.float64(flat[at + n_j]) - iso
+            c = np.float64(flat[at + 1]) - iso
+            e = np.float64(flat[at + n_j + 1]) - iso
+            estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
+            width = cell_width[cell_starts[t] + r0 * (n_j - 1) + c0]
+            p1, p2 = previous[p], before_previous[p]
+            if np.isnan(p1):  # the ray's first sample inside the window
+                if entering or abs(estimate) <= width:
+                    _may_cross(runs, run_count, gap, p, k - dk, k)
             else:
-                gap[p] = True
-            if side[p] > 0 and estimate < -width:
-                sure[p] = k
-            elif side[p] < 0 and estimate > width:
-                sure[p] = k
-        if side[p] == 0:
-            if estimate > width:
-                side[p] = 1
-            elif estimate < -width:
-                side[p] = -1
-        before_previous[p], previous[p] = p1, estimate
-
-
+                if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
+                    # the second sample: the ray may have crossed between the box's face and its first sample,
+                    # up to a slice before it, where no sample was; its slope stands for what it did there
+                    _may_cross(runs, run_count, gap, p, k - 2 * dk, k - dk)
+                turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
+                along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
+                wide = width + (safety * along / 8 if turns else 0.0)
+                if min(p1, estimate) - wide <= 0 and max(p1, estimate) + wide >= 0:
+                    _may_cross(runs, run_count, gap, p, k - 2 * dk if turns else k - dk, k)
+                    if turns:
+                        bend[p] = max(bend[p], safety * along / (dk * dk))
+                else:
+                    gap[p] = True
+                if side[p] > 0 and estimate < -width:
+                    sure[p] = k
+                elif side[p] < 0 and estimate > width:
+                    sure[p] = k
+            if side[p] == 0:
+                if estimate > width:
+                    side[p] = 1
+                elif estimate < -width:
+                    side[p] = -1
+            before_previous[p], previous[p] = p1, estimate
 
 
 @_jit

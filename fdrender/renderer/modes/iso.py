@@ -8,7 +8,7 @@ the crossing in the intermediate image, its depth and gradient images warped.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -82,6 +82,7 @@ class Iso(modes.Mode):
         """Every ray has found its surface (bracketing: every pixel's ray in the region has surely crossed)."""
         if acc.bracket is not None:
             b, (r, c) = acc.bracket, region
+            _flush(b, acc.iso_value)
             inside = (b.rows > r.start - 1) & (b.rows < r.stop) & (b.cols > c.start - 1) & (b.cols < c.stop)
             return bool(np.isfinite(b.sure[inside]).all())
         return bool(acc.hit[region].all())
@@ -93,6 +94,7 @@ class Iso(modes.Mode):
         see _Bracket)."""
         if acc.bracket is not None:
             b = acc.bracket
+            _flush(b, acc.iso_value)
             runs = b.runs.transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
             return np.concatenate([b.sure[None], b.bend[None], runs]).reshape((2 + 2 * _RUNS,) + b.shape)
         surface = np.concatenate([acc.hit_k[None], acc.hit_gradient]).astype(acc.value.dtype)
@@ -151,6 +153,7 @@ class _Bracket:
     previous: np.ndarray  # the estimate of value - iso at the last slice and the one before (NaN: none)
     before_previous: np.ndarray
     span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
+    pending: list = field(default_factory=list)  # slices not bracketed yet: (values flat, top, left, shape, k)
 
 
 def _span(plan, prepared) -> tuple[np.ndarray, np.ndarray]:
@@ -165,12 +168,31 @@ def _span(plan, prepared) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _bracket(acc: modes.Accumulator, values, rows: slice, cols: slice, k: float) -> None:
-    """Record, per pixel, where its ray's crossing may be and where one surely was (see _Bracket)."""
+    """Record, per pixel, where its ray's crossing may be and where one surely was (see _Bracket): a copy of the
+    slice's window waits until _BATCH have, then they are bracketed in one call."""
     b = acc.bracket
+    top, left = rows.indices(acc.value.shape[0])[0], cols.indices(acc.value.shape[1])[0]
+    b.pending.append((np.array(values, copy=True).ravel(), top, left, values.shape, float(k)))
+    if len(b.pending) >= _BATCH:
+        _flush(b, acc.iso_value)
+
+
+# Slices bracketed per kernel call: each pixel's state (~70 bytes) is read once for them all
+_BATCH = 8
+
+
+def _flush(b: _Bracket, iso_value: float) -> None:
+    """Bracket the pending slices, in order (kernels.iso_bracket)."""
+    if not b.pending:
+        return
+    flats, tops, lefts, shapes, ks = zip(*b.pending, strict=True)
+    b.pending.clear()
+    starts = np.cumsum([0] + [f.size for f in flats[:-1]]).astype(np.int64)
     modes.compiled_kernels().iso_bracket(
         b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous, *b.span,
-        rows.indices(acc.value.shape[0])[0], cols.indices(acc.value.shape[1])[0], np.ascontiguousarray(values),
-        float(k), float(b.dk), float(acc.iso_value), refine.SAFETY, b.rounding)
+        np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64),
+        np.array([shape[0] for shape in shapes], dtype=np.int64), np.array([shape[1] for shape in shapes], dtype=np.int64),
+        starts, np.concatenate(flats), np.array(ks), float(b.dk), float(iso_value), refine.SAFETY, b.rounding)
 
 
 def _evaluator(prepared, scene: Scene):
