@@ -208,3 +208,53 @@ def test_a_batch_of_slices_brackets_as_slices_one_at_a_time():
     for name in batched:
         np.testing.assert_array_equal(batched[name], single[name], err_msg=name)
     assert np.isfinite(batched["sure"]).sum() > 10 and (batched["run_count"] > 1).sum() > 10
+
+
+@pytest.mark.parametrize("shape", [(40, 40, 40), (33, 48, 26), (64, 50, 71)])
+def test_the_kept_grid_is_the_series_finufft_evaluates(shape):
+    """refine.KeptGrid (the deconvolved fine grid kept, the kernel's sums per point) and finufft's transform are
+    one series: values, the three axis derivatives and a directional one at points in and beyond the period
+    (odd and even padded sizes: the Nyquist bins split as the slice pass splits them). Against finufft at 1e-12:
+    float32's width within 1e-8 of the series' l1 norm (values) and 5e-7 of each derivative's, float64's within
+    the reference's own 1e-12."""
+    rng = np.random.default_rng(3)
+    volume = rng.standard_normal(shape).astype(np.float32)
+    spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)), volume).spectrum
+    reference = refine.FourierSeries(spec, "float64")
+    reference._kept = False  # finufft's transform
+    points = rng.uniform(-5, 80, (3000, 3))
+    sets = [None, 0, 1, 2, (0.3, -0.5, 0.8)]
+    expected = reference.evaluate(points, sets)
+    scales = [reference.sup()] + [float(np.sum(np.abs(reference._set(which)))) for which in sets[1:]]
+    for precision, value_bound, slope_bound in (("float32", 1e-8, 5e-7), ("float64", 1e-12, 1e-12)):
+        kept = refine.FourierSeries(spec, precision)
+        got = kept.evaluate(points, sets)
+        assert isinstance(kept._kept, refine.KeptGrid)
+        for which, g, e, scale in zip(sets, got, expected, scales, strict=True):
+            bound = value_bound if which is None else slope_bound
+            assert np.max(np.abs(g - e)) <= bound * scale, (precision, which, np.max(np.abs(g - e)) / scale)
+
+
+def test_the_kept_grid_splits_its_points_without_changing_a_bit():
+    """Each point's sums are its own: one thread or two, the same bits; a NaN point gives NaN and leaves the
+    others as they were."""
+    from fdrender.backend import nufft
+
+    rng = np.random.default_rng(5)
+    spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)),
+                   rng.standard_normal((30, 36, 28)).astype(np.float32)).spectrum
+    kept = refine.KeptGrid(spec, "float32")
+    points = rng.uniform(0, 30, (10000, 3))
+    try:
+        nufft.pin_threads(1)
+        one = kept.evaluate(points, [None, 0, 1, 2])
+        nufft.pin_threads(2)
+        two = kept.evaluate(points, [None, 0, 1, 2])
+    finally:
+        nufft.pin_threads(None)
+    for a, b in zip(one, two, strict=True):
+        np.testing.assert_array_equal(a, b)
+    points[7] = np.nan
+    value, slope = kept.evaluate(points, [None, 1])
+    assert np.isnan(value[7]) and np.isnan(slope[7])
+    np.testing.assert_array_equal(np.delete(value, 7), np.delete(one[0], 7))

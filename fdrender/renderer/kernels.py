@@ -914,3 +914,84 @@ def largest_steps(samples, out):
                 if c + 1 < n2:
                     s2 = max(s2, abs(np.float64(samples[a, b, c + 1]) - v))
     out[0], out[1], out[2] = s0, s1, s2
+
+
+@_inline
+def _series_taps(g, n, w, taps, weights, slopes, index, with_slopes):
+    """The w fine-grid points around grid coordinate g (their indices wrapped into [0, n) in `index`), their kernel
+    weights and, where with_slopes, d/dg slopes, from the taps' polynomials (refine.KeptGrid: taps[a] in
+    t = 2 (g - first - w/2 + 1) - 1). Returns the first index."""
+    first = math.ceil(g - w / 2)
+    t = 2 * (g - first - (w / 2 - 1)) - 1
+    degree = taps.shape[1] - 1
+    for a in range(w):
+        value, slope = taps[a, 0], 0.0
+        for m in range(1, degree + 1):
+            if with_slopes:
+                slope = slope * t + value
+            value = value * t + taps[a, m]
+        weights[a] = value
+        slopes[a] = 2 * slope
+    start = first % n  # one division; the others wrap by a comparison
+    for a in range(w):
+        at = start + a
+        index[a] = at - n if at >= n else at
+    return index[0]
+
+
+@_jit
+def series_at_points(grid, period, points, w, taps, scale, value, gradient, with_gradient):
+    """refine.KeptGrid's interpolation: at each of the points (M, 3), in fine-grid units (any real: the grid is
+    periodic), sum_l grid[l] phi(g - l) over the w^3 grid points around it (value), and where with_gradient
+    the same with one factor's slope, times scale[axis] (gradient (3, M)). NaN points give NaN.
+
+    grid: (n0, n1, period + w), its last axis's first w points repeated after its period, so that the w points
+    of every row a point takes are one contiguous run. Those runs are summed weighted into w-long vectors
+    (loops across a run: SIMD, no reductions), then those against the last axis's weights."""
+    n0, n1 = grid.shape[0], grid.shape[1]
+    k0, k1, k2 = np.empty(w), np.empty(w), np.empty(w)
+    d0, d1, d2 = np.empty(w), np.empty(w), np.empty(w)
+    i0, i1, i2 = np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64)
+    weighted, sloped = np.empty(w), np.empty(w)
+    for p in range(points.shape[0]):
+        x0, x1, x2 = points[p, 0], points[p, 1], points[p, 2]
+        if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
+            value[p] = np.nan
+            if with_gradient:
+                gradient[0, p] = gradient[1, p] = gradient[2, p] = np.nan
+            continue
+        _series_taps(x0, n0, w, taps, k0, d0, i0, with_gradient)
+        _series_taps(x1, n1, w, taps, k1, d1, i1, with_gradient)
+        l2 = _series_taps(x2, period, w, taps, k2, d2, i2, with_gradient)
+        total, g0, g1, g2 = 0.0, 0.0, 0.0, 0.0
+        for a in range(w):
+            plane = grid[i0[a]]
+            for c in range(w):
+                weighted[c] = 0.0
+                sloped[c] = 0.0
+            for b in range(w):
+                run = plane[i1[b], l2:l2 + w]
+                weight = k1[b]
+                for c in range(w):
+                    weighted[c] += weight * run[c]
+                if with_gradient:
+                    slope = d1[b]
+                    for c in range(w):
+                        sloped[c] += slope * run[c]
+            s = 0.0
+            for c in range(w):
+                s += weighted[c] * k2[c]
+            total += k0[a] * s
+            if with_gradient:
+                s_slope, s_along = 0.0, 0.0
+                for c in range(w):
+                    s_slope += sloped[c] * k2[c]
+                    s_along += weighted[c] * d2[c]
+                g0 += d0[a] * s
+                g1 += k0[a] * s_slope
+                g2 += k0[a] * s_along
+        value[p] = total
+        if with_gradient:
+            gradient[0, p] = g0 * scale[0]
+            gradient[1, p] = g1 * scale[1]
+            gradient[2, p] = g2 * scale[2]

@@ -73,6 +73,8 @@ class FourierSeries:
         self.periods = np.array([nz, ny, nx], dtype=np.float64)
         self._derivatives = {}
         self._series = None  # the transform's plan, made on first use
+        self._spec = spec
+        self._kept = None  # KeptGrid once made; False where it would not fit (finufft then)
         self._sup = None
 
     def _set(self, which) -> np.ndarray:
@@ -90,9 +92,16 @@ class FourierSeries:
         return self._derivatives[which]
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
-        """Each requested set (see _set) at the (M, 3) points, real."""
+        """Each requested set (see _set) at the (M, 3) points, real: from the kept fine grid (KeptGrid) where it
+        fits KEPT_GRID_BYTES, else by finufft's transform (which pays for an FFT of its own grid every call)."""
         if len(points) == 0:
             return [np.zeros(0) for _ in sets]
+        if self._kept is None:
+            self._kept = KeptGrid.fits(self._spec, self._precision)
+        if self._kept:
+            if not isinstance(self._kept, KeptGrid):
+                self._kept = KeptGrid(self._spec, self._precision)
+            return self._kept.evaluate(points, sets)
         if self._series is None:
             self._series = self._nufft.Series(self.modes, self._precision)
         x = 2 * np.pi * points / self.periods
@@ -104,6 +113,134 @@ class FourierSeries:
         if self._sup is None:
             self._sup = float(np.sum(np.abs(self.coefficients)))
         return self._sup
+
+
+# The kept grid (KeptGrid) where it holds at most this much: 157 MB for a 128^3 volume (padded 135^3)
+KEPT_GRID_BYTES = 1 << 30
+# Per precision, the kernel's width (grid points per axis) and its polynomials' degree. Measured on S3's
+# spectrum against finufft at 1e-14, S3's own hit points: width 8, degree 10: values within 3e-9 of the
+# series' l1 norm and derivatives within 2e-7 of theirs (width 7: 7.5e-8 and 1.8e-6); width 14, degree
+# 17: 7e-15 and 2e-13.
+_KERNEL = {"float32": (8, 10), "float64": (14, 17)}
+_BETA_PER_WIDTH = 2.30  # the exponential of semicircle kernel's beta / width at upsampling 2 (finufft's)
+
+
+class KeptGrid:
+    """A spectrum's Fourier series (as FourierSeries describes it) at arbitrary points from one fine grid,
+    made once: the type-2 non-uniform FFT's two halves, the first kept. The coefficients, divided by the
+    kernel's Fourier transform, are inverse-transformed onto a grid twice as fine per axis (the deconvolved
+    grid); a point's value is then the sum over the w^3 grid points around it, weighted by the exponential of
+    semicircle kernel phi(z) = exp(beta (sqrt(1 - (2 z / w)^2) - 1)), and its gradient the same sums with one
+    weight's slope (the derivative of this interpolant, within the widths' stated error of the series').
+    finufft makes that grid anew for every call (an FFT of it, 40-240 ms at S3's size), which S3's
+    refinement made 35 times a frame; here a call costs its points alone (kernels.series_at_points), on
+    threads that split them (each point's sums are its own: the bits do not depend on the split)."""
+
+    def __init__(self, spec, precision: str):
+        from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first iso frame
+
+        self.w, degree = _KERNEL[precision]
+        beta = _BETA_PER_WIDTH * self.w
+        padded = spec.padded_shape
+        self.shape = KeptGrid.grid_shape(padded)
+        self.scale = np.array([n / m for n, m in zip(self.shape, padded, strict=True)])  # grid points per index
+        nz, ny, nx = padded
+        n0, n1, n2 = self.shape
+        # every mode of the series with its weight: z and y from -n/2 to n/2 (an even n's Nyquist bin at both
+        # ends, halved), x from 0 to n/2 (the real transform's half; an even n's Nyquist bin halved, as the
+        # fine grid's inverse counts it twice)
+        (kz, wz), (ky, wy) = _modes(nz), _modes(ny)
+        kx = np.arange(nx // 2 + 1)
+        wx = np.where(2 * kx == nx, 0.5, 1.0)
+        divide = [w / _kernel_transform(k / n, self.w, beta)
+                  for k, w, n in ((kz, wz, n0), (ky, wy, n1), (kx, wx, n2))]
+        data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
+        block = data[np.ix_(kz % nz, ky % ny, kx)] * (divide[0][:, None, None] * divide[1][None, :, None]
+                                                       * divide[2][None, None, :])
+        spectrum_ = np.zeros((n0, n1, n2 // 2 + 1), dtype=np.complex128)
+        spectrum_[np.ix_(kz % n0, ky % n1, kx)] = block
+        grid = scipy_fft.irfftn(spectrum_, s=self.shape, workers=-1) * (n0 * n1 * n2)
+        # the last axis's first w points again after its period: every point's runs along it are contiguous
+        self.grid = np.ascontiguousarray(np.concatenate([grid, grid[:, :, :self.w]], axis=2))
+        self.taps = _tap_polynomials(self.w, beta, degree)
+
+    @staticmethod
+    def grid_shape(padded) -> tuple[int, int, int]:
+        from fdrender.backend import fft  # noqa: PLC0415
+
+        return tuple(int(fft.next_fast_length(2 * m)) for m in padded)
+
+    @staticmethod
+    def fits(spec, precision: str) -> bool:
+        n0, n1, n2 = KeptGrid.grid_shape(spec.padded_shape)
+        return 8 * n0 * n1 * (n2 + _KERNEL[precision][0]) <= KEPT_GRID_BYTES
+
+    def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
+        """As FourierSeries.evaluate."""
+        import concurrent.futures  # noqa: PLC0415
+
+        from fdrender.backend import nufft  # noqa: PLC0415
+        from fdrender.renderer import modes  # noqa: PLC0415
+
+        kernels = modes.compiled_kernels()
+        at = np.ascontiguousarray(np.asarray(points, dtype=np.float64) * self.scale)
+        count = len(at)
+        with_gradient = any(which is not None for which in sets)
+        value = np.empty(count)
+        gradient = np.empty((3, count)) if with_gradient else np.empty((3, 0))
+        threads = max(1, min(nufft.threads(), count // 2048))
+        bounds = np.linspace(0, count, threads + 1).astype(np.int64)
+
+        def part(a: int, b: int) -> None:
+            kernels.series_at_points(self.grid, self.shape[2], at[a:b], self.w, self.taps, self.scale, value[a:b],
+                                     gradient[:, a:b], with_gradient)
+
+        if threads == 1:
+            part(0, count)
+        else:
+            with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+                for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
+                    done.result()
+        out = []
+        for which in sets:
+            if which is None:
+                out.append(value)
+            elif isinstance(which, int):
+                out.append(gradient[which])
+            else:
+                out.append(sum(d * g for d, g in zip(which, gradient, strict=True)))
+        return out
+
+
+def _modes(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A full axis's frequencies, -n/2 .. n/2 (an even n's Nyquist at both ends), and their weights."""
+    k = np.arange(-(n // 2), n // 2 + 1)
+    weight = np.where(2 * np.abs(k) == n, 0.5, 1.0)
+    return k, weight
+
+
+def _kernel_transform(cycles: np.ndarray, w: int, beta: float, nodes: int = 200) -> np.ndarray:
+    """int phi(z) cos(2 pi cycles z) dz over |z| < w / 2 (z in grid points; Gauss-Legendre, phi is smooth)."""
+    x, weights = np.polynomial.legendre.leggauss(nodes)
+    z = x * w / 2
+    return np.cos(2 * np.pi * np.outer(cycles, z)) @ (_kernel(z, w, beta) * weights * w / 2)
+
+
+def _kernel(z: np.ndarray, w: int, beta: float) -> np.ndarray:
+    t = 1 - (2 * z / w) ** 2
+    return np.where(t > 0, np.exp(beta * (np.sqrt(np.maximum(t, 0.0)) - 1)), 0.0)
+
+
+def _tap_polynomials(w: int, beta: float, degree: int) -> np.ndarray:
+    """(w, degree + 1) coefficients, highest first, of phi at tap a in t = 2 f - 1 (f in [0, 1): the point's
+    offset past the grid point w/2 - 1 after the first tap), fitted at Chebyshev points."""
+    t = np.cos(np.pi * (np.arange(4 * degree) + 0.5) / (4 * degree))
+    f = (t + 1) / 2
+    taps = np.empty((w, degree + 1))
+    for a in range(w):
+        fit = np.polynomial.chebyshev.Chebyshev.fit(t, _kernel(f + w / 2 - 1 - a, w, beta), degree, domain=[-1, 1])
+        taps[a] = fit.convert(kind=np.polynomial.Polynomial).coef[::-1]
+    return taps
 
 
 def _centred(data: np.ndarray, axis: int, n: int) -> np.ndarray:
