@@ -120,28 +120,67 @@ def test_cheap_gradients_agree_with_the_spectral_ones(volume, option, azimuth):
     assert frame.rgba[..., 3].max() > 0.3
 
 
-def test_compiled_differences_are_numpys():
-    """kernels.difference_gradient computes gradients.difference_gradient's formula (in-slice and along-ray
-    differences, the windows wrapping around the period, 0 outside the visible range) to float64 rounding."""
-    rng = np.random.default_rng(0)
-    m_i, m_j, p = 20, 18, 4
-    planes = tuple(rng.standard_normal((2 * p + 1, m_i, m_j)).astype(np.float32))
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("p", [2, 4, 6])
+def test_compiled_differences_are_numpys(dtype, p):
+    """kernels.difference_gradient computes gradients.difference_gradient's formula bit for bit (both in the planes'
+    type, the sums in one order): in-slice and along-ray differences, half-width 4's own loop and the general one,
+    windows wrapping around the period once or several times, rows and runs of columns with nothing visible
+    (zeroed without differences) beside runs with something visible, 0 outside the visible range."""
+    rng = np.random.default_rng(p)
+    m_i, m_j = 20, 90
+    planes = rng.standard_normal((2 * p + 1, m_i, m_j)).astype(dtype)
+    planes[:, :, 40:75] += 10  # columns no value of which is visible: whole chunks of a window skip the differences
+    planes[:, 5:7] += 10  # and whole rows
+    planes = tuple(planes)
     whole_i = rng.integers(-30, 30, 2 * p + 1)
-    whole_j = rng.integers(-30, 30, 2 * p + 1)
+    whole_j = rng.integers(-100, 100, 2 * p + 1)
+    whole_i[p] = whole_j[p] = 0  # the middle slice's rows 5 and 6, columns 40-74 are a's and b's + (0, 8)
     c = gradients.coefficients(p)
-    args = dict(first_i=3, first_j=15, scale=(1.7, 2.1), slopes=(0.3, -0.6), per_k=-2.0)
     for along_ray in (True, False):
-        k_values = rng.standard_normal((11, 9)).astype(np.float32)
-        reference = np.empty((3, 11, 9))
-        gradients.difference_gradient(planes, whole_i, whole_j, args["first_i"], args["first_j"], c, args["scale"],
-                                      along_ray, args["slopes"], args["per_k"], k_values, (-1.0, 1.5), (2, 0, 1),
-                                      np.array([1.0, 2.0, 0.5]), reference)
-        compiled = np.empty((3, 11, 9))
-        kernels.difference_gradient(planes, whole_i, whole_j, 3, 15, m_i, m_j, c, 1.7, 2.1, along_ray, 0.3, -0.6,
-                                    -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]), 1 / np.array([1.0, 2.0, 0.5]),
-                                    compiled)
-        np.testing.assert_allclose(compiled, reference, rtol=1e-12, atol=1e-12)
-        assert (reference == 0).all(axis=0).any() and not (reference == 0).all()
+        for h, w, first_i, first_j in ((11, 9, 3, 15), (14, 80, 0, 8), (5, 200, 2, -3)):  # 200: wider than m_j
+            k_values = rng.standard_normal((h, w)).astype(dtype)
+            reference = np.empty((3, h, w), dtype=dtype)
+            gradients.difference_gradient(planes, whole_i, whole_j, first_i, first_j, c, (1.7, 2.1), along_ray,
+                                          (0.3, -0.6), -2.0, k_values, (-1.0, 1.5), (2, 0, 1),
+                                          np.array([1.0, 2.0, 0.5]), reference)
+            compiled = np.empty((3, h, w), dtype=dtype)
+            kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1, along_ray,
+                                        0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
+                                        1 / np.array([1.0, 2.0, 0.5]), compiled)
+            np.testing.assert_array_equal(compiled, reference)
+            assert not (reference == 0).all()
+            if w == 80:
+                zero = (reference == 0).all(axis=0)
+                assert zero[5:7].all() and not zero[7].all()  # rows with nothing visible
+                assert zero[:, 32:64].all() and not zero[:, 20:32].all()  # a chunk with nothing visible
+
+
+def test_compiled_differences_keep_the_visible_range_exactly():
+    """A float32 value exactly at lo or hi is visible and its neighbours one ulp outside are not, though lo and hi
+    are float64 numbers between float32 ones: the kernel rounds them inward to the planes' type, which keeps
+    the same members (numpy's reference compares in float64)."""
+    p = 4
+    lo, hi = 0.1, 0.7  # neither is a float32
+    values = np.array([np.nextafter(np.float32(lo), np.float32(0)), np.float32(lo), np.nextafter(np.float32(lo), np.float32(1)),
+                       np.float32(0.5), np.nextafter(np.float32(hi), np.float32(0)), np.float32(hi),
+                       np.nextafter(np.float32(hi), np.float32(1))], dtype=np.float32)
+    plane = np.tile(np.linspace(0, 1, 40, dtype=np.float32), (12, 1))
+    plane[4, :7] = values
+    planes = tuple(plane + np.float32(0.01) * (t - p) for t in range(2 * p + 1))  # the middle one is plane
+    whole = np.zeros(2 * p + 1, dtype=np.int64)
+    c = gradients.coefficients(p)
+    args = (whole, whole, 4, 0)
+    reference = np.empty((3, 1, 40), dtype=np.float32)
+    gradients.difference_gradient(planes, *args, c, (1.0, 1.0), True, (0.0, 0.0), 1.0, np.zeros((1, 1), np.float32),
+                                  (lo, hi), (0, 1, 2), np.ones(3), reference)
+    compiled = np.empty((3, 1, 40), dtype=np.float32)
+    kernels.difference_gradient(planes, *args, 12, 40, c, 1.0, 1.0, True, 0.0, 0.0, 1.0, np.zeros((1, 1), np.float32),
+                                lo, hi, np.array([0, 1, 2]), np.ones(3), compiled)
+    np.testing.assert_array_equal(compiled, reference)
+    seen = (compiled != 0).any(axis=0)[0, :7]
+    assert seen.tolist() == [values[b] >= lo and values[b] <= hi for b in range(7)]
+    assert (values[1] >= lo) != (values[0] >= lo)  # the case is at the edge
 
 
 def test_differences_of_a_sine_are_its_derivative():

@@ -117,28 +117,34 @@ def difference_gradient(planes, whole_i, whole_j, first_i: int, first_j: int, co
     m_i, m_j = planes[mid].shape
     h, w = out.shape[1:]
     a, b = np.arange(h), np.arange(w)
+    # the arithmetic in the planes' type (float32 for float32 volumes), each constant rounded to it once, the sums
+    # in this order: kernels.difference_gradient's, bit for bit. float32's rounding of the 8-term sums (~1e-7
+    # relative) is far below the order-8 differences' own truncation error (1.9e-4 at a quarter of Nyquist)
+    kind = planes[mid].dtype.type
+    c = [kind(x) for x in coefficients_]
+    inverse = 1.0 / np.asarray(spacing, dtype=np.float64)
 
     def at(q: int, di: int = 0, dj: int = 0) -> np.ndarray:
         rows = (first_i + a + whole_i[q] + di) % m_i
         cols = (first_j + b + whole_j[q] + dj) % m_j
-        return planes[q][np.ix_(rows, cols)].astype(np.float64)
+        return planes[q][np.ix_(rows, cols)]
 
-    d_i = np.zeros((h, w))
-    d_j = np.zeros((h, w))
-    for t in range(1, half + 1):
-        d_i += coefficients_[t - 1] * (at(mid, t, 0) - at(mid, -t, 0))
-        d_j += coefficients_[t - 1] * (at(mid, 0, t) - at(mid, 0, -t))
-    d_i *= scale[0]
-    d_j *= scale[1]
+    def difference(pairs) -> np.ndarray:
+        total = c[0] * (pairs[0][0] - pairs[0][1])
+        for t in range(1, half):
+            total = total + c[t] * (pairs[t][0] - pairs[t][1])
+        return total
+
+    d_i = difference([(at(mid, t, 0), at(mid, -t, 0)) for t in range(1, half + 1)])
+    d_j = difference([(at(mid, 0, t), at(mid, 0, -t)) for t in range(1, half + 1)])
     if along_ray:
-        d_r = np.zeros((h, w))
-        for t in range(1, half + 1):
-            d_r += coefficients_[t - 1] * (at(mid + t) - at(mid - t))
-        d_k = d_r * per_k - slopes[0] * d_i - slopes[1] * d_j
+        d_r = difference([(at(mid + t), at(mid - t)) for t in range(1, half + 1)])
+        d_k = d_r * kind(per_k) - kind(slopes[0] * scale[0]) * d_i - kind(slopes[1] * scale[1]) * d_j
     else:
-        d_k = np.asarray(k_values, dtype=np.float64)
-    value = at(mid)
+        d_k = np.asarray(k_values) + kind(0)
+    value = at(mid).astype(np.float64)  # compared exactly
     seen = (value >= visible[0]) & (value <= visible[1])
-    for axis, d in zip(axes, (d_i, d_j, d_k), strict=True):
-        out[axis] = np.where(seen, d * (1.0 / spacing[axis]), 0)
+    to_world = (kind(scale[0] * inverse[axes[0]]), kind(scale[1] * inverse[axes[1]]), kind(inverse[axes[2]]))
+    for axis, d, s in zip(axes, (d_i, d_j, d_k), to_world, strict=True):
+        out[axis] = np.where(seen, d * s, 0)
     return out

@@ -653,86 +653,168 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
 
 @_jit
 def _run(row, start, count, buffer):
-    """(array, offset) with array[offset + b] = row[(start + b) mod len(row)], b < count: the row itself where the
-    run does not wrap around the period, else the run copied into buffer."""
+    """row[(start + b) mod len(row)] for b < count, as a contiguous array: a view of the row where the run does not
+    wrap around the period, else the run copied into buffer (two slice copies where it wraps once)."""
     m = len(row)
     if start >= 0 and start + count <= m:
-        return row, start
+        return row[start:start + count]
     at = start % m
+    if count <= m:
+        first = min(count, m - at)
+        buffer[:first] = row[at:at + first]
+        buffer[first:count] = row[:count - first]
+        return buffer[:count]
     for b in range(count):
         buffer[b] = row[at]
         at = at + 1 if at + 1 < m else 0
-    return buffer, 0
+    return buffer[:count]
+
+
+# Columns per visibility chunk: a row's differences are taken over the runs of chunks that hold a visible value
+# (S2: 29 % of the samples) and the rest is zeroed; 16-64 measured alike, fewer leave the loops short
+_CHUNK = 32
+
+
+@_jit
+def _differences_8(wide, u1, u2, u3, u4, d1, d2, d3, d4, f1, f2, f3, f4, g1, g2, g3, g4, k, lo, hi, out_i, out_j,
+                   out_k):
+    """One run of a row at half-width 4, every stream a contiguous run of the same length (wide: the centre row
+    with 4 more on each side; u/d: the rows t above and below; f/g: the slices t ahead and behind along the ray).
+    One straight loop in the planes' type, which LLVM vectorizes (8 float32 lanes with AVX2)."""
+    c0, c1, c2, c3, per_k, sl_i, sl_j, s_i, s_j, s_k, zero = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], \
+        k[9], k[10]
+    for b in range(len(out_i)):
+        value = wide[b + 4]
+        seen = (value >= lo) & (value <= hi)
+        di = c0 * (u1[b] - d1[b]) + c1 * (u2[b] - d2[b]) + c2 * (u3[b] - d3[b]) + c3 * (u4[b] - d4[b])
+        dj = (c0 * (wide[b + 5] - wide[b + 3]) + c1 * (wide[b + 6] - wide[b + 2])
+              + c2 * (wide[b + 7] - wide[b + 1]) + c3 * (wide[b + 8] - wide[b]))
+        dr = c0 * (f1[b] - g1[b]) + c1 * (f2[b] - g2[b]) + c2 * (f3[b] - g3[b]) + c3 * (f4[b] - g4[b])
+        dk = dr * per_k - sl_i * di - sl_j * dj
+        out_i[b] = di * s_i if seen else zero
+        out_j[b] = dj * s_j if seen else zero
+        out_k[b] = dk * s_k if seen else zero
+
+
+@_jit
+def _differences_any(wide, rows, half, along_ray, k_row, k, lo, hi, out_i, out_j, out_k):
+    """One run of a row at any half-width (rows: t above, t below, t ahead, t behind for t = 1..half, the last
+    two only along_ray; else k_row holds d/dk), the same arithmetic in the same order as _differences_8."""
+    per_k, sl_i, sl_j, s_i, s_j, s_k, zero = k[4 * half], k[4 * half + 1], k[4 * half + 2], k[4 * half + 3], \
+        k[4 * half + 4], k[4 * half + 5], k[4 * half + 6]
+    for b in range(len(out_i)):
+        value = wide[b + half]
+        di = k[0] * (rows[0, b] - rows[half, b])
+        dj = k[0] * (wide[b + half + 1] - wide[b + half - 1])
+        for t in range(1, half):
+            di = di + k[t] * (rows[t, b] - rows[half + t, b])
+            dj = dj + k[t] * (wide[b + half + t + 1] - wide[b + half - t - 1])
+        if along_ray:
+            dr = k[0] * (rows[2 * half, b] - rows[3 * half, b])
+            for t in range(1, half):
+                dr = dr + k[t] * (rows[2 * half + t, b] - rows[3 * half + t, b])
+            dk = dr * per_k - sl_i * di - sl_j * dj
+        else:
+            dk = k_row[b] + zero
+        seen = (value >= lo) & (value <= hi)
+        out_i[b] = di * s_i if seen else zero
+        out_j[b] = dj * s_j if seen else zero
+        out_k[b] = dk * s_k if seen else zero
 
 
 @_jit
 def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, coefficients, scale_i, scale_j,
                         along_ray, slope_i, slope_j, per_k, k_values, lo, hi, axes, inverse_spacing, out):
     """One slice window's gradient by central differences (fdrender.renderer.gradients.difference_gradient, its
-    numpy reference, says what each argument is); in float64, stored in out's type, 0 where the value is
-    outside [lo, hi]. A row at a time, each stencil row read as a contiguous run (copied only where the window
-    wraps around the period), so the differences are straight loops; rows with nothing visible are skipped."""
+    numpy reference, says what each argument is and the arithmetic: in the planes' type, in the same order), stored
+    in out's type, 0 where the value is outside [lo, hi]. A row at a time: each stencil row is a contiguous run
+    (a view of the plane, copied only where the window wraps around the period); the differences are taken over
+    the runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed
+    whole. Half-width 4 along the ray (the default) has its own vectorized loop."""
     half = len(coefficients)
     mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
     centre = planes[mid]
     height, width = out.shape[1], out.shape[2]
     axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
+    fast = half == 4 and along_ray
     wide_buffer = np.empty(width + 2 * half, dtype=centre.dtype)
-    buffer = np.empty(width, dtype=centre.dtype)
-    buffer_2 = np.empty(width, dtype=centre.dtype)
-    di = np.empty(width)
-    dj = np.empty(width)
-    dk = np.empty(width)
-    seen = np.empty(width)  # 1 where the value is in [lo, hi], else 0 (a product, not a branch per sample)
-    s_i, s_j, s_k = scale_i * inverse_spacing[axis_i], scale_j * inverse_spacing[axis_j], inverse_spacing[axis_k]
+    rows = np.empty((4 * half, width), dtype=centre.dtype)
+    runs = [wide_buffer[:0]] * (4 * half)
+    chunks = (width + _CHUNK - 1) // _CHUNK
+    visible = np.zeros(chunks * _CHUNK, dtype=np.int32)
+    flags = np.empty(chunks + 1, dtype=np.int32)
+    flags[chunks] = -1  # a sentinel that ends the last run
+    # the constants in the planes' type: coefficients, then per_k, the slopes per zoomed sample, the scales to world
+    k = np.empty(4 * half + 7, dtype=centre.dtype)
+    for t in range(half):
+        k[t] = coefficients[t]
+    n = 4 * half
+    k[n], k[n + 1], k[n + 2] = per_k, slope_i * scale_i, slope_j * scale_j
+    k[n + 3], k[n + 4], k[n + 5] = scale_i * inverse_spacing[axis_i], scale_j * inverse_spacing[axis_j], \
+        inverse_spacing[axis_k]
+    k[n + 6] = 0
+    if fast:
+        k[4], k[5], k[6], k[7], k[8], k[9], k[10] = k[n], k[n + 1], k[n + 2], k[n + 3], k[n + 4], k[n + 5], k[n + 6]
+    # [lo, hi] in the planes' type with the same members: value >= lo exactly where value >= lo rounded up
+    bounds = np.empty(2, dtype=centre.dtype)
+    bounds[0], bounds[1] = lo, hi
+    if bounds[0] < lo:
+        bounds[0] = np.nextafter(bounds[0], bounds[0] + np.inf)
+    if bounds[1] > hi:
+        bounds[1] = np.nextafter(bounds[1], bounds[1] - np.inf)
+    lo_, hi_ = bounds[0], bounds[1]
     for a in range(height):
         r = (first_i + a + whole_i[mid]) % m_i
         c = first_j + whole_j[mid]
-        wide, w0 = _run(centre[r], c - half, width + 2 * half, wide_buffer)
-        w0 += half  # wide[w0 + b]: the window's sample b
+        wide = _run(centre[r], c - half, width + 2 * half, wide_buffer)
         out_i, out_j, out_k = out[axis_i, a], out[axis_j, a], out[axis_k, a]
-        count = 0.0
         for b in range(width):
-            value = wide[w0 + b]
-            seen[b] = np.float64((value >= lo) & (value <= hi))
-            count += seen[b]
-        if count == 0:
-            for b in range(width):
-                out_i[b] = 0
-                out_j[b] = 0
-                out_k[b] = 0
+            value = wide[half + b]
+            visible[b] = (value >= lo_) & (value <= hi_)
+        seen = np.int32(0)
+        for chunk in range(chunks):
+            flag = np.int32(0)
+            for b in range(_CHUNK):
+                flag |= visible[chunk * _CHUNK + b]
+            flags[chunk] = flag
+            seen |= flag
+        if seen == 0:
+            out_i[:] = 0
+            out_j[:] = 0
+            out_k[:] = 0
             continue
-        for b in range(width):
-            di[b] = 0.0
-            dj[b] = 0.0
         for t in range(half):
-            weight = coefficients[t]
-            above, u0 = _run(centre[(r + t + 1) % m_i], c, width, buffer)
-            below, d0 = _run(centre[(r - t - 1) % m_i], c, width, buffer_2)
-            for b in range(width):
-                di[b] += weight * (np.float64(above[u0 + b]) - np.float64(below[d0 + b]))
-            for b in range(width):
-                dj[b] += weight * (np.float64(wide[w0 + b + t + 1]) - np.float64(wide[w0 + b - t - 1]))
-        if along_ray:
-            for b in range(width):
-                dk[b] = 0.0
-            for t in range(half):
-                weight = coefficients[t]
+            runs[t] = _run(centre[(r + t + 1) % m_i], c, width, rows[t])
+            runs[half + t] = _run(centre[(r - t - 1) % m_i], c, width, rows[half + t])
+            if along_ray:
                 q, q_ = mid + t + 1, mid - t - 1
-                ahead, a0 = _run(planes[q][(first_i + a + whole_i[q]) % m_i], first_j + whole_j[q], width, buffer)
-                behind, b0 = _run(planes[q_][(first_i + a + whole_i[q_]) % m_i], first_j + whole_j[q_], width,
-                                  buffer_2)
-                for b in range(width):
-                    dk[b] += weight * (np.float64(ahead[a0 + b]) - np.float64(behind[b0 + b]))
-            for b in range(width):
-                dk[b] = dk[b] * per_k - slope_i * (di[b] * scale_i) - slope_j * (dj[b] * scale_j)
-        else:
-            for b in range(width):
-                dk[b] = k_values[a, b]
-        for b in range(width):
-            out_i[b] = di[b] * s_i * seen[b]
-            out_j[b] = dj[b] * s_j * seen[b]
-            out_k[b] = dk[b] * s_k * seen[b]
+                runs[2 * half + t] = _run(planes[q][(first_i + a + whole_i[q]) % m_i], first_j + whole_j[q], width,
+                                          rows[2 * half + t])
+                runs[3 * half + t] = _run(planes[q_][(first_i + a + whole_i[q_]) % m_i], first_j + whole_j[q_],
+                                          width, rows[3 * half + t])
+        if not fast:  # the general loop reads the rows from one array
+            for t in range(len(runs)):
+                if along_ray or t < 2 * half:
+                    rows[t, :] = runs[t]
+        first = 0
+        for chunk in range(1, chunks + 1):
+            if flags[chunk] == flags[first]:
+                continue
+            s, e = first * _CHUNK, min(chunk * _CHUNK, width)
+            if flags[first] == 0:
+                out_i[s:e] = 0
+                out_j[s:e] = 0
+                out_k[s:e] = 0
+            elif fast:
+                _differences_8(wide[s:e + 2 * half], runs[0][s:e], runs[1][s:e], runs[2][s:e], runs[3][s:e],
+                               runs[4][s:e], runs[5][s:e], runs[6][s:e], runs[7][s:e], runs[8][s:e], runs[9][s:e],
+                               runs[10][s:e], runs[11][s:e], runs[12][s:e], runs[13][s:e], runs[14][s:e],
+                               runs[15][s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
+            else:
+                _differences_any(wide[s:e + 2 * half], rows[:, s:e], half, along_ray, k_values[0 if along_ray else a, s:e], k, lo_, hi_,
+                                 out_i[s:e], out_j[s:e], out_k[s:e])
+            first = chunk
+
 
 @_inline
 def _lagrange(x, start, size, out):
