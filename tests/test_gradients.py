@@ -2,6 +2,7 @@
 the cheap options against the spectral one, the compiled differences against numpy's, and the frames' bits
 whatever the slab budget."""
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
@@ -134,26 +135,28 @@ def test_compiled_differences_are_numpys(dtype, p):
     planes[:, 5:7] += 10  # and whole rows
     planes = tuple(planes)
     whole_i = rng.integers(-30, 30, 2 * p + 1)
-    whole_j = rng.integers(-100, 100, 2 * p + 1)
-    whole_i[p] = whole_j[p] = 0  # the middle slice's rows 5 and 6, columns 40-74 are a's and b's + (0, 8)
+    whole_i[p] = 0  # the middle slice's rows 5 and 6, columns 40-74 are a's and b's + (0, 8)
     c = gradients.coefficients(p)
-    for along_ray in (True, False):
-        for h, w, first_i, first_j in ((11, 9, 3, 15), (14, 80, 0, 8), (5, 200, 2, -3)):  # 200: wider than m_j
-            k_values = rng.standard_normal((h, w)).astype(dtype)
-            reference = np.empty((3, h, w), dtype=dtype)
-            gradients.difference_gradient(planes, whole_i, whole_j, first_i, first_j, c, (1.7, 2.1), along_ray,
-                                          (0.3, -0.6), -2.0, k_values, (-1.0, 1.5), (2, 0, 1),
-                                          np.array([1.0, 2.0, 0.5]), reference)
-            compiled = np.empty((3, h, w), dtype=dtype)
-            kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1, along_ray,
-                                        0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
-                                        1 / np.array([1.0, 2.0, 0.5]), compiled)
-            np.testing.assert_array_equal(compiled, reference)
-            assert not (reference == 0).all()
-            if w == 80:
-                zero = (reference == 0).all(axis=0)
-                assert zero[5:7].all() and not zero[7].all()  # rows with nothing visible
-                assert zero[:, 32:64].all() and not zero[:, 20:32].all()  # a chunk with nothing visible
+    # windows that wrap around the period at random offsets, and (small offsets, the narrow window) that do not
+    for whole_j, along_ray, (h, w, first_i, first_j) in itertools.product(
+            (rng.integers(-100, 100, 2 * p + 1), rng.integers(0, 10, 2 * p + 1)), (True, False),
+            ((11, 9, 3, 15), (14, 80, 0, 8), (5, 200, 2, -3))):  # 200: wider than m_j
+        whole_j[p] = 0
+        k_values = rng.standard_normal((h, w)).astype(dtype)
+        reference = np.empty((3, h, w), dtype=dtype)
+        gradients.difference_gradient(planes, whole_i, whole_j, first_i, first_j, c, (1.7, 2.1), along_ray,
+                                      (0.3, -0.6), -2.0, k_values, (-1.0, 1.5), (2, 0, 1),
+                                      np.array([1.0, 2.0, 0.5]), reference)
+        compiled = np.empty((3, h, w), dtype=dtype)
+        kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1, along_ray,
+                                    0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
+                                    1 / np.array([1.0, 2.0, 0.5]), compiled)
+        np.testing.assert_array_equal(compiled, reference)
+        assert not (reference == 0).all()
+        if w == 80:
+            zero = (reference == 0).all(axis=0)
+            assert zero[5:7].all() and not zero[7].all()  # rows with nothing visible
+            assert zero[:, 32:64].all() and not zero[:, 20:32].all()  # a chunk with nothing visible
 
 
 def test_compiled_differences_keep_the_visible_range_exactly():

@@ -676,20 +676,41 @@ _CHUNK = 32
 
 
 @_jit
-def _differences_8(wide, u1, u2, u3, u4, d1, d2, d3, d4, f1, f2, f3, f4, g1, g2, g3, g4, k, lo, hi, out_i, out_j,
-                   out_k):
-    """One run of a row at half-width 4, every stream a contiguous run of the same length (wide: the centre row
-    with 4 more on each side; u/d: the rows t above and below; f/g: the slices t ahead and behind along the ray).
-    One straight loop in the planes' type, which LLVM vectorizes (8 float32 lanes with AVX2)."""
+def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, out_i, out_j, out_k):
+    """Columns start..stop of a row at half-width 4 along the ray. Stream s is arrays[s][at_row[s], at_col[s] + b]
+    for column b: 0 the centre row from 4 columns before (its own differences across the columns), 1-4 and 5-8
+    the rows t above and below, 9-12 and 13-16 the slices t ahead and behind along the ray. Indexed in place,
+    with unsigned indices (no negative-index wraparound to test), so no view is made per row and the loop is
+    one straight loop in the planes' type, which LLVM vectorizes (8 float32 lanes with AVX2)."""
     c0, c1, c2, c3, per_k, sl_i, sl_j, s_i, s_j, s_k, zero = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], \
         k[9], k[10]
-    for b in range(len(out_i)):
-        value = wide[b + 4]
+    w_, u1_, u2_, u3_, u4_, d1_, d2_, d3_, d4_ = arrays[0], arrays[1], arrays[2], arrays[3], arrays[4], arrays[5], \
+        arrays[6], arrays[7], arrays[8]
+    f1_, f2_, f3_, f4_, g1_, g2_, g3_, g4_ = arrays[9], arrays[10], arrays[11], arrays[12], arrays[13], arrays[14], \
+        arrays[15], arrays[16]
+    rw, ru1, ru2, ru3, ru4 = np.uint64(at_row[0]), np.uint64(at_row[1]), np.uint64(at_row[2]), \
+        np.uint64(at_row[3]), np.uint64(at_row[4])
+    rd1, rd2, rd3, rd4 = np.uint64(at_row[5]), np.uint64(at_row[6]), np.uint64(at_row[7]), np.uint64(at_row[8])
+    rf1, rf2, rf3, rf4 = np.uint64(at_row[9]), np.uint64(at_row[10]), np.uint64(at_row[11]), np.uint64(at_row[12])
+    rg1, rg2, rg3, rg4 = np.uint64(at_row[13]), np.uint64(at_row[14]), np.uint64(at_row[15]), np.uint64(at_row[16])
+    cw, cu1, cu2, cu3, cu4 = np.uint64(at_col[0]), np.uint64(at_col[1]), np.uint64(at_col[2]), \
+        np.uint64(at_col[3]), np.uint64(at_col[4])
+    cd1, cd2, cd3, cd4 = np.uint64(at_col[5]), np.uint64(at_col[6]), np.uint64(at_col[7]), np.uint64(at_col[8])
+    cf1, cf2, cf3, cf4 = np.uint64(at_col[9]), np.uint64(at_col[10]), np.uint64(at_col[11]), np.uint64(at_col[12])
+    cg1, cg2, cg3, cg4 = np.uint64(at_col[13]), np.uint64(at_col[14]), np.uint64(at_col[15]), np.uint64(at_col[16])
+    one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+    first = np.uint64(start)
+    for t in range(stop - start):
+        b = first + np.uint64(t)
+        x = cw + b + four  # the centre sample
+        value = w_[rw, x]
         seen = (value >= lo) & (value <= hi)
-        di = c0 * (u1[b] - d1[b]) + c1 * (u2[b] - d2[b]) + c2 * (u3[b] - d3[b]) + c3 * (u4[b] - d4[b])
-        dj = (c0 * (wide[b + 5] - wide[b + 3]) + c1 * (wide[b + 6] - wide[b + 2])
-              + c2 * (wide[b + 7] - wide[b + 1]) + c3 * (wide[b + 8] - wide[b]))
-        dr = c0 * (f1[b] - g1[b]) + c1 * (f2[b] - g2[b]) + c2 * (f3[b] - g3[b]) + c3 * (f4[b] - g4[b])
+        di = (c0 * (u1_[ru1, cu1 + b] - d1_[rd1, cd1 + b]) + c1 * (u2_[ru2, cu2 + b] - d2_[rd2, cd2 + b])
+              + c2 * (u3_[ru3, cu3 + b] - d3_[rd3, cd3 + b]) + c3 * (u4_[ru4, cu4 + b] - d4_[rd4, cd4 + b]))
+        dj = (c0 * (w_[rw, x + one] - w_[rw, x - one]) + c1 * (w_[rw, x + two] - w_[rw, x - two])
+              + c2 * (w_[rw, x + three] - w_[rw, x - three]) + c3 * (w_[rw, x + four] - w_[rw, x - four]))
+        dr = (c0 * (f1_[rf1, cf1 + b] - g1_[rg1, cg1 + b]) + c1 * (f2_[rf2, cf2 + b] - g2_[rg2, cg2 + b])
+              + c2 * (f3_[rf3, cf3 + b] - g3_[rg3, cg3 + b]) + c3 * (f4_[rf4, cf4 + b] - g4_[rg4, cg4 + b]))
         dk = dr * per_k - sl_i * di - sl_j * dj
         out_i[b] = di * s_i if seen else zero
         out_j[b] = dj * s_j if seen else zero
@@ -727,10 +748,11 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
                         along_ray, slope_i, slope_j, per_k, k_values, lo, hi, axes, inverse_spacing, out):
     """One slice window's gradient by central differences (fdrender.renderer.gradients.difference_gradient, its
     numpy reference, says what each argument is and the arithmetic: in the planes' type, in the same order), stored
-    in out's type, 0 where the value is outside [lo, hi]. A row at a time: each stencil row is a contiguous run
-    (a view of the plane, copied only where the window wraps around the period); the differences are taken over
-    the runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed
-    whole. Half-width 4 along the ray (the default) has its own vectorized loop."""
+    in out's type, 0 where the value is outside [lo, hi]. A row at a time: the differences are taken over the
+    runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed whole.
+    Half-width 4 along the ray (the default) reads the planes in place (_differences_8), each stencil row a
+    contiguous run, copied only in a row where some window wraps around the period; other half-widths and the
+    in-slice differences alone copy the rows into one array for a general loop (_differences_any)."""
     half = len(coefficients)
     mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
     centre = planes[mid]
@@ -738,10 +760,8 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
     fast = half == 4 and along_ray
     wide_buffer = np.empty(width + 2 * half, dtype=centre.dtype)
-    rows = np.empty((4 * half, width), dtype=centre.dtype)
-    runs = [wide_buffer[:0]] * (4 * half)
+    rows = np.empty((4 * half + 2, width + 2 * half), dtype=centre.dtype)  # the last: _run's buffer
     chunks = (width + _CHUNK - 1) // _CHUNK
-    visible = np.zeros(chunks * _CHUNK, dtype=np.int32)
     flags = np.empty(chunks + 1, dtype=np.int32)
     flags[chunks] = -1  # a sentinel that ends the last run
     # the constants in the planes' type: coefficients, then per_k, the slopes per zoomed sample, the scales to world
@@ -753,7 +773,7 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     k[n + 3], k[n + 4], k[n + 5] = scale_i * inverse_spacing[axis_i], scale_j * inverse_spacing[axis_j], \
         inverse_spacing[axis_k]
     k[n + 6] = 0
-    if fast:
+    if fast:  # _differences_8 reads them after the 4 coefficients
         k[4], k[5], k[6], k[7], k[8], k[9], k[10] = k[n], k[n + 1], k[n + 2], k[n + 3], k[n + 4], k[n + 5], k[n + 6]
     # [lo, hi] in the planes' type with the same members: value >= lo exactly where value >= lo rounded up
     bounds = np.empty(2, dtype=centre.dtype)
@@ -763,19 +783,28 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     if bounds[1] > hi:
         bounds[1] = np.nextafter(bounds[1], bounds[1] - np.inf)
     lo_, hi_ = bounds[0], bounds[1]
+    # _differences_8's streams: in the planes (where no window of the row wraps), or copied into rows
+    if fast:
+        arrays = (centre, centre, centre, centre, centre, centre, centre, centre, centre, planes[mid + 1],
+                  planes[mid + 2], planes[mid + 3], planes[mid + 4], planes[mid - 1], planes[mid - 2], planes[mid - 3],
+                  planes[mid - 4])
+    else:
+        arrays = (centre, centre, centre, centre, centre, centre, centre, centre, centre, centre, centre, centre,
+                  centre, centre, centre, centre, centre)
+    copies = (rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows)
+    at_row, at_col = np.empty(17, dtype=np.int64), np.empty(17, dtype=np.int64)
+    copied_row, copied_col = np.arange(17), np.zeros(17, dtype=np.int64)
     for a in range(height):
         r = (first_i + a + whole_i[mid]) % m_i
         c = first_j + whole_j[mid]
         wide = _run(centre[r], c - half, width + 2 * half, wide_buffer)
         out_i, out_j, out_k = out[axis_i, a], out[axis_j, a], out[axis_k, a]
-        for b in range(width):
-            value = wide[half + b]
-            visible[b] = (value >= lo_) & (value <= hi_)
         seen = np.int32(0)
         for chunk in range(chunks):
             flag = np.int32(0)
-            for b in range(_CHUNK):
-                flag |= visible[chunk * _CHUNK + b]
+            for b in range(chunk * _CHUNK, min(chunk * _CHUNK + _CHUNK, width)):
+                value = wide[half + b]
+                flag |= np.int32((value >= lo_) & (value <= hi_))
             flags[chunk] = flag
             seen |= flag
         if seen == 0:
@@ -783,19 +812,33 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
             out_j[:] = 0
             out_k[:] = 0
             continue
-        for t in range(half):
-            runs[t] = _run(centre[(r + t + 1) % m_i], c, width, rows[t])
-            runs[half + t] = _run(centre[(r - t - 1) % m_i], c, width, rows[half + t])
-            if along_ray:
+        wraps = False
+        if fast:
+            at_row[0], at_col[0] = r, c - half
+            for t in range(half):
                 q, q_ = mid + t + 1, mid - t - 1
-                runs[2 * half + t] = _run(planes[q][(first_i + a + whole_i[q]) % m_i], first_j + whole_j[q], width,
-                                          rows[2 * half + t])
-                runs[3 * half + t] = _run(planes[q_][(first_i + a + whole_i[q_]) % m_i], first_j + whole_j[q_],
-                                          width, rows[3 * half + t])
-        if not fast:  # the general loop reads the rows from one array
-            for t in range(len(runs)):
-                if along_ray or t < 2 * half:
-                    rows[t, :] = runs[t]
+                at_row[1 + t], at_col[1 + t] = (r + t + 1) % m_i, c
+                at_row[5 + t], at_col[5 + t] = (r - t - 1) % m_i, c
+                at_row[9 + t], at_col[9 + t] = (first_i + a + whole_i[q]) % m_i, first_j + whole_j[q]
+                at_row[13 + t], at_col[13 + t] = (first_i + a + whole_i[q_]) % m_i, first_j + whole_j[q_]
+            for stream in range(17):
+                count = width + 2 * half if stream == 0 else width
+                wraps |= at_col[stream] < 0 or at_col[stream] + count > m_j
+            if wraps:
+                for stream in range(17):
+                    count = width + 2 * half if stream == 0 else width
+                    rows[stream, :count] = _run(arrays[stream][at_row[stream]], at_col[stream], count,
+                                                rows[4 * half + 1])
+        else:
+            for t in range(half):
+                rows[t, :width] = _run(centre[(r + t + 1) % m_i], c, width, rows[4 * half + 1])
+                rows[half + t, :width] = _run(centre[(r - t - 1) % m_i], c, width, rows[4 * half + 1])
+                if along_ray:
+                    q, q_ = mid + t + 1, mid - t - 1
+                    rows[2 * half + t, :width] = _run(planes[q][(first_i + a + whole_i[q]) % m_i],
+                                                      first_j + whole_j[q], width, rows[4 * half + 1])
+                    rows[3 * half + t, :width] = _run(planes[q_][(first_i + a + whole_i[q_]) % m_i],
+                                                      first_j + whole_j[q_], width, rows[4 * half + 1])
         first = 0
         for chunk in range(1, chunks + 1):
             if flags[chunk] == flags[first]:
@@ -805,14 +848,13 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
                 out_i[s:e] = 0
                 out_j[s:e] = 0
                 out_k[s:e] = 0
+            elif fast and wraps:
+                _differences_8(copies, copied_row, copied_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
             elif fast:
-                _differences_8(wide[s:e + 2 * half], runs[0][s:e], runs[1][s:e], runs[2][s:e], runs[3][s:e],
-                               runs[4][s:e], runs[5][s:e], runs[6][s:e], runs[7][s:e], runs[8][s:e], runs[9][s:e],
-                               runs[10][s:e], runs[11][s:e], runs[12][s:e], runs[13][s:e], runs[14][s:e],
-                               runs[15][s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
+                _differences_8(arrays, at_row, at_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
             else:
-                _differences_any(wide[s:e + 2 * half], rows[:, s:e], half, along_ray, k_values[0 if along_ray else a, s:e], k, lo_, hi_,
-                                 out_i[s:e], out_j[s:e], out_k[s:e])
+                _differences_any(wide[s:e + 2 * half], rows[:4 * half, s:e], half, along_ray,
+                                 k_values[0 if along_ray else a, s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
             first = chunk
 
 
