@@ -718,6 +718,35 @@ def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, out_i, out_j,
 
 
 @_jit
+def _differences_8_in_slice(arrays, at_row, at_col, start, stop, k, lo, hi, k_values, a, out_i, out_j, out_k):
+    """_differences_8 without the differences along the ray (render.gradients = "slice"): d/dk is k_values[a]."""
+    c0, c1, c2, c3, s_i, s_j, s_k, zero = k[0], k[1], k[2], k[3], k[7], k[8], k[9], k[10]
+    w_, u1_, u2_, u3_, u4_, d1_, d2_, d3_, d4_ = arrays[0], arrays[1], arrays[2], arrays[3], arrays[4], arrays[5], \
+        arrays[6], arrays[7], arrays[8]
+    rw, ru1, ru2, ru3, ru4 = np.uint64(at_row[0]), np.uint64(at_row[1]), np.uint64(at_row[2]), \
+        np.uint64(at_row[3]), np.uint64(at_row[4])
+    rd1, rd2, rd3, rd4 = np.uint64(at_row[5]), np.uint64(at_row[6]), np.uint64(at_row[7]), np.uint64(at_row[8])
+    cw, cu1, cu2, cu3, cu4 = np.uint64(at_col[0]), np.uint64(at_col[1]), np.uint64(at_col[2]), \
+        np.uint64(at_col[3]), np.uint64(at_col[4])
+    cd1, cd2, cd3, cd4 = np.uint64(at_col[5]), np.uint64(at_col[6]), np.uint64(at_col[7]), np.uint64(at_col[8])
+    one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
+    row, first = np.uint64(a), np.uint64(start)
+    for t in range(stop - start):
+        b = first + np.uint64(t)
+        x = cw + b + four
+        value = w_[rw, x]
+        seen = (value >= lo) & (value <= hi)
+        di = (c0 * (u1_[ru1, cu1 + b] - d1_[rd1, cd1 + b]) + c1 * (u2_[ru2, cu2 + b] - d2_[rd2, cd2 + b])
+              + c2 * (u3_[ru3, cu3 + b] - d3_[rd3, cd3 + b]) + c3 * (u4_[ru4, cu4 + b] - d4_[rd4, cd4 + b]))
+        dj = (c0 * (w_[rw, x + one] - w_[rw, x - one]) + c1 * (w_[rw, x + two] - w_[rw, x - two])
+              + c2 * (w_[rw, x + three] - w_[rw, x - three]) + c3 * (w_[rw, x + four] - w_[rw, x - four]))
+        dk = k_values[row, b] + zero
+        out_i[b] = di * s_i if seen else zero
+        out_j[b] = dj * s_j if seen else zero
+        out_k[b] = dk * s_k if seen else zero
+
+
+@_jit
 def _differences_any(wide, rows, half, along_ray, k_row, k, lo, hi, out_i, out_j, out_k):
     """One run of a row at any half-width (rows: t above, t below, t ahead, t behind for t = 1..half, the last
     two only along_ray; else k_row holds d/dk), the same arithmetic in the same order as _differences_8."""
@@ -758,7 +787,8 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     centre = planes[mid]
     height, width = out.shape[1], out.shape[2]
     axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
-    fast = half == 4 and along_ray
+    fast = half == 4  # _differences_8 (along the ray) or _differences_8_in_slice
+    streams = 17 if along_ray else 9
     wide_buffer = np.empty(width + 2 * half, dtype=centre.dtype)
     rows = np.empty((4 * half + 2, width + 2 * half), dtype=centre.dtype)  # the last: _run's buffer
     chunks = (width + _CHUNK - 1) // _CHUNK
@@ -784,7 +814,7 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
         bounds[1] = np.nextafter(bounds[1], bounds[1] - np.inf)
     lo_, hi_ = bounds[0], bounds[1]
     # _differences_8's streams: in the planes (where no window of the row wraps), or copied into rows
-    if fast:
+    if fast and along_ray:
         arrays = (centre, centre, centre, centre, centre, centre, centre, centre, centre, planes[mid + 1],
                   planes[mid + 2], planes[mid + 3], planes[mid + 4], planes[mid - 1], planes[mid - 2], planes[mid - 3],
                   planes[mid - 4])
@@ -816,16 +846,17 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
         if fast:
             at_row[0], at_col[0] = r, c - half
             for t in range(half):
-                q, q_ = mid + t + 1, mid - t - 1
                 at_row[1 + t], at_col[1 + t] = (r + t + 1) % m_i, c
                 at_row[5 + t], at_col[5 + t] = (r - t - 1) % m_i, c
-                at_row[9 + t], at_col[9 + t] = (first_i + a + whole_i[q]) % m_i, first_j + whole_j[q]
-                at_row[13 + t], at_col[13 + t] = (first_i + a + whole_i[q_]) % m_i, first_j + whole_j[q_]
-            for stream in range(17):
+                if along_ray:
+                    q, q_ = mid + t + 1, mid - t - 1
+                    at_row[9 + t], at_col[9 + t] = (first_i + a + whole_i[q]) % m_i, first_j + whole_j[q]
+                    at_row[13 + t], at_col[13 + t] = (first_i + a + whole_i[q_]) % m_i, first_j + whole_j[q_]
+            for stream in range(streams):
                 count = width + 2 * half if stream == 0 else width
                 wraps |= at_col[stream] < 0 or at_col[stream] + count > m_j
             if wraps:
-                for stream in range(17):
+                for stream in range(streams):
                     count = width + 2 * half if stream == 0 else width
                     rows[stream, :count] = _run(arrays[stream][at_row[stream]], at_col[stream], count,
                                                 rows[4 * half + 1])
@@ -848,10 +879,15 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
                 out_i[s:e] = 0
                 out_j[s:e] = 0
                 out_k[s:e] = 0
-            elif fast and wraps:
+            elif fast and along_ray and wraps:  # (separate calls: the copies and the planes may differ in type)
                 _differences_8(copies, copied_row, copied_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
-            elif fast:
+            elif fast and along_ray:
                 _differences_8(arrays, at_row, at_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
+            elif fast and wraps:
+                _differences_8_in_slice(copies, copied_row, copied_col, s, e, k, lo_, hi_, k_values, a, out_i, out_j,
+                                        out_k)
+            elif fast:
+                _differences_8_in_slice(arrays, at_row, at_col, s, e, k, lo_, hi_, k_values, a, out_i, out_j, out_k)
             else:
                 _differences_any(wide[s:e + 2 * half], rows[:4 * half, s:e], half, along_ray,
                                  k_values[0 if along_ray else a, s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
