@@ -329,11 +329,18 @@ class Rays:
         return tuple(float(v) * self.sign for v in self.step[::-1])
 
     def points(self, rays: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """(M, 3) preprocessed (z, y, x) indices of rays[m] at s[m]."""
+        """(M, 3) preprocessed (z, y, x) indices of rays[m] at s[m], C-contiguous (made a column at a time:
+        a third fewer passes over the points than whole-array expressions, the same sums)."""
         o = self.origins[rays]
-        step = self.step[rays] if np.ndim(self.step) == 2 else self.step[None, :]
-        p = o + (self.sign * s - o[:, self.k_axis])[:, None] * step
-        return p[:, ::-1] + self.offset
+        along = self.sign * s - o[:, self.k_axis]
+        step = self.step[rays] if np.ndim(self.step) == 2 else self.step
+        out = np.empty((len(along), 3))
+        for axis in range(3):  # out's (z, y, x) from the rays' (x, y, z)
+            column = out[:, axis]
+            np.multiply(along, step[..., 2 - axis], out=column)
+            column += o[:, 2 - axis]
+            column += self.offset[axis]
+        return out
 
     def value_and_slope(self, evaluator, rays: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The value and its derivative along s of rays[m] at s[m]: one directional set where the rays share
