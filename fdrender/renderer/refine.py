@@ -201,15 +201,20 @@ class KeptGrid:
             with concurrent.futures.ThreadPoolExecutor(threads) as pool:
                 for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
                     done.result()
-        out = []
-        for which in sets:
-            if which is None:
-                out.append(value)
-            elif isinstance(which, int):
-                out.append(gradient[which])
-            else:
-                out.append(sum(d * g for d, g in zip(which, gradient, strict=True)))
-        return out
+        return _chosen(sets, value, gradient)
+
+
+def _chosen(sets, value: np.ndarray, gradient) -> list[np.ndarray]:
+    """The requested sets (FourierSeries._set's None, axis, direction) from a value and its gradient (z, y, x)."""
+    out = []
+    for which in sets:
+        if which is None:
+            out.append(value)
+        elif isinstance(which, int):
+            out.append(gradient[which])
+        else:
+            out.append(sum(d * g for d, g in zip(which, gradient, strict=True)))
+    return out
 
 
 def _modes(n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -262,15 +267,7 @@ class TensorFilter:
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
         value, gradient = self._value_and_gradient(points, gradient=any(s is not None for s in sets))
-        out = []
-        for which in sets:
-            if which is None:
-                out.append(value)
-            elif isinstance(which, int):
-                out.append(gradient[which])
-            else:
-                out.append(sum(d * g for d, g in zip(which, gradient, strict=True)))
-        return out
+        return _chosen(sets, value, gradient)
 
     def _value_and_gradient(self, points, gradient: bool):
         shape = self.data.shape
