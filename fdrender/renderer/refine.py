@@ -157,11 +157,16 @@ class KeptGrid:
         data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
         block = data[np.ix_(kz % nz, ky % ny, kx)] * (divide[0][:, None, None] * divide[1][None, :, None]
                                                        * divide[2][None, None, :])
-        spectrum_ = np.zeros((n0, n1, n2 // 2 + 1), dtype=np.complex128)
-        spectrum_[np.ix_(kz % n0, ky % n1, kx)] = block
-        grid = scipy_fft.irfftn(spectrum_, s=self.shape, workers=-1) * (n0 * n1 * n2)
+        fine = np.zeros((n0, n1, n2 // 2 + 1), dtype=np.complex128)
+        fine[np.ix_(kz % n0, ky % n1, kx)] = block
+        del block
+        grid = scipy_fft.irfftn(fine, s=self.shape, workers=-1)
+        del fine  # at most two grids' worth at a time
+        grid *= n0 * n1 * n2
         # the last axis's first w points again after its period: every point's runs along it are contiguous
-        self.grid = np.ascontiguousarray(np.concatenate([grid, grid[:, :, :self.w]], axis=2))
+        self.grid = np.empty((n0, n1, n2 + self.w))
+        self.grid[:, :, :n2] = grid
+        self.grid[:, :, n2:] = grid[:, :, :self.w]
         self.taps = _tap_polynomials(self.w, beta, degree)
 
     @staticmethod
