@@ -258,3 +258,23 @@ def test_the_kept_grid_splits_its_points_without_changing_a_bit():
     value, slope = kept.evaluate(points, [None, 1])
     assert np.isnan(value[7]) and np.isnan(slope[7])
     np.testing.assert_array_equal(np.delete(value, 7), np.delete(one[0], 7))
+
+
+def test_a_series_whose_grid_would_not_fit_evaluates_with_finufft(monkeypatch):
+    """Where the kept grid would pass refine.KEPT_GRID_BYTES the series is evaluated by finufft's transform (and
+    the grid is never made), to the same values within finufft's tolerance."""
+    rng = np.random.default_rng(9)
+    spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)),
+                   rng.standard_normal((20, 22, 18)).astype(np.float32)).spectrum
+    points = rng.uniform(0, 20, (500, 3))
+    kept = refine.FourierSeries(spec, "float32")
+    expected = kept.evaluate(points, [None, 2])
+    n0, n1, n2 = refine.KeptGrid.grid_shape(spec.padded_shape)
+    monkeypatch.setattr(refine, "KEPT_GRID_BYTES", 8 * n0 * n1 * (n2 + 8) - 1)
+    large = refine.FourierSeries(spec, "float32")
+    made = []
+    monkeypatch.setattr(refine.KeptGrid, "__init__", lambda *args: made.append(args))
+    got = large.evaluate(points, [None, 2])
+    assert large._kept is False and not made and large._series is not None
+    for g, e, which in zip(got, expected, [None, 2], strict=True):
+        assert np.max(np.abs(g - e)) <= 2e-7 * np.sum(np.abs(kept._set(which)))
