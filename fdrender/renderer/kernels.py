@@ -755,12 +755,14 @@ _CHUNK = 32
 
 
 @_jit
-def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, out_i, out_j, out_k):
-    """Columns start..stop of a row at half-width 4 along the ray. Stream s is arrays[s][at_row[s], at_col[s] + b]
-    for column b: 0 the centre row from 4 columns before (its own differences across the columns), 1-4 and 5-8
-    the rows t above and below, 9-12 and 13-16 the slices t ahead and behind along the ray. Indexed in place,
-    with unsigned indices (no negative-index wraparound to test), so no view is made per row and the loop is
-    one straight loop in the planes' type, which LLVM vectorizes (8 float32 lanes with AVX2)."""
+def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, along_ray, k_values, a, out_i, out_j, out_k):
+    """Columns start..stop of a row at half-width 4. Stream s is arrays[s][at_row[s], at_col[s] + b] for column b:
+    0 the centre row from 4 columns before (its own differences across the columns), 1-4 and 5-8 the rows t above
+    and below, and where along_ray 9-12 and 13-16 the slices t ahead and behind along the ray (else d/dk is
+    k_values[a], render.gradients = "slice"). Indexed in place, with unsigned indices (no negative-index
+    wraparound to test), so no view is made per row and the loop is one straight loop in the planes' type, which
+    LLVM vectorizes (8 float32 lanes with AVX2). Compiled once for each along_ray (numba.literally: a test of it
+    in the loop measured 25 % slower)."""
     c0, c1, c2, c3, per_k, sl_i, sl_j, s_i, s_j, s_k, zero = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8], \
         k[9], k[10]
     w_, u1_, u2_, u3_, u4_, d1_, d2_, d3_, d4_ = arrays[0], arrays[1], arrays[2], arrays[3], arrays[4], arrays[5], \
@@ -778,7 +780,8 @@ def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, out_i, out_j,
     cf1, cf2, cf3, cf4 = np.uint64(at_col[9]), np.uint64(at_col[10]), np.uint64(at_col[11]), np.uint64(at_col[12])
     cg1, cg2, cg3, cg4 = np.uint64(at_col[13]), np.uint64(at_col[14]), np.uint64(at_col[15]), np.uint64(at_col[16])
     one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
-    first = np.uint64(start)
+    row, first = np.uint64(a), np.uint64(start)
+    along_ray = numba.literally(along_ray)
     for t in range(stop - start):
         b = first + np.uint64(t)
         x = cw + b + four  # the centre sample
@@ -788,38 +791,12 @@ def _differences_8(arrays, at_row, at_col, start, stop, k, lo, hi, out_i, out_j,
               + c2 * (u3_[ru3, cu3 + b] - d3_[rd3, cd3 + b]) + c3 * (u4_[ru4, cu4 + b] - d4_[rd4, cd4 + b]))
         dj = (c0 * (w_[rw, x + one] - w_[rw, x - one]) + c1 * (w_[rw, x + two] - w_[rw, x - two])
               + c2 * (w_[rw, x + three] - w_[rw, x - three]) + c3 * (w_[rw, x + four] - w_[rw, x - four]))
-        dr = (c0 * (f1_[rf1, cf1 + b] - g1_[rg1, cg1 + b]) + c1 * (f2_[rf2, cf2 + b] - g2_[rg2, cg2 + b])
-              + c2 * (f3_[rf3, cf3 + b] - g3_[rg3, cg3 + b]) + c3 * (f4_[rf4, cf4 + b] - g4_[rg4, cg4 + b]))
-        dk = dr * per_k - sl_i * di - sl_j * dj
-        out_i[b] = di * s_i if seen else zero
-        out_j[b] = dj * s_j if seen else zero
-        out_k[b] = dk * s_k if seen else zero
-
-
-@_jit
-def _differences_8_in_slice(arrays, at_row, at_col, start, stop, k, lo, hi, k_values, a, out_i, out_j, out_k):
-    """_differences_8 without the differences along the ray (render.gradients = "slice"): d/dk is k_values[a]."""
-    c0, c1, c2, c3, s_i, s_j, s_k, zero = k[0], k[1], k[2], k[3], k[7], k[8], k[9], k[10]
-    w_, u1_, u2_, u3_, u4_, d1_, d2_, d3_, d4_ = arrays[0], arrays[1], arrays[2], arrays[3], arrays[4], arrays[5], \
-        arrays[6], arrays[7], arrays[8]
-    rw, ru1, ru2, ru3, ru4 = np.uint64(at_row[0]), np.uint64(at_row[1]), np.uint64(at_row[2]), \
-        np.uint64(at_row[3]), np.uint64(at_row[4])
-    rd1, rd2, rd3, rd4 = np.uint64(at_row[5]), np.uint64(at_row[6]), np.uint64(at_row[7]), np.uint64(at_row[8])
-    cw, cu1, cu2, cu3, cu4 = np.uint64(at_col[0]), np.uint64(at_col[1]), np.uint64(at_col[2]), \
-        np.uint64(at_col[3]), np.uint64(at_col[4])
-    cd1, cd2, cd3, cd4 = np.uint64(at_col[5]), np.uint64(at_col[6]), np.uint64(at_col[7]), np.uint64(at_col[8])
-    one, two, three, four = np.uint64(1), np.uint64(2), np.uint64(3), np.uint64(4)
-    row, first = np.uint64(a), np.uint64(start)
-    for t in range(stop - start):
-        b = first + np.uint64(t)
-        x = cw + b + four
-        value = w_[rw, x]
-        seen = (value >= lo) & (value <= hi)
-        di = (c0 * (u1_[ru1, cu1 + b] - d1_[rd1, cd1 + b]) + c1 * (u2_[ru2, cu2 + b] - d2_[rd2, cd2 + b])
-              + c2 * (u3_[ru3, cu3 + b] - d3_[rd3, cd3 + b]) + c3 * (u4_[ru4, cu4 + b] - d4_[rd4, cd4 + b]))
-        dj = (c0 * (w_[rw, x + one] - w_[rw, x - one]) + c1 * (w_[rw, x + two] - w_[rw, x - two])
-              + c2 * (w_[rw, x + three] - w_[rw, x - three]) + c3 * (w_[rw, x + four] - w_[rw, x - four]))
-        dk = k_values[row, b] + zero
+        if along_ray:
+            dr = (c0 * (f1_[rf1, cf1 + b] - g1_[rg1, cg1 + b]) + c1 * (f2_[rf2, cf2 + b] - g2_[rg2, cg2 + b])
+                  + c2 * (f3_[rf3, cf3 + b] - g3_[rg3, cg3 + b]) + c3 * (f4_[rf4, cf4 + b] - g4_[rg4, cg4 + b]))
+            dk = dr * per_k - sl_i * di - sl_j * dj
+        else:
+            dk = k_values[row, b] + zero
         out_i[b] = di * s_i if seen else zero
         out_j[b] = dj * s_j if seen else zero
         out_k[b] = dk * s_k if seen else zero
@@ -858,15 +835,15 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     numpy reference, says what each argument is and the arithmetic: in the planes' type, in the same order), stored
     in out's type, 0 where the value is outside [lo, hi]. A row at a time: the differences are taken over the
     runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed whole.
-    Half-width 4 along the ray (the default) reads the planes in place (_differences_8), each stencil row a
-    contiguous run, copied only in a row where some window wraps around the period; other half-widths and the
-    in-slice differences alone copy the rows into one array for a general loop (_differences_any)."""
+    Half-width 4 (the default), along the ray or in the slice alone, reads the planes in place (_differences_8),
+    each stencil row a contiguous run, copied only in a row where some window wraps around the period; other
+    half-widths copy the rows into one array for a general loop (_differences_any)."""
     half = len(coefficients)
     mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
     centre = planes[mid]
     height, width = out.shape[1], out.shape[2]
     axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
-    fast = half == 4  # _differences_8 (along the ray) or _differences_8_in_slice
+    fast = half == 4  # _differences_8
     streams = 17 if along_ray else 9
     wide_buffer = np.empty(width + 2 * half, dtype=centre.dtype)
     rows = np.empty((4 * half + 2, width + 2 * half), dtype=centre.dtype)  # the last: _run's buffer
@@ -958,15 +935,12 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
                 out_i[s:e] = 0
                 out_j[s:e] = 0
                 out_k[s:e] = 0
-            elif fast and along_ray and wraps:  # (separate calls: the copies and the planes may differ in type)
-                _differences_8(copies, copied_row, copied_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
-            elif fast and along_ray:
-                _differences_8(arrays, at_row, at_col, s, e, k, lo_, hi_, out_i, out_j, out_k)
-            elif fast and wraps:
-                _differences_8_in_slice(copies, copied_row, copied_col, s, e, k, lo_, hi_, k_values, a, out_i, out_j,
-                                        out_k)
-            elif fast:
-                _differences_8_in_slice(arrays, at_row, at_col, s, e, k, lo_, hi_, k_values, a, out_i, out_j, out_k)
+            elif fast:  # along_ray as a constant: _differences_8 is compiled once with each (no test in its loop)
+                streams_, rows_, cols_ = (copies, copied_row, copied_col) if wraps else (arrays, at_row, at_col)
+                if along_ray:
+                    _differences_8(streams_, rows_, cols_, s, e, k, lo_, hi_, True, k_values, a, out_i, out_j, out_k)
+                else:
+                    _differences_8(streams_, rows_, cols_, s, e, k, lo_, hi_, False, k_values, a, out_i, out_j, out_k)
             else:
                 _differences_any(wide[s:e + 2 * half], rows[:4 * half, s:e], half, along_ray,
                                  k_values[0 if along_ray else a, s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
