@@ -243,7 +243,7 @@ def test_the_kept_grid_splits_its_points_without_changing_a_bit():
     rng = np.random.default_rng(5)
     spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)),
                    rng.standard_normal((30, 36, 28)).astype(np.float32)).spectrum
-    kept = refine.KeptGrid(spec, "float32")
+    kept = refine.KeptGrid(refine.FourierSeries(spec, "float32"))
     points = rng.uniform(0, 30, (10000, 3))
     try:
         nufft.pin_threads(1)

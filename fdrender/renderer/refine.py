@@ -56,7 +56,7 @@ class FourierSeries:
     def __init__(self, spec, precision: str):
         from fdrender.backend import nufft  # noqa: PLC0415 - finufft loads with the first iso frame
 
-        self._nufft, self._precision = nufft, precision
+        self._nufft, self.precision = nufft, precision
         self.eps = nufft.EPS[precision]
         nz, ny, nx = spec.padded_shape
         data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
@@ -73,7 +73,6 @@ class FourierSeries:
         self.periods = np.array([nz, ny, nx], dtype=np.float64)
         self._derivatives = {}
         self._series = None  # the transform's plan, made on first use
-        self._spec = spec
         self._kept = None  # KeptGrid once made; False where it would not fit (finufft then)
         self._sup = None
 
@@ -97,13 +96,13 @@ class FourierSeries:
         if len(points) == 0:
             return [np.zeros(0) for _ in sets]
         if self._kept is None:
-            self._kept = KeptGrid.fits(self._spec, self._precision)
+            self._kept = KeptGrid.fits(self.periods, self.precision)
         if self._kept:
             if not isinstance(self._kept, KeptGrid):
-                self._kept = KeptGrid(self._spec, self._precision)
+                self._kept = KeptGrid(self)
             return self._kept.evaluate(points, sets)
         if self._series is None:
-            self._series = self._nufft.Series(self.modes, self._precision)
+            self._series = self._nufft.Series(self.modes, self.precision)
         x = 2 * np.pi * points / self.periods
         phase = np.exp(1j * self._shift_x * x[:, 2])
         return [np.real(v * phase) for v in self._series.evaluate(x, [self._set(which) for which in sets])]
@@ -136,27 +135,26 @@ class KeptGrid:
     refinement made 35 times a frame; here a call costs its points alone (kernels.series_at_points), on
     threads that split them (each point's sums are its own: the bits do not depend on the split)."""
 
-    def __init__(self, spec, precision: str):
+    def __init__(self, series: FourierSeries):
         from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first iso frame
 
-        self.w, degree = _KERNEL[precision]
+        self.w, degree = _KERNEL[series.precision]
         beta = _BETA_PER_WIDTH * self.w
-        padded = spec.padded_shape
+        padded = tuple(int(n) for n in series.periods)
         self.shape = KeptGrid.grid_shape(padded)
         self.scale = np.array([n / m for n, m in zip(self.shape, padded, strict=True)])  # grid points per index
-        nz, ny, nx = padded
         n0, n1, n2 = self.shape
-        # every mode of the series with its weight: z and y from -n/2 to n/2 (an even n's Nyquist bin at both
-        # ends, halved), x from 0 to n/2 (the real transform's half; an even n's Nyquist bin halved, as the
-        # fine grid's inverse counts it twice)
-        (kz, wz), (ky, wy) = _modes(nz), _modes(ny)
-        kx = np.arange(nx // 2 + 1)
-        wx = np.where(2 * kx == nx, 0.5, 1.0)
-        divide = [w / _kernel_transform(k / n, self.w, beta)
-                  for k, w, n in ((kz, wz, n0), (ky, wy, n1), (kx, wx, n2))]
-        data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
-        block = data[np.ix_(kz % nz, ky % ny, kx)] * (divide[0][:, None, None] * divide[1][None, :, None]
-                                                       * divide[2][None, None, :])
+        # the series' own modes (FourierSeries: z and y centred, an even n's Nyquist bin at both ends, halved; x
+        # the half from 0, interior modes counted twice), each divided by the kernel's transform there. The fine
+        # grid's real inverse counts its interior x bins twice itself, so x's interior modes and an even nx's
+        # Nyquist bin (which the series counts once) are halved.
+        kz = np.arange(series.modes[0]) - padded[0] // 2
+        ky = np.arange(series.modes[1]) - padded[1] // 2
+        kx = np.arange(series.modes[2])
+        divide = [_kernel_transform(k / n, self.w, beta) for k, n in ((kz, n0), (ky, n1), (kx, n2))]
+        divide[2] = np.where(kx == 0, 1.0, 0.5) / divide[2]
+        block = series.coefficients * ((1 / divide[0])[:, None, None] * (1 / divide[1])[None, :, None]
+                                       * divide[2][None, None, :])
         fine = np.zeros((n0, n1, n2 // 2 + 1), dtype=np.complex128)
         fine[np.ix_(kz % n0, ky % n1, kx)] = block
         del block
@@ -176,8 +174,8 @@ class KeptGrid:
         return tuple(int(fft.next_fast_length(2 * m)) for m in padded)
 
     @staticmethod
-    def fits(spec, precision: str) -> bool:
-        n0, n1, n2 = KeptGrid.grid_shape(spec.padded_shape)
+    def fits(padded, precision: str) -> bool:
+        n0, n1, n2 = KeptGrid.grid_shape(tuple(int(n) for n in padded))
         return 8 * n0 * n1 * (n2 + _KERNEL[precision][0]) <= KEPT_GRID_BYTES
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
@@ -220,13 +218,6 @@ def _chosen(sets, value: np.ndarray, gradient) -> list[np.ndarray]:
         else:
             out.append(sum(d * g for d, g in zip(which, gradient, strict=True)))
     return out
-
-
-def _modes(n: int) -> tuple[np.ndarray, np.ndarray]:
-    """A full axis's frequencies, -n/2 .. n/2 (an even n's Nyquist at both ends), and their weights."""
-    k = np.arange(-(n // 2), n // 2 + 1)
-    weight = np.where(2 * np.abs(k) == n, 0.5, 1.0)
-    return k, weight
 
 
 def _kernel_transform(cycles: np.ndarray, w: int, beta: float, nodes: int = 200) -> np.ndarray:
