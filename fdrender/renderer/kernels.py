@@ -1051,10 +1051,10 @@ def largest_steps(samples, out):
 
 
 @_inline
-def _series_taps(g, n, w, taps, weights, slopes, index, with_slopes):
-    """The w fine-grid points around grid coordinate g (their indices wrapped into [0, n) in `index`), their kernel
-    weights and, where with_slopes, d/dg slopes, from the taps' polynomials (refine.KeptGrid: taps[a] in
-    t = 2 (g - first - w/2 + 1) - 1). Returns the first index."""
+def _series_taps(g, w, taps, weights, slopes, with_slopes):
+    """The first of the w fine-grid points around grid coordinate g (not wrapped), their kernel weights and, where
+    with_slopes, d/dg slopes, from the taps' polynomials (refine.KeptGrid: taps[a] in t = 2 (g - first - w/2 + 1)
+    - 1)."""
     first = math.ceil(g - w / 2)
     t = 2 * (g - first - (w / 2 - 1)) - 1
     degree = taps.shape[1] - 1
@@ -1066,11 +1066,16 @@ def _series_taps(g, n, w, taps, weights, slopes, index, with_slopes):
             value = value * t + taps[a, m]
         weights[a] = value
         slopes[a] = 2 * slope
-    start = first % n  # one division; the others wrap by a comparison
+    return first
+
+
+@_inline
+def _wrapped(first, n, w, index):
+    """index[a] = (first + a) mod n for a < w: one division, the others wrap by a comparison."""
+    start = first % n
     for a in range(w):
         at = start + a
         index[a] = at - n if at >= n else at
-    return index[0]
 
 
 @_jit
@@ -1085,7 +1090,7 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
     n0, n1 = grid.shape[0], grid.shape[1]
     k0, k1, k2 = np.empty(w), np.empty(w), np.empty(w)
     d0, d1, d2 = np.empty(w), np.empty(w), np.empty(w)
-    i0, i1, i2 = np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64)
+    i0, i1 = np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64)
     weighted, sloped = np.empty(w), np.empty(w)
     for p in range(points.shape[0]):
         x0, x1, x2 = points[p, 0], points[p, 1], points[p, 2]
@@ -1094,9 +1099,9 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
             if with_gradient:
                 gradient[0, p] = gradient[1, p] = gradient[2, p] = np.nan
             continue
-        _series_taps(x0, n0, w, taps, k0, d0, i0, with_gradient)
-        _series_taps(x1, n1, w, taps, k1, d1, i1, with_gradient)
-        l2 = _series_taps(x2, period, w, taps, k2, d2, i2, with_gradient)
+        _wrapped(_series_taps(x0, w, taps, k0, d0, with_gradient), n0, w, i0)
+        _wrapped(_series_taps(x1, w, taps, k1, d1, with_gradient), n1, w, i1)
+        l2 = _series_taps(x2, w, taps, k2, d2, with_gradient) % period  # a run of the padded row
         total, g0, g1, g2 = 0.0, 0.0, 0.0, 0.0
         for a in range(w):
             plane = grid[i0[a]]
