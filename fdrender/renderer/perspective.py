@@ -307,13 +307,7 @@ def _iso_bracket(acc, prepared, scene: Scene, plan: PerspectivePlan) -> None:
     rows, cols = plan.rows.ravel().copy(), plan.cols.ravel().copy()
     count = rows.size
     span = plan.pixel_spans() if plan.region.cut else (np.full(count, -np.inf), np.full(count, np.inf))
-    runs = iso_mode._RUNS
-    acc.bracket = iso_mode._Bracket(
-        dk=plan.dk * plan.sign, shape=plan.rows.shape, rows=rows, cols=cols,
-        rounding=iso_mode._ROUNDING[scene.render.precision] * iso_mode._evaluator(prepared, scene).sup(),
-        runs=np.full((count, runs, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
-        gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, dtype=np.int8),
-        bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=span)
+    acc.bracket = iso_mode.new_bracket(plan.dk * plan.sign, plan.rows.shape, rows, cols, span, prepared, scene)
 
 
 def _refine(intermediate, prepared, scene: Scene, plan: PerspectivePlan) -> np.ndarray:

@@ -51,14 +51,8 @@ class Iso(modes.Mode):
         grid_i, grid_j = plan.grids
         rows = ((plan.base[0] - grid_i.start) / grid_i.delta).ravel()
         cols = ((plan.base[1] - grid_j.start) / grid_j.delta).ravel()
-        count = rows.size
-        acc.bracket = _Bracket(
-            dk=plan.dk * plan.fact.front_to_back, shape=plan.base[0].shape, rows=rows, cols=cols,
-            rounding=_ROUNDING[scene.render.precision] * _evaluator(prepared, scene).sup(),
-            runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
-            gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan),
-            side=np.zeros(count, dtype=np.int8), bend=np.zeros(count),
-            previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=_span(plan, prepared))
+        acc.bracket = new_bracket(plan.dk * plan.fact.front_to_back, plan.base[0].shape, rows, cols,
+                                  _span(plan, prepared), prepared, scene)
 
     def needs_lights(self, scene: Scene) -> bool:
         return True
@@ -154,6 +148,19 @@ class _Bracket:
     before_previous: np.ndarray
     span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
     pending: list = field(default_factory=list)  # slices not bracketed yet: (values flat, top, left, shape, k)
+
+
+def new_bracket(dk: float, shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
+                span: tuple[np.ndarray, np.ndarray], prepared, scene: Scene) -> _Bracket:
+    """The bracketing state before the first slice: no runs, no sure crossing, no estimates yet (the orthographic
+    frame's and the perspective frame's, which differ only in their pixels' rows, cols and spans)."""
+    count = rows.size
+    return _Bracket(
+        dk=dk, shape=shape, rows=rows, cols=cols,
+        rounding=_ROUNDING[scene.render.precision] * _evaluator(prepared, scene).sup(),
+        runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
+        gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, dtype=np.int8),
+        bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=span)
 
 
 def _span(plan, prepared) -> tuple[np.ndarray, np.ndarray]:
