@@ -174,14 +174,13 @@ def panels(settings: Settings) -> list[Panel]:
     sharp = reference.GaussianBlobs(tuple(sharp_blobs(b)))
     ml = reference.MarschnerLobb((m, m, m), mirrored=True)  # what boundary 'mirror' extends the samples to
     ml_volume = VolumeSpec(shape=(m, m, m), boundary="mirror")
+    blob_volume = phantoms.gaussian_blobs((n,) * 3, (1.0, 1.0, 1.0), blobs(n))  # the x-ray and perspective panels'
     return [
-        Panel("xray", gaussians, phantoms.gaussian_blobs((n,) * 3, (1.0, 1.0, 1.0), blobs(n)),
-              VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
+        Panel("xray", gaussians, blob_volume, VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
         Panel("sharp", sharp, sharp.sample((b,) * 3, (1.0, 1.0, 1.0)).astype(np.float32), VolumeSpec(shape=(b,) * 3),
               {"mode": "composite"}, sharp_transfer_function()),
         Panel("iso", ml, ml.sample(), ml_volume, {"mode": "iso", "iso_value": ML_ISO}),
-        Panel("perspective", gaussians, phantoms.gaussian_blobs((n,) * 3, (1.0, 1.0, 1.0), blobs(n)),
-              VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
+        Panel("perspective", gaussians, blob_volume, VolumeSpec(shape=(n,) * 3), {"mode": "xray"}),
     ]
 
 
