@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from fdrender.renderer import modes, optics, perspective, spectrum, view
+from fdrender.renderer import modes, optics, spectrum, view
 from fdrender.renderer.pipeline import Frame
 from fdrender.scene import CameraSpec, Scene
 from fdrender.verify import reference
@@ -36,17 +36,10 @@ def raycast(volume: np.ndarray, scene: Scene, camera: CameraSpec) -> Frame:
     size = camera.size or view.default_size(shape_xyz, tuple(spacing), camera.zoom)
     # The camera and pixel conventions are shared with the pipeline on purpose (that is what the
     # comparison checks); everything after the ray origins is independent of the shear-warp code.
-    forward = view.camera_frame(camera)[0]
-    if camera.projection == "perspective":  # each pixel's own ray from the eye; samples t = m ds from the eye
-        eye, directions = perspective.pixel_rays(camera, size, tuple(spacing))
-        directions = directions.reshape(-1, 3)
-        origins = np.broadcast_to(eye, directions.shape)
-        half = np.asarray(shape_xyz, dtype=np.float64) * spacing / 2
-        t_near, t_far = perspective.ray_spans(eye, directions, view.Region(low=tuple(-half), high=tuple(half)))
-    else:
-        origins = view.pixel_origins(camera, size, tuple(spacing)).reshape(-1, 3)
-        directions = np.broadcast_to(forward, origins.shape)
-        t_near, t_far = reference.box_interval(origins, forward, shape_xyz, tuple(spacing))
+    origins, directions, t_near, t_far = reference.pixel_rays(camera, size, shape_xyz, tuple(spacing))
+    origins = origins.reshape(-1, 3)
+    directions = np.broadcast_to(directions, origins.shape) if np.ndim(directions) == 1 else directions.reshape(-1, 3)
+    t_near, t_far = t_near.reshape(-1), t_far.reshape(-1)
     cval = float(scene.volume.pad_value)
     coefficients, offset, mode = _coefficients(volume, scene.volume.boundary, cval)
 

@@ -214,6 +214,20 @@ def box_interval(origins: np.ndarray, forward: np.ndarray, shape_xyz, spacing) -
     return t_near, t_far
 
 
+def pixel_rays(camera: CameraSpec, size: tuple[int, int], shape_xyz, spacing):
+    """Every pixel's ray P + t f (docs/design.md §1) and the part of it in the volume's box: (origins (H, W, 3),
+    directions: the camera's forward (3,), or in perspective each pixel's own (H, W, 3) from the eye, t_near,
+    t_far (H, W); t_near >= t_far: a miss)."""
+    if camera.projection == "perspective":
+        eye, directions = perspective.pixel_rays(camera, size, spacing)
+        half = np.asarray(shape_xyz, dtype=np.float64) * np.asarray(spacing, dtype=np.float64) / 2
+        t_near, t_far = perspective.ray_spans(eye, directions, view.Region(low=tuple(-half), high=tuple(half)))
+        return np.broadcast_to(eye, directions.shape), directions, t_near, t_far
+    forward = view.camera_frame(camera)[0]
+    origins = view.pixel_origins(camera, size, spacing)
+    return (origins, forward, *box_interval(origins, forward, shape_xyz, spacing))
+
+
 def gaussian_xray(camera: CameraSpec, size: tuple[int, int], shape_xyz, spacing, blobs: Sequence[Blob]) -> np.ndarray:
     """(H, W) x-ray image (line integral in voxel units) of a sum of Gaussians, clipped to the volume's box.
 
@@ -221,15 +235,7 @@ def gaussian_xray(camera: CameraSpec, size: tuple[int, int], shape_xyz, spacing,
     a sqrt(2 pi) sigma exp(-d^2 / 2 sigma^2) [Phi((t1 - tc) / sigma) - Phi((t0 - tc) / sigma)],
     d the distance from c to the ray, tc the t closest to c and [t0, t1] the part of the ray in the box.
     """
-    if camera.projection == "perspective":  # from the eye along each pixel's own direction (docs/design.md §1)
-        eye, forward = perspective.pixel_rays(camera, size, spacing)
-        origins = np.broadcast_to(eye, forward.shape)
-        half = np.asarray(shape_xyz, dtype=np.float64) * np.asarray(spacing, dtype=np.float64) / 2
-        t_near, t_far = perspective.ray_spans(eye, forward, view.Region(low=tuple(-half), high=tuple(half)))
-    else:
-        forward, _, _ = view.camera_frame(camera)
-        origins = view.pixel_origins(camera, size, spacing)
-        t_near, t_far = box_interval(origins, forward, shape_xyz, spacing)
+    origins, forward, t_near, t_far = pixel_rays(camera, size, shape_xyz, spacing)
     hit = t_near < t_far
     image = GaussianBlobs(tuple(blobs)).line_integral(origins, forward, np.where(hit, t_near, 0), np.where(hit, t_far, 0))
     return np.where(hit, image, 0) / view.voxel_unit(spacing)
