@@ -28,12 +28,8 @@ from fdrender.renderer import methods, modes, optics, view
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
-# Slices of one view at most (as in the orthographic pipeline).
-MAX_SLICES = 200_000
 # Where a pixel's ray never reaches the slices: far outside the intermediate image, so the warp reads zeros.
 _OUTSIDE = -1e6
-# Bytes per slice of a slab held at once (3 complex streams at most beside the values, as slab_costs counts).
-_SLAB_BYTES = 256 * 2**20
 
 
 def eye_point(camera: CameraSpec) -> np.ndarray:
@@ -237,10 +233,10 @@ def plan_view(prepared, scene: Scene, camera: CameraSpec) -> PerspectivePlan:
         return empty
     longest = float(lengths[meets].max())
     slices = math.ceil(n_k * longest / sampling_distance)
-    if slices > MAX_SLICES:
+    if slices > view.MAX_SLICES:
         raise ResourceError(f"{source}: render.sampling_distance: this view would take {slices} slices (got "
-                            f"{sampling_distance:g}; expected at least {n_k * longest / MAX_SLICES:.3g} voxel units, "
-                            f"{MAX_SLICES} slices at most)")
+                            f"{sampling_distance:g}; expected at least {n_k * longest / view.MAX_SLICES:.3g} voxel units, "
+                            f"{view.MAX_SLICES} slices at most)")
     positions, cells, dk = view.ray_samples(n_k, longest, sampling_distance)
     if eye[k] > k_ref:
         positions, cells = positions[::-1], cells[::-1]
@@ -375,7 +371,7 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
     positions, cells = plan.positions, plan.cells
     total = len(positions)
     per_slice = spec.data.dtype.itemsize * n_i * (n_j // 2 + 1) * (2 if gradients else 1)
-    slab = max(1, min(total, min(_SLAB_BYTES, prepared.memory_limit // 4) // per_slice))
+    slab = max(1, min(total, min(view.SLAB_BYTES, prepared.memory_limit // 4) // per_slice))
     grid_origin = positions[0] + spec.offset[k_array]
     grid_step = plan.dk if eye[k] < plan.k_ref else -plan.dk
     method = methods.get(render.method)
@@ -383,7 +379,7 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
     if chunk <= slab < total:
         slab = slab // chunk * chunk
     windows = [(_window(inside_i, cell), _window(inside_j, cell)) for cell in cells]
-    reach = _reach_of_remaining(windows)
+    reach = view.reach_of_remaining((a0, a1, b0, b1) for (a0, a1), (b0, b1) in windows)
     base_i, base_j = grid_i.positions(), grid_j.positions()
     for start in range(0, total, slab):
         ks = positions[start:start + slab] + spec.offset[k_array]
@@ -427,14 +423,3 @@ def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,
         if progress is not None:
             progress(min(total, start + slab), total)
     return modes.finish(acc)
-
-
-def _reach_of_remaining(windows) -> list[tuple[slice, slice]]:
-    """For each slice, the intermediate samples it or any later slice reaches (their bounding box)."""
-    out, box = [], None
-    for (a0, a1), (b0, b1) in reversed(windows):
-        if a1 > a0 and b1 > b0:
-            box = (a0, a1, b0, b1) if box is None else (min(box[0], a0), max(box[1], a1), min(box[2], b0),
-                                                         max(box[3], b1))
-        out.append((slice(0, 0), slice(0, 0)) if box is None else (slice(box[0], box[1]), slice(box[2], box[3])))
-    return out[::-1]

@@ -16,15 +16,8 @@ from fdrender.renderer import fourier, gradients as gradient_options, methods, m
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
-# Per-frame work is done a batch of slices at a time so peak memory stays bounded whatever the
-# sampling distance.
-SLAB_BYTES = 256 * 2**20
 # Beyond this a default image size (which fits the box from any direction) is surely a mistake.
 MAX_DEFAULT_SIZE = 16384
-# Slices of one view at most: a sampling distance that asks for more is refused before its sample arrays are
-# made (1e-6 voxel units would take 10^8 slices and gigabytes before any memory check); 512 voxels along a
-# diagonal at sampling 0.01 take 89,000.
-MAX_SLICES = 200_000
 # What the per-pixel arrays of a frame cost: ray origins, base-plane coordinates, warp coordinates
 # and output (float64 in scipy), the RGBA frame.
 _BYTES_PER_PIXEL = 160
@@ -136,11 +129,11 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
     sampling_distance = fact.step_length if standard else rates[1] if rates else render.sampling_distance
     lateral = None if standard else rates[0] if rates else camera.zoom * render.warp_oversampling
     slices = math.ceil(n_k * fact.step_length / sampling_distance)
-    if slices > MAX_SLICES:
+    if slices > view.MAX_SLICES:
         where = "command line" if "render.sampling_distance" in scene.overridden else (scene.source or "scene")
         raise ResourceError(f"{where}: render.sampling_distance: this view would take {slices} slices (got "
-                            f"{sampling_distance:g}; expected at least {n_k * fact.step_length / MAX_SLICES:.3g} "
-                            f"voxel units, {MAX_SLICES} slices at most)")
+                            f"{sampling_distance:g}; expected at least {n_k * fact.step_length / view.MAX_SLICES:.3g} "
+                            f"voxel units, {view.MAX_SLICES} slices at most)")
     positions, cells, dk = view.ray_samples(n_k, fact.step_length, sampling_distance)
     if fact.front_to_back < 0:
         positions, cells = positions[::-1], cells[::-1]
@@ -234,9 +227,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     spans = None if region is None else view.plane_spans(region, fact, plan.grids, plan.k_ref)
     bracketing = acc.bracket is not None  # iso's slice pass cuts each pixel's ray itself
     total = len(positions)
-    # as many slices per pass over the spectrum as the budget holds (up to SLAB_BYTES); the images
+    # as many slices per pass over the spectrum as the budget holds (up to view.SLAB_BYTES); the images
     # do not depend on it
-    slab = max(1, min(total, min(SLAB_BYTES, prepared.memory_limit - fixed) // per_slice))
+    slab = max(1, min(total, min(view.SLAB_BYTES, prepared.memory_limit - fixed) // per_slice))
     # the frame's slices are one uniform grid along k: from fourier.CZT_MIN_LENGTH on, fourier resamples
     # it by chirp-z transforms in chunks aligned to the grid, so slabs of whole chunks compute none twice
     grid_origin = positions[0] + spec.offset[k_array]
@@ -247,7 +240,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     if chunk <= slab < total:
         slab = slab // chunk * chunk
     step = fourier.SLICES_PER_CALL
-    remaining = _reach_of_remaining(windows)
+    remaining = view.reach_of_remaining((wi.first, wi.stop, wj.first, wj.stop) for wi, wj in windows)
     # skip.Pruning: None, every row of every zoomed slice; so too where gradients are differences of the
     # zoomed values, whose stencils read the rows and slices around each sample, and where the slices are
     # interpolated at the final rays (final_rays: its stencils reach beyond the rows the windows' rays need)
@@ -515,12 +508,3 @@ def _taps(rows_i: np.ndarray, rows_j: np.ndarray):
     if isinstance(taps[0], np.ndarray) and isinstance(taps[1], np.ndarray):
         return np.ix_(*taps)
     return taps  # at most one index array: a[slice, array] and a[array, slice] take the outer product too
-
-
-def _reach_of_remaining(windows) -> list[tuple[slice, slice]]:
-    """For each slice, the intermediate pixels it or any later slice reaches (their bounding box)."""
-    reach, i0, i1, j0, j1 = [], np.inf, -np.inf, np.inf, -np.inf
-    for wi, wj in reversed(windows):
-        i0, i1, j0, j1 = min(i0, wi.first), max(i1, wi.stop), min(j0, wj.first), max(j1, wj.stop)
-        reach.append((slice(int(i0), int(max(i0, i1))), slice(int(j0), int(max(j0, j1)))))
-    return reach[::-1]

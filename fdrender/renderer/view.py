@@ -15,6 +15,15 @@ import numpy as np
 from fdrender.scene import CameraSpec
 
 
+# Slices of one view at most (orthographic and perspective): a sampling distance that asks for more is refused
+# before its sample arrays are made (1e-6 voxel units would take 10^8 slices and gigabytes before any memory
+# check); 512 voxels along a diagonal at sampling 0.01 take 89,000.
+MAX_SLICES = 200_000
+# Per-frame work is done a batch of slices at a time so peak memory stays bounded whatever the sampling distance:
+# bytes of one slab of slices at most.
+SLAB_BYTES = 256 * 2**20
+
+
 def camera_frame(camera: CameraSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(forward f, right r', up u') world unit vectors: f = -e, and the roll turns r, u counter-clockwise."""
     phi, theta, rho = (math.radians(a) for a in (camera.azimuth, camera.elevation, camera.roll))
@@ -252,6 +261,20 @@ def slice_windows(grid: SliceGrid, slope: float, ks: np.ndarray, cells: np.ndarr
         windows.append(SliceWindow(first=f, stop=e, shift=shift, rows=np.arange(f + w, e + w) % grid.m,
                                    inside=inside[f:e]))
     return windows
+
+
+def reach_of_remaining(bounds) -> list[tuple[slice, slice]]:
+    """For each slice, from its window's (i0, i1, j0, j1) and those after it, the intermediate samples it or any
+    later slice reaches (their bounding box; empty windows reach nothing): where a frame's later slices can still
+    change its image."""
+    out, box = [], None
+    for i0, i1, j0, j1 in reversed(list(bounds)):
+        if i1 > i0 and j1 > j0:
+            box = (i0, i1, j0, j1) if box is None else (min(box[0], i0), max(box[1], i1), min(box[2], j0),
+                                                         max(box[3], j1))
+        out.append((slice(0, 0), slice(0, 0)) if box is None else (slice(int(box[0]), int(box[1])),
+                                                                   slice(int(box[2]), int(box[3]))))
+    return out[::-1]
 
 
 def cell_weights(cell: tuple[float, float], dk: float, inside_i: np.ndarray, inside_j: np.ndarray):
