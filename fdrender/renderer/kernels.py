@@ -1054,19 +1054,45 @@ def largest_steps(samples, out):
 def _series_taps(g, w, taps, weights, slopes, with_slopes):
     """The first of the w fine-grid points around grid coordinate g (not wrapped), their kernel weights and, where
     with_slopes, d/dg slopes, from the taps' polynomials (refine.KeptGrid: taps[a] in t = 2 (g - first - w/2 + 1)
-    - 1)."""
+    - 1): Horner's steps, all w taps a step at a time."""
     first = math.ceil(g - w / 2)
     t = 2 * (g - first - (w / 2 - 1)) - 1
+    if w == 8:
+        _series_taps_8(t, taps, weights, slopes, with_slopes)
+        return first
     degree = taps.shape[1] - 1
     for a in range(w):
-        value, slope = taps[a, 0], 0.0
-        for m in range(1, degree + 1):
-            if with_slopes:
-                slope = slope * t + value
-            value = value * t + taps[a, m]
-        weights[a] = value
-        slopes[a] = 2 * slope
+        weights[a] = taps[a, 0]
+        slopes[a] = 0.0
+    for m in range(1, degree + 1):
+        if with_slopes:
+            for a in range(w):
+                slopes[a] = slopes[a] * t + weights[a]
+        for a in range(w):
+            weights[a] = weights[a] * t + taps[a, m]
+    for a in range(w):
+        slopes[a] = 2 * slopes[a]
     return first
+
+
+@_inline
+def _series_taps_8(t, taps, weights, slopes, with_slopes):
+    """_series_taps's steps at width 8 (float32 scenes), each tap's chain in a scalar: registers, where arrays go
+    through memory at every step (the compiler cannot tell them from taps): twice as fast, the same bits."""
+    degree = taps.shape[1] - 1
+    w0, w1, w2, w3 = taps[0, 0], taps[1, 0], taps[2, 0], taps[3, 0]
+    w4, w5, w6, w7 = taps[4, 0], taps[5, 0], taps[6, 0], taps[7, 0]
+    s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
+    for m in range(1, degree + 1):
+        if with_slopes:
+            s0, s1, s2, s3 = s0 * t + w0, s1 * t + w1, s2 * t + w2, s3 * t + w3
+            s4, s5, s6, s7 = s4 * t + w4, s5 * t + w5, s6 * t + w6, s7 * t + w7
+        w0, w1, w2, w3 = w0 * t + taps[0, m], w1 * t + taps[1, m], w2 * t + taps[2, m], w3 * t + taps[3, m]
+        w4, w5, w6, w7 = w4 * t + taps[4, m], w5 * t + taps[5, m], w6 * t + taps[6, m], w7 * t + taps[7, m]
+    weights[0], weights[1], weights[2], weights[3] = w0, w1, w2, w3
+    weights[4], weights[5], weights[6], weights[7] = w4, w5, w6, w7
+    slopes[0], slopes[1], slopes[2], slopes[3] = 2 * s0, 2 * s1, 2 * s2, 2 * s3
+    slopes[4], slopes[5], slopes[6], slopes[7] = 2 * s4, 2 * s5, 2 * s6, 2 * s7
 
 
 @_inline
@@ -1076,6 +1102,32 @@ def _wrapped(first, n, w, index):
     for a in range(w):
         at = start + a
         index[a] = at - n if at >= n else at
+
+
+@_inline
+def _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradient):
+    """One plane's part of series_at_points: its w rows' runs summed weighted by k1 (and by d1) into w-long
+    vectors, those against k2 (and the first against d2): (s, s_slope, s_along)."""
+    for c in range(w):
+        weighted[c] = 0.0
+        sloped[c] = 0.0
+    for b in range(w):
+        run = plane[i1[b], l2:l2 + w]
+        weight = k1[b]
+        for c in range(w):
+            weighted[c] += weight * run[c]
+        if with_gradient:
+            slope = d1[b]
+            for c in range(w):
+                sloped[c] += slope * run[c]
+    s, s_slope, s_along = 0.0, 0.0, 0.0
+    for c in range(w):
+        s += weighted[c] * k2[c]
+    if with_gradient:
+        for c in range(w):
+            s_slope += sloped[c] * k2[c]
+            s_along += weighted[c] * d2[c]
+    return s, s_slope, s_along
 
 
 @_jit
@@ -1105,27 +1157,9 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
         total, g0, g1, g2 = 0.0, 0.0, 0.0, 0.0
         for a in range(w):
             plane = grid[i0[a]]
-            for c in range(w):
-                weighted[c] = 0.0
-                sloped[c] = 0.0
-            for b in range(w):
-                run = plane[i1[b], l2:l2 + w]
-                weight = k1[b]
-                for c in range(w):
-                    weighted[c] += weight * run[c]
-                if with_gradient:
-                    slope = d1[b]
-                    for c in range(w):
-                        sloped[c] += slope * run[c]
-            s = 0.0
-            for c in range(w):
-                s += weighted[c] * k2[c]
+            s, s_slope, s_along = _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradient)
             total += k0[a] * s
             if with_gradient:
-                s_slope, s_along = 0.0, 0.0
-                for c in range(w):
-                    s_slope += sloped[c] * k2[c]
-                    s_along += weighted[c] * d2[c]
                 g0 += d0[a] * s
                 g1 += k0[a] * s_slope
                 g2 += k0[a] * s_along
