@@ -278,3 +278,43 @@ def test_a_series_whose_grid_would_not_fit_evaluates_with_finufft(monkeypatch):
     assert large._kept is False and not made and large._series is not None
     for g, e, which in zip(got, expected, [None, 2], strict=True):
         assert np.max(np.abs(g - e)) <= 2e-7 * np.sum(np.abs(kept._set(which)))
+
+
+class _Passes:
+    """A Fourier series seen only through evaluate: refine.iso_channels then takes its passes over all rays
+    (first_crossings, newton), not the per-ray kernel."""
+
+    def __init__(self, series):
+        self.series = series
+
+    def evaluate(self, points, sets):
+        return self.series.evaluate(points, sets)
+
+
+def test_each_ray_solved_alone_agrees_with_the_passes_over_all_rays(monkeypatch):
+    """kernels.iso_rays (each ray's march, cuts and Newton steps in order along it, on the kept grid) and
+    refine's numpy passes over all rays (first_crossings, _resolve, newton) follow the same rules on the same
+    interpolant: the same pixels hit, at the same k within 1e-8, normals within 0.003 degrees (their last
+    Newton steps differ: both stop once a step moves the hit by at most 1e-5). A crop box gives rays with
+    several runs and rays with none. Splitting the rays into other kernel calls changes no bit."""
+    spacing = (1.0, 0.8, 1.3)
+    shape = shape_for(spacing)
+    volume = phantoms.gaussian_blobs(shape, spacing, BLOBS)
+    scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing, crop=((-20.0, -15.0, -14.0), (12.0, 18.0, 6.0))),
+                  render=RenderSpec(mode="iso", iso_value=ISO))
+    prepared = prepare(scene, volume)
+    captured = []
+    original = refine.iso_channels
+    monkeypatch.setattr(refine, "iso_channels", lambda *args: captured.append(args) or original(*args))
+    pipeline.render_frame(prepared, scene, CameraSpec(azimuth=135, elevation=-35, zoom=2.5, size=(90, 80)))
+    evaluator, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz = captured[0]
+    per_ray = original(evaluator, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz)
+    passes = original(_Passes(evaluator), rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz)
+    hit = per_ray[0] > 0
+    assert 1000 < hit.sum() < hit.size and np.array_equal(hit, passes[0] > 0)
+    assert (np.isfinite(k_lo).sum(axis=1) > 1).any() and not np.isfinite(k_lo).any(axis=1).all()
+    np.testing.assert_allclose(per_ray[1, hit], passes[1, hit], rtol=0, atol=1e-8)
+    assert angle_between(per_ray[2:, hit].T, passes[2:, hit].T).max() < 0.003
+    monkeypatch.setattr(refine, "_RAYS_PER_CALL", 97)
+    np.testing.assert_array_equal(original(evaluator, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz),
+                                  per_ray)

@@ -1131,6 +1131,34 @@ def _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradien
 
 
 @_jit
+def _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1, value,
+                  gradient, p, with_gradient):
+    """series_at_points at its point p, (x0, x1, x2): value[p] and, where with_gradient, gradient[:, p]."""
+    if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
+        value[p] = np.nan
+        if with_gradient:
+            gradient[0, p] = gradient[1, p] = gradient[2, p] = np.nan
+        return
+    _wrapped(_series_taps(x0, w, taps, k0, d0, with_gradient), grid.shape[0], w, i0)
+    _wrapped(_series_taps(x1, w, taps, k1, d1, with_gradient), grid.shape[1], w, i1)
+    l2 = _series_taps(x2, w, taps, k2, d2, with_gradient) % period  # a run of the padded row
+    total, g0, g1, g2 = 0.0, 0.0, 0.0, 0.0
+    for a in range(w):
+        plane = grid[i0[a]]
+        s, s_slope, s_along = _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradient)
+        total += k0[a] * s
+        if with_gradient:
+            g0 += d0[a] * s
+            g1 += k0[a] * s_slope
+            g2 += k0[a] * s_along
+    value[p] = total
+    if with_gradient:
+        gradient[0, p] = g0 * scale[0]
+        gradient[1, p] = g1 * scale[1]
+        gradient[2, p] = g2 * scale[2]
+
+
+@_jit
 def series_at_points(grid, period, points, w, taps, scale, value, gradient, with_gradient):
     """refine.KeptGrid's interpolation: at each of the points (M, 3), in fine-grid units (any real: the grid is
     periodic), sum_l grid[l] phi(g - l) over the w^3 grid points around it (value), and where with_gradient
@@ -1139,32 +1167,208 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
     grid: (n0, n1, period + w), its last axis's first w points repeated after its period, so that the w points
     of every row a point takes are one contiguous run. Those runs are summed weighted into w-long vectors
     (loops across a run: SIMD, no reductions), then those against the last axis's weights."""
-    n0, n1 = grid.shape[0], grid.shape[1]
     k0, k1, k2 = np.empty(w), np.empty(w), np.empty(w)
     d0, d1, d2 = np.empty(w), np.empty(w), np.empty(w)
     i0, i1 = np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64)
     weighted, sloped = np.empty(w), np.empty(w)
     for p in range(points.shape[0]):
-        x0, x1, x2 = points[p, 0], points[p, 1], points[p, 2]
-        if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
-            value[p] = np.nan
-            if with_gradient:
-                gradient[0, p] = gradient[1, p] = gradient[2, p] = np.nan
+        _series_point(grid, period, points[p, 0], points[p, 1], points[p, 2], w, taps, scale, k0, k1, k2, d0, d1, d2,
+                      weighted, sloped, i0, i1, value, gradient, p, with_gradient)
+
+
+@_inline
+def _ray_point(r, s, origins, steps, k_axis, sign, offset, scale):
+    """Ray r's point at s in fine-grid units: refine.Rays.points (preprocessed (z, y, x) indices), times
+    scale (refine.KeptGrid.evaluate's), the same sums."""
+    step = steps[r if steps.shape[0] > 1 else 0]
+    along = sign * s - origins[r, k_axis]
+    return (((along * step[2] + origins[r, 2]) + offset[0]) * scale[0],
+            ((along * step[1] + origins[r, 1]) + offset[1]) * scale[1],
+            ((along * step[0] + origins[r, 0]) + offset[2]) * scale[2])
+
+
+@_inline
+def _near_chord(v0, v1, length, bend, rounding):
+    """refine._near: the chord from v0 to v1 (value - iso, `length` apart) comes within the margin of 0."""
+    wide = bend * length * length / 8 + rounding
+    return min(v0, v1) - wide <= 0 and max(v0, v1) + wide >= 0
+
+
+@_inline
+def _crosses(v0, v1):
+    return (v0 <= 0) != (v1 <= 0)
+
+
+@_inline
+def _start_in_bracket(v0, v1, v2):
+    """refine._cubic_root with no sample after the bracket: u in [0, 1] where the parabola through (-1, v0),
+    (0, v1), (1, v2) crosses zero (v1, v2 of opposite signs; the chord's root where v0 is NaN)."""
+    u = v1 / (v1 - v2)
+    u = 0.5 if np.isnan(u) else min(max(u, 0.0), 1.0)
+    if np.isnan(v0):
+        return u
+    c1, c2 = (v2 - v0) / 2, (v0 - 2 * v1 + v2) / 2
+    if not np.isfinite(c1 + c2):
+        return u
+    for _ in range(4):
+        value = v1 + u * (c1 + u * c2)
+        slope = c1 + u * 2 * c2
+        step = u - value / slope
+        if np.isfinite(step):
+            u = min(max(step, 0.0), 1.0)
+    return u
+
+
+@_jit
+def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset, k_lo, k_hi, h, bend, rounding, iso,
+             safety, pieces, depth, newton_steps, tolerance, first, last, out):
+    """refine.iso_channels on the kept grid (refine.KeptGrid), one ray at a time, for rays first..last-1: each ray's
+    march, cuts and Newton steps in order along it, so that it stops at its crossing and its samples share the
+    grid's cache lines, with no pass over all rays per step (what refine.first_crossings and refine.newton make,
+    numpy's way, for the other interpolants).
+
+    A ray's runs (k_lo, k_hi (R, M), in s; NaN: none) are sampled every h from their start, their last sample at
+    their end. An interval whose values change sign holds the crossing; one that does not, but whose chord comes
+    within the margin (bend[r] or its own samples' second differences, times safety / h^2: refine._near) of iso
+    and next to which the differences turn, is cut in `pieces`, depth levels down, in order (refine._resolve),
+    before the next interval counts. In the bracket: from the parabola's root through the samples around it,
+    Newton steps on the value and the full gradient (its slope along the ray), bisection where a step leaves the
+    shrinking bracket, until a step moves the hit by at most tolerance (at most newton_steps: then the chord's
+    root), that last gradient the normal's: refine.newton's steps and its final ones in one. out (5, R): 1 where
+    found, s of the hit, the gradient (z, y, x) in index units at it."""
+    scratch = (np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w),
+               np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64))
+    k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1 = scratch
+    value, gradient = np.empty(1), np.empty((3, 1))
+    stack = np.empty((depth * (pieces - 1) + 2, 5))  # intervals to look into: a, b, value at a, at b, level
+    cut_values = np.empty(pieces + 1)
+    runs = k_lo.shape[1]
+    for r in range(first, last):
+        step = steps[r if steps.shape[0] > 1 else 0]
+        f0, f1, f2 = sign * step[2], sign * step[1], sign * step[0]  # d point / d s, (z, y, x)
+        found = False
+        a = b = va = vb = 0.0
+        before_a = np.nan  # the sample h before a, where the bracket is a march interval with one before it
+        ray_bend = 0.0  # the largest margin any near interval of this ray had
+        for m in range(runs):
+            lo, hi = k_lo[r, m], k_hi[r, m]
+            if not lo < hi:
+                continue
+            # samples c_{i-1}, c_i, c_{i+1} at x_{i-1}, x_i, x_{i+1}; d_{i-2} the difference before c_{i-1}
+            x_b = lo
+            x0, x1, x2 = _ray_point(r, lo, origins, steps, k_axis, sign, offset, scale)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1,
+                          value, gradient, 0, False)
+            c_b = value[0] - iso
+            x_a = c_a = d_before = np.nan
+            j = 0
+            done = False
+            while not done:
+                j += 1
+                x_c = min(lo + h * j, hi)
+                done = x_c >= hi
+                x0, x1, x2 = _ray_point(r, x_c, origins, steps, k_axis, sign, offset, scale)
+                _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped,
+                              i0, i1, value, gradient, 0, False)
+                c_c = value[0] - iso
+                # the interval before the last one, now that the difference after it is known; then the last one
+                # (once more at the run's end, with no difference after it)
+                for last_one in range(2 if done else 1):
+                    if last_one == 0:
+                        ia, ib, va_, vb_, d_prev, d_mid, d_next = x_a, x_b, c_a, c_b, d_before, c_b - c_a, c_c - c_b
+                    else:
+                        ia, ib, va_, vb_, d_prev, d_mid, d_next = x_b, x_c, c_b, c_c, c_b - c_a, c_c - c_b, np.nan
+                    if np.isnan(ia) or _crosses(va_, vb_):
+                        continue
+                    turns = not (d_prev * d_mid > 0 and d_mid * d_next > 0)
+                    curve = _fmax(abs(d_mid - d_prev), abs(d_next - d_mid))
+                    local = max(bend[r], 0.0 if np.isnan(curve) else safety * curve / (h * h))
+                    if not (turns and _near_chord(va_, vb_, ib - ia, local, rounding)):
+                        continue
+                    ray_bend = max(ray_bend, local)
+                    # look into it (refine._resolve): its pieces in order, depth first
+                    top = 0
+                    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = ia, ib, va_, vb_, 0
+                    while top >= 0 and not found:
+                        pa, pb, pva, pvb, level = stack[top]
+                        top -= 1
+                        if _crosses(pva, pvb):
+                            found, a, b, va, vb, before_a = True, pa, pb, pva, pvb, np.nan
+                            break
+                        if level >= depth:
+                            continue
+                        cut_values[0], cut_values[pieces] = pva, pvb
+                        for q in range(1, pieces):
+                            x0, x1, x2 = _ray_point(r, pa + (pb - pa) * (q / pieces), origins, steps, k_axis, sign,
+                                                    offset, scale)
+                            _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted,
+                                          sloped, i0, i1, value, gradient, 0, False)
+                            cut_values[q] = value[0] - iso
+                        length = (pb - pa) / pieces
+                        for q in range(pieces - 1, -1, -1):  # pushed last first: popped in order along the ray
+                            v0, v1 = cut_values[q], cut_values[q + 1]
+                            if _crosses(v0, v1) or _near_chord(v0, v1, length, ray_bend, rounding):
+                                top += 1
+                                stack[top, 0] = pa + (pb - pa) * (q / pieces)
+                                stack[top, 1] = pa + (pb - pa) * ((q + 1) / pieces)
+                                stack[top, 2], stack[top, 3], stack[top, 4] = v0, v1, level + 1
+                    if found:
+                        break
+                if found:
+                    break
+                if _crosses(c_b, c_c):
+                    found, a, b, va, vb = True, x_b, x_c, c_b, c_c
+                    before_a = c_a if abs((x_c - x_b) - h) <= 1e-9 * h else np.nan
+                    break
+                x_a, c_a, d_before = x_b, c_b, c_b - c_a
+                x_b, c_b = x_c, c_c
+            if found:
+                break
+        if not found:
+            out[0, r] = 0.0
             continue
-        _wrapped(_series_taps(x0, w, taps, k0, d0, with_gradient), n0, w, i0)
-        _wrapped(_series_taps(x1, w, taps, k1, d1, with_gradient), n1, w, i1)
-        l2 = _series_taps(x2, w, taps, k2, d2, with_gradient) % period  # a run of the padded row
-        total, g0, g1, g2 = 0.0, 0.0, 0.0, 0.0
-        for a in range(w):
-            plane = grid[i0[a]]
-            s, s_slope, s_along = _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradient)
-            total += k0[a] * s
-            if with_gradient:
-                g0 += d0[a] * s
-                g1 += k0[a] * s_slope
-                g2 += k0[a] * s_along
-        value[p] = total
-        if with_gradient:
-            gradient[0, p] = g0 * scale[0]
-            gradient[1, p] = g1 * scale[1]
-            gradient[2, p] = g2 * scale[2]
+        # Newton in [a, b] from the parabola's root on the value and the full gradient, bisection where a step
+        # leaves the shrinking bracket, until a step moves the hit by at most tolerance: the gradient, taken
+        # that near the hit, is the normal's
+        lo, hi, v_lo, v_hi = a, b, va, vb
+        k = a + (b - a) * _start_in_bracket(before_a, va, vb) if np.isfinite(va + vb) else (a + b) / 2
+        rising = va <= 0
+        settled = False
+        for _ in range(newton_steps):
+            x0, x1, x2 = _ray_point(r, k, origins, steps, k_axis, sign, offset, scale)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1,
+                          value, gradient, 0, True)
+            out[2, r], out[3, r], out[4, r] = gradient[0, 0], gradient[1, 0], gradient[2, 0]
+            v = value[0] - iso
+            if v == 0:
+                settled = True
+                break
+            if (v <= 0) == rising:
+                lo, v_lo = k, v
+            else:
+                hi, v_hi = k, v
+            slope = (f0 * gradient[0, 0] + f1 * gradient[1, 0]) + f2 * gradient[2, 0]
+            step_to = k - v / slope
+            inside = np.isfinite(step_to) and lo < step_to < hi
+            if inside and abs(step_to - k) <= tolerance:
+                k, settled = step_to, True
+                break
+            k = step_to if inside else (lo + hi) / 2
+        if not settled:  # the chord's root in what is left of the bracket, its gradient there
+            chord = lo + (hi - lo) * v_lo / (v_lo - v_hi)
+            k = min(max(chord, lo), hi) if np.isfinite(chord) else (lo + hi) / 2
+            x0, x1, x2 = _ray_point(r, k, origins, steps, k_axis, sign, offset, scale)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1,
+                          value, gradient, 0, True)
+            out[2, r], out[3, r], out[4, r] = gradient[0, 0], gradient[1, 0], gradient[2, 0]
+        out[0, r], out[1, r] = 1.0, k
+
+
+@_inline
+def _fmax(x, y):
+    """np.fmax: the larger, the other where one is NaN."""
+    if np.isnan(x):
+        return y
+    if np.isnan(y):
+        return x
+    return max(x, y)

@@ -95,17 +95,20 @@ class FourierSeries:
         fits KEPT_GRID_BYTES, else by finufft's transform (which pays for an FFT of its own grid every call)."""
         if len(points) == 0:
             return [np.zeros(0) for _ in sets]
-        if self._kept is None:
-            self._kept = KeptGrid.fits(self.periods, self.precision)
-        if self._kept:
-            if not isinstance(self._kept, KeptGrid):
-                self._kept = KeptGrid(self)
-            return self._kept.evaluate(points, sets)
+        kept = self.kept_grid()
+        if kept is not None:
+            return kept.evaluate(points, sets)
         if self._series is None:
             self._series = self._nufft.Series(self.modes, self.precision)
         x = 2 * np.pi * points / self.periods
         phase = np.exp(1j * self._shift_x * x[:, 2])
         return [np.real(v * phase) for v in self._series.evaluate(x, [self._set(which) for which in sets])]
+
+    def kept_grid(self) -> KeptGrid | None:
+        """The series' KeptGrid, made on first use; None where it would exceed KEPT_GRID_BYTES."""
+        if self._kept is None:
+            self._kept = KeptGrid(self) if KeptGrid.fits(self.periods, self.precision) else False
+        return self._kept or None
 
     def sup(self) -> float:
         """The coefficients' l1 norm, a bound on the series' magnitude (a frame's bracket and refinement ask)."""
@@ -604,6 +607,9 @@ def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.n
                  bend: np.ndarray, rounding: float, spacing_xyz) -> np.ndarray:
     """(5, R) coverage (0/1), k of the hit and world gradient (x, y, z) there; k_lo, k_hi (R, M) the runs
     to search, h, bend and rounding as first_crossings takes them, all in s (k = rays.sign s)."""
+    kept = evaluator.kept_grid() if isinstance(evaluator, FourierSeries) else None
+    if kept is not None:
+        return _iso_channels_per_ray(kept, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz)
     count = len(k_lo)
     channels = np.zeros((5, count))
     rays_index = np.flatnonzero(np.isfinite(k_lo).any(axis=1))
@@ -619,4 +625,57 @@ def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.n
         channels[1, target] = rays.sign * s
         for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
             channels[2 + axis, target] = gradient_zyx[2 - axis] / spacing_xyz[axis]
+    return channels
+
+
+# Per ray (kernels.iso_rays) a Newton step is cheap (no transform for all rays each), so a ray takes them on the
+# full gradient until one moves the hit by at most _NORMAL_TOLERANCE (newton's steps and its final ones in one),
+# bisecting where one leaves the bracket; 40 halvings take a half-voxel bracket below the rounding, so the
+# chord's root (where a ray is still not settled) is a last resort.
+_RAY_NEWTON_STEPS = 40
+# Rays per kernel call: enough calls that the threads end together (rays that hit cost more than rays that miss)
+_RAYS_PER_CALL = 8192
+
+
+def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h: float, bend, rounding: float,
+                          spacing_xyz) -> np.ndarray:
+    """iso_channels on the kept grid, each ray's march, cuts and Newton steps compiled in order along it
+    (kernels.iso_rays: the rules of first_crossings, _resolve and newton, but a ray stops sampling at its
+    crossing and takes Newton steps until it settles), the rays split over threads (each ray's result is its
+    own: the bits do not depend on the split)."""
+    import concurrent.futures  # noqa: PLC0415
+
+    from fdrender.backend import nufft  # noqa: PLC0415
+    from fdrender.renderer import modes  # noqa: PLC0415
+
+    kernels = modes.compiled_kernels()
+    k_lo = np.ascontiguousarray(np.atleast_2d(np.asarray(k_lo, dtype=np.float64).T).T)
+    k_hi = np.ascontiguousarray(np.atleast_2d(np.asarray(k_hi, dtype=np.float64).T).T)
+    count = len(k_lo)
+    found = np.zeros((5, count))
+    origins = np.ascontiguousarray(rays.origins, dtype=np.float64)
+    steps = np.ascontiguousarray(np.atleast_2d(rays.step), dtype=np.float64)
+    bend = np.ascontiguousarray(bend, dtype=np.float64)
+    bounds = list(range(0, count, _RAYS_PER_CALL)) + [count]
+
+    def part(first: int, last: int) -> None:
+        kernels.iso_rays(kept.grid, kept.shape[2], kept.w, kept.taps, kept.scale, origins, steps, rays.k_axis,
+                         float(rays.sign), rays.offset, k_lo, k_hi, float(h), bend, float(rounding), float(iso),
+                         SAFETY, _SUBDIVIDE, _DEPTH, _RAY_NEWTON_STEPS, _NORMAL_TOLERANCE,
+                         first, last, found)
+
+    threads = max(1, min(nufft.threads(), len(bounds) - 1))
+    if threads == 1:
+        for first, last in zip(bounds[:-1], bounds[1:], strict=True):
+            part(first, last)
+    else:
+        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+            for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
+                done.result()
+    channels = np.zeros((5, count))
+    hit = found[0] > 0
+    channels[0] = hit
+    channels[1, hit] = rays.sign * found[1, hit]
+    for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
+        channels[2 + axis, hit] = found[4 - axis, hit] / spacing_xyz[axis]
     return channels
