@@ -60,8 +60,9 @@ def blob_frame(spacing, angles, method="fourier", zoom=2.5, size=SIZE):
 @pytest.mark.parametrize("spacing, angles", CASES, ids=lambda v: "x".join(str(c) for c in v))
 def test_blob_hits_and_normals_are_exact_on_every_pixel(spacing, angles):
     """Every pixel that hits, silhouettes included: the hit lies on the analytic surface within 1e-5 voxel
-    on average and its normal within 0.001 degrees (measured: 1.6e-7 to 2.1e-7 voxel, 1.6e-5 to 1.8e-5
-    degrees, p95 at most 4.4e-5 degrees; the float32 samples limit it); A is 0 or 1."""
+    on average and its normal within 0.001 degrees (measured: 1.7e-7 to 2.2e-7 voxel, 6.8e-5 to 7.6e-5
+    degrees, p95 at most 2e-4 degrees: the kept grid's derivatives; finufft at 1e-7 gives 1.7e-5 degrees, the
+    float32 samples' floor); A is 0 or 1."""
     frame, hit, points = blob_frame(spacing, angles)
     assert hit.sum() > 800
     value, gradient = field(points)
