@@ -292,17 +292,19 @@ class _Passes:
         return self.series.evaluate(points, sets)
 
 
-def test_each_ray_solved_alone_agrees_with_the_passes_over_all_rays(monkeypatch):
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_each_ray_solved_alone_agrees_with_the_passes_over_all_rays(monkeypatch, precision):
     """kernels.iso_rays (each ray's march, cuts and Newton steps in order along it, on the kept grid) and
     refine's numpy passes over all rays (first_crossings, _resolve, newton) follow the same rules on the same
     interpolant: the same pixels hit, at the same k within 1e-8, normals within 0.003 degrees (their last
     Newton steps differ: both stop once a step moves the hit by at most 1e-5). A crop box gives rays with
-    several runs and rays with none. Splitting the rays into other kernel calls changes no bit."""
+    several runs and rays with none. Both precisions (the kernel's widths 8 and 14). Splitting the rays into other
+    kernel calls changes no bit."""
     spacing = (1.0, 0.8, 1.3)
     shape = shape_for(spacing)
     volume = phantoms.gaussian_blobs(shape, spacing, BLOBS)
     scene = Scene(volume=VolumeSpec(shape=shape, spacing=spacing, crop=((-20.0, -15.0, -14.0), (12.0, 18.0, 6.0))),
-                  render=RenderSpec(mode="iso", iso_value=ISO))
+                  render=RenderSpec(mode="iso", iso_value=ISO, precision=precision))
     prepared = prepare(scene, volume)
     captured = []
     original = refine.iso_channels
