@@ -171,43 +171,82 @@ def test_a_missing_finufft_is_a_clear_error(monkeypatch):
         nufft.Series((4, 4, 3), "float32").evaluate(np.zeros((1, 3)), [np.zeros((4, 4, 3))])
 
 
-def test_a_batch_of_slices_brackets_as_slices_one_at_a_time():
-    """kernels.iso_bracket over a batch of slices (each pixel taking them in turn) leaves every pixel's state as
-    the same slices handed over one call each: runs, sure crossings, sides, bends, last estimates, to the bit.
-    Windows of different shapes and places, pixels beside them, kept spans cut by a crop on some rays."""
-    rng = np.random.default_rng(7)
-    count, slices = 600, 9
+def bracket_windows(count, slices, seed, noise=0.3, coherent=False):
+    """Pixels (rows, cols, kept spans: a crop on some rays) and slices (values, top, left, k) for the bracket's
+    kernel: windows of different shapes and places, pixels beside them; values of a smooth field, whose level
+    0.1 some rays cross and others stay away from for stretches of slices, plus noise. Coherent: the windows
+    move as a shear moves them (mostly), the spans are cut where a plane would cut them (some cells, not all)."""
+    rng = np.random.default_rng(seed)
     rows, cols = rng.uniform(-2, 14, count), rng.uniform(-2, 17, count)
-    span_in = np.where(rng.uniform(size=count) < 0.3, rng.uniform(0, 3, count), -np.inf)
-    span_out = np.where(rng.uniform(size=count) < 0.3, rng.uniform(3, 6, count), np.inf)
+    if coherent:
+        span_in = np.where(rows > 9, 2 + 0.05 * cols, -np.inf)
+        span_out = np.where(cols > 12, 12 + 0.1 * rows, np.inf)
+    else:
+        span_in = np.where(rng.uniform(size=count) < 0.3, rng.uniform(0, 3, count), -np.inf)
+        span_out = np.where(rng.uniform(size=count) < 0.3, rng.uniform(3, 6, count), np.inf)
     windows = []
     for t in range(slices):
-        h, w = rng.integers(8, 14), rng.integers(10, 16)
-        x = np.linspace(0, 3, w)[None, :] + np.linspace(0, 2, h)[:, None] + 0.5 * t
-        values = (np.sin(x) + 0.3 * rng.standard_normal((h, w))).astype(np.float32)
-        windows.append((values, int(rng.integers(0, 3)), int(rng.integers(0, 3)), 0.6 * t))
+        if coherent:
+            h, w = (14, 17) if t % 7 else (11, 15)
+            top, left = t // 9 % 3, t // 6 % 3
+        else:
+            h, w = rng.integers(8, 14), rng.integers(10, 16)
+            top, left = int(rng.integers(0, 3)), int(rng.integers(0, 3))
+        if coherent:  # a field fixed in the intermediate image, the windows moving over it
+            x = 0.25 * np.arange(left, left + w)[None, :] + 0.15 * np.arange(top, top + h)[:, None] + 0.2 * t
+        else:
+            x = np.linspace(0, 3, w)[None, :] + np.linspace(0, 2, h)[:, None] + 0.5 * t
+        values = (np.sin(x) + noise * rng.standard_normal((h, w))).astype(np.float32)
+        windows.append((values, top, left, 0.6 * t))
+    return rows, cols, (span_in, span_out), windows
 
-    def state():
-        return dict(runs=np.full((count, 4, 2), np.nan), run_count=np.zeros(count, np.int64),
-                    gap=np.zeros(count, np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, np.int8),
-                    bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan))
 
-    def bracket(s, batch):
-        flats = [v.ravel() for v, *_ in batch]
-        modes.compiled_kernels().iso_bracket(
-            rows, cols, *s.values(), span_in, span_out, np.array([top for _, top, _, _ in batch]),
-            np.array([left for _, _, left, _ in batch]), np.array([v.shape[0] for v, *_ in batch]),
-            np.array([v.shape[1] for v, *_ in batch]), np.cumsum([0] + [f.size for f in flats[:-1]]),
-            np.concatenate(flats), np.array([k for *_, k in batch]), 0.6, 0.1, 4.0, 1e-6)
+def bracketed(rows, cols, span, batches, monkeypatch=None, plain=False):
+    """The bracket's state after the batches of slices (lists of bracket_windows' slices), one kernel call each,
+    every pixel's cell settled as one where it can (iso._cells) or each pixel on its own (plain); and how many
+    cells were quiet (settled as one) after any call."""
+    if plain:
+        monkeypatch.setattr(iso_mode, "_cells", iso_mode._single_cells)
+    b = iso_mode._new_state(0.6, (1, rows.size), rows, cols, span, 1e-6)
+    if plain:
+        monkeypatch.undo()
+    quiet = 0
+    for batch in batches:
+        b.pending.extend((values.ravel(), top, left, values.shape, k) for values, top, left, k in batch)
+        iso_mode._flush(b, 0.1)
+        quiet = max(quiet, int(np.sum(np.abs(b.cells[5]) == 1)))
+    return {name: b.by_pixel(getattr(b, name)) for name in ("runs", "run_count", "sure", "side", "bend")}, quiet
 
-    batched, single = state(), state()
-    bracket(batched, windows[:8])
-    bracket(batched, windows[8:])
-    for window in windows:
-        bracket(single, [window])
+
+def test_a_batch_of_slices_brackets_as_slices_one_at_a_time():
+    """kernels.iso_bracket over a batch of slices (each cell taking them in turn) leaves every pixel's bracket as
+    the same slices handed over one call each: runs, sure crossings, sides, bends, to the bit. Windows of different
+    shapes and places, pixels beside them, kept spans cut by a crop on some rays."""
+    rows, cols, span, windows = bracket_windows(600, 9, 7)
+    batched, _ = bracketed(rows, cols, span, [windows[:8], windows[8:]])
+    single, _ = bracketed(rows, cols, span, [[window] for window in windows])
     for name in batched:
         np.testing.assert_array_equal(batched[name], single[name], err_msg=name)
     assert np.isfinite(batched["sure"]).sum() > 10 and (batched["run_count"] > 1).sum() > 10
+
+
+@pytest.mark.parametrize("noise", [0.1, 0.02])
+def test_the_bracket_settling_whole_cells_is_the_plain_bracket(monkeypatch, noise):
+    """kernels.iso_bracket settles a cell of four intermediate rays at once where its corners prove that no pixel
+    of it can cross on a slice (most of S3's pixel-slices), and recomputes its pixels' estimates when that ends.
+    Its runs, sure crossings, sides and bends are, to the bit, those of every pixel taking every slice on its own
+    (iso._single_cells): ~25 pixels to a cell, spans cut on some rays, pixels beside the windows, in batches
+    of 8, of one slice, and of uneven sizes (each call sees the two slices before it); noisy and smooth
+    values (where more cells are quiet)."""
+    rows, cols, span, windows = bracket_windows(6000, 40, 11, noise, coherent=True)
+    plain, _ = bracketed(rows, cols, span, [windows[s:s + 8] for s in range(0, 40, 8)], monkeypatch, plain=True)
+    for batches in ([windows[s:s + 8] for s in range(0, 40, 8)], [[window] for window in windows],
+                    [windows[:3], windows[3:4], windows[4:13], windows[13:15], windows[15:]]):
+        by_cell, quiet = bracketed(rows, cols, span, batches)
+        for name in plain:
+            np.testing.assert_array_equal(by_cell[name], plain[name], err_msg=name)
+        assert quiet > 10  # the cells were settled as one on some slices
+    assert np.isfinite(plain["sure"]).sum() > 100 and (plain["run_count"] > 1).sum() > 100
 
 
 @pytest.mark.parametrize("shape", [(40, 40, 40), (33, 48, 26), (64, 50, 71)])
@@ -278,3 +317,46 @@ def test_a_series_whose_grid_would_not_fit_evaluates_with_finufft(monkeypatch):
     assert large._kept is False and not made and large._series is not None
     for g, e, which in zip(got, expected, [None, 2], strict=True):
         assert np.max(np.abs(g - e)) <= 2e-7 * np.sum(np.abs(kept._set(which)))
+
+
+@pytest.mark.parametrize("projection, cut", [("orthographic", False), ("orthographic", True), ("perspective", True)])
+def test_frames_bracket_alike_by_cell_and_pixel_by_pixel(monkeypatch, projection, cut):
+    """A whole frame's bracket (Iso.finish: sure crossings, bends, runs) is, to the bit, the same whether
+    kernels.iso_bracket settles whole cells where it can or takes every pixel on its own (iso._single_cells), and
+    so is the frame: Marschner-Lobb 41^3 at iso 0.5 (rays that hover near it), ~6 pixels to a cell, uncut, and cut
+    by a crop box and a clip plane, orthographic and perspective."""
+    from fdrender.scene import ClipPlane  # noqa: PLC0415
+
+    volume = phantoms.marschner_lobb((41, 41, 41)).astype(np.float32)
+    render = RenderSpec(mode="iso", iso_value=0.5, sampling_distance=0.25,
+                        clip=(ClipPlane((3.0, 0.0, 0.0), (1.0, 0.4, 0.2)),) if cut else ())
+    crop = ((-15.0, -18.0, -14.0), (16.0, 12.0, 19.0)) if cut else None
+    scene = Scene(volume=VolumeSpec(shape=(41, 41, 41), crop=crop), render=render)
+    camera = CameraSpec(azimuth=35, elevation=25, zoom=5.0, size=(120, 100), projection=projection,
+                        distance=90.0 if projection == "perspective" else None)
+    prepared = prepare(scene, volume)
+    brackets = []
+    finish = iso_mode.Iso.finish
+
+    def kept(self, acc):
+        channels = finish(self, acc)
+        brackets.append(channels.copy())
+        return channels
+
+    quiet = []
+    flush = iso_mode._flush
+
+    def counted(b, iso_value):
+        flush(b, iso_value)
+        quiet.append(int(np.sum(np.abs(b.cells[5]) == 1)))
+
+    monkeypatch.setattr(iso_mode.Iso, "finish", kept)
+    monkeypatch.setattr(iso_mode, "_flush", counted)
+    by_cell = pipeline.render_frame(prepared, scene, camera)
+    assert max(quiet) > 500  # cells settled as one
+    monkeypatch.setattr(iso_mode, "_cells", iso_mode._single_cells)
+    plain = pipeline.render_frame(prepared, scene, camera)
+    np.testing.assert_array_equal(brackets[0], brackets[1])
+    np.testing.assert_array_equal(by_cell.rgba, plain.rgba)
+    np.testing.assert_array_equal(by_cell.aovs["Z"], plain.aovs["Z"])
+    assert (by_cell.rgba[..., 3] > 0).mean() > 0.4

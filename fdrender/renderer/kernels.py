@@ -629,10 +629,126 @@ def _curvature(flat, base, n_i, n_j, i, j):
     return largest
 
 
+@_inline
+def _estimate(flat, at, n_j, u, v, iso):
+    """value - iso, bilinear at (u, v) in the cell of four rays whose first corner is flat[at]."""
+    a = np.float64(flat[at]) - iso
+    b = np.float64(flat[at + n_j]) - iso
+    c = np.float64(flat[at + 1]) - iso
+    e = np.float64(flat[at + n_j + 1]) - iso
+    return (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
+
+
+@_inline
+def _estimate_at(flat, p, t, rows, cols, tops, lefts, widths, starts, iso):
+    """Pixel p's estimate (value - iso) on slice t, whose window holds its cell."""
+    fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
+    r0, c0 = int(np.floor(fr)), int(np.floor(fc))
+    return _estimate(flat, starts[t] + r0 * widths[t] + c0, widths[t], fr - r0, fc - c0, iso)
+
+
+@_inline
+def _refresh(begin, stop, t, rows, cols, sure, previous, before_previous, tops, lefts, widths, starts, flat, iso):
+    """The estimates of pixels begin:stop on slices t - 1 and t - 2 (quiet ones, whose windows held their cell)."""
+    for p in range(begin, stop):
+        if np.isnan(sure[p]):
+            previous[p] = _estimate_at(flat, p, t - 1, rows, cols, tops, lefts, widths, starts, iso)
+            before_previous[p] = _estimate_at(flat, p, t - 2, rows, cols, tops, lefts, widths, starts, iso)
+
+
+@_inline
+def _quiet(lo, hi, lo1, hi1, lo2, hi2, width, safety):
+    """+1 (-1) where every estimate in the hull [lo, hi] of a cell's corners, after one in [lo1, hi1] and one in
+    [lo2, hi2] (the two slices before), lies above (below) iso beyond the widest margin the pixel could take
+    (width, and the chord bound from the largest second difference the hulls allow), with this one's: the
+    interval cannot cross for any pixel of the cell; else 0."""
+    slack = _HULL_SLACK * (abs(lo) + abs(hi) + abs(lo1) + abs(hi1) + abs(lo2) + abs(hi2))
+    along = max(abs(hi - 2 * lo1 + hi2), abs(lo - 2 * hi1 + lo2)) + slack
+    wide = (width + safety * along / 8) * (1 + _HULL_SLACK) + slack
+    return (1 if min(lo, lo1) > wide else 0) - (1 if max(hi, hi1) < -wide else 0)
+
+
+@_inline
+def _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet):
+    """Per slice and cell of four rays (cell (i, j) of slice t at cell_starts[t] + i (widths[t] - 1) + j), from
+    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners, and
+    whether the cell is quiet (_quiet) where the windows of the two slices before held it too (0 where not). Once
+    per slice: there are several pixels to a cell. Slices first - 2 and first - 1 give their hulls only. Row by
+    row, in straight loops (no call taking an array: numba would count references on it per call), into the
+    caller's scratch (3 floats a cell: the bounds, the hulls' min and max) and quiet (a byte a cell), kept from
+    call to call: fresh arrays of this size cost more in page faults than all the loops."""
+    count = heights.shape[0]
+    cell_starts = np.zeros(count + 1, dtype=np.int64)
+    for t in range(count):
+        cell_starts[t + 1] = cell_starts[t] + max(heights[t] - 1, 1) * max(widths[t] - 1, 1)
+    total = cell_starts[count]
+    cell_width, lo, hi = scratch[:total], scratch[total:2 * total], scratch[2 * total:3 * total]
+    quiet[:total] = 0
+    widest = max(widths.max(), 1)
+    above, here, below = np.zeros(widest), np.zeros(widest), np.zeros(widest)
+    curve, curve_next = np.zeros(widest), np.zeros(widest)
+    for t in range(max(first - 2, 0), count):
+        n_i, n_j, base, cells = heights[t], widths[t], starts[t], cell_starts[t]
+        for i in range(n_i - 1):
+            at, to = base + i * n_j, cells + i * (n_j - 1)
+            for j in range(n_j - 1):
+                a, b = np.float64(flat[at + j]) - iso, np.float64(flat[at + n_j + j]) - iso
+                c, e = np.float64(flat[at + j + 1]) - iso, np.float64(flat[at + n_j + j + 1]) - iso
+                lo[to + j], hi[to + j] = min(min(a, b), min(c, e)), max(max(a, b), max(c, e))
+        if t < first:
+            continue
+        # the larger |second difference| across the rays at each sample (_curvature), a row at a time
+        for i in range(n_i):
+            at = base + i * n_j
+            for j in range(n_j):
+                here[j] = np.float64(flat[at + j])
+            if 0 < i < n_i - 1:
+                for j in range(n_j):
+                    above[j], below[j] = np.float64(flat[at - n_j + j]), np.float64(flat[at + n_j + j])
+                for j in range(n_j):
+                    curve_next[j] = abs(above[j] - 2 * here[j] + below[j])
+            else:
+                curve_next[:n_j] = 0.0
+            for j in range(1, n_j - 1):
+                curve_next[j] = max(curve_next[j], abs(here[j - 1] - 2 * here[j] + here[j + 1]))
+            if i > 0:
+                to = cells + (i - 1) * (n_j - 1)
+                for j in range(n_j - 1):
+                    largest = max(max(curve[j], curve_next[j]), max(curve[j + 1], curve_next[j + 1]))
+                    cell_width[to + j] = safety * 2 * largest / 8 + rounding
+            curve, curve_next = curve_next, curve
+        if t < 2:
+            continue
+        # the same cell on the two slices before: its place in their windows
+        di1, dj1 = tops[t] - tops[t - 1], lefts[t] - lefts[t - 1]
+        di2, dj2 = tops[t] - tops[t - 2], lefts[t] - lefts[t - 2]
+        m_i1, m_j1, m_i2, m_j2 = heights[t - 1] - 1, widths[t - 1] - 1, heights[t - 2] - 1, widths[t - 2] - 1
+        j_lo = max(max(0, -dj1), -dj2)
+        j_hi = min(min(n_j - 1, m_j1 - dj1), m_j2 - dj2)
+        for i in range(n_i - 1):
+            i1, i2 = i + di1, i + di2
+            if not (0 <= i1 < m_i1 and 0 <= i2 < m_i2):
+                continue
+            to = cells + i * (n_j - 1)
+            to1, to2 = cell_starts[t - 1] + i1 * m_j1 + dj1, cell_starts[t - 2] + i2 * m_j2 + dj2
+            for j in range(j_lo, j_hi):
+                quiet[to + j] = _quiet(lo[to + j], hi[to + j], lo[to1 + j], hi[to1 + j], lo[to2 + j], hi[to2 + j],
+                                       cell_width[to + j], safety)
+    return cell_starts, cell_width, quiet
+
+
+# iso_bracket's cell modes: how its pixels' estimates stand after the last slice
+_FRESH, _QUIET_ABOVE, _QUIET_BELOW, _OUTSIDE = 0, 1, -1, 2
+# Relative slack on the cell test's bounds: the pixels' bilinear weights and second differences, rounded, may
+# leave the corners' hull by a few ulps
+_HULL_SLACK = 1e-12
+
+
 @_jit
-def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous, span_in, span_out,
-                tops, lefts, heights, widths, starts, flat, ks, dk, iso, safety, rounding):
-    """modes.iso's bracket for one slice: each final pixel's ray (at intermediate-image coordinates rows,
+def iso_bracket(cells, cell_row, cell_col, cell_span_lo, cell_span_hi, cell_mode, rows, cols, runs, run_count, gap,
+                sure, side, bend, previous, before_previous, span_in, span_out, tops, lefts, heights, widths, starts,
+                flat, ks, first, dk, iso, safety, rounding, scratch, quiet_cells):
+    """modes.iso's bracket for a batch of slices: each final pixel's ray (at intermediate-image coordinates rows,
     cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
     within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
     across the rays standing for h^2 |f''| (times `safety`).
@@ -649,85 +765,131 @@ def iso_bracket(rows, cols, runs, run_count, gap, sure, side, bend, previous, be
     [span_in, span_out] that the pixel's ray keeps (a crop box, clip planes; +-inf: all) count, and an
     interval that crosses an end of it may always cross.
 
-    A batch of slices in one call, in order: slice s is flat[starts[s]:] (heights[s] x widths[s], C order) with
-    its window at (tops[s], lefts[s]) and its k ks[s]. Each pixel takes the batch's slices one after another
-    (its state read once a batch, not once a slice: the state of a million pixels is ~70 MB), which is what
-    slice-at-a-time calls did to it: the same bits.
+    Slice s is flat[starts[s]:] (heights[s] x widths[s], C order) with its window at (tops[s], lefts[s]) and
+    its k ks[s]; those before `first` are the last two of the previous call's, for the hulls below only. The
+    pixels come grouped by their cell of four intermediate rays: cells[g]:cells[g + 1], all at
+    floor(rows) = cell_row[g], floor(cols) = cell_col[g], each cell taking the batch's slices one after
+    another (its pixels' state read once a batch, not once a slice).
+
+    Most of the work is settled a cell at a time, with the bits of each pixel's own (the tests hold them to
+    it: a cell per pixel, cell_span_lo = inf, is the plain form). A pixel's estimate lies in the hull of its
+    cell's four corners (min, max). Where the window holds the cell on this slice and the two before, and
+    every pixel's kept span ([cell_span_lo, cell_span_hi] of them all) holds the interval, the hulls bound
+    each pixel's last three estimates, so their second difference, so the widest margin any pixel can take
+    here (_quiet): if they put this slice and the last beyond it on one side of iso, every pixel finds that
+    its interval cannot cross (a gap), that it is on that side (side) or, started on the other, that it
+    surely crossed (sure); nothing else of its state changes but its last two estimates. Such a slice
+    ("quiet") costs the cell its hull; the first of a stretch of them sets gap, side and sure per pixel, and
+    the pixels' last estimates are computed again from the two slices before the first that is not quiet
+    (cell_mode keeps, per cell, whether they are stale after the last slice, _QUIET_ABOVE, _QUIET_BELOW;
+    none, _OUTSIDE; or as the pixels left them, _FRESH). A cell wholly outside the window sets its pixels'
+    estimates to none once. Every other slice takes each pixel on its own.
     """
     count = ks.shape[0]
-    # per slice and cell of four rays, the bilinear bound from the largest second difference across the rays
-    # at its corners (computed once per slice: there are several pixels to a cell)
-    cell_starts = np.zeros(count + 1, dtype=np.int64)
-    for t in range(count):
-        cell_starts[t + 1] = cell_starts[t] + max(heights[t] - 1, 1) * max(widths[t] - 1, 1)
-    cell_width = np.empty(cell_starts[count])
-    for t in range(count):
-        n_i, n_j, base = heights[t], widths[t], starts[t]
-        curve = np.empty((n_i, n_j))
-        for i in range(n_i):
-            for j in range(n_j):
-                curve[i, j] = _curvature(flat, base, n_i, n_j, i, j)
-        cells = cell_starts[t]
-        for i in range(n_i - 1):
-            for j in range(n_j - 1):
-                largest = max(max(curve[i, j], curve[i + 1, j]), max(curve[i, j + 1], curve[i + 1, j + 1]))
-                cell_width[cells + i * (n_j - 1) + j] = safety * 2 * largest / 8 + rounding
-    for p in range(rows.shape[0]):
-        for t in range(count):
-            if not np.isnan(sure[p]):
-                break
+    cell_starts, cell_width, quiet_cells = _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety,
+                                                        rounding, scratch, quiet_cells)
+    for g in range(cells.shape[0] - 1):
+        begin, stop = cells[g], cells[g + 1]
+        alive = False
+        for p in range(begin, stop):
+            alive = alive or np.isnan(sure[p])
+        if not alive:
+            continue
+        row, col, span_lo, span_hi, mode = cell_row[g], cell_col[g], cell_span_lo[g], cell_span_hi[g], cell_mode[g]
+        spans = span_lo > -np.inf or span_hi < np.inf  # some pixel's ray is cut
+        held1, held2 = False, False  # the window held the cell on the slice before, and the one before that
+        for t in range(max(first - 2, 0), count):
             k, n_i, n_j, base = ks[t], heights[t], widths[t], starts[t]
-            entering = False
-            if span_in[p] > -np.inf or span_out[p] < np.inf:
-                if not span_in[p] <= k <= span_out[p]:  # not on the kept ray: what it may hold there does not count
-                    if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
-                        _may_cross(runs, run_count, gap, p, k - dk, k)
-                    previous[p], before_previous[p] = np.nan, np.nan
+            i0, j0 = row - tops[t], col - lefts[t]  # the cell's first corner in the window
+            kept = span_lo <= min(k - dk, k) and max(k - dk, k) <= span_hi
+            held = kept and 0 <= i0 and i0 + 1 < n_i and 0 <= j0 and j0 + 1 < n_j
+            quiet = 0
+            if t >= first and held and held1 and held2:
+                quiet = quiet_cells[cell_starts[t] + i0 * (n_j - 1) + j0]
+            if quiet != 0 and quiet != mode:  # the first quiet slice of a stretch
+                if mode == _QUIET_ABOVE or mode == _QUIET_BELOW:
+                    _refresh(begin, stop, t, rows, cols, sure, previous, before_previous, tops, lefts, widths, starts,
+                             flat, iso)
+                for p in range(begin, stop):  # each pixel's two estimates before must be there
+                    if np.isnan(sure[p]) and (np.isnan(previous[p]) or np.isnan(before_previous[p])):
+                        quiet = 0
+                mode = quiet
+                if quiet != 0:
+                    for p in range(begin, stop):
+                        if np.isnan(sure[p]):
+                            gap[p] = True
+                            if side[p] == 0:
+                                side[p] = quiet
+                            elif side[p] == -quiet:
+                                sure[p] = k
+            if t >= first and quiet == 0:
+                outside = kept and (i0 <= -2 or i0 >= n_i or j0 <= -2 or j0 >= n_j)  # no pixel's corner in it
+                if mode == _QUIET_ABOVE or mode == _QUIET_BELOW:
+                    if not outside:
+                        _refresh(begin, stop, t, rows, cols, sure, previous, before_previous, tops, lefts, widths,
+                                 starts, flat, iso)
+                    mode = _FRESH
+                if outside:
+                    if mode != _OUTSIDE:
+                        for p in range(begin, stop):
+                            previous[p], before_previous[p] = np.nan, np.nan
+                        mode = _OUTSIDE
+                    held2, held1 = held1, held
                     continue
-                entering = not span_in[p] <= k - dk <= span_out[p]
-            fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
-            r0, c0 = int(np.floor(fr)), int(np.floor(fc))
-            if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
-                if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
-                    _may_cross(runs, run_count, gap, p, k - dk, k)
-                previous[p], before_previous[p] = np.nan, np.nan
-                continue
-            u, v = fr - r0, fc - c0
-            at = base + r0 * n_j + c0
-            a = np.float64(flat[at]) - iso
-            b = np.float64(flat[at + n_j]) - iso
-            c = np.float64(flat[at + 1]) - iso
-            e = np.float64(flat[at + n_j + 1]) - iso
-            estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
-            width = cell_width[cell_starts[t] + r0 * (n_j - 1) + c0]
-            p1, p2 = previous[p], before_previous[p]
-            if np.isnan(p1):  # the ray's first sample inside the window
-                if entering or abs(estimate) <= width:
-                    _may_cross(runs, run_count, gap, p, k - dk, k)
-            else:
-                if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
-                    # the second sample: the ray may have crossed between the box's face and its first sample,
-                    # up to a slice before it, where no sample was; its slope stands for what it did there
-                    _may_cross(runs, run_count, gap, p, k - 2 * dk, k - dk)
-                turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
-                along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
-                wide = width + (safety * along / 8 if turns else 0.0)
-                if min(p1, estimate) - wide <= 0 and max(p1, estimate) + wide >= 0:
-                    _may_cross(runs, run_count, gap, p, k - 2 * dk if turns else k - dk, k)
-                    if turns:
-                        bend[p] = max(bend[p], safety * along / (dk * dk))
-                else:
-                    gap[p] = True
-                if side[p] > 0 and estimate < -width:
-                    sure[p] = k
-                elif side[p] < 0 and estimate > width:
-                    sure[p] = k
-            if side[p] == 0:
-                if estimate > width:
-                    side[p] = 1
-                elif estimate < -width:
-                    side[p] = -1
-            before_previous[p], previous[p] = p1, estimate
+                mode = _FRESH
+                # each pixel on its own (written out here, not called: an inlined function taking this many
+                # arrays pays numba's reference counts on each of them per call, 7x the loop's cost)
+                for p in range(begin, stop):
+                    if not np.isnan(sure[p]):
+                        continue
+                    entering = False
+                    if spans and (span_in[p] > -np.inf or span_out[p] < np.inf):
+                        if not span_in[p] <= k <= span_out[p]:  # off the kept ray: what it may hold there is not
+                            if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+                                _may_cross(runs, run_count, gap, p, k - dk, k)  # a kept end inside: may cross
+                            previous[p], before_previous[p] = np.nan, np.nan
+                            continue
+                        entering = not span_in[p] <= k - dk <= span_out[p]
+                    fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
+                    r0, c0 = int(np.floor(fr)), int(np.floor(fc))
+                    if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
+                        if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
+                            _may_cross(runs, run_count, gap, p, k - dk, k)
+                        previous[p], before_previous[p] = np.nan, np.nan
+                        continue
+                    estimate = _estimate(flat, base + r0 * n_j + c0, n_j, fr - r0, fc - c0, iso)
+                    width = cell_width[cell_starts[t] + r0 * (n_j - 1) + c0]
+                    p1, p2 = previous[p], before_previous[p]
+                    if np.isnan(p1):  # the ray's first sample inside the window
+                        if entering or abs(estimate) <= width:
+                            _may_cross(runs, run_count, gap, p, k - dk, k)
+                    else:
+                        if np.isnan(p2) and abs(p1) <= width + abs(estimate - p1):
+                            # the second sample: the ray may have crossed between the box's face and its first
+                            # sample, up to a slice before it, where no sample was; its slope stands for what it
+                            # did there
+                            _may_cross(runs, run_count, gap, p, k - 2 * dk, k - dk)
+                        turns = np.isnan(p2) or (p1 - p2) * (estimate - p1) <= 0
+                        along = 0.0 if np.isnan(p2) else abs(estimate - 2 * p1 + p2)
+                        wide = width + (safety * along / 8 if turns else 0.0)
+                        if min(p1, estimate) - wide <= 0 and max(p1, estimate) + wide >= 0:
+                            _may_cross(runs, run_count, gap, p, k - 2 * dk if turns else k - dk, k)
+                            if turns:
+                                bend[p] = max(bend[p], safety * along / (dk * dk))
+                        else:
+                            gap[p] = True
+                        if side[p] > 0 and estimate < -width:
+                            sure[p] = k
+                        elif side[p] < 0 and estimate > width:
+                            sure[p] = k
+                    if side[p] == 0:
+                        if estimate > width:
+                            side[p] = 1
+                        elif estimate < -width:
+                            side[p] = -1
+                    before_previous[p], previous[p] = p1, estimate
+            held2, held1 = held1, held
+        cell_mode[g] = mode
 
 
 @_jit

@@ -89,8 +89,9 @@ class Iso(modes.Mode):
         if acc.bracket is not None:
             b = acc.bracket
             _flush(b, acc.iso_value)
-            runs = b.runs.transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
-            return np.concatenate([b.sure[None], b.bend[None], runs]).reshape((2 + 2 * _RUNS,) + b.shape)
+            runs = b.by_pixel(b.runs).transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
+            return np.concatenate([b.by_pixel(b.sure)[None], b.by_pixel(b.bend)[None], runs]).reshape(
+                (2 + 2 * _RUNS,) + b.shape)
         surface = np.concatenate([acc.hit_k[None], acc.hit_gradient]).astype(acc.value.dtype)
         return np.concatenate([acc.hit[None].astype(acc.value.dtype), optics.fill_from_nearest(surface, acc.hit)])
 
@@ -130,11 +131,12 @@ _RUNS = 4
 
 @dataclass
 class _Bracket:
-    """The slice pass's bracketing state, per final pixel (flat), and the pixels' coordinates in the
-    intermediate image (fixed along each ray). See kernels.iso_bracket."""
+    """The slice pass's bracketing state, per final pixel (flat, grouped by cell: see kernels.iso_bracket), and
+    the pixels' coordinates in the intermediate image (fixed along each ray)."""
 
     dk: float  # signed: the step from one slice to the next
     shape: tuple[int, int]  # of the final image
+    order: np.ndarray  # the pixels' flat index in the final image, in the order of the arrays below
     rows: np.ndarray
     cols: np.ndarray
     rounding: float  # of the samples, in value units
@@ -147,20 +149,69 @@ class _Bracket:
     previous: np.ndarray  # the estimate of value - iso at the last slice and the one before (NaN: none)
     before_previous: np.ndarray
     span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
+    cells: tuple  # (first pixel of each cell and the end, row, col, span's lo, span's hi, mode): iso_bracket's
     pending: list = field(default_factory=list)  # slices not bracketed yet: (values flat, top, left, shape, k)
+    context: list = field(default_factory=list)  # the last two slices bracketed (the kernel's hulls need them)
+    scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # the kernel's, per cell of a batch's slices
+    quiet: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int8))
+
+    def by_pixel(self, values: np.ndarray) -> np.ndarray:
+        """Per-pixel values (leading axis in this state's order) in the final image's flat order."""
+        out = np.empty_like(values)
+        out[self.order] = values
+        return out
 
 
 def new_bracket(dk: float, shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
                 span: tuple[np.ndarray, np.ndarray], prepared, scene: Scene) -> _Bracket:
     """The bracketing state before the first slice: no runs, no sure crossing, no estimates yet (the orthographic
     frame's and the perspective frame's, which differ only in their pixels' rows, cols and spans)."""
+    rounding = _ROUNDING[scene.render.precision] * _evaluator(prepared, scene).sup()
+    return _new_state(dk, shape, rows, cols, span, rounding)
+
+
+def _new_state(dk: float, shape: tuple[int, int], rows: np.ndarray, cols: np.ndarray,
+               span: tuple[np.ndarray, np.ndarray], rounding: float) -> _Bracket:
+    """new_bracket's state, its pixels in the order of their cells (_cells)."""
+    order, cells = _cells(rows, cols, span)
     count = rows.size
     return _Bracket(
-        dk=dk, shape=shape, rows=rows, cols=cols,
-        rounding=_ROUNDING[scene.render.precision] * _evaluator(prepared, scene).sup(),
+        dk=dk, shape=shape, order=order, rows=rows[order], cols=cols[order], rounding=rounding,
         runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
         gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, dtype=np.int8),
-        bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan), span=span)
+        bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan),
+        span=(span[0][order], span[1][order]), cells=cells)
+
+
+def _cells(rows: np.ndarray, cols: np.ndarray, span: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, tuple]:
+    """The pixels grouped by their cell of four intermediate rays (floor of rows and cols), so that
+    kernels.iso_bracket can settle a whole cell at once: (the pixels' order, the cells as the kernel takes them:
+    each one's first pixel and the end, its row and col, the largest k_in and smallest k_out of its pixels'
+    spans, its mode). Pixels off the grid (not finite) form cells that it takes pixel by pixel."""
+    count = rows.size
+    on_grid = np.isfinite(rows) & np.isfinite(cols) & (np.abs(rows) < 2.0**40) & (np.abs(cols) < 2.0**40)
+    cell_row = np.floor(np.where(on_grid, rows, 0)).astype(np.int64)
+    cell_col = np.floor(np.where(on_grid, cols, 0)).astype(np.int64)
+    order = np.lexsort((cell_col, cell_row, ~on_grid))
+    on_grid, cell_row, cell_col = on_grid[order], cell_row[order], cell_col[order]
+    new = np.ones(count, dtype=bool)
+    new[1:] = (cell_row[1:] != cell_row[:-1]) | (cell_col[1:] != cell_col[:-1]) | (on_grid[1:] != on_grid[:-1])
+    firsts = np.flatnonzero(new)
+    span_lo, span_hi = np.zeros(firsts.size), np.zeros(firsts.size)
+    if count:
+        span_lo, span_hi = np.maximum.reduceat(span[0][order], firsts), np.minimum.reduceat(span[1][order], firsts)
+        span_lo[~on_grid[firsts]] = np.inf  # never settled a cell at a time
+    return order, (np.append(firsts, count).astype(np.int64), cell_row[firsts], cell_col[firsts], span_lo, span_hi,
+                   np.zeros(firsts.size, dtype=np.int8))
+
+
+def _single_cells(rows: np.ndarray, cols: np.ndarray, span: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, tuple]:
+    """_cells' form in which kernels.iso_bracket takes every pixel on its own, slice by slice (a cell each, never
+    settled as one): the plain bracket its cells must equal (tests)."""
+    count = rows.size
+    return np.arange(count), (np.arange(count + 1, dtype=np.int64), np.zeros(count, dtype=np.int64),
+                              np.zeros(count, dtype=np.int64), np.full(count, np.inf), np.full(count, -np.inf),
+                              np.zeros(count, dtype=np.int8))
 
 
 def _span(plan, prepared) -> tuple[np.ndarray, np.ndarray]:
@@ -189,17 +240,23 @@ _BATCH = 8
 
 
 def _flush(b: _Bracket, iso_value: float) -> None:
-    """Bracket the pending slices, in order (kernels.iso_bracket)."""
+    """Bracket the pending slices, in order (kernels.iso_bracket), after the last two bracketed before them."""
     if not b.pending:
         return
-    flats, tops, lefts, shapes, ks = zip(*b.pending, strict=True)
-    b.pending.clear()
+    batch = b.context + b.pending
+    first = len(b.context)
+    b.context, b.pending = batch[-2:], []
+    flats, tops, lefts, shapes, ks = zip(*batch, strict=True)
     starts = np.cumsum([0] + [f.size for f in flats[:-1]]).astype(np.int64)
+    cells = sum(max(shape[0] - 1, 1) * max(shape[1] - 1, 1) for shape in shapes)
+    if b.quiet.size < cells:  # the kernel's scratch, kept from batch to batch (fresh, its pages fault)
+        b.scratch, b.quiet = np.empty(3 * cells), np.empty(cells, dtype=np.int8)
     modes.compiled_kernels().iso_bracket(
-        b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous, *b.span,
-        np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64),
+        *b.cells, b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous,
+        *b.span, np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64),
         np.array([shape[0] for shape in shapes], dtype=np.int64), np.array([shape[1] for shape in shapes], dtype=np.int64),
-        starts, np.concatenate(flats), np.array(ks), float(b.dk), float(iso_value), refine.SAFETY, b.rounding)
+        starts, np.concatenate(flats), np.array(ks), first, float(b.dk), float(iso_value), refine.SAFETY, b.rounding,
+        b.scratch, b.quiet)
 
 
 def _evaluator(prepared, scene: Scene):
