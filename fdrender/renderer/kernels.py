@@ -657,90 +657,99 @@ def _refresh(begin, stop, t, rows, cols, sure, previous, before_previous, tops, 
 
 
 @_inline
-def _quiet(lo, hi, lo1, hi1, lo2, hi2, width, safety):
-    """+1 (-1) where every estimate in the hull [lo, hi] of a cell's corners, after one in [lo1, hi1] and one in
-    [lo2, hi2] (the two slices before), lies above (below) iso beyond the widest margin the pixel could take
-    (width, and the chord bound from the largest second difference the hulls allow), with this one's: the
-    interval cannot cross for any pixel of the cell; else 0."""
-    slack = _HULL_SLACK * (abs(lo) + abs(hi) + abs(lo1) + abs(hi1) + abs(lo2) + abs(hi2))
-    along = max(abs(hi - 2 * lo1 + hi2), abs(lo - 2 * hi1 + lo2)) + slack
-    wide = (width + safety * along / 8) * (1 + _HULL_SLACK) + slack
+def _quiet(lo, hi, lo1, hi1, along, width, safety, slack):
+    """+1 (-1) where every estimate in the hull [lo, hi] of a cell's corners, after one in [lo1, hi1] (the slice
+    before), lies above (below) iso beyond the widest margin a pixel of the cell could take (width, and the chord
+    bound from `along`, the largest |second difference| along k of its corners, which bounds each pixel's: its
+    estimates are the same bilinear weights of them): the interval cannot cross for any pixel of the cell; else
+    0. `slack` bounds what rounding the pixels' own arithmetic can take them out of these bounds by."""
+    wide = width + safety * (along + slack) / 8 + slack
     return (1 if min(lo, lo1) > wide else 0) - (1 if max(hi, hi1) < -wide else 0)
 
 
 @_inline
 def _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet):
     """Per slice and cell of four rays (cell (i, j) of slice t at cell_starts[t] + i (widths[t] - 1) + j), from
-    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners, and
-    whether the cell is quiet (_quiet) where the windows of the two slices before held it too (0 where not). Once
-    per slice: there are several pixels to a cell. Slices first - 2 and first - 1 give their hulls only. Row by
-    row, in straight loops (no call taking an array: numba would count references on it per call), into the
-    caller's scratch (3 floats a cell: the bounds, the hulls' min and max) and quiet (a byte a cell), kept from
-    call to call: fresh arrays of this size cost more in page faults than all the loops."""
+    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners (the
+    larger of _curvature's two), and whether the cell is quiet (_quiet) where the windows of the two slices
+    before held it too (0 where not; slices first - 2 and first - 1 are there for it). Once per slice: there are
+    several pixels to a cell. Row by row, in straight loops (no call taking an array: numba would count
+    references on it per call), into the caller's scratch (the bounds, a float a cell) and quiet (a byte a cell),
+    kept from call to call: fresh arrays of this size cost more in page faults than all the loops."""
     count = heights.shape[0]
     cell_starts = np.zeros(count + 1, dtype=np.int64)
     for t in range(count):
         cell_starts[t + 1] = cell_starts[t] + max(heights[t] - 1, 1) * max(widths[t] - 1, 1)
     total = cell_starts[count]
-    cell_width, lo, hi = scratch[:total], scratch[total:2 * total], scratch[2 * total:3 * total]
+    cell_width = scratch[:total]
     quiet[:total] = 0
     widest = max(widths.max(), 1)
+    # |value - iso| is at most `scale` on every sample here, and a pixel's bilinear weights and second
+    # difference, rounded, leave the corners' bounds by a few ulps of it
+    scale = abs(iso)
+    for s in range(starts[max(first - 2, 0)], flat.shape[0]):
+        scale = max(scale, abs(np.float64(flat[s])) + abs(iso))
+    slack = _HULL_SLACK * scale
     above, here, below = np.zeros(widest), np.zeros(widest), np.zeros(widest)
-    curve, curve_next = np.zeros(widest), np.zeros(widest)
-    for t in range(max(first - 2, 0), count):
+    curve_above, curve_here = np.zeros(widest), np.zeros(widest)
+    for t in range(first, count):
         n_i, n_j, base, cells = heights[t], widths[t], starts[t], cell_starts[t]
-        for i in range(n_i - 1):
-            at, to = base + i * n_j, cells + i * (n_j - 1)
-            for j in range(n_j - 1):
-                a, b = np.float64(flat[at + j]) - iso, np.float64(flat[at + n_j + j]) - iso
-                c, e = np.float64(flat[at + j + 1]) - iso, np.float64(flat[at + n_j + j + 1]) - iso
-                lo[to + j], hi[to + j] = min(min(a, b), min(c, e)), max(max(a, b), max(c, e))
-        if t < first:
-            continue
-        # the larger |second difference| across the rays at each sample (_curvature), a row at a time
+        for j in range(n_j):
+            here[j] = np.float64(flat[base + j])
         for i in range(n_i):
-            at = base + i * n_j
-            for j in range(n_j):
-                here[j] = np.float64(flat[at + j])
+            # rows i - 1, i, i + 1 in above, here, below; the curvature of rows i - 1 and i in curve_above, curve_here
+            if i + 1 < n_i:
+                at = base + (i + 1) * n_j
+                for j in range(n_j):
+                    below[j] = np.float64(flat[at + j])
             if 0 < i < n_i - 1:
                 for j in range(n_j):
-                    above[j], below[j] = np.float64(flat[at - n_j + j]), np.float64(flat[at + n_j + j])
-                for j in range(n_j):
-                    curve_next[j] = abs(above[j] - 2 * here[j] + below[j])
+                    curve_here[j] = abs(above[j] - 2 * here[j] + below[j])
             else:
-                curve_next[:n_j] = 0.0
+                curve_here[:n_j] = 0.0
             for j in range(1, n_j - 1):
-                curve_next[j] = max(curve_next[j], abs(here[j - 1] - 2 * here[j] + here[j + 1]))
-            if i > 0:
+                curve_here[j] = max(curve_here[j], abs(here[j - 1] - 2 * here[j] + here[j + 1]))
+            if i > 0:  # the cells between rows i - 1 and i
                 to = cells + (i - 1) * (n_j - 1)
                 for j in range(n_j - 1):
-                    largest = max(max(curve[j], curve_next[j]), max(curve[j + 1], curve_next[j + 1]))
+                    largest = max(max(curve_above[j], curve_here[j]), max(curve_above[j + 1], curve_here[j + 1]))
                     cell_width[to + j] = safety * 2 * largest / 8 + rounding
-            curve, curve_next = curve_next, curve
+            above, here, below = here, below, above
+            curve_above, curve_here = curve_here, curve_above
         if t < 2:
             continue
         # the same cell on the two slices before: its place in their windows
         di1, dj1 = tops[t] - tops[t - 1], lefts[t] - lefts[t - 1]
         di2, dj2 = tops[t] - tops[t - 2], lefts[t] - lefts[t - 2]
-        m_i1, m_j1, m_i2, m_j2 = heights[t - 1] - 1, widths[t - 1] - 1, heights[t - 2] - 1, widths[t - 2] - 1
+        n_j1, n_j2 = widths[t - 1], widths[t - 2]
         j_lo = max(max(0, -dj1), -dj2)
-        j_hi = min(min(n_j - 1, m_j1 - dj1), m_j2 - dj2)
+        j_hi = min(min(n_j - 1, n_j1 - 1 - dj1), n_j2 - 1 - dj2)
         for i in range(n_i - 1):
             i1, i2 = i + di1, i + di2
-            if not (0 <= i1 < m_i1 and 0 <= i2 < m_i2):
+            if not (0 <= i1 < heights[t - 1] - 1 and 0 <= i2 < heights[t - 2] - 1):
                 continue
-            to = cells + i * (n_j - 1)
-            to1, to2 = cell_starts[t - 1] + i1 * m_j1 + dj1, cell_starts[t - 2] + i2 * m_j2 + dj2
+            to, at = cells + i * (n_j - 1), base + i * n_j
+            at1, at2 = starts[t - 1] + i1 * n_j1 + dj1, starts[t - 2] + i2 * n_j2 + dj2
             for j in range(j_lo, j_hi):
-                quiet[to + j] = _quiet(lo[to + j], hi[to + j], lo[to1 + j], hi[to1 + j], lo[to2 + j], hi[to2 + j],
-                                       cell_width[to + j], safety)
+                # the pixels' corners, as they take them (value - iso, float64), on this slice and the two before
+                a, b = np.float64(flat[at + j]) - iso, np.float64(flat[at + n_j + j]) - iso
+                c, e = np.float64(flat[at + j + 1]) - iso, np.float64(flat[at + n_j + j + 1]) - iso
+                a1, b1 = np.float64(flat[at1 + j]) - iso, np.float64(flat[at1 + n_j1 + j]) - iso
+                c1, e1 = np.float64(flat[at1 + j + 1]) - iso, np.float64(flat[at1 + n_j1 + j + 1]) - iso
+                a2, b2 = np.float64(flat[at2 + j]) - iso, np.float64(flat[at2 + n_j2 + j]) - iso
+                c2, e2 = np.float64(flat[at2 + j + 1]) - iso, np.float64(flat[at2 + n_j2 + j + 1]) - iso
+                along = max(max(abs(a - 2 * a1 + a2), abs(b - 2 * b1 + b2)),
+                            max(abs(c - 2 * c1 + c2), abs(e - 2 * e1 + e2)))
+                quiet[to + j] = _quiet(min(min(a, b), min(c, e)), max(max(a, b), max(c, e)),
+                                       min(min(a1, b1), min(c1, e1)), max(max(a1, b1), max(c1, e1)), along,
+                                       cell_width[to + j], safety, slack)
     return cell_starts, cell_width, quiet
 
 
 # iso_bracket's cell modes: how its pixels' estimates stand after the last slice
 _FRESH, _QUIET_ABOVE, _QUIET_BELOW, _OUTSIDE = 0, 1, -1, 2
-# Relative slack on the cell test's bounds: the pixels' bilinear weights and second differences, rounded, may
-# leave the corners' hull by a few ulps
+# Slack on the cell test's bounds, relative to the largest |value - iso| of the slices: the pixels' bilinear
+# weights and second differences, rounded, may leave the corners' hulls by a few ulps of it
 _HULL_SLACK = 1e-12
 
 
@@ -839,26 +848,37 @@ def iso_bracket(cells, cell_row, cell_col, cell_span_lo, cell_span_hi, cell_mode
                 mode = _FRESH
                 # each pixel on its own (written out here, not called: an inlined function taking this many
                 # arrays pays numba's reference counts on each of them per call, 7x the loop's cost)
+                if held:  # the window holds the cell, every pixel's span the interval: one cell's corners, bound
+                    at = base + i0 * n_j + j0
+                    a, b = np.float64(flat[at]) - iso, np.float64(flat[at + n_j]) - iso
+                    c, e = np.float64(flat[at + 1]) - iso, np.float64(flat[at + n_j + 1]) - iso
+                    cell_bound = cell_width[cell_starts[t] + i0 * (n_j - 1) + j0]
                 for p in range(begin, stop):
                     if not np.isnan(sure[p]):
                         continue
                     entering = False
-                    if spans and (span_in[p] > -np.inf or span_out[p] < np.inf):
-                        if not span_in[p] <= k <= span_out[p]:  # off the kept ray: what it may hold there is not
-                            if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
-                                _may_cross(runs, run_count, gap, p, k - dk, k)  # a kept end inside: may cross
+                    if held:
+                        # rows[p] - row is fr - r0 below (both exact): the pixel's place in the cell
+                        u, v = rows[p] - row, cols[p] - col
+                        estimate = (1 - u) * ((1 - v) * a + v * c) + u * ((1 - v) * b + v * e)
+                        width = cell_bound
+                    else:
+                        if spans and (span_in[p] > -np.inf or span_out[p] < np.inf):
+                            if not span_in[p] <= k <= span_out[p]:  # off the kept ray: what it may hold there is not
+                                if min(k - dk, k) <= span_out[p] and max(k - dk, k) >= span_in[p]:
+                                    _may_cross(runs, run_count, gap, p, k - dk, k)  # a kept end inside: may cross
+                                previous[p], before_previous[p] = np.nan, np.nan
+                                continue
+                            entering = not span_in[p] <= k - dk <= span_out[p]
+                        fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
+                        r0, c0 = int(np.floor(fr)), int(np.floor(fc))
+                        if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
+                            if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
+                                _may_cross(runs, run_count, gap, p, k - dk, k)
                             previous[p], before_previous[p] = np.nan, np.nan
                             continue
-                        entering = not span_in[p] <= k - dk <= span_out[p]
-                    fr, fc = rows[p] - tops[t], cols[p] - lefts[t]
-                    r0, c0 = int(np.floor(fr)), int(np.floor(fc))
-                    if fr < 0 or fc < 0 or r0 + 1 >= n_i or c0 + 1 >= n_j:
-                        if fr > -1 and fc > -1 and r0 < n_i and c0 < n_j:  # beside the window: the box's edge
-                            _may_cross(runs, run_count, gap, p, k - dk, k)
-                        previous[p], before_previous[p] = np.nan, np.nan
-                        continue
-                    estimate = _estimate(flat, base + r0 * n_j + c0, n_j, fr - r0, fc - c0, iso)
-                    width = cell_width[cell_starts[t] + r0 * (n_j - 1) + c0]
+                        estimate = _estimate(flat, base + r0 * n_j + c0, n_j, fr - r0, fc - c0, iso)
+                        width = cell_width[cell_starts[t] + r0 * (n_j - 1) + c0]
                     p1, p2 = previous[p], before_previous[p]
                     if np.isnan(p1):  # the ray's first sample inside the window
                         if entering or abs(estimate) <= width:

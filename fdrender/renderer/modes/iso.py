@@ -250,7 +250,7 @@ def _flush(b: _Bracket, iso_value: float) -> None:
     starts = np.cumsum([0] + [f.size for f in flats[:-1]]).astype(np.int64)
     cells = sum(max(shape[0] - 1, 1) * max(shape[1] - 1, 1) for shape in shapes)
     if b.quiet.size < cells:  # the kernel's scratch, kept from batch to batch (fresh, its pages fault)
-        b.scratch, b.quiet = np.empty(3 * cells), np.empty(cells, dtype=np.int8)
+        b.scratch, b.quiet = np.empty(cells), np.empty(cells, dtype=np.int8)
     modes.compiled_kernels().iso_bracket(
         *b.cells, b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous,
         *b.span, np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64),
