@@ -249,6 +249,49 @@ def test_the_bracket_settling_whole_cells_is_the_plain_bracket(monkeypatch, nois
     assert np.isfinite(plain["sure"]).sum() > 100 and (plain["run_count"] > 1).sum() > 100
 
 
+@pytest.mark.parametrize("projection, cut", [("orthographic", False), ("orthographic", True), ("perspective", True)])
+def test_frames_bracket_alike_by_cell_and_pixel_by_pixel(monkeypatch, projection, cut):
+    """A whole frame's bracket (Iso.finish: sure crossings, bends, runs) is, to the bit, the same whether
+    kernels.iso_bracket settles whole cells where it can or takes every pixel on its own (iso._single_cells), and
+    so is the frame: Marschner-Lobb 41^3 at iso 0.5 (rays that hover near it), ~6 pixels to a cell, uncut, and cut
+    by a crop box and a clip plane, orthographic and perspective."""
+    from fdrender.scene import ClipPlane  # noqa: PLC0415
+
+    volume = phantoms.marschner_lobb((41, 41, 41)).astype(np.float32)
+    render = RenderSpec(mode="iso", iso_value=0.5, sampling_distance=0.25,
+                        clip=(ClipPlane((3.0, 0.0, 0.0), (1.0, 0.4, 0.2)),) if cut else ())
+    crop = ((-15.0, -18.0, -14.0), (16.0, 12.0, 19.0)) if cut else None
+    scene = Scene(volume=VolumeSpec(shape=(41, 41, 41), crop=crop), render=render)
+    camera = CameraSpec(azimuth=35, elevation=25, zoom=5.0, size=(120, 100), projection=projection,
+                        distance=90.0 if projection == "perspective" else None)
+    prepared = prepare(scene, volume)
+    brackets = []
+    finish = iso_mode.Iso.finish
+
+    def kept(self, acc):
+        channels = finish(self, acc)
+        brackets.append(channels.copy())
+        return channels
+
+    quiet = []
+    flush = iso_mode._flush
+
+    def counted(b, iso_value):
+        flush(b, iso_value)
+        quiet.append(int(np.sum(np.abs(b.cells[5]) == 1)))
+
+    monkeypatch.setattr(iso_mode.Iso, "finish", kept)
+    monkeypatch.setattr(iso_mode, "_flush", counted)
+    by_cell = pipeline.render_frame(prepared, scene, camera)
+    assert max(quiet) > 500  # cells settled as one
+    monkeypatch.setattr(iso_mode, "_cells", iso_mode._single_cells)
+    plain = pipeline.render_frame(prepared, scene, camera)
+    np.testing.assert_array_equal(brackets[0], brackets[1])
+    np.testing.assert_array_equal(by_cell.rgba, plain.rgba)
+    np.testing.assert_array_equal(by_cell.aovs["Z"], plain.aovs["Z"])
+    assert (by_cell.rgba[..., 3] > 0).mean() > 0.4
+
+
 @pytest.mark.parametrize("shape", [(40, 40, 40), (33, 48, 26), (64, 50, 71)])
 def test_the_kept_grid_is_the_series_finufft_evaluates(shape):
     """refine.KeptGrid (the deconvolved fine grid kept, the kernel's sums per point) and finufft's transform are
@@ -317,46 +360,3 @@ def test_a_series_whose_grid_would_not_fit_evaluates_with_finufft(monkeypatch):
     assert large._kept is False and not made and large._series is not None
     for g, e, which in zip(got, expected, [None, 2], strict=True):
         assert np.max(np.abs(g - e)) <= 2e-7 * np.sum(np.abs(kept._set(which)))
-
-
-@pytest.mark.parametrize("projection, cut", [("orthographic", False), ("orthographic", True), ("perspective", True)])
-def test_frames_bracket_alike_by_cell_and_pixel_by_pixel(monkeypatch, projection, cut):
-    """A whole frame's bracket (Iso.finish: sure crossings, bends, runs) is, to the bit, the same whether
-    kernels.iso_bracket settles whole cells where it can or takes every pixel on its own (iso._single_cells), and
-    so is the frame: Marschner-Lobb 41^3 at iso 0.5 (rays that hover near it), ~6 pixels to a cell, uncut, and cut
-    by a crop box and a clip plane, orthographic and perspective."""
-    from fdrender.scene import ClipPlane  # noqa: PLC0415
-
-    volume = phantoms.marschner_lobb((41, 41, 41)).astype(np.float32)
-    render = RenderSpec(mode="iso", iso_value=0.5, sampling_distance=0.25,
-                        clip=(ClipPlane((3.0, 0.0, 0.0), (1.0, 0.4, 0.2)),) if cut else ())
-    crop = ((-15.0, -18.0, -14.0), (16.0, 12.0, 19.0)) if cut else None
-    scene = Scene(volume=VolumeSpec(shape=(41, 41, 41), crop=crop), render=render)
-    camera = CameraSpec(azimuth=35, elevation=25, zoom=5.0, size=(120, 100), projection=projection,
-                        distance=90.0 if projection == "perspective" else None)
-    prepared = prepare(scene, volume)
-    brackets = []
-    finish = iso_mode.Iso.finish
-
-    def kept(self, acc):
-        channels = finish(self, acc)
-        brackets.append(channels.copy())
-        return channels
-
-    quiet = []
-    flush = iso_mode._flush
-
-    def counted(b, iso_value):
-        flush(b, iso_value)
-        quiet.append(int(np.sum(np.abs(b.cells[5]) == 1)))
-
-    monkeypatch.setattr(iso_mode.Iso, "finish", kept)
-    monkeypatch.setattr(iso_mode, "_flush", counted)
-    by_cell = pipeline.render_frame(prepared, scene, camera)
-    assert max(quiet) > 500  # cells settled as one
-    monkeypatch.setattr(iso_mode, "_cells", iso_mode._single_cells)
-    plain = pipeline.render_frame(prepared, scene, camera)
-    np.testing.assert_array_equal(brackets[0], brackets[1])
-    np.testing.assert_array_equal(by_cell.rgba, plain.rgba)
-    np.testing.assert_array_equal(by_cell.aovs["Z"], plain.aovs["Z"])
-    assert (by_cell.rgba[..., 3] > 0).mean() > 0.4
