@@ -146,12 +146,14 @@ class _Bracket:
     sure: np.ndarray  # k of the first sample past a sure crossing
     side: np.ndarray  # the side of iso the ray starts on, once sure of it (+1, -1; 0 not yet)
     bend: np.ndarray  # the largest |d2 f / dk2| (times refine.SAFETY) where the ray may cross
-    previous: np.ndarray  # the estimate of value - iso at the last slice and the one before (NaN: none)
+    # the estimate of value - iso at the last slice and the one before (NaN: none; out of date while the
+    # pixel's cell is settled as one, kernels.iso_bracket)
+    previous: np.ndarray
     before_previous: np.ndarray
     span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
-    cells: tuple  # (first pixel of each cell and the end, row, col, span's lo, span's hi, mode): iso_bracket's
+    cells: tuple  # the pixels' cells as kernels.iso_bracket takes them (_cells)
     pending: list = field(default_factory=list)  # slices not bracketed yet: (values flat, top, left, shape, k)
-    context: list = field(default_factory=list)  # the last two slices bracketed (the kernel's hulls need them)
+    context: list = field(default_factory=list)  # the last two slices bracketed (the kernel's cell tests need them)
     scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # the kernel's, per cell of a batch's slices
     quiet: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int8))
 
