@@ -1436,7 +1436,8 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
             lo, hi = k_lo[r, m], k_hi[r, m]
             if not lo < hi:
                 continue
-            # samples c_{i-1}, c_i, c_{i+1} at x_{i-1}, x_i, x_{i+1}; d_{i-2} the difference before c_{i-1}
+            # the run's last three samples, value - iso: c_a at x_a, c_b at x_b, c_c at x_c (NaN: none yet);
+            # d_before the difference before c_a
             x_b = lo
             x0, x1, x2 = _ray_point(r, lo, origins, steps, k_axis, sign, offset, scale)
             _series_point(grid, period, x0, x1, x2, w, taps, scale, k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1,
@@ -1457,20 +1458,20 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
                 # (once more at the run's end, with no difference after it)
                 for last_one in range(2 if done else 1):
                     if last_one == 0:
-                        ia, ib, va_, vb_, d_prev, d_mid, d_next = x_a, x_b, c_a, c_b, d_before, c_b - c_a, c_c - c_b
+                        ia, ib, fa, fb, d_prev, d_mid, d_next = x_a, x_b, c_a, c_b, d_before, c_b - c_a, c_c - c_b
                     else:
-                        ia, ib, va_, vb_, d_prev, d_mid, d_next = x_b, x_c, c_b, c_c, c_b - c_a, c_c - c_b, np.nan
-                    if np.isnan(ia) or _crosses(va_, vb_):
+                        ia, ib, fa, fb, d_prev, d_mid, d_next = x_b, x_c, c_b, c_c, c_b - c_a, c_c - c_b, np.nan
+                    if np.isnan(ia) or _crosses(fa, fb):
                         continue
                     turns = not (d_prev * d_mid > 0 and d_mid * d_next > 0)
                     curve = _fmax(abs(d_mid - d_prev), abs(d_next - d_mid))
                     local = max(bend[r], 0.0 if np.isnan(curve) else safety * curve / (h * h))
-                    if not (turns and _near_chord(va_, vb_, ib - ia, local, rounding)):
+                    if not (turns and _near_chord(fa, fb, ib - ia, local, rounding)):
                         continue
                     ray_bend = max(ray_bend, local)
                     # look into it (refine._resolve): its pieces in order, depth first
                     top = 0
-                    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = ia, ib, va_, vb_, 0
+                    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = ia, ib, fa, fb, 0
                     while top >= 0 and not found:
                         pa, pb, pva, pvb, level = stack[top]
                         top -= 1

@@ -606,7 +606,8 @@ def newton(evaluator, rays: Rays, iso: float, a: np.ndarray, b: np.ndarray, va: 
 def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.ndarray, h: float,
                  bend: np.ndarray, rounding: float, spacing_xyz) -> np.ndarray:
     """(5, R) coverage (0/1), k of the hit and world gradient (x, y, z) there; k_lo, k_hi (R, M) the runs
-    to search, h, bend and rounding as first_crossings takes them, all in s (k = rays.sign s)."""
+    to search, h, bend and rounding as first_crossings takes them, all in s (k = rays.sign s). On a kept grid
+    each ray is solved alone (_iso_channels_per_ray), else by first_crossings' and newton's passes."""
     kept = evaluator.kept_grid() if isinstance(evaluator, FourierSeries) else None
     if kept is not None:
         return _iso_channels_per_ray(kept, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz)
@@ -652,7 +653,7 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
     k_lo = np.ascontiguousarray(np.atleast_2d(np.asarray(k_lo, dtype=np.float64).T).T)
     k_hi = np.ascontiguousarray(np.atleast_2d(np.asarray(k_hi, dtype=np.float64).T).T)
     count = len(k_lo)
-    found = np.zeros((5, count))
+    solved = np.zeros((5, count))  # kernels.iso_rays's out: found, s, gradient (z, y, x)
     origins = np.ascontiguousarray(rays.origins, dtype=np.float64)
     steps = np.ascontiguousarray(np.atleast_2d(rays.step), dtype=np.float64)
     bend = np.ascontiguousarray(bend, dtype=np.float64)
@@ -662,7 +663,7 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
         kernels.iso_rays(kept.grid, kept.shape[2], kept.w, kept.taps, kept.scale, origins, steps, rays.k_axis,
                          float(rays.sign), rays.offset, k_lo, k_hi, float(h), bend, float(rounding), float(iso),
                          SAFETY, _SUBDIVIDE, _DEPTH, _RAY_NEWTON_STEPS, _NORMAL_TOLERANCE,
-                         first, last, found)
+                         first, last, solved)
 
     threads = max(1, min(nufft.threads(), len(bounds) - 1))
     if threads == 1:
@@ -673,9 +674,9 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
             for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
                 done.result()
     channels = np.zeros((5, count))
-    hit = found[0] > 0
+    hit = solved[0] > 0
     channels[0] = hit
-    channels[1, hit] = rays.sign * found[1, hit]
+    channels[1, hit] = rays.sign * solved[1, hit]
     for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
-        channels[2 + axis, hit] = found[4 - axis, hit] / spacing_xyz[axis]
+        channels[2 + axis, hit] = solved[4 - axis, hit] / spacing_xyz[axis]
     return channels
