@@ -255,7 +255,8 @@ def test_frames_bracket_alike_by_cell_and_pixel_by_pixel(monkeypatch, projection
     """A whole frame's bracket (Iso.finish: sure crossings, bends, runs) is, to the bit, the same whether
     kernels.iso_bracket settles whole cells where it can or takes every pixel on its own (iso._single_cells), and
     so is the frame: Marschner-Lobb 41^3 at iso 0.5 (rays that hover near it), ~6 pixels to a cell, uncut, and cut
-    by a crop box and a clip plane, orthographic and perspective."""
+    by a crop box and a clip plane, orthographic and perspective. The cells walked in parts on threads (the
+    default) and in one walk give the same bits too."""
     from fdrender.scene import ClipPlane  # noqa: PLC0415
 
     volume = phantoms.marschner_lobb((41, 41, 41)).astype(np.float32)
@@ -285,11 +286,15 @@ def test_frames_bracket_alike_by_cell_and_pixel_by_pixel(monkeypatch, projection
     monkeypatch.setattr(iso_mode, "_flush", counted)
     by_cell = pipeline.render_frame(prepared, scene, camera)
     assert max(quiet) > 500  # cells settled as one
+    monkeypatch.setattr(iso_mode, "_parts", lambda offsets: [0, len(offsets) - 1])  # the cells in one walk
+    one_walk = pipeline.render_frame(prepared, scene, camera)
     monkeypatch.setattr(iso_mode, "_cells", iso_mode._single_cells)
     plain = pipeline.render_frame(prepared, scene, camera)
-    np.testing.assert_array_equal(brackets[0], brackets[1])
-    np.testing.assert_array_equal(by_cell.rgba, plain.rgba)
-    np.testing.assert_array_equal(by_cell.aovs["Z"], plain.aovs["Z"])
+    for other in brackets[1:]:
+        np.testing.assert_array_equal(brackets[0], other)
+    for frame in (one_walk, plain):
+        np.testing.assert_array_equal(by_cell.rgba, frame.rgba)
+        np.testing.assert_array_equal(by_cell.aovs["Z"], frame.aovs["Z"])
     assert (by_cell.rgba[..., 3] > 0).mean() > 0.4
 
 

@@ -754,9 +754,16 @@ _HULL_SLACK = 1e-12
 
 
 @_jit
-def iso_bracket(cells, cell_row, cell_col, cell_span_lo, cell_span_hi, cell_mode, rows, cols, runs, run_count, gap,
-                sure, side, bend, previous, before_previous, span_in, span_out, tops, lefts, heights, widths, starts,
-                flat, ks, first, dk, iso, safety, rounding, scratch, quiet_cells):
+def iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet_cells):
+    """iso_bracket's per-cell bounds and quiet tests for a batch of slices (_cell_bounds): (cell_starts, cell_width,
+    quiet_cells), computed once for every cell, before the cells are walked (on threads: iso_bracket)."""
+    return _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet_cells)
+
+
+@_jit
+def iso_bracket(cell_starts, cell_width, quiet_cells, cell_first, cell_last, cells, cell_row, cell_col, cell_span_lo,
+                cell_span_hi, cell_mode, rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous,
+                span_in, span_out, tops, lefts, heights, widths, starts, flat, ks, first, dk, iso, safety):
     """modes.iso's bracket for a batch of slices: each final pixel's ray (at intermediate-image coordinates rows,
     cols: fixed along the ray) gets the slice's value bilinearly from the four intermediate rays around it,
     within the bilinear error bound (h_i^2 |f_ii| + h_j^2 |f_jj|) / 8, the second differences of the samples
@@ -778,7 +785,9 @@ def iso_bracket(cells, cell_row, cell_col, cell_span_lo, cell_span_hi, cell_mode
     its k ks[s]; those before `first` are the last two of the previous call's, for the hulls below only. The
     pixels come grouped by their cell of four intermediate rays: cells[g]:cells[g + 1], all at
     floor(rows) = cell_row[g], floor(cols) = cell_col[g], each cell taking the batch's slices one after
-    another (its pixels' state read once a batch, not once a slice).
+    another (its pixels' state read once a batch, not once a slice). This call walks cells cell_first..cell_last-1,
+    with the batch's bounds from iso_bracket_bounds: each cell's pixels are its own, so calls over disjoint cells
+    may run at once, and the bits do not depend on how the cells are split.
 
     Most of the work is settled a cell at a time, with the bits of each pixel's own (the tests hold them to
     it: a cell per pixel, cell_span_lo = inf, is the plain form). A pixel's estimate lies in the hull of its
@@ -795,9 +804,7 @@ def iso_bracket(cells, cell_row, cell_col, cell_span_lo, cell_span_hi, cell_mode
     estimates to none once. Every other slice takes each pixel on its own.
     """
     count = ks.shape[0]
-    cell_starts, cell_width, quiet_cells = _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety,
-                                                        rounding, scratch, quiet_cells)
-    for g in range(cells.shape[0] - 1):
+    for g in range(cell_first, cell_last):
         begin, stop = cells[g], cells[g + 1]
         alive = False
         for p in range(begin, stop):

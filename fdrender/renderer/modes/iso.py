@@ -8,6 +8,7 @@ the crossing in the intermediate image, its depth and gradient images warped.
 
 from __future__ import annotations
 
+import concurrent.futures
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -152,6 +153,7 @@ class _Bracket:
     before_previous: np.ndarray
     span: tuple[np.ndarray, np.ndarray]  # the k interval each ray keeps (volume.crop, render.clip; else all)
     cells: tuple  # the pixels' cells as kernels.iso_bracket takes them (_cells)
+    parts: list  # cell indices that split the pixels evenly over the bracket's threads: walked at once (_flush)
     pending: list = field(default_factory=list)  # slices not bracketed yet: (values flat, top, left, shape, k)
     context: list = field(default_factory=list)  # the last two slices bracketed (the kernel's cell tests need them)
     scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # the kernel's, per cell of a batch's slices
@@ -182,7 +184,23 @@ def _new_state(dk: float, shape: tuple[int, int], rows: np.ndarray, cols: np.nda
         runs=np.full((count, _RUNS, 2), np.nan), run_count=np.zeros(count, dtype=np.int64),
         gap=np.zeros(count, dtype=np.bool_), sure=np.full(count, np.nan), side=np.zeros(count, dtype=np.int8),
         bend=np.zeros(count), previous=np.full(count, np.nan), before_previous=np.full(count, np.nan),
-        span=(span[0][order], span[1][order]), cells=cells)
+        span=(span[0][order], span[1][order]), cells=cells, parts=_parts(cells[0]))
+
+
+# Walks per thread, taken as threads come free: the work is where the surface is, not where the pixels are. S3's
+# frame waited for the bracket 0.81 s with one walk, 0.68 s with 2 on 2 threads, 0.63 s with 8, 0.74 s with 32
+_PARTS_PER_THREAD = 4
+
+
+def _parts(offsets: np.ndarray) -> list[int]:
+    """Cell indices 0 = g_0 < g_1 < ... = cells that split the pixels (offsets: each cell's first, then the end)
+    evenly over the threads, one walk each (kernels.iso_bracket: a cell's pixels are its own, so the split
+    changes no bit). The bracket runs beside the slice pass's transforms, which it mostly keeps waiting on S3."""
+    from fdrender.backend import fft  # noqa: PLC0415
+
+    cells = len(offsets) - 1
+    shares = np.linspace(0, offsets[-1], _PARTS_PER_THREAD * fft.THREADS + 1)
+    return sorted({0, cells, *(int(g) for g in np.clip(np.searchsorted(offsets, shares[1:-1]), 0, cells))})
 
 
 def _cells(rows: np.ndarray, cols: np.ndarray, span: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, tuple]:
@@ -253,12 +271,26 @@ def _flush(b: _Bracket, iso_value: float) -> None:
     cells = sum(max(shape[0] - 1, 1) * max(shape[1] - 1, 1) for shape in shapes)
     if b.quiet.size < cells:  # the kernel's scratch, kept from batch to batch (fresh, its pages fault)
         b.scratch, b.quiet = np.empty(cells), np.empty(cells, dtype=np.int8)
-    modes.compiled_kernels().iso_bracket(
-        *b.cells, b.rows, b.cols, b.runs, b.run_count, b.gap, b.sure, b.side, b.bend, b.previous, b.before_previous,
-        *b.span, np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64),
-        np.array([shape[0] for shape in shapes], dtype=np.int64), np.array([shape[1] for shape in shapes], dtype=np.int64),
-        starts, np.concatenate(flats), np.array(ks), first, float(b.dk), float(iso_value), refine.SAFETY, b.rounding,
-        b.scratch, b.quiet)
+    kernels = modes.compiled_kernels()
+    tops, lefts = np.array(tops, dtype=np.int64), np.array(lefts, dtype=np.int64)
+    heights = np.array([shape[0] for shape in shapes], dtype=np.int64)
+    widths = np.array([shape[1] for shape in shapes], dtype=np.int64)
+    flat, ks = np.concatenate(flats), np.array(ks)
+    bounds = kernels.iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, float(iso_value),
+                                        refine.SAFETY, b.rounding, b.scratch, b.quiet)
+
+    def walk(cell_first: int, cell_last: int) -> None:
+        kernels.iso_bracket(*bounds, cell_first, cell_last, *b.cells, b.rows, b.cols, b.runs, b.run_count, b.gap,
+                            b.sure, b.side, b.bend, b.previous, b.before_previous, *b.span, tops, lefts, heights,
+                            widths, starts, flat, ks, first, float(b.dk), float(iso_value), refine.SAFETY)
+
+    parts = b.parts
+    if len(parts) == 2:
+        walk(*parts)
+        return
+    with concurrent.futures.ThreadPoolExecutor(max(1, (len(parts) - 1) // _PARTS_PER_THREAD)) as pool:
+        for done in [pool.submit(walk, g0, g1) for g0, g1 in zip(parts[:-1], parts[1:], strict=True)]:
+            done.result()
 
 
 def _evaluator(prepared, scene: Scene):
