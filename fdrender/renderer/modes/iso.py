@@ -194,8 +194,9 @@ _PARTS_PER_THREAD = 4
 
 def _parts(offsets: np.ndarray) -> list[int]:
     """Cell indices 0 = g_0 < g_1 < ... = cells that split the pixels (offsets: each cell's first, then the end)
-    evenly over the threads, one walk each (kernels.iso_bracket: a cell's pixels are its own, so the split
-    changes no bit). The bracket runs beside the slice pass's transforms, which it mostly keeps waiting on S3."""
+    into _PARTS_PER_THREAD walks of equal pixel counts per thread (kernels.iso_bracket: a cell's pixels are its
+    own, so the split changes no bit). The bracket runs beside the slice pass's transforms, which on S3 mostly
+    wait for it."""
     from fdrender.backend import fft  # noqa: PLC0415
 
     cells = len(offsets) - 1
