@@ -618,18 +618,6 @@ def _may_cross(runs, run_count, gap, p, start, end):
 
 
 @_inline
-def _curvature(flat, base, n_i, n_j, i, j):
-    """The larger |second difference| across the rays at sample (i, j) of a slice stored flat from `base`."""
-    at = base + i * n_j + j
-    largest = 0.0
-    if 0 < i < n_i - 1:
-        largest = abs(np.float64(flat[at - n_j]) - 2 * np.float64(flat[at]) + np.float64(flat[at + n_j]))
-    if 0 < j < n_j - 1:
-        largest = max(largest, abs(np.float64(flat[at - 1]) - 2 * np.float64(flat[at]) + np.float64(flat[at + 1])))
-    return largest
-
-
-@_inline
 def _estimate(flat, at, n_j, u, v, iso):
     """value - iso, bilinear at (u, v) in the cell of four rays whose first corner is flat[at]."""
     a = np.float64(flat[at]) - iso
@@ -670,8 +658,8 @@ def _quiet(lo, hi, lo1, hi1, along, width, safety, slack):
 @_inline
 def _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet):
     """Per slice and cell of four rays (cell (i, j) of slice t at cell_starts[t] + i (widths[t] - 1) + j), from
-    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners (the
-    larger of _curvature's two), and whether the cell is quiet (_quiet) where the windows of the two slices
+    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners (at
+    each corner the larger of the two axes'), and whether the cell is quiet (_quiet) where the windows of the two slices
     before held it too (0 where not; slices first - 2 and first - 1 are there for it). Once per slice: there are
     several pixels to a cell. Row by row, in straight loops (no call taking an array: numba would count
     references on it per call), into the caller's scratch (the bounds, a float a cell) and quiet (a byte a cell),
