@@ -183,8 +183,6 @@ class KeptGrid:
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
         """As FourierSeries.evaluate."""
-        import concurrent.futures  # noqa: PLC0415
-
         from fdrender.backend import nufft  # noqa: PLC0415
         from fdrender.renderer import modes  # noqa: PLC0415
 
@@ -195,18 +193,12 @@ class KeptGrid:
         value = np.empty(count)
         gradient = np.empty((3, count)) if with_gradient else np.empty((3, 0))
         threads = max(1, min(nufft.threads(), count // 2048))
-        bounds = np.linspace(0, count, threads + 1).astype(np.int64)
 
         def part(a: int, b: int) -> None:
             kernels.series_at_points(self.grid, self.shape[2], at[a:b], self.w, self.taps, self.scale, value[a:b],
                                      gradient[:, a:b], with_gradient)
 
-        if threads == 1:
-            part(0, count)
-        else:
-            with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-                for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
-                    done.result()
+        on_threads(part, np.linspace(0, count, threads + 1).astype(np.int64), threads)
         return _chosen(sets, value, gradient)
 
 
@@ -611,21 +603,26 @@ def iso_channels(evaluator, rays: Rays, iso: float, k_lo: np.ndarray, k_hi: np.n
     kept = evaluator.kept_grid() if isinstance(evaluator, FourierSeries) else None
     if kept is not None:
         return _iso_channels_per_ray(kept, rays, iso, k_lo, k_hi, h, bend, rounding, spacing_xyz)
-    count = len(k_lo)
-    channels = np.zeros((5, count))
     rays_index = np.flatnonzero(np.isfinite(k_lo).any(axis=1))
     sub = rays.subset(rays_index)
     found, a, b, va, vb, vp, vn = first_crossings(evaluator, sub, iso, k_lo[rays_index], k_hi[rays_index], h,
                                                   bend[rays_index], rounding)
     hits = np.flatnonzero(found)
+    s, gradient_zyx = np.zeros(0), np.zeros((3, 0))
     if len(hits):
         s, gradient_zyx = newton(evaluator, sub.subset(hits), iso, a[hits], b[hits], va[hits], vb[hits], vp[hits],
                                  vn[hits])
-        target = rays_index[hits]
-        channels[0, target] = 1
-        channels[1, target] = rays.sign * s
-        for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
-            channels[2 + axis, target] = gradient_zyx[2 - axis] / spacing_xyz[axis]
+    return _channels(len(k_lo), rays_index[hits], s, gradient_zyx, rays.sign, spacing_xyz)
+
+
+def _channels(count: int, hits: np.ndarray, s: np.ndarray, gradient_zyx: np.ndarray, sign: int,
+              spacing_xyz) -> np.ndarray:
+    """iso_channels' (5, count) from the rays that hit (their indices, s and index gradient (3, hits) in (z, y, x))."""
+    channels = np.zeros((5, count))
+    channels[0, hits] = 1
+    channels[1, hits] = sign * s
+    for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
+        channels[2 + axis, hits] = gradient_zyx[2 - axis] / spacing_xyz[axis]
     return channels
 
 
@@ -644,8 +641,6 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
     (kernels.iso_rays: the rules of first_crossings, _resolve and newton, but a ray stops sampling at its
     crossing and takes Newton steps until it settles), the rays split over threads (each ray's result is its
     own: the bits do not depend on the split)."""
-    import concurrent.futures  # noqa: PLC0415
-
     from fdrender.backend import nufft  # noqa: PLC0415
     from fdrender.renderer import modes  # noqa: PLC0415
 
@@ -665,18 +660,22 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
                          SAFETY, _SUBDIVIDE, _DEPTH, _RAY_NEWTON_STEPS, _NORMAL_TOLERANCE,
                          first, last, solved)
 
-    threads = max(1, min(nufft.threads(), len(bounds) - 1))
-    if threads == 1:
-        for first, last in zip(bounds[:-1], bounds[1:], strict=True):
-            part(first, last)
-    else:
-        with concurrent.futures.ThreadPoolExecutor(threads) as pool:
-            for done in [pool.submit(part, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]:
-                done.result()
-    channels = np.zeros((5, count))
-    hit = solved[0] > 0
-    channels[0] = hit
-    channels[1, hit] = rays.sign * solved[1, hit]
-    for axis in range(3):  # (x, y, z) world: index derivative per voxel over the spacing
-        channels[2 + axis, hit] = solved[4 - axis, hit] / spacing_xyz[axis]
-    return channels
+    on_threads(part, bounds, nufft.threads())
+    hits = np.flatnonzero(solved[0] > 0)
+    return _channels(count, hits, solved[1, hits], solved[2:, hits], rays.sign, spacing_xyz)
+
+
+def on_threads(part, bounds, threads: int) -> None:
+    """part(a, b) for each pair of consecutive bounds, on at most `threads` threads (in line where one will do),
+    a part's error raised here. Parts that write disjoint outputs give the bits of calling them in order."""
+    import concurrent.futures  # noqa: PLC0415
+
+    pairs = list(zip(bounds[:-1], bounds[1:], strict=True))
+    threads = min(threads, len(pairs))
+    if threads <= 1:
+        for a, b in pairs:
+            part(a, b)
+        return
+    with concurrent.futures.ThreadPoolExecutor(threads) as pool:
+        for done in [pool.submit(part, a, b) for a, b in pairs]:
+            done.result()

@@ -8,11 +8,11 @@ the crossing in the intermediate image, its depth and gradient images warped.
 
 from __future__ import annotations
 
-import concurrent.futures
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from fdrender.backend import fft
 from fdrender.renderer import methods, modes, optics, refine, spectrum, view
 from fdrender.scene import Scene
 
@@ -197,8 +197,6 @@ def _parts(offsets: np.ndarray) -> list[int]:
     into _PARTS_PER_THREAD walks of equal pixel counts per thread (kernels.iso_bracket: a cell's pixels are its
     own, so the split changes no bit). The bracket runs beside the slice pass's transforms, which on S3 mostly
     wait for it."""
-    from fdrender.backend import fft  # noqa: PLC0415
-
     cells = len(offsets) - 1
     shares = np.linspace(0, offsets[-1], _PARTS_PER_THREAD * fft.THREADS + 1)
     return sorted({0, cells, *(int(g) for g in np.clip(np.searchsorted(offsets, shares[1:-1]), 0, cells))})
@@ -285,13 +283,7 @@ def _flush(b: _Bracket, iso_value: float) -> None:
                             b.sure, b.side, b.bend, b.previous, b.before_previous, *b.span, tops, lefts, heights,
                             widths, starts, flat, ks, first, float(b.dk), float(iso_value), refine.SAFETY)
 
-    parts = b.parts
-    if len(parts) == 2:
-        walk(*parts)
-        return
-    with concurrent.futures.ThreadPoolExecutor(max(1, (len(parts) - 1) // _PARTS_PER_THREAD)) as pool:
-        for done in [pool.submit(walk, g0, g1) for g0, g1 in zip(parts[:-1], parts[1:], strict=True)]:
-            done.result()
+    refine.on_threads(walk, b.parts, fft.THREADS)
 
 
 def _evaluator(prepared, scene: Scene):
