@@ -228,15 +228,16 @@ def _kernel(z: np.ndarray, w: int, beta: float) -> np.ndarray:
 
 
 def _tap_polynomials(w: int, beta: float, degree: int) -> np.ndarray:
-    """(w, degree + 1) coefficients, highest first, of phi at tap a in t = 2 f - 1 (f in [0, 1): the point's
-    offset past the grid point w/2 - 1 after the first tap), fitted at Chebyshev points."""
+    """(degree + 1, w) coefficients of phi at tap a in t = 2 f - 1 (f in [0, 1): the point's offset past the grid
+    point w/2 - 1 after the first tap), fitted at Chebyshev points: row m the taps' coefficients of t^(degree - m),
+    so that each of Horner's steps reads one contiguous row for all taps."""
     t = np.cos(np.pi * (np.arange(4 * degree) + 0.5) / (4 * degree))
     f = (t + 1) / 2
     taps = np.empty((w, degree + 1))
     for a in range(w):
         fit = np.polynomial.chebyshev.Chebyshev.fit(t, _kernel(f + w / 2 - 1 - a, w, beta), degree, domain=[-1, 1])
         taps[a] = fit.convert(kind=np.polynomial.Polynomial).coef[::-1]
-    return taps
+    return np.ascontiguousarray(taps.T)
 
 
 def _centred(data: np.ndarray, axis: int, n: int) -> np.ndarray:
