@@ -659,31 +659,28 @@ def _quiet(lo, hi, lo1, hi1, along, width, safety, slack):
 
 
 @_inline
-def _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet):
-    """Per slice and cell of four rays (cell (i, j) of slice t at cell_starts[t] + i (widths[t] - 1) + j), from
-    slice `first` on: the bilinear bound from the largest second difference across the rays at its corners (at
+def _cell_bounds(heights, widths, tops, lefts, starts, flat, first, last, iso, scale, safety, rounding, scratch, quiet):
+    """Per slice and cell of four rays (cell (i, j) of slice t at cell_starts[t] + i (widths[t] - 1) + j), for
+    slices first..last - 1: the bilinear bound from the largest second difference across the rays at its corners (at
     each corner the larger of the two axes'), and whether the cell is quiet (_quiet) where the windows of the two slices
     before held it too (0 where not; slices first - 2 and first - 1 are there for it). Once per slice: there are
     several pixels to a cell. Row by row, in straight loops (no call taking an array: numba would count
     references on it per call), into the caller's scratch (the bounds, a float a cell) and quiet (a byte a cell),
-    kept from call to call: fresh arrays of this size cost more in page faults than all the loops."""
+    kept from call to call: fresh arrays of this size cost more in page faults than all the loops. Slices' cells
+    are their own, so calls over disjoint slices may run at once. scale: the largest |value - iso| of the batch's
+    slices from first - 2 on (a pixel's bilinear weights and second difference, rounded, leave the corners'
+    bounds by a few ulps of it)."""
     count = heights.shape[0]
     cell_starts = np.zeros(count + 1, dtype=np.int64)
     for t in range(count):
         cell_starts[t + 1] = cell_starts[t] + max(heights[t] - 1, 1) * max(widths[t] - 1, 1)
-    total = cell_starts[count]
-    cell_width = scratch[:total]
-    quiet[:total] = 0
+    cell_width = scratch[:cell_starts[count]]
+    quiet[cell_starts[first]:cell_starts[last]] = 0
     widest = max(widths.max(), 1)
-    # |value - iso| is at most `scale` on every sample here, and a pixel's bilinear weights and second
-    # difference, rounded, leave the corners' bounds by a few ulps of it
-    scale = abs(iso)
-    for s in range(starts[max(first - 2, 0)], flat.shape[0]):
-        scale = max(scale, abs(np.float64(flat[s])) + abs(iso))
     slack = _HULL_SLACK * scale
     above, here, below = np.zeros(widest), np.zeros(widest), np.zeros(widest)
     curve_above, curve_here = np.zeros(widest), np.zeros(widest)
-    for t in range(first, count):
+    for t in range(first, last):
         n_i, n_j, base, cells = heights[t], widths[t], starts[t], cell_starts[t]
         for j in range(n_j):
             here[j] = np.float64(flat[base + j])
@@ -745,10 +742,22 @@ _HULL_SLACK = 1e-12
 
 
 @_jit
-def iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet_cells):
-    """iso_bracket's per-cell bounds and quiet tests for a batch of slices (_cell_bounds): (cell_starts, cell_width,
-    quiet_cells), computed once for every cell, before the cells are walked (on threads: iso_bracket)."""
-    return _cell_bounds(heights, widths, tops, lefts, starts, flat, first, iso, safety, rounding, scratch, quiet_cells)
+def iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, last, iso, scale, safety, rounding, scratch,
+                       quiet_cells):
+    """iso_bracket's per-cell bounds and quiet tests for slices first..last - 1 of a batch (_cell_bounds):
+    (cell_starts, cell_width, quiet_cells), computed once for every cell, before the cells are walked (on
+    threads: iso_bracket)."""
+    return _cell_bounds(heights, widths, tops, lefts, starts, flat, first, last, iso, scale, safety, rounding, scratch,
+                        quiet_cells)
+
+
+@_jit
+def largest_offset(flat, start, iso):
+    """_cell_bounds' scale: the largest |value - iso| bound, |iso| and |flat[s]| + |iso| from s = start on (float64)."""
+    scale = abs(iso)
+    for s in range(start, flat.shape[0]):
+        scale = max(scale, abs(np.float64(flat[s])) + abs(iso))
+    return scale
 
 
 @_jit

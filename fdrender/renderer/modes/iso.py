@@ -275,8 +275,17 @@ def _flush(b: _Bracket, iso_value: float) -> None:
     heights = np.array([shape[0] for shape in shapes], dtype=np.int64)
     widths = np.array([shape[1] for shape in shapes], dtype=np.int64)
     flat, ks = np.concatenate(flats), np.array(ks)
-    bounds = kernels.iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, float(iso_value),
-                                        refine.SAFETY, b.rounding, b.scratch, b.quiet)
+    scale = kernels.largest_offset(flat, starts[max(first - 2, 0)], float(iso_value))
+    bounds = []
+
+    def bound(slice_first: int, slice_last: int) -> None:
+        bounds.append(kernels.iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, slice_first, slice_last,
+                                                 float(iso_value), scale, refine.SAFETY, b.rounding, b.scratch,
+                                                 b.quiet))
+
+    # the slices' cells on the threads (each slice's are its own), then the pixels' cells: the same arrays either way
+    refine.on_threads(bound, np.linspace(first, len(batch), fft.THREADS + 1).astype(np.int64), fft.THREADS)
+    bounds = bounds[0]
 
     def walk(cell_first: int, cell_last: int) -> None:
         kernels.iso_bracket(*bounds, cell_first, cell_last, *b.cells, b.rows, b.cols, b.runs, b.run_count, b.gap,
