@@ -662,8 +662,16 @@ def _iso_channels_per_ray(kept: KeptGrid, rays: Rays, iso: float, k_lo, k_hi, h:
                          first, last, solved)
 
     on_threads(part, bounds, nufft.threads())
-    hits = np.flatnonzero(solved[0] > 0)
-    return _channels(count, hits, solved[1, hits], solved[2:, hits], rays.sign, spacing_xyz)
+    # _channels' arrays, made in whole rows: a ray that misses has s and gradient 0 in `solved` (kernels.iso_rays
+    # writes them only for a hit), and its s stays +0 whatever the sign
+    found = solved[0] > 0
+    channels = np.empty((5, count))
+    channels[0] = found
+    np.multiply(solved[1], rays.sign, out=channels[1], where=found)
+    channels[1, ~found] = 0.0
+    for axis in range(3):
+        np.divide(solved[4 - axis], spacing_xyz[axis], out=channels[2 + axis])
+    return channels
 
 
 def on_threads(part, bounds, threads: int) -> None:

@@ -311,16 +311,23 @@ def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
     height, width = plan.base[0].shape
     sign = fact.front_to_back  # s = sign k grows along the rays
     sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
-    start, end = sign * intermediate[2:].reshape(2, _RUNS, -1)  # (runs, pixels), in s
+    start, end = intermediate[2:].reshape(2, _RUNS, -1).transpose(0, 2, 1)  # (pixels, runs), in k
     region = plan.region or view.box_region(prepared.spectrum.shape[::-1])
     k_in, k_out = view.kept_span(plan.origins, step, fact.k, region)  # the box, cut to the crop and clip planes
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
-    k_lo = np.maximum(start - plan.dk / 2, k_in.ravel())
-    k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out.ravel())
+    # in s, each pixel's runs side by side as the refinement reads them (written so: no transposed copies)
+    k_lo, k_hi = np.empty(start.shape), np.empty(end.shape)
+    np.multiply(start, sign, out=k_lo)
+    k_lo -= plan.dk / 2
+    np.maximum(k_lo, k_in.reshape(-1, 1), out=k_lo)
+    np.multiply(end, sign, out=k_hi)
+    np.fmin(k_hi, sure[:, None], out=k_hi)
+    k_hi += plan.dk
+    np.minimum(k_hi, k_out.reshape(-1, 1), out=k_hi)
     k_lo[~(k_lo < k_hi)] = np.nan  # no run, or none inside the box and before the sure crossing
     rounding = (_ROUNDING[scene.render.precision] + evaluator.eps) * evaluator.sup()
     rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
-    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo.T, k_hi.T, plan.dk, bend,
+    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo, k_hi, plan.dk, bend,
                                    rounding, prepared.spacing)
     return channels.reshape(5, height, width)
 
