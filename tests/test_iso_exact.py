@@ -348,27 +348,29 @@ def test_the_kept_grid_splits_its_points_without_changing_a_bit():
     np.testing.assert_array_equal(np.delete(value, 7), np.delete(one[0], 7))
 
 
-def test_the_width_8_vectors_sum_as_the_loops_over_the_taps():
-    """kernels._series_sums_8 (a float32 scene's width-8 sums on 4-lane vectors) makes each lane's operations in
-    the loops' order: value and gradient bit for bit those of _series_point_any's scalar loops at width 8, at
-    points in, on the edge of and beyond the period (its wrapped indices), with the gradient and without."""
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+def test_the_vectors_sum_as_the_loops_over_the_taps(precision):
+    """kernels._series_sums (the kept grid's sums on 4-lane vectors, widths 8 and 14) makes each lane's operations
+    in the loops' order: value and gradient bit for bit those of _series_point_any's scalar loops, at points in,
+    on the edge of and beyond the period (its wrapped indices), with the gradient and without."""
     from fdrender.renderer import kernels
 
     rng = np.random.default_rng(11)
     spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)),
                    rng.standard_normal((21, 30, 17)).astype(np.float32)).spectrum
-    kept = refine.KeptGrid(refine.FourierSeries(spec, "float32"))
-    assert kept.w == 8
-    points = np.concatenate([rng.uniform(-70, 90, (3000, 3)), np.array([[0.0, 0.0, 0.0], [41.0, 59.5, 33.999]])])
+    kept = refine.KeptGrid(refine.FourierSeries(spec, precision))
+    w = kept.w
+    assert w == {"float32": 8, "float64": 14}[precision]
+    points = np.concatenate([rng.uniform(-70, 90, (1500, 3)), np.array([[0.0, 0.0, 0.0], [41.0, 59.5, 33.999]])])
     points = np.ascontiguousarray(points * kept.scale)
     period = kept.shape[2]
     for with_gradient in (False, True):
         value, gradient = np.empty(len(points)), np.empty((3, len(points)))
-        kernels.series_at_points(kept.grid, period, points, 8, kept.taps, kept.scale, value, gradient, with_gradient)
+        kernels.series_at_points(kept.grid, period, points, w, kept.taps, kept.scale, value, gradient, with_gradient)
         loop_value, loop_gradient = np.empty(1), np.empty((3, 1))
-        scratch = tuple(np.empty(8) for _ in range(8)) + (np.empty(8, dtype=np.int64), np.empty(8, dtype=np.int64))
+        scratch = tuple(np.empty(w) for _ in range(8)) + (np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64))
         for p, (x0, x1, x2) in enumerate(points):
-            kernels._series_point_any(kept.grid, period, x0, x1, x2, 8, kept.taps, kept.scale, scratch, loop_value,
+            kernels._series_point_any(kept.grid, period, x0, x1, x2, w, kept.taps, kept.scale, scratch, loop_value,
                                       loop_gradient, 0, with_gradient)
             assert value[p] == loop_value[0], (p, value[p], loop_value[0])
             if with_gradient:

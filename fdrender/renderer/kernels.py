@@ -1296,180 +1296,188 @@ def _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradien
     return s, s_slope, s_along
 
 
-# Width-8 series sums on 4-lane vectors. numba compiles _series_point_any's loops over the taps to scalar code
-# (LLVM cannot prove the scratch arrays apart from the grid, and the runs are 8 long), which left each value
-# at ~550 ns on S3's rays. _series_sums_8 writes the same sums in LLVM's vectors: a row's 8 grid points are
-# two 4-lane loads, each tap's weight is broadcast across them, and each lane's operations and their order
-# are _series_point_any's, so the bits are too (tests/test_iso_exact.py holds the two to the bit). LLVM lowers
-# the vectors to whatever the machine has (AVX2: one instruction each; SSE2: two).
+# The series sums on LLVM's vectors. numba compiles _series_point_any's loops over the taps to
+# scalar code (LLVM cannot prove the scratch arrays apart from the grid, and the runs are 8 long), which left
+# each value at ~550 ns on S3's rays. _series_sums writes the same sums on vectors: a row's w grid points are
+# loads of 4 lanes (the last of the rest), each tap's weight is broadcast across them, and each lane's operations and
+# their order are _series_point_any's, so the bits are too (tests/test_iso_exact.py holds the two to the bit).
+# LLVM lowers the vectors to whatever the machine has (AVX2: one instruction each; SSE2: two).
 _F64, _I64, _I32 = ir.DoubleType(), ir.IntType(64), ir.IntType(32)
-_V4 = ir.VectorType(_F64, 4)
 
 
-def _series_sums_8_codegen(with_gradient):
-    """LLVM IR of _series_sums_8: args grid (n0, n1, period + 8) float64 C-contiguous, i0, i1 (8,) int64, l2,
-    t0, t1, t2, taps (degree + 1, 8) float64 C-contiguous; returns (value, d/d0, d/d1, d/d2 before the scale)."""
+def _series_sums_codegen(w, with_gradient):
+    """LLVM IR of _series_sums at width w: args (all scalars: a call passes nothing else) the grid's address
+    (n0, n1, period + w float64, C-contiguous), its strides along 0 and 1 in bytes, n0, n1, the first grid point
+    along 0 and 1 (in 0..n - 1: the others wrap by one comparison) and along 2 (its run unwrapped), t0, t1, t2,
+    the taps' address ((degree + 1, w) float64, C-contiguous) and degree; returns (value, d/d0, d/d1, d/d2 before
+    the scale)."""
+    chunks = tuple((first, min(4, w - first)) for first in range(0, w, 4))  # each row's lanes: (first, count)
 
     def codegen(context, builder, signature, args):
-        grid_type, i0_type, i1_type, taps_type = signature.args[0], signature.args[1], signature.args[2], \
-            signature.args[7]
-        grid = context.make_array(grid_type)(context, builder, args[0])
-        grid_data = builder.ptrtoint(grid.data, _I64)
-        stride0, stride1, stride2 = (builder.extract_value(grid.strides, n) for n in range(3))
-        taps = context.make_array(taps_type)(context, builder, args[7])
-        degree = builder.sub(builder.extract_value(taps.shape, 0), ir.Constant(_I64, 1))
-        taps_data = builder.ptrtoint(taps.data, _I64)
+        grid_data, stride0, stride1, n0, n1, f0, f1, l2, t0, t1, t2, taps_data, degree = args
 
         def constant(x):
             return ir.Constant(_I64, x)
 
-        def element(array_type, array, n):
-            data = context.make_array(array_type)(context, builder, array).data
-            return builder.load(builder.gep(data, [constant(n)]))
+        def wrapped(first, a, n):  # (first + a) mod n, first in 0..n - 1 and a < n
+            at = builder.add(first, constant(a))
+            return builder.select(builder.icmp_signed(">=", at, n), builder.sub(at, n), at)
 
-        def lane(vector, n):
-            return builder.extract_element(vector, ir.Constant(_I32, n))
+        def lanes(vector):
+            return [builder.extract_element(vector, ir.Constant(_I32, n)) for n in range(vector.type.count)]
 
-        def broadcast(x):
-            vector = ir.Constant(_V4, ir.Undefined)
-            for n in range(4):
+        def broadcast(x, count):
+            vector = ir.Constant(ir.VectorType(_F64, count), ir.Undefined)
+            for n in range(count):
                 vector = builder.insert_element(vector, x, ir.Constant(_I32, n))
             return vector
 
-        def load(address):  # four float64 from a byte address (8-byte aligned)
-            return builder.load(builder.inttoptr(address, _V4.as_pointer()), align=8)
+        def load(address, first, count):  # doubles first..first + count - 1 from a byte address (8-byte aligned)
+            at = builder.add(address, constant(8 * first))
+            return builder.load(builder.inttoptr(at, ir.VectorType(_F64, count).as_pointer()), align=8)
 
-        zero = ir.Constant(_V4, [0.0] * 4)
+        def zeros():
+            return [ir.Constant(ir.VectorType(_F64, count), [0.0] * count) for _, count in chunks]
 
-        def horner(t):  # _series_taps's steps for taps 0-3 and 4-7: (weights, slopes) as two vectors each
-            t_all = broadcast(t)
-            starts = (constant(0), load(taps_data), load(builder.add(taps_data, constant(32))), zero, zero)
+        def horner(t):  # _series_taps's steps for the taps of each chunk: (weights, slopes), a vector per chunk
+            starts = [constant(0)] + [load(taps_data, *c) for c in chunks] + zeros()
             entry, loop = builder.basic_block, builder.append_basic_block("horner")
             done = builder.append_basic_block("horner_done")
             builder.branch(loop)
-            builder.position_at_end(loop)  # m = 1 .. degree (>= 1: KeptGrid's polynomials are of degree 10)
-            phis = [builder.phi(_I64)] + [builder.phi(_V4) for _ in range(4)]
-            m, weight_lo, weight_hi, slope_lo, slope_hi = phis
+            builder.position_at_end(loop)  # m = 1 .. degree (>= 1: KeptGrid's polynomials are of degree 10 or 17)
+            phis = [builder.phi(_I64)] + [builder.phi(v.type) for v in starts[1:]]
+            m, weights, slopes = phis[0], phis[1:1 + len(chunks)], phis[1 + len(chunks):]
             m_next = builder.add(m, constant(1))
-            row = builder.add(taps_data, builder.mul(m_next, constant(64)))
-            if with_gradient:
-                slope_lo_next = builder.fadd(builder.fmul(slope_lo, t_all), weight_lo)
-                slope_hi_next = builder.fadd(builder.fmul(slope_hi, t_all), weight_hi)
-            else:
-                slope_lo_next, slope_hi_next = slope_lo, slope_hi
-            weight_lo_next = builder.fadd(builder.fmul(weight_lo, t_all), load(row))
-            weight_hi_next = builder.fadd(builder.fmul(weight_hi, t_all), load(builder.add(row, constant(32))))
+            row = builder.add(taps_data, builder.mul(m_next, constant(8 * w)))
+            t_all = [broadcast(t, count) for _, count in chunks]
+            slopes_next = [builder.fadd(builder.fmul(slope, tc), weight) if with_gradient else slope
+                           for slope, weight, tc in zip(slopes, weights, t_all)]
+            weights_next = [builder.fadd(builder.fmul(weight, tc), load(row, *c))
+                            for weight, tc, c in zip(weights, t_all, chunks)]
             builder.cbranch(builder.icmp_signed("<", m_next, degree), loop, done)
-            nexts = (m_next, weight_lo_next, weight_hi_next, slope_lo_next, slope_hi_next)
-            for phi, start, following in zip(phis, starts, nexts):
+            for phi, start, following in zip(phis, starts, [m_next] + weights_next + slopes_next):
                 phi.add_incoming(start, entry)
                 phi.add_incoming(following, loop)
             builder.position_at_end(done)
-            two = broadcast(ir.Constant(_F64, 2.0))
-            return weight_lo_next, weight_hi_next, builder.fmul(two, slope_lo_next), builder.fmul(two, slope_hi_next)
+            slopes_next = [builder.fmul(broadcast(ir.Constant(_F64, 2.0), count), slope)
+                           for slope, (_, count) in zip(slopes_next, chunks)]
+            return weights_next, slopes_next
 
-        def dot(lo, hi, weight_lo, weight_hi):  # sum over c of lane c times weight c, from 0.0 in order of c
+        def dot(vectors, weights):  # sum over c of lane c times weight c, from 0.0 in order of c
             total = ir.Constant(_F64, 0.0)
-            for products in (builder.fmul(lo, weight_lo), builder.fmul(hi, weight_hi)):
-                for n in range(4):
-                    total = builder.fadd(total, lane(products, n))
+            for vector, weight in zip(vectors, weights):
+                for product in lanes(builder.fmul(vector, weight)):
+                    total = builder.fadd(total, product)
             return total
 
-        k0_lo, k0_hi, d0_lo, d0_hi = horner(args[4])
-        k1_lo, k1_hi, d1_lo, d1_hi = horner(args[5])
-        k2_lo, k2_hi, d2_lo, d2_hi = horner(args[6])
-        k0 = [lane(vector, n) for vector in (k0_lo, k0_hi) for n in range(4)]
-        d0 = [lane(vector, n) for vector in (d0_lo, d0_hi) for n in range(4)]
-        k1 = [broadcast(lane(vector, n)) for vector in (k1_lo, k1_hi) for n in range(4)]
-        d1 = [broadcast(lane(vector, n)) for vector in (d1_lo, d1_hi) for n in range(4)]
-        rows = [builder.mul(element(i1_type, args[2], b), stride1) for b in range(8)]
-        column = builder.mul(args[3], stride2)
+        k0, d0 = horner(t0)
+        k1, d1 = horner(t1)
+        k2, d2 = horner(t2)
+        k0 = [x for vector in k0 for x in lanes(vector)]
+        d0 = [x for vector in d0 for x in lanes(vector)]
+        k1 = [[broadcast(x, count) for _, count in chunks] for vector in k1 for x in lanes(vector)]
+        d1 = [[broadcast(x, count) for _, count in chunks] for vector in d1 for x in lanes(vector)]
+        rows = [builder.mul(wrapped(f1, b, n1), stride1) for b in range(w)]
+        column = builder.mul(l2, constant(8))
         total = g0 = g1 = g2 = ir.Constant(_F64, 0.0)
-        for a in range(8):
-            plane = builder.add(grid_data, builder.add(builder.mul(element(i0_type, args[1], a), stride0), column))
-            weighted_lo = weighted_hi = sloped_lo = sloped_hi = zero
-            for b in range(8):
-                at = builder.add(plane, rows[b])
-                run_lo, run_hi = load(at), load(builder.add(at, constant(32)))
-                weighted_lo = builder.fadd(weighted_lo, builder.fmul(k1[b], run_lo))
-                weighted_hi = builder.fadd(weighted_hi, builder.fmul(k1[b], run_hi))
+        for a in range(w):
+            plane = builder.add(grid_data, builder.add(builder.mul(wrapped(f0, a, n0), stride0), column))
+            weighted, sloped = zeros(), zeros()
+            for b in range(w):
+                run = [load(builder.add(plane, rows[b]), *c) for c in chunks]
+                weighted = [builder.fadd(x, builder.fmul(k, r)) for x, k, r in zip(weighted, k1[b], run)]
                 if with_gradient:
-                    sloped_lo = builder.fadd(sloped_lo, builder.fmul(d1[b], run_lo))
-                    sloped_hi = builder.fadd(sloped_hi, builder.fmul(d1[b], run_hi))
-            s = dot(weighted_lo, weighted_hi, k2_lo, k2_hi)
+                    sloped = [builder.fadd(x, builder.fmul(d, r)) for x, d, r in zip(sloped, d1[b], run)]
+            s = dot(weighted, k2)
             total = builder.fadd(total, builder.fmul(k0[a], s))
             if with_gradient:
                 g0 = builder.fadd(g0, builder.fmul(d0[a], s))
-                g1 = builder.fadd(g1, builder.fmul(k0[a], dot(sloped_lo, sloped_hi, k2_lo, k2_hi)))
-                g2 = builder.fadd(g2, builder.fmul(k0[a], dot(weighted_lo, weighted_hi, d2_lo, d2_hi)))
+                g1 = builder.fadd(g1, builder.fmul(k0[a], dot(sloped, k2)))
+                g2 = builder.fadd(g2, builder.fmul(k0[a], dot(weighted, d2)))
         return context.make_tuple(builder, signature.return_type, [total, g0, g1, g2])
 
     return codegen
 
 
-def _series_sums_8_signature(grid, i0, i1, l2, t0, t1, t2, taps):
-    """The sums' types, or None (numba then refuses the call) for arrays they would misread."""
-    contiguous = all(isinstance(a, types.Array) and a.dtype == types.float64 and a.layout == "C" and a.ndim == n
-                     for a, n in ((grid, 3), (taps, 2)))
-    indices = all(isinstance(a, types.Array) and a.dtype == types.int64 and a.ndim == 1 for a in (i0, i1))
-    if not (contiguous and indices):
-        return None
-    return types.UniTuple(types.float64, 4)(grid, i0, i1, l2, t0, t1, t2, taps)
+def _series_sums(w, with_gradient):
+    """The intrinsic: the value and, where with_gradient, the gradient (before the scale; else zeros) at width w."""
+
+    def typer(typingctx, grid_data, stride0, stride1, n0, n1, f0, f1, l2, t0, t1, t2, taps_data, degree):
+        integers = (grid_data, stride0, stride1, n0, n1, f0, f1, l2, taps_data, degree)
+        if not (all(isinstance(a, types.Integer) for a in integers)
+                and all(isinstance(a, types.Float) for a in (t0, t1, t2))):
+            return None  # numba then refuses the call
+        signature = types.UniTuple(types.float64, 4)(*(types.int64,) * 8, *(types.float64,) * 3, types.int64,
+                                                      types.int64)
+        return signature, _series_sums_codegen(w, with_gradient)
+
+    typer.__name__ = f"_series_sums_{w}{'_gradient' if with_gradient else ''}"
+    return intrinsic(typer)
 
 
-@intrinsic
-def _series_sums_8(typingctx, grid, i0, i1, l2, t0, t1, t2, taps):
-    """The value at width 8 (kernels._series_point_8), zeros for the gradient."""
-    signature = _series_sums_8_signature(grid, i0, i1, l2, t0, t1, t2, taps)
-    return signature, _series_sums_8_codegen(False)
-
-
-@intrinsic
-def _series_sums_8_gradient(typingctx, grid, i0, i1, l2, t0, t1, t2, taps):
-    """The value and the gradient (before the scale) at width 8."""
-    signature = _series_sums_8_signature(grid, i0, i1, l2, t0, t1, t2, taps)
-    return signature, _series_sums_8_codegen(True)
+_series_sums_8, _series_sums_8_gradient = _series_sums(8, False), _series_sums(8, True)
+_series_sums_14, _series_sums_14_gradient = _series_sums(14, False), _series_sums(14, True)
 
 
 @_inline
-def _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, p, with_gradient):
-    """series_at_points at its point p, (x0, x1, x2): value[p] and, where with_gradient, gradient[:, p]. scratch:
-    _series_scratch(w). Inlined where it is called, so that a width-8 point passes _series_point_8 only what
-    it reads (a call's arrays are passed field by field: twenty of them cost more than that point's sums)."""
-    if w == 8 and np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2):
-        total, g0, g1, g2 = _series_point_8(grid, period, x0, x1, x2, taps, scratch[8], scratch[9], with_gradient)
+def _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, p, with_gradient):
+    """series_at_points at its point p, (x0, x1, x2): value[p] and, where with_gradient, gradient[:, p] (NaN for a
+    point not finite). Inlined where it is called; _series_point_vector takes scalars (the arrays' addresses,
+    strides and sizes): a call's arrays are passed field by field and their references counted, which cost a
+    point as much as its sums."""
+    if np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2):
+        total, g0, g1, g2 = _series_point_vector(grid.ctypes.data, grid.strides[0], grid.strides[1], grid.shape[0],
+                                                 grid.shape[1], period, x0, x1, x2, w, taps.ctypes.data,
+                                                 taps.shape[0] - 1, with_gradient)
         value[p] = total
         if with_gradient:
             gradient[0, p] = g0 * scale[0]
             gradient[1, p] = g1 * scale[1]
             gradient[2, p] = g2 * scale[2]
     else:
-        _series_point_any(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, p, with_gradient)
+        value[p] = np.nan
+        if with_gradient:
+            gradient[0, p] = gradient[1, p] = gradient[2, p] = np.nan
 
 
 @_jit
-def _series_point_8(grid, period, x0, x1, x2, taps, i0, i1, with_gradient):
-    """_series_point_any's sums at width 8, a finite point, on 4-lane vectors (_series_sums_8): (value, and its
-    gradient before the scale, or zeros)."""
-    f0, f1, f2 = math.ceil(x0 - 4), math.ceil(x1 - 4), math.ceil(x2 - 4)
-    _wrapped(f0, grid.shape[0], 8, i0)
-    _wrapped(f1, grid.shape[1], 8, i1)
-    t0, t1, t2 = 2 * (x0 - f0 - 3.0) - 1, 2 * (x1 - f1 - 3.0) - 1, 2 * (x2 - f2 - 3.0) - 1  # _series_taps's t
+def _series_point_vector(grid_data, stride0, stride1, n0, n1, period, x0, x1, x2, w, taps_data, degree,
+                         with_gradient):
+    """_series_point_any's sums, a finite point, on vectors (_series_sums; KeptGrid's widths, 8 and 14): (value,
+    and its gradient before the scale, or zeros)."""
+    half = w // 2
+    f0, f1, f2 = math.ceil(x0 - half), math.ceil(x1 - half), math.ceil(x2 - half)  # _series_taps's first
+    inner = half - 1.0
+    t0, t1, t2 = 2 * (x0 - f0 - inner) - 1, 2 * (x1 - f1 - inner) - 1, 2 * (x2 - f2 - inner) - 1  # and its t
+    f0, f1, f2 = _wrap(f0, n0), _wrap(f1, n1), _wrap(f2, period)
+    if w == 8:
+        if with_gradient:
+            return _series_sums_8_gradient(grid_data, stride0, stride1, n0, n1, f0, f1, f2, t0, t1, t2, taps_data,
+                                           degree)
+        return _series_sums_8(grid_data, stride0, stride1, n0, n1, f0, f1, f2, t0, t1, t2, taps_data, degree)
+    if w != 14:
+        raise ValueError("the kept grid's kernel width has no vector sums")
     if with_gradient:
-        return _series_sums_8_gradient(grid, i0, i1, f2 % period, t0, t1, t2, taps)
-    return _series_sums_8(grid, i0, i1, f2 % period, t0, t1, t2, taps)
+        return _series_sums_14_gradient(grid_data, stride0, stride1, n0, n1, f0, f1, f2, t0, t1, t2, taps_data,
+                                        degree)
+    return _series_sums_14(grid_data, stride0, stride1, n0, n1, f0, f1, f2, t0, t1, t2, taps_data, degree)
 
 
 @_inline
-def _series_scratch(w):
-    """_series_point's scratch: the weights and slopes per axis, the two running vectors, the wrapped indices."""
-    return (np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w), np.empty(w),
-            np.empty(w, dtype=np.int64), np.empty(w, dtype=np.int64))
+def _wrap(first, n):
+    """first mod n: a comparison for a point within a period of the grid, the division only beyond."""
+    if 0 <= first < n:
+        return first
+    if -n <= first < 0:
+        return first + n
+    return first - n if n <= first < 2 * n else first % n
 
 
 @_jit
 def _series_point_any(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, p, with_gradient):
-    """_series_point in loops over the taps, any width (float64 scenes' 14; a point not finite)."""
+    """_series_point in loops over the taps, any width: the reference the vector sums are held to, bit for bit
+    (tests/test_iso_exact.py); no frame calls it. scratch: the weights and slopes per axis, the two running
+    vectors (float64, w each), the wrapped indices (int64, w each)."""
     k0, k1, k2, d0, d1, d2, weighted, sloped, i0, i1 = scratch
     if not (np.isfinite(x0) and np.isfinite(x1) and np.isfinite(x2)):
         value[p] = np.nan
@@ -1504,10 +1512,9 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
     grid: (n0, n1, period + w), its last axis's first w points repeated after its period, so that the w points
     of every row a point takes are one contiguous run. Those runs are summed weighted into w-long vectors
     (loops across a run: SIMD, no reductions), then those against the last axis's weights."""
-    scratch = _series_scratch(w)
     for p in range(points.shape[0]):
-        _series_point(grid, period, points[p, 0], points[p, 1], points[p, 2], w, taps, scale, scratch, value,
-                      gradient, p, with_gradient)
+        _series_point(grid, period, points[p, 0], points[p, 1], points[p, 2], w, taps, scale, value, gradient, p,
+                      with_gradient)
 
 
 @_inline
@@ -1570,7 +1577,6 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
     shrinking bracket, until a step moves the hit by at most tolerance (at most newton_steps: then the chord's
     root), that last gradient the normal's: refine.newton's steps and its final ones in one. out (5, R): 1 where
     found, s of the hit, the gradient (z, y, x) in index units at it."""
-    scratch = _series_scratch(w)
     value, gradient = np.empty(1), np.empty((3, 1))
     stack = np.empty((depth * (pieces - 1) + 2, 5))  # intervals to look into: a, b, value at a, at b, level
     cut_values = np.empty(pieces + 1)
@@ -1590,7 +1596,7 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
             # d_before the difference before c_a
             x_b = lo
             x0, x1, x2 = _ray_point(r, lo, origins, steps, k_axis, sign, offset, scale)
-            _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, 0, False)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, 0, False)
             c_b = value[0] - iso
             x_a = c_a = d_before = np.nan
             j = 0
@@ -1600,7 +1606,7 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
                 x_c = min(lo + h * j, hi)
                 done = x_c >= hi
                 x0, x1, x2 = _ray_point(r, x_c, origins, steps, k_axis, sign, offset, scale)
-                _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, 0, False)
+                _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, 0, False)
                 c_c = value[0] - iso
                 # the interval before the last one, now that the difference after it is known; then the last one
                 # (once more at the run's end, with no difference after it)
@@ -1632,7 +1638,7 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
                         for q in range(1, pieces):
                             x0, x1, x2 = _ray_point(r, pa + (pb - pa) * (q / pieces), origins, steps, k_axis, sign,
                                                     offset, scale)
-                            _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, 0, False)
+                            _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, 0, False)
                             cut_values[q] = value[0] - iso
                         length = (pb - pa) / pieces
                         for q in range(pieces - 1, -1, -1):  # pushed last first: popped in order along the ray
@@ -1666,7 +1672,7 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
         settled = False
         for _ in range(newton_steps):
             x0, x1, x2 = _ray_point(r, k, origins, steps, k_axis, sign, offset, scale)
-            _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, 0, True)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, 0, True)
             out[2, r], out[3, r], out[4, r] = gradient[0, 0], gradient[1, 0], gradient[2, 0]
             v = value[0] - iso
             if v == 0:
@@ -1687,7 +1693,7 @@ def iso_rays(grid, period, w, taps, scale, origins, steps, k_axis, sign, offset,
             chord = lo + (hi - lo) * v_lo / (v_lo - v_hi)
             k = min(max(chord, lo), hi) if np.isfinite(chord) else (lo + hi) / 2
             x0, x1, x2 = _ray_point(r, k, origins, steps, k_axis, sign, offset, scale)
-            _series_point(grid, period, x0, x1, x2, w, taps, scale, scratch, value, gradient, 0, True)
+            _series_point(grid, period, x0, x1, x2, w, taps, scale, value, gradient, 0, True)
             out[2, r], out[3, r], out[4, r] = gradient[0, 0], gradient[1, 0], gradient[2, 0]
         out[0, r], out[1, r] = 1.0, k
 
