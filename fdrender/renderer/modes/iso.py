@@ -90,9 +90,12 @@ class Iso(modes.Mode):
         if acc.bracket is not None:
             b = acc.bracket
             _flush(b, acc.iso_value)
-            runs = b.by_pixel(b.runs).transpose(2, 1, 0).reshape(2 * _RUNS, -1)  # starts, then ends
-            return np.concatenate([b.by_pixel(b.sure)[None], b.by_pixel(b.bend)[None], runs]).reshape(
-                (2 + 2 * _RUNS,) + b.shape)
+            # each channel put in the final image's order once (by_pixel's scatter), into one array
+            out = np.empty((2 + 2 * _RUNS, b.order.size))
+            out[0, b.order], out[1, b.order] = b.sure, b.bend
+            out[2:2 + _RUNS, b.order] = b.runs[:, :, 0].T  # the runs' starts, then their ends
+            out[2 + _RUNS:, b.order] = b.runs[:, :, 1].T
+            return out.reshape((2 + 2 * _RUNS,) + b.shape)
         surface = np.concatenate([acc.hit_k[None], acc.hit_gradient]).astype(acc.value.dtype)
         return np.concatenate([acc.hit[None].astype(acc.value.dtype), optics.fill_from_nearest(surface, acc.hit)])
 
