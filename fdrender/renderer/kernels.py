@@ -761,6 +761,19 @@ def largest_offset(flat, start, iso):
 
 
 @_jit
+def open_ray(sure, rows, cols, row_above, row_below, col_left, col_right, start):
+    """modes.iso's finished test: a pixel (from `start` on, then from 0) whose ray has not surely crossed (sure not
+    finite) and whose intermediate coordinates lie in (row_above, row_below) x (col_left, col_right); -1 where
+    there is none."""
+    count = sure.shape[0]
+    for n in range(count):
+        p = start + n if start + n < count else start + n - count
+        if not np.isfinite(sure[p]) and row_above < rows[p] < row_below and col_left < cols[p] < col_right:
+            return p
+    return -1
+
+
+@_jit
 def iso_bracket(cell_starts, cell_width, quiet_cells, cell_first, cell_last, cells, cell_row, cell_col, cell_span_lo,
                 cell_span_hi, cell_mode, rows, cols, runs, run_count, gap, sure, side, bend, previous, before_previous,
                 span_in, span_out, tops, lefts, heights, widths, starts, flat, ks, first, dk, iso, safety):

@@ -78,8 +78,10 @@ class Iso(modes.Mode):
         if acc.bracket is not None:
             b, (r, c) = acc.bracket, region
             _flush(b, acc.iso_value)
-            inside = (b.rows > r.start - 1) & (b.rows < r.stop) & (b.cols > c.start - 1) & (b.cols < c.stop)
-            return bool(np.isfinite(b.sure[inside]).all())
+            # the search starts at the pixel the last call stopped at, which is likely still open
+            b.unfinished = modes.compiled_kernels().open_ray(b.sure, b.rows, b.cols, r.start - 1, r.stop,
+                                                            c.start - 1, c.stop, max(b.unfinished, 0))
+            return b.unfinished < 0
         return bool(acc.hit[region].all())
 
     def finish(self, acc) -> np.ndarray:
@@ -161,6 +163,7 @@ class _Bracket:
     context: list = field(default_factory=list)  # the last two slices bracketed (the kernel's cell tests need them)
     scratch: np.ndarray = field(default_factory=lambda: np.empty(0))  # the kernel's, per cell of a batch's slices
     quiet: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int8))
+    unfinished: int = -1  # the pixel finished() last found in its region and not surely crossed (-1: none)
 
     def by_pixel(self, values: np.ndarray) -> np.ndarray:
         """Per-pixel values (leading axis in this state's order) in the final image's flat order."""
