@@ -219,6 +219,48 @@ def bracketed(rows, cols, span, batches, monkeypatch=None, plain=False):
     return {name: b.by_pixel(getattr(b, name)) for name in ("runs", "run_count", "sure", "side", "bend")}, quiet
 
 
+def test_the_bracket_stops_once_every_ray_in_reach_surely_crossed(monkeypatch):
+    """Iso.finished on the bracket (kernels.open_ray, searching from the pixel it found open last): a field that
+    every ray crosses at the box's face ends the slice pass early, with the frame of a pass that never stops; and
+    open_ray finds what numpy's whole mask finds, wherever it starts."""
+    from fdrender.renderer import kernels
+
+    z, y, x = np.meshgrid(*(np.linspace(-1, 1, n) for n in (24, 20, 22)), indexing="ij")
+    volume = np.maximum(np.maximum(abs(z), abs(y)), abs(x)).astype(np.float32)  # 1 on the faces, 0 inside
+    scene = Scene(render=RenderSpec(mode="iso", iso_value=0.8))
+    camera = CameraSpec(azimuth=20.0, elevation=30.0, zoom=2.5, size=(24, 20))
+    prepared = prepare(scene, volume)
+    calls = []
+    real = modes.finished
+
+    def counted(acc, region):
+        done = real(acc, region)
+        calls.append(done)
+        return done
+
+    monkeypatch.setattr(modes, "finished", counted)
+    stopped = pipeline.render_frame(prepared, scene, camera)
+    assert calls[-1] and not calls[0]  # stopped early, not at the start
+    monkeypatch.setattr(modes, "finished", lambda acc, region: False)
+    whole = pipeline.render_frame(prepared, scene, camera)
+    np.testing.assert_array_equal(stopped.rgba, whole.rgba)
+    np.testing.assert_array_equal(stopped.aovs["Z"], whole.aovs["Z"])
+    assert (stopped.rgba[..., 3] > 0).mean() > 0.9
+
+    rng = np.random.default_rng(4)
+    count = 500
+    sure = np.where(rng.random(count) < 0.97, 1.0, np.nan)
+    rows, cols = rng.uniform(-3, 30, count), rng.uniform(-3, 30, count)
+    rows[::50] = np.nan
+    for start in (0, 7, count - 1):
+        for box in ((-1.0, 12.0, -1.0, 40.0), (5.0, 6.0, 5.0, 6.0), (-10.0, 40.0, -10.0, 40.0)):
+            found = kernels.open_ray(sure, rows, cols, *box, start)
+            open_rays = ~np.isfinite(sure) & (rows > box[0]) & (rows < box[1]) & (cols > box[2]) & (cols < box[3])
+            assert (found >= 0) == open_rays.any()
+            if found >= 0:
+                assert open_rays[found]
+
+
 def test_a_batch_of_slices_brackets_as_slices_one_at_a_time():
     """kernels.iso_bracket over a batch of slices (each cell taking them in turn) leaves every pixel's bracket as
     the same slices handed over one call each: runs, sure crossings, sides, bends, to the bit. Windows of different
