@@ -1309,12 +1309,12 @@ def _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradien
     return s, s_slope, s_along
 
 
-# The series sums on LLVM's vectors. numba compiles _series_point_any's loops over the taps to
-# scalar code (LLVM cannot prove the scratch arrays apart from the grid, and the runs are 8 long), which left
-# each value at ~550 ns on S3's rays. _series_sums writes the same sums on vectors: a row's w grid points are
-# loads of 4 lanes (the last of the rest), each tap's weight is broadcast across them, and each lane's operations and
-# their order are _series_point_any's, so the bits are too (tests/test_iso_exact.py holds the two to the bit).
-# LLVM lowers the vectors to whatever the machine has (AVX2: one instruction each; SSE2: two).
+# The series sums on LLVM's vectors. numba compiles _series_point_any's loops over the taps to scalar code (LLVM
+# cannot prove the scratch arrays apart from the grid, and the runs are 8 long), which left each value at ~550 ns
+# on S3's rays. _series_sums writes the same sums on vectors: a row's w grid points are loads of 4 lanes (the last
+# of the rest), each tap's weight is broadcast across them, and each lane's operations and their order are
+# _series_point_any's, so the bits are too (tests/test_iso_exact.py holds the two to the bit). LLVM lowers the
+# vectors to whatever the machine has (AVX2: one instruction each; SSE2: two).
 _F64, _I64, _I32 = ir.DoubleType(), ir.IntType(64), ir.IntType(32)
 
 
@@ -1523,8 +1523,8 @@ def series_at_points(grid, period, points, w, taps, scale, value, gradient, with
     the same with one factor's slope, times scale[axis] (gradient (3, M)). NaN points give NaN.
 
     grid: (n0, n1, period + w), its last axis's first w points repeated after its period, so that the w points
-    of every row a point takes are one contiguous run. Those runs are summed weighted into w-long vectors
-    (loops across a run: SIMD, no reductions), then those against the last axis's weights."""
+    of every row a point takes are one contiguous run. Those runs are summed weighted into w-long vectors, then
+    those against the last axis's weights (_series_sums, on vectors)."""
     for p in range(points.shape[0]):
         _series_point(grid, period, points[p, 0], points[p, 1], points[p, 2], w, taps, scale, value, gradient, p,
                       with_gradient)

@@ -178,8 +178,11 @@ class KeptGrid:
 
     @staticmethod
     def fits(padded, precision: str) -> bool:
+        """At most KEPT_GRID_BYTES, and at least the kernel's width along the axes whose indices
+        kernels._series_sums wraps by one comparison."""
         n0, n1, n2 = KeptGrid.grid_shape(tuple(int(n) for n in padded))
-        return 8 * n0 * n1 * (n2 + _KERNEL[precision][0]) <= KEPT_GRID_BYTES
+        w = _KERNEL[precision][0]
+        return 8 * n0 * n1 * (n2 + w) <= KEPT_GRID_BYTES and min(n0, n1) >= w
 
     def evaluate(self, points: np.ndarray, sets) -> list[np.ndarray]:
         """As FourierSeries.evaluate."""
