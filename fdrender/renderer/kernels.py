@@ -753,7 +753,7 @@ def iso_bracket_bounds(heights, widths, tops, lefts, starts, flat, first, last, 
 
 @_jit
 def largest_offset(flat, start, iso):
-    """_cell_bounds' scale: the largest |value - iso| bound, |iso| and |flat[s]| + |iso| from s = start on (float64)."""
+    """_cell_bounds' scale, a bound on |value - iso|: the largest of |iso| and |flat[s]| + |iso|, s from start on."""
     scale = abs(iso)
     for s in range(start, flat.shape[0]):
         scale = max(scale, abs(np.float64(flat[s])) + abs(iso))
