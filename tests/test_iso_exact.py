@@ -346,7 +346,7 @@ def test_the_kept_grid_is_the_series_finufft_evaluates(shape):
     one series: values, the three axis derivatives and a directional one at points in and beyond the period
     (odd and even padded sizes: the Nyquist bins split as the slice pass splits them). Against finufft at 1e-12:
     float32's width within 1e-8 of the series' l1 norm (values) and 5e-7 of each derivative's, float64's within
-    the reference's own 1e-12."""
+    the reference's own 1e-12; and the values within the grid's own error bound (KeptGrid.error)."""
     rng = np.random.default_rng(3)
     volume = rng.standard_normal(shape).astype(np.float32)
     spec = prepare(Scene(render=RenderSpec(mode="iso", iso_value=0.0)), volume).spectrum
@@ -360,6 +360,9 @@ def test_the_kept_grid_is_the_series_finufft_evaluates(shape):
         kept = refine.FourierSeries(spec, precision)
         got = kept.evaluate(points, sets)
         assert isinstance(kept._kept, refine.KeptGrid)
+        # its own error bound (the refinement's margins count it) holds, less the reference's 1e-12
+        assert np.max(np.abs(got[0] - expected[0])) <= kept._kept.error + 1e-12 * scales[0]
+        assert kept.eps == kept._kept.error / kept.sup() < {"float32": 1e-6, "float64": 1e-11}[precision]
         for which, g, e, scale in zip(sets, got, expected, scales, strict=True):
             bound = value_bound if which is None else slope_bound
             assert np.max(np.abs(g - e)) <= bound * scale, (precision, which, np.max(np.abs(g - e)) / scale)

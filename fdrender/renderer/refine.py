@@ -57,7 +57,6 @@ class FourierSeries:
         from fdrender.backend import nufft  # noqa: PLC0415 - finufft loads with the first iso frame
 
         self._nufft, self.precision = nufft, precision
-        self.eps = nufft.EPS[precision]
         nz, ny, nx = spec.padded_shape
         data = np.asarray(spec.data).astype(np.complex128) / (nz * ny * nx)
         data = _centred(_centred(data, 0, nz), 1, ny)
@@ -109,6 +108,13 @@ class FourierSeries:
         if self._kept is None:
             self._kept = KeptGrid(self) if KeptGrid.fits(self.periods, self.precision) else False
         return self._kept or None
+
+    @property
+    def eps(self) -> float:
+        """A bound on the evaluations' error relative to sup(): the kept grid's own (KeptGrid.error) where it
+        holds the series, else finufft's tolerance. The refinement's margins count it."""
+        kept = self.kept_grid()
+        return kept.error / self.sup() if kept is not None else self._nufft.EPS[self.precision]
 
     def sup(self) -> float:
         """The coefficients' l1 norm, a bound on the series' magnitude (a frame's bracket and refinement ask)."""
@@ -169,6 +175,16 @@ class KeptGrid:
         self.grid[:, :, :n2] = grid
         self.grid[:, :, n2:] = grid[:, :, :self.w]
         self.taps = _tap_polynomials(self.w, beta, degree)
+        # a bound on |this grid's value - the series'| anywhere: the kernel and its transform are separable, so a
+        # mode's relative error is at most the product of its axes' (1 + e) less 1; times |c_k|, summed (on S3's
+        # spectrum 1.5e-7 of the l1 norm, on white noise 2.7e-7, where the values measure within 6e-9 of
+        # finufft's); and the sums' float64 rounding, 3 w steps deep, over at most (sum |weights|)^3 max |grid|
+        axis = [_axis_error(k / n, self.w, beta, self.taps) for k, n in ((kz, n0), (ky, n1), (kx, n2))]
+        factor = (1 + axis[0])[:, None, None] * (1 + axis[1])[None, :, None] * (1 + axis[2])[None, None, :] - 1
+        weights = max(float(np.sum(np.abs(np.polynomial.polynomial.polyval(2 * f - 1, self.taps[::-1]))))
+                      for f in np.linspace(0.0, 1.0, 257))
+        self.error = float(np.sum(np.abs(series.coefficients) * factor)) \
+            + 3 * self.w * 2.0**-53 * weights**3 * max(float(self.grid.max()), -float(self.grid.min()))
 
     @staticmethod
     def grid_shape(padded) -> tuple[int, int, int]:
@@ -228,6 +244,19 @@ def _kernel_transform(cycles: np.ndarray, w: int, beta: float, nodes: int = 200)
 def _kernel(z: np.ndarray, w: int, beta: float) -> np.ndarray:
     t = 1 - (2 * z / w) ** 2
     return np.where(t > 0, np.exp(beta * (np.sqrt(np.maximum(t, 0.0)) - 1)), 0.0)
+
+
+def _axis_error(cycles: np.ndarray, w: int, beta: float, taps: np.ndarray, offsets: int = 257) -> np.ndarray:
+    """Per frequency (cycles per fine-grid point), the largest relative error of one axis's interpolant (the w
+    taps' polynomial weights times the mode at the taps, over the kernel's transform there, against the mode)
+    over `offsets` positions of the point between two grid points, where it varies smoothly, times 1.05."""
+    worst, transform = np.zeros(len(cycles)), _kernel_transform(cycles, w, beta)
+    for f in np.linspace(0.0, 1.0, offsets):
+        weights = np.polynomial.polynomial.polyval(2 * f - 1, taps[::-1])  # each tap's polynomial at t
+        at = np.arange(w) - (w / 2 - 1 + f)  # the taps less the point, in grid points
+        interpolated = np.exp(2j * np.pi * np.outer(cycles, at)) @ weights / transform
+        worst = np.maximum(worst, np.abs(interpolated - 1))
+    return 1.05 * worst
 
 
 def _tap_polynomials(w: int, beta: float, degree: int) -> np.ndarray:
