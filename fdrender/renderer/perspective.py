@@ -312,23 +312,13 @@ def _refine(intermediate, prepared, scene: Scene, plan: PerspectivePlan) -> np.n
     from fdrender.renderer.modes import iso as iso_mode  # noqa: PLC0415
 
     evaluator = iso_mode._evaluator(prepared, scene)
-    height, width = plan.rows.shape
-    runs, sign = iso_mode._RUNS, plan.sign
-    sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
-    start, end = sign * intermediate[2:].reshape(2, runs, -1)
-    k_in, k_out = plan.pixel_spans()
-    k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
-    k_lo = np.maximum(start - plan.dk / 2, k_in)
-    k_hi = np.minimum(np.fmin(end, sure) + plan.dk, k_out)
-    k_lo[~(k_lo < k_hi)] = np.nan
-    rounding = (iso_mode._ROUNDING[scene.render.precision] + evaluator.eps) * evaluator.sup()
     d = plan.directions.reshape(-1, 3)
     rate = d[:, plan.k]
     step = np.where((rate != 0)[:, None], d / np.where(rate == 0, 1.0, rate)[:, None], 0.0)
-    rays = refine.Rays(np.broadcast_to(plan.eye, d.shape), step, plan.k, prepared.spectrum.offset, sign)
-    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo.T, k_hi.T, plan.dk, bend,
-                                   rounding, prepared.spacing)
-    return channels.reshape(5, height, width)
+    rays = refine.Rays(np.broadcast_to(plan.eye, d.shape), step, plan.k, prepared.spectrum.offset, plan.sign)
+    k_in, k_out = plan.pixel_spans()
+    channels = iso_mode.solve_rays(intermediate, evaluator, scene, rays, plan.dk, k_in, k_out, prepared.spacing)
+    return channels.reshape((5,) + plan.rows.shape)
 
 
 def intermediate_image(prepared, scene: Scene, plan: PerspectivePlan,

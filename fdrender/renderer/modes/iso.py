@@ -316,26 +316,36 @@ def _refine(intermediate, prepared, scene: Scene, plan) -> np.ndarray:
     step = np.asarray(fact.direction) / fact.direction[fact.k]
     height, width = plan.base[0].shape
     sign = fact.front_to_back  # s = sign k grows along the rays
-    sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
-    start, end = intermediate[2:].reshape(2, _RUNS, -1).transpose(0, 2, 1)  # (pixels, runs), in k
     region = plan.region or view.box_region(prepared.spectrum.shape[::-1])
     k_in, k_out = view.kept_span(plan.origins, step, fact.k, region)  # the box, cut to the crop and clip planes
+    rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
+    return solve_rays(intermediate, evaluator, scene, rays, plan.dk, k_in.ravel(), k_out.ravel(),
+                      prepared.spacing).reshape(5, height, width)
+
+
+def solve_rays(intermediate, evaluator, scene: Scene, rays, dk: float, k_in: np.ndarray, k_out: np.ndarray,
+               spacing) -> np.ndarray:
+    """refine.iso_channels (5, pixels) of the pixels' rays (refine.Rays, s = rays.sign k) from the bracket's
+    channels (finish; flat pixels in the rays' order): each pixel's runs, from half a slice before each start to
+    a slice past its end or its sure crossing, kept to the ray's span [k_in, k_out] in k (the box, cut to the
+    crop and clip planes), the margins widened by the samples' rounding and the evaluator's error. The
+    orthographic frame's and the perspective frame's (which differ in their rays)."""
+    sign = rays.sign
+    sure, bend = sign * intermediate[0].ravel(), intermediate[1].ravel()
+    start, end = intermediate[2:].reshape(2, _RUNS, -1).transpose(0, 2, 1)  # (pixels, runs), in k
     k_in, k_out = (k_in, k_out) if sign > 0 else (-k_out, -k_in)
     # in s, each pixel's runs side by side as the refinement reads them (written so: no transposed copies)
     k_lo, k_hi = np.empty(start.shape), np.empty(end.shape)
     np.multiply(start, sign, out=k_lo)
-    k_lo -= plan.dk / 2
+    k_lo -= dk / 2
     np.maximum(k_lo, k_in.reshape(-1, 1), out=k_lo)
     np.multiply(end, sign, out=k_hi)
     np.fmin(k_hi, sure[:, None], out=k_hi)
-    k_hi += plan.dk
+    k_hi += dk
     np.minimum(k_hi, k_out.reshape(-1, 1), out=k_hi)
     k_lo[~(k_lo < k_hi)] = np.nan  # no run, or none inside the box and before the sure crossing
     rounding = (_ROUNDING[scene.render.precision] + evaluator.eps) * evaluator.sup()
-    rays = refine.Rays(plan.origins.reshape(-1, 3), step, fact.k, prepared.spectrum.offset, sign)
-    channels = refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo, k_hi, plan.dk, bend,
-                                   rounding, prepared.spacing)
-    return channels.reshape(5, height, width)
+    return refine.iso_channels(evaluator, rays, scene.render.iso_value, k_lo, k_hi, dk, bend, rounding, spacing)
 
 
 def _find_crossings_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, k: float) -> None:
