@@ -16,11 +16,11 @@ from fdrender.backend import determinism, fft
 from fdrender.errors import SceneError
 from fdrender.io import phantoms
 from fdrender.renderer import modes, optics, pipeline, view
-from fdrender.renderer.modes import composite as composite_mode
 from fdrender.run.prepare import prepare
 from fdrender.scene import (
     CameraSpec,
     LightingSpec,
+    LightSpec,
     RenderSpec,
     Scene,
     TFPoint,
@@ -315,28 +315,60 @@ def test_pre_integrated_files_are_byte_identical_across_processes_and_thread_cou
     assert outputs[0] == outputs[1]
 
 
-@pytest.mark.parametrize("dtype, tolerance", [(np.float32, 0.0), (np.float64, 1e-11)])
-def test_the_compiled_segments_are_numpys_to_a_tolerance(dtype, tolerance):
-    """kernels.classify_segments against optics.classify_segments on random segments (a ray's first sample,
-    equal ends, no path and values beyond the points among them). Its linear interpolation of 1 - alpha_tf
-    rounds differently from np.interp's: measured 1.1e-12 in float64's alpha, nothing in float32 after the
-    cast; the bound is 10x that (float32: the same bits)."""
+TWO_LIGHTS = LightingSpec(ambient=0.15, diffuse=0.6, specular=0.4, shininess=20.0,
+                          lights=(LightSpec(direction=(1.0, 0.5, 0.2)), LightSpec(direction=(-1.0, 0.3, -0.4),
+                                                                                   color=(1.0, 0.8, 0.6))))
+
+
+def segment_windows(dtype, gradient_dtype, count=10, seed=3):
+    """Slice windows of samples around a sharp peak: invisible runs on both sides (ends below and above the
+    peak's support, which the kernel skips), segments across the peak, equal ends, exact points; gradients (some
+    zero: flat); paths uniform, or per pixel with zeros (a crop's cut, where the next sample starts a new ray)."""
+    rng = np.random.default_rng(seed)
+    shape = (26, 29)
+    base = rng.uniform(0.3, 0.7, shape)
+    windows = []
+    for s in range(count):
+        values = base + rng.normal(0, 0.1, shape)
+        values[:, :5] = rng.choice([-0.1, 0.2, 0.45, 0.5, 0.55, 1.1], (shape[0], 5))
+        values[::6] = base[::6]  # equal ends from the second window on
+        gradient = rng.normal(0, 0.5, (3,) + shape)
+        gradient[:, rng.uniform(size=shape) < 0.05] = 0
+        weights = 1.0 if s % 3 else np.where(rng.uniform(size=shape) < 0.2, 0.0, rng.uniform(0.2, 1, shape))
+        windows.append((values.astype(dtype), gradient.astype(gradient_dtype or dtype), weights))
+    return windows
+
+
+def segments_accumulated(compiled, windows, dtype, lights, cut):
     tf = peak(half_width=0.05, opacity=0.9)
-    rng = np.random.default_rng(0)
-    shape = (60, 70)
-    back = rng.uniform(-0.2, 1.2, shape).astype(dtype)
-    previous = (back + rng.normal(0, 0.03, shape)).astype(dtype)
-    previous[::7] = np.nan
-    previous[1::5] = back[1::5]
-    path = np.full(shape, 0.5, dtype=dtype)
-    path[:, :3], path[:, -1] = 0.2, 0
-    acc = modes.new_accumulator("composite", shape, np.dtype(dtype), 0.5, tf)
-    color, alpha = composite_mode._classify_segments_compiled(acc, previous, back, path)
-    front = np.where(np.isnan(previous), back, previous)
-    expected_color, expected_alpha = optics.classify_segments(front, back, path, tf, 0.5)
-    np.testing.assert_allclose(alpha, expected_alpha, rtol=0, atol=tolerance)
-    np.testing.assert_allclose(color, expected_color, rtol=0, atol=tolerance)
-    assert alpha.dtype == color.dtype == dtype
+    acc = modes.new_accumulator("composite", (30, 34), np.dtype(dtype), 0.5, tf, compiled, lights=lights, cut=cut)
+    for values, gradient, weights in windows:
+        modes.accumulate(acc, values, slice(3, 29), slice(4, 33), weights, gradient)
+    return acc
+
+
+@pytest.mark.parametrize("dtype, gradient_dtype", [(np.float32, None), (np.float64, None), (np.float32, np.float64)])
+@pytest.mark.parametrize("shading", [False, True])
+@pytest.mark.parametrize("cut", [False, True])
+def test_the_compiled_segments_are_numpys_to_a_tolerance(dtype, gradient_dtype, shading, cut):
+    """kernels.composite_segments (classification, shading with the middle normal, blend, the rays' previous
+    samples) against numpy's formulas over ten windows. The kernel's log, expm1 and log1p are numba's, not numpy's
+    SIMD ones, its linear interpolation of 1 - alpha_tf rounds differently from np.interp's, and its normals are
+    scalar products where numpy's go through BLAS: measured 7e-16 apart in float64, the same bits in float32; the
+    bound is a few units of the last bit. The rays' previous samples and gradients are copies: the same bits."""
+    lights = optics.frame_lights(TWO_LIGHTS, np.array([0.2, 0.3, -0.93]) / np.linalg.norm([0.2, 0.3, -0.93]))
+    windows = segment_windows(dtype, gradient_dtype)
+    reference = segments_accumulated(False, windows, dtype, lights if shading else None, cut)
+    compiled = segments_accumulated(True, windows, dtype, lights if shading else None, cut)
+    inside = reference.transmittance[3:29, 4:33]
+    assert 0.05 < np.median(inside) < 0.95 and inside.min() < 0.05  # translucent, some rays nearly opaque
+    assert np.isnan(reference.value[3:29, 4:33]).any() == cut
+    tolerance = 4 * np.finfo(dtype).eps
+    np.testing.assert_allclose(compiled.color, reference.color, rtol=tolerance, atol=tolerance)
+    np.testing.assert_allclose(compiled.transmittance, reference.transmittance, rtol=tolerance, atol=tolerance)
+    np.testing.assert_array_equal(compiled.value, reference.value)
+    if shading:
+        np.testing.assert_array_equal(compiled.gradient, reference.gradient)
 
 
 @pytest.mark.parametrize("shading", [False, True])

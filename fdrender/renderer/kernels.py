@@ -541,71 +541,165 @@ def _runs_at(x, lo, hi, runs, run_slopes, out):
                   + run_slopes[1, c] * above)
 
 
+@_inline
+def _segment_classified(f, b, p, dtype, xs, table, slopes, beta, beta_log_beta, sigma, cumulative, short, lo, hi,
+                        runs, run_slopes, fine_step, correction, at_front, at_back):
+    """(alpha, red, green, blue) in the precision of the segment from f (NaN: none, a constant segment) to b,
+    p voxel units long (optics.classify_segments' formulas; at_front and at_back: (7,) scratch)."""
+    f = b if np.isnan(f) else f
+    n = correction.shape[1]
+    if f == b or n == 0:
+        opacity = dtype(_interp(b, xs, table[3], slopes[3]))
+        a = dtype(0) if p == 0 else dtype(-np.expm1(np.log1p(-opacity) * dtype(p)))
+        return (a, dtype(_interp(b, xs, table[0], slopes[0])), dtype(_interp(b, xs, table[1], slopes[1])),
+                dtype(_interp(b, xs, table[2], slopes[2])))
+    if abs(b - f) <= short:
+        middle = (f + b) / 2
+        middle = xs[0] if middle < xs[0] else (xs[-1] if middle > xs[-1] else middle)
+        mean = -np.log(_lerp(middle, xs, beta))
+    else:
+        mean = (_depth(b, xs, beta, beta_log_beta, sigma, cumulative)
+                - _depth(f, xs, beta, beta_log_beta, sigma, cumulative)) / (b - f)
+    a = dtype(-np.expm1(-p * mean))
+    if abs(b - f) <= short:
+        middle = (f + b) / 2
+        step = fine_step
+        _runs_at(middle - step / 2, lo, hi, runs, run_slopes, at_front)
+        _runs_at(middle + step / 2, lo, hi, runs, run_slopes, at_back)
+    else:
+        step = b - f
+        _runs_at(f, lo, hi, runs, run_slopes, at_front)
+        _runs_at(b, lo, hi, runs, run_slopes, at_back)
+    ds = at_back[0] - at_front[0]
+    scale = (n - 1) / (hi - lo)
+    u = (f - lo) * scale
+    v = (b - lo) * scale
+    u = 0.0 if u < 0 else (n - 1.0 if u > n - 1 else u)
+    v = 0.0 if v < 0 else (n - 1.0 if v > n - 1 else v)
+    i0 = int(u)
+    j0 = int(v)
+    i0 = n - 2 if i0 > n - 2 else i0
+    j0 = n - 2 if j0 > n - 2 else j0
+    fu, fv = u - i0, v - j0
+    red = _segment_channel(0, at_front, at_back, ds, step, correction, i0, j0, fu, fv)
+    green = _segment_channel(1, at_front, at_back, ds, step, correction, i0, j0, fu, fv)
+    blue = _segment_channel(2, at_front, at_back, ds, step, correction, i0, j0, fu, fv)
+    return a, dtype(red), dtype(green), dtype(blue)
+
+
+@_inline
+def _segment_channel(c, at_front, at_back, ds, step, correction, i0, j0, fu, fv):
+    """A segment's colour channel c in float64: the thin colour dQ/dS (dR/dx where nothing absorbs) plus the
+    bilinear correction for self-attenuation."""
+    thin = (at_back[1 + c] - at_front[1 + c]) / ds if ds != 0 else (at_back[4 + c] - at_front[4 + c]) / step
+    fix = ((correction[c, i0, j0] * (1 - fu) + correction[c, i0 + 1, j0] * fu) * (1 - fv)
+           + (correction[c, i0, j0 + 1] * (1 - fu) + correction[c, i0 + 1, j0 + 1] * fu) * fv)
+    return thin + fix
+
+
 @_jit
-def classify_segments(previous, values, path, xs, table, slopes, beta, cumulative, short, lo, hi, runs,
-                      run_slopes, fine_step, correction, color, alpha):
+def composite_segments(color, transmittance, value, gradient_state, top, left, values, path, uniform, cut, gradient,
+                       shaded, xs, table, slopes, beta, cumulative, short, lo, hi, runs, run_slopes, fine_step,
+                       correction, visible_lo, visible_hi, floor, eye, directions, light_colors, halfway, ambient,
+                       diffuse, specular, shininess, whole_shininess, zero_glint):
+    """The composite mode's pre-integrated rule in one pass over the window [top:, left:] (modes.composite's
+    _composite_segments, compiled): each sample's segment from its ray's previous sample (`value`, NaN for none)
+    classified (_segment_classified), lit where `shaded` with the normal at the segment's middle (the mean of
+    its ends' gradients, `gradient_state` holding the previous ones; blend_shaded's Blinn-Phong in float64), and
+    blended in the precision: colour += C (T alpha), T *= 1 - alpha, T below `floor` flushed to 0. Rays already
+    opaque are skipped, and so are segments whose ends both lie where the opacity is 0 (at or below visible_lo, at
+    or above visible_hi: the segment's optical depth is 0, its alpha exactly 0) and segments of alpha 0, which add
+    colour x 0. Every sample becomes its ray's previous one (NaN where `cut` and its path is 0: off the ray's kept
+    segment). path: (n_i, n_j), or (1, 1) where `uniform`; gradient: (3, n_i, n_j) where shaded.
+
+    Shaded, a sample is flat (keeps its colour) where its middle gradient's norm is at most 1e-12 of the largest
+    over the window, as optics.shade decides: the largest is found in a first pass."""
+    dtype = values.dtype.type
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
     sigma = -np.log(beta)
     beta_log_beta = beta * np.log(beta)
-    return _classify_segments(previous, values, path, xs, table, slopes, beta, beta_log_beta, sigma, cumulative,
-                              short, lo, hi, runs, run_slopes, fine_step, correction, color, alpha)
-
-
-@_jit
-def _classify_segments(previous, values, path, xs, table, slopes, beta, beta_log_beta, sigma, cumulative, short,
-                       lo, hi, runs, run_slopes, fine_step, correction, color, alpha):
-    """optics.classify_segments of the window's segments from `previous` (NaN: a ray's first sample, a
-    constant segment) to `values`, each path[i, j] voxel units long, into color (3, ...) and alpha: the same
-    formulas in float64 (cast to the precision), but numba's log, expm1 and log1p where numpy's SIMD ones
-    differ in the last bits (tests/test_preintegration.py states the tolerance). The whole window in one pass.
-    correction has shape (3, 0, 0) where the transfer function has one value (every segment constant)."""
-    dtype = values.dtype.type
     at_front, at_back = np.empty(7), np.empty(7)
-    n = correction.shape[1]
+    lit = np.empty(3)
+    highlight = np.empty(3)
+    uniform_path = np.float64(path[0, 0])
+    flat_below = 0.0
+    if shaded:
+        largest = 0.0
+        for i in range(values.shape[0]):
+            for j in range(values.shape[1]):
+                d0, d1, d2 = _middle_gradient(value, gradient_state, gradient, top + i, left + j, i, j)
+                squared = d0 * d0 + d1 * d1 + d2 * d2
+                largest = squared if squared > largest else largest
+        flat_below = 1e-12 * max(np.sqrt(largest), 1e-300)
     for i in range(values.shape[0]):
+        row = top + i
         for j in range(values.shape[1]):
+            col = left + j
             b = np.float64(values[i, j])
-            f = np.float64(previous[i, j])
-            f = b if np.isnan(f) else f
-            p = np.float64(path[i, j])
-            if f == b or n == 0:
-                opacity = dtype(_interp(b, xs, table[3], slopes[3]))
-                alpha[i, j] = dtype(0) if p == 0 else dtype(-np.expm1(np.log1p(-opacity) * dtype(p)))
+            f = np.float64(value[row, col])
+            p = uniform_path if uniform else np.float64(path[i, j])
+            t = transmittance[row, col]
+            invisible = (b <= visible_lo and (f <= visible_lo or np.isnan(f))) or (
+                b >= visible_hi and (f >= visible_hi or np.isnan(f)))
+            if t != 0 and not invisible:
+                a, r, g, bl = _segment_classified(f, b, p, dtype, xs, table, slopes, beta, beta_log_beta, sigma,
+                                                  cumulative, short, lo, hi, runs, run_slopes, fine_step, correction,
+                                                  at_front, at_back)
+                if a != 0:
+                    if shaded:
+                        d0, d1, d2 = _middle_gradient(value, gradient_state, gradient, row, col, i, j)
+                        r, g, bl = _lit(dtype, r, g, bl, d0, d1, d2, flat_below, eye, directions, light_colors, halfway,
+                                        ambient, diffuse, specular, shininess, whole_shininess, zero_glint, lit,
+                                        highlight)
+                    share = t * a
+                    color[0, row, col] += r * share
+                    color[1, row, col] += g * share
+                    color[2, row, col] += bl * share
+                    t = t * (one - a)
+                    transmittance[row, col] = zero if t < floor else t
+            value[row, col] = values[i, j] if not (cut and not uniform and not p > 0) else dtype(np.nan)
+            if shaded:
                 for c in range(3):
-                    color[c, i, j] = dtype(_interp(b, xs, table[c], slopes[c]))
-                continue
-            if abs(b - f) <= short:
-                middle = (f + b) / 2
-                middle = xs[0] if middle < xs[0] else (xs[-1] if middle > xs[-1] else middle)
-                mean = -np.log(_lerp(middle, xs, beta))
-            else:
-                mean = (_depth(b, xs, beta, beta_log_beta, sigma, cumulative)
-                        - _depth(f, xs, beta, beta_log_beta, sigma, cumulative)) / (b - f)
-            alpha[i, j] = dtype(-np.expm1(-p * mean))
-            if abs(b - f) <= short:
-                middle = (f + b) / 2
-                step = fine_step
-                _runs_at(middle - step / 2, lo, hi, runs, run_slopes, at_front)
-                _runs_at(middle + step / 2, lo, hi, runs, run_slopes, at_back)
-            else:
-                step = b - f
-                _runs_at(f, lo, hi, runs, run_slopes, at_front)
-                _runs_at(b, lo, hi, runs, run_slopes, at_back)
-            ds = at_back[0] - at_front[0]
-            scale = (n - 1) / (hi - lo)
-            u = (f - lo) * scale
-            v = (b - lo) * scale
-            u = 0.0 if u < 0 else (n - 1.0 if u > n - 1 else u)
-            v = 0.0 if v < 0 else (n - 1.0 if v > n - 1 else v)
-            i0 = int(u)
-            j0 = int(v)
-            i0 = n - 2 if i0 > n - 2 else i0
-            j0 = n - 2 if j0 > n - 2 else j0
-            fu, fv = u - i0, v - j0
-            for c in range(3):
-                thin = (at_back[1 + c] - at_front[1 + c]) / ds if ds != 0 else (at_back[4 + c] - at_front[4 + c]) / step
-                fix = ((correction[c, i0, j0] * (1 - fu) + correction[c, i0 + 1, j0] * fu) * (1 - fv)
-                       + (correction[c, i0, j0 + 1] * (1 - fu) + correction[c, i0 + 1, j0 + 1] * fu) * fv)
-                color[c, i, j] = dtype(thin + fix)
+                    gradient_state[c, row, col] = gradient[c, i, j]
+
+
+@_inline
+def _middle_gradient(value, gradient_state, gradient, row, col, i, j):
+    """The segment's middle normal's gradient, float64: the mean of the previous sample's (gradient_state) and this
+    one's, in the gradient's precision as numpy's (before + gradient) / 2; this one's alone on a ray's first."""
+    kind = gradient.dtype.type
+    if np.isnan(value[row, col]):
+        return np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
+    two = kind(2)
+    return (np.float64((kind(gradient_state[0, row, col]) + gradient[0, i, j]) / two),
+            np.float64((kind(gradient_state[1, row, col]) + gradient[1, i, j]) / two),
+            np.float64((kind(gradient_state[2, row, col]) + gradient[2, i, j]) / two))
+
+
+@_inline
+def _lit(dtype, r, g, b, d0, d1, d2, flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular,
+         shininess, whole_shininess, zero_glint, lit, highlight):
+    """One sample's colour (r, g, b in the precision `dtype`) under blend_shaded's Blinn-Phong with the gradient
+    (d0, d1, d2): unchanged where the gradient's norm is at most flat_below."""
+    norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if norm <= flat_below:
+        return r, g, b
+    n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
+    if eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0:
+        n0, n1, n2 = -n0, -n1, -n2
+    for c in range(3):
+        lit[c] = ambient
+        highlight[c] = 0.0
+    for light in range(directions.shape[0]):
+        facing = directions[light, 0] * n0 + directions[light, 1] * n1 + directions[light, 2] * n2
+        facing = facing if facing > 0 else 0.0
+        cosine = halfway[light, 0] * n0 + halfway[light, 1] * n1 + halfway[light, 2] * n2
+        glint = _power(cosine, shininess, whole_shininess) if cosine > 0 else zero_glint
+        for c in range(3):
+            lit[c] += diffuse * facing * light_colors[light, c]
+            highlight[c] += specular * glint * light_colors[light, c]
+    return (dtype(np.float64(r) * lit[0] + highlight[0]), dtype(np.float64(g) * lit[1] + highlight[1]),
+            dtype(np.float64(b) * lit[2] + highlight[2]))
 
 
 @_inline

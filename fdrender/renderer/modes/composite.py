@@ -10,8 +10,6 @@ from fdrender.scene import Scene
 
 # Below this transmittance (2^-24, float32's resolution next to 1) a ray is opaque.
 _OPAQUE = 2.0**-24
-
-
 @modes.register
 class Composite(modes.Mode):
     name = "composite"
@@ -155,16 +153,16 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
     Shaded, the segment's colour is lit with the normal at its middle: the mean of its two ends' gradients
     (the gradient varies linearly along the segment as the scalar does).
 
-    The segments are classified by the compiled kernel unless acc.compiled is False (numpy's formulas, its
-    reference): always, not once they pay (kernels_pay), because the two agree to a tolerance, not to the bit,
+    In one compiled pass (kernels.composite_segments) unless acc.compiled is False (numpy's formulas, its
+    reference): always, not once it pays (kernels_pay), because the two agree to a tolerance, not to the bit,
     and a frame must not depend on what its process rendered before.
     """
+    if acc.compiled is not False:
+        _composite_segments_compiled(acc, values, gradient, rows, cols, path)
+        return
     previous = acc.value[rows, cols]
-    if acc.compiled is False:
-        front = np.where(np.isnan(previous), values, previous)
-        color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
-    else:
-        color, alpha = _classify_segments_compiled(acc, previous, values, path)
+    front = np.where(np.isnan(previous), values, previous)
+    color, alpha = optics.classify_segments(front, values, path, acc.tf, acc.sampling_distance)
     if acc.lights is not None:
         first = np.isnan(previous)
         before = acc.gradient[:, rows, cols]
@@ -180,12 +178,12 @@ def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, c
     acc.value[rows, cols] = values
 
 
-def _classify_segments_compiled(acc: modes.Accumulator, previous, values, path):
-    """optics.classify_segments through kernels.classify_segments: (colour (3, ...), alpha (...))."""
-    tf, distance = acc.tf, acc.sampling_distance
+def _composite_segments_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
+    """_composite_segments through kernels.composite_segments: classification, shading and blend in one pass."""
+    tf, dtype = acc.tf, values.dtype.type
     xs, table, slopes = optics.tf_tables(tf)
     extinction = optics.extinction(tf)
-    segments = optics.segment_table(tf, distance)
+    segments = optics.segment_table(tf, acc.sampling_distance)
     if segments is None:  # one value: every segment is constant
         lo, hi, runs, run_slopes, fine_step = 0.0, 1.0, np.zeros((2, 7)), np.zeros((2, 7)), 0.0
         correction = np.zeros((3, 0, 0))
@@ -194,13 +192,27 @@ def _classify_segments_compiled(acc: modes.Accumulator, previous, values, path):
         lo, hi, runs, run_slopes, fine_step = thin.lo, thin.hi, thin.runs, thin.slopes, thin.fine_step
         correction = segments.correction
     values = np.ascontiguousarray(values)
-    path = np.ascontiguousarray(np.broadcast_to(np.asarray(path, dtype=values.dtype), values.shape))
-    color = np.empty((3,) + values.shape, dtype=values.dtype)
-    alpha = np.empty_like(values)
-    modes.compiled_kernels().classify_segments(
-        np.ascontiguousarray(previous), values, path, xs, table, slopes, extinction.beta, extinction.cumulative,
-        optics.short_segment(xs), lo, hi, runs, run_slopes, fine_step, correction, color, alpha)
-    return color, alpha
+    uniform = np.ndim(path) == 0
+    path = np.asarray(path, dtype=values.dtype).reshape(1, 1) if uniform else np.ascontiguousarray(path)
+    top, left = rows.indices(acc.transmittance.shape[0])[0], cols.indices(acc.transmittance.shape[1])[0]
+    visible_lo, visible_hi = final_rays.visible_range(tf)
+    lights = acc.lights
+    if lights is None:
+        gradient, state, shininess, zero_glint = values[None], acc.value[None], 1.0, 0.0
+        eye, directions, colors, halfway, ambient, diffuse, specular = (
+            np.zeros(3), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), 0.0, 0.0, 0.0)
+    else:
+        gradient, state, shininess = np.ascontiguousarray(gradient), acc.gradient, float(lights.shininess)
+        with np.errstate(divide="ignore"):
+            zero_glint = float(np.power(0.0, shininess))  # a surface facing away from the halfway vector, as numpy's
+        eye, directions, colors, halfway = lights.eye, lights.directions, lights.colors, lights.halfway
+        ambient, diffuse, specular = float(lights.ambient), float(lights.diffuse), float(lights.specular)
+    modes.compiled_kernels().composite_segments(
+        acc.color, acc.transmittance, acc.value, state, top, left, values, path, uniform, bool(acc.cut), gradient,
+        lights is not None, xs, table, slopes, extinction.beta, extinction.cumulative, optics.short_segment(xs), lo,
+        hi, runs, run_slopes, fine_step, correction, visible_lo, visible_hi, dtype(optics.TRANSMITTANCE_FLOOR), eye,
+        directions, colors, halfway, ambient, diffuse, specular, shininess,
+        shininess.is_integer() and 0 <= shininess <= 2**16, zero_glint)
 
 
 def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
