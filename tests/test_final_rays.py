@@ -2,11 +2,13 @@
 frame under a sharp transfer function against the converged per-pixel ray integral, and the rule that chooses it."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from fdrender.renderer import final_rays, kernels, pipeline
+from fdrender.renderer.modes import composite
 from fdrender.run.prepare import prepare
 from fdrender.scene import (
     CameraSpec,
@@ -73,17 +75,21 @@ def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
 
 
 def test_sharp_transfer_function_within_2e_2_of_the_per_pixel_ray_integral(blobs):
-    """Blobs under a triangular opacity peak of half-width 0.02 at sampling distance 0.5, pre-integrated: within 2e-2
-    relative RMS of the converged per-pixel ray integral (measured 5.3e-3, 5.2e-3 against a reference at step 1/128;
-    the default step 1/32 is 9.0e-4 from that). The warp of a composited intermediate image, what the frame was
-    before, is 0.21 off: the classified image is sharper than its samples."""
+    """Blobs under a triangular opacity peak of half-width 0.02 at sampling distance 0.5 and default settings
+    (integration "auto", which pre-integrates here): within 2e-2 relative RMS of the converged per-pixel ray
+    integral (measured 5.3e-3, 5.2e-3 against a reference at step 1/128; the default step 1/32 is 9.0e-4 from that).
+    The point rule on the same rays is 0.20 off, and the warp of a composited intermediate image, what the frame
+    was before, 0.21: the classified image is sharper than its samples."""
     field, volume = blobs
-    scene = scene_for(accuracy.sharp_transfer_function("preintegrated"))
+    scene = scene_for(replace(accuracy.sharp_transfer_function(), integration=TransferFunction().integration))
     prepared = prepare(scene, volume)
     assert final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, CAMERA))
+    assert composite.integration(prepared, scene) == "preintegrated"
     ref = reference.render(field, scene, CAMERA).rgba
     error = relative_rms(pipeline.render_frame(prepared, scene, CAMERA).rgba, ref)
     assert error < 2e-2, error
+    point = replace(scene, transfer_function=replace(scene.transfer_function, integration="point"))
+    assert relative_rms(pipeline.render_frame(prepared, point, CAMERA).rgba, ref) > 10 * error
     warped = relative_rms(_warped(prepared, scene), ref)
     assert warped > 10 * error, (warped, error)
 

@@ -271,18 +271,21 @@ def test_a_constant_volume_renders_as_the_point_rule():
 
 
 def test_the_scene_key():
-    """transfer_function.integration: "point" by default, "preintegrated" on request, nothing else; a
-    gradient-weighted opacity is no function of the scalar, so no table can pre-integrate it."""
+    """transfer_function.integration: "auto" by default, "point" or "preintegrated" on request, nothing else; a
+    gradient-weighted opacity is no function of the scalar, so no table can pre-integrate it ("auto" takes the
+    point rule there)."""
     base = ('[volume]\nphantom = "marschner-lobb"\nshape = [8, 8, 8]\n[transfer_function]\n'
             'points = [{value = 0, opacity = 0}, {value = 1, opacity = 0.5}]\n')
     def parse(text):
         return parse_scene(tomllib.loads(text))
 
-    assert parse(base).transfer_function.integration == "point"
+    assert parse(base).transfer_function.integration == "auto"
+    assert parse(base + 'integration = "point"\n').transfer_function.integration == "point"
+    assert parse(base + 'gradient_weight = [0, 1]\n').transfer_function.integration == "auto"
     assert parse(base + 'integration = "preintegrated"\n').transfer_function.integration == "preintegrated"
 
     with pytest.raises(SceneError, match=r'transfer_function.integration: unknown value \(got "segments"; '
-                                         r'expected one of "point", "preintegrated"\)'):
+                                         r'expected one of "auto", "point", "preintegrated"\)'):
         parse(base + 'integration = "segments"\n')
     with pytest.raises(SceneError, match=r"transfer_function.integration: preintegrated cannot weigh opacity by the "
                                          r"gradient \(got \"preintegrated\"; expected integration = \"point\" with "
@@ -395,16 +398,31 @@ def _with_compiled(new_accumulator, compiled):
     return new
 
 
+# The CI example's first frame's hash as its golden recorded it before transfer_function.integration existed
+# (examples/ci, point-sampled then).
+CI_HASH_BEFORE_THE_KEY = "f1af45bacd684a89039e4272fb5d563c41ad68e22b19928f058cea01e665e6ff"
+
+
 def test_the_scene_hash_of_point_integration_is_the_hash_before_the_key():
-    """Output files record the scene's hash (resume, goldens): "point", the default, hashes as the scene did
-    before transfer_function.integration existed (the committed CI golden's hash, examples/ci); pre-integrated
-    hashes differently, as its frames differ."""
+    """Output files record the scene's hash (resume, goldens): an explicit "point" hashes as the scene did before
+    transfer_function.integration existed; "auto", the default, and "preintegrated" hash differently, as their
+    frames may differ; outside composite the key changes nothing and is not hashed."""
     from fdrender.io import image, provenance
     from fdrender.run.load import load_scene
 
     example = REPO / "examples" / "ci"
-    recorded = image.read_image(example / "golden" / "scene.exr")[2]["fdrender:scene_hash"]
     scene = load_scene(example / "scene.toml")
-    assert provenance.scene_hash(scene, scene.frame_camera(0)) == recorded
-    pre = replace(scene, transfer_function=replace(scene.transfer_function, integration="preintegrated"))
-    assert provenance.scene_hash(pre, pre.frame_camera(0)) != recorded
+    assert scene.transfer_function.integration == "auto"
+    recorded = image.read_image(example / "golden" / "scene.exr")[2]["fdrender:scene_hash"]
+    assert provenance.scene_hash(scene, scene.frame_camera(0)) == recorded != CI_HASH_BEFORE_THE_KEY
+    hashes = {}
+    for integration in ("point", "preintegrated"):
+        changed = replace(scene, transfer_function=replace(scene.transfer_function, integration=integration))
+        hashes[integration] = provenance.scene_hash(changed, changed.frame_camera(0))
+    assert hashes["point"] == CI_HASH_BEFORE_THE_KEY
+    assert len({recorded, *hashes.values()}) == 3
+    for integration in ("auto", "point"):
+        mip = replace(scene, render=replace(scene.render, mode="mip"),
+                      transfer_function=replace(scene.transfer_function, integration=integration))
+        hashes[integration] = provenance.scene_hash(mip, mip.frame_camera(0))
+    assert hashes["auto"] == hashes["point"]

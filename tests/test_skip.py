@@ -122,8 +122,9 @@ def blob_scene(opacity: float, shading: bool, walls: bool = False, gradients: st
     volume = phantoms.gaussian_blobs(shape, (1, 1, 1), [((-6, 0, 0), 3.0, 1.0), ((8, -4, 5), 2.0, 0.6)])
     if walls:
         volume[:20, :, 4:12] = volume[:20, :, 28:36] = 0.8
+    # the point rule, which skipping serves ("auto" may pre-integrate these)
     tf = TransferFunction(points=(TFPoint(0.25, (0.2, 0.4, 1.0), 0.0), TFPoint(0.6, (1.0, 0.6, 0.2), opacity),
-                                  TFPoint(1.0, (1.0, 1.0, 1.0), opacity)))
+                                  TFPoint(1.0, (1.0, 1.0, 1.0), opacity)), integration="point")
     scene = Scene(volume=VolumeSpec(shape=shape, boundary="periodic" if walls else "zero"),
                   render=RenderSpec(sampling_distance=0.5, shading=shading, gradients=gradients),
                   transfer_function=tf)
@@ -183,7 +184,7 @@ def test_frames_on_the_final_rays_do_not_prune(monkeypatch):
 
     scene, volume = blob_scene(0.02, False)
     tf = TransferFunction(points=(TFPoint(0.48, (1.0, 0.6, 0.2), 0.0), TFPoint(0.5, (1.0, 0.6, 0.2), 0.5),
-                                  TFPoint(0.52, (1.0, 0.6, 0.2), 0.0)))
+                                  TFPoint(0.52, (1.0, 0.6, 0.2), 0.0)), integration="point")
     scene = replace(scene, transfer_function=tf)
     camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
     prepared = prepare(scene, volume)

@@ -29,6 +29,8 @@ SETTINGS = ("version", "scene_hash", "method", "mode", "size", "zoom", "azimuth"
 
 
 # (section, key, default) of keys added after the hash's first files: omitted where they hold the default
+# "point" is how every frame classified before transfer_function.integration (the default "auto" may pre-integrate: it
+# is hashed, where the frame composites; see canonical_scene)
 _LATER_KEYS = (("transfer_function", "integration", "point"), ("volume", "crop", None), ("render", "clip", []),
                ("camera", "keyframes", []), ("transfer_function", "colormap", None),
                ("camera", "projection", "orthographic"), ("camera", "distance", None),
@@ -58,6 +60,11 @@ def canonical_scene(scene: Scene, camera: CameraSpec) -> dict:
 
         if not needs_gradients(scene):  # how gradients would be made changes nothing that needs none
             del sections["render"]["gradients"]
+    integration = scene.transfer_function.integration
+    if scene.render.mode != "composite" or (integration == "auto"
+                                            and scene.transfer_function.gradient_weight is not None):
+        # only composite classifies along the ray; "auto" with gradient-weighted opacity is always the point rule
+        sections["transfer_function"].pop("integration", None)
     sections["volume"].pop("allow_external_data", None)  # what may be read, not what is rendered
     if not sections["volume"].get("skip_unreadable"):  # at its default, hashed as before the key existed
         sections["volume"].pop("skip_unreadable", None)

@@ -59,16 +59,22 @@ def data_gradient(prepared) -> float:
     return spectrum.kept(prepared.spectrum, "data gradient", prepared.spacing, lambda: _steepest(prepared))
 
 
+def padded_samples(prepared) -> np.ndarray:
+    """The samples the frames interpolate, on the padded grid: the spectrum's inverse for fourier, the spatial
+    filters' data otherwise (the original voxels at spectrum.offset)."""
+    data = prepared.spectrum
+    if not np.iscomplexobj(data.data):
+        return data.data
+    from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first sharp frame
+
+    # float32 in, float32 out, on both cores: 0.23 s for the CT head's 112 x 270 x 270 (numpy's: 0.42 s)
+    return scipy_fft.irfftn(data.data, s=data.padded_shape, axes=(0, 1, 2), workers=-1)
+
+
 def _steepest(prepared) -> float:
     """data_gradient, computed."""
     data = prepared.spectrum
-    if np.iscomplexobj(data.data):
-        from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first sharp frame
-
-        # float32 in, float32 out, on both cores: 0.23 s for the CT head's 112 x 270 x 270 (numpy's: 0.42 s)
-        samples = scipy_fft.irfftn(data.data, s=data.padded_shape, axes=(0, 1, 2), workers=-1)
-    else:
-        samples = data.data
+    samples = padded_samples(prepared)
     region = tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape, strict=True))
     steps = np.zeros(3)
     modes.compiled_kernels().largest_steps(samples[region], steps)

@@ -13,6 +13,7 @@ from fdrender.backend import determinism, fft
 from fdrender.config import available_memory, format_size
 from fdrender.errors import ResourceError
 from fdrender.renderer import fourier, gradients as gradient_options, methods, modes, optics, skip, spectrum, view
+from fdrender.renderer.modes import composite
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
 
@@ -166,6 +167,7 @@ def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
 
 def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                   progress: Callable[[int, int], None] | None) -> Frame:
+    scene = composite.with_integration(prepared, scene)  # transfer_function.integration = "auto" decided once
     render = scene.render
     if camera.projection == "perspective":
         from fdrender.renderer import perspective  # noqa: PLC0415 - only perspective frames need it

@@ -37,8 +37,9 @@ MOVIE_EXTENSIONS = (".mp4", ".webm", ".gif")
 COLORMAP_POINTS = 33
 COLORMAP_OPACITY = 0.2
 # how composite classifies the ray between samples: "point" the transfer function at each sample,
-# "preintegrated" each segment between two samples with the scalar linear along it (fdrender.renderer.optics)
-INTEGRATIONS = ("point", "preintegrated")
+# "preintegrated" each segment between two samples with the scalar linear along it (fdrender.renderer.optics),
+# "auto" whichever sample rays through the scene's data measure the more accurate (fdrender.renderer.integration)
+INTEGRATIONS = ("auto", "point", "preintegrated")
 # how shading finds each sample's gradient (fdrender.renderer.gradients): "spectral" the derivative theorem on
 # all three axes (three more slice streams), "slice" differences in the zoomed slice and the derivative theorem
 # along k (one more), "differences" differences in the slice and along the ray (none more), "auto" per frame
@@ -148,7 +149,7 @@ class TransferFunction:
     # [lo, hi] gradient magnitudes (value per voxel unit): opacity is scaled by a ramp from 0 at lo to 1 at
     # hi, so only surfaces show in noisy data; None: no weighting
     gradient_weight: tuple[float, float] | None = None
-    integration: str = "point"  # one of INTEGRATIONS
+    integration: str = "auto"  # one of INTEGRATIONS ("auto": per frame, modes.composite.integration)
     # one of COLORMAPS: the points' colours are the map's at their place in the range (fdrender.renderer.optics)
     colormap: str | None = None
 

@@ -2,14 +2,41 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from fdrender.errors import SceneError
-from fdrender.renderer import final_rays, modes, optics
+from fdrender.renderer import final_rays, methods, modes, optics
+from fdrender.renderer import integration as integration_rule
 from fdrender.scene import Scene
 
 # Below this transmittance (2^-24, float32's resolution next to 1) a ray is opaque.
 _OPAQUE = 2.0**-24
+
+
+def integration(prepared, scene: Scene) -> str:
+    """The frame's transfer_function.integration, "auto" resolved (renderer/integration.py): "preintegrated" where
+    it is measured to be the more accurate on the scene's data, else "point"; "point" wherever the opacity is
+    gradient-weighted (no table of the scalar holds it) or the mode does not composite."""
+    tf = scene.transfer_function
+    if tf.integration != "auto":
+        return tf.integration
+    if scene.render.mode != "composite" or tf.gradient_weight is not None or len(tf.points) < 2:
+        return "point"
+    # classic shear-warp samples the voxel slices, a voxel apart along k, whatever render.sampling_distance says
+    distance = 1.0 if methods.get(scene.render.method).voxel_slices else float(scene.render.sampling_distance)
+    return integration_rule.choose(prepared, tf, distance)
+
+
+def with_integration(prepared, scene: Scene) -> Scene:
+    """The scene with its transfer function's integration resolved for this frame (see integration)."""
+    chosen = integration(prepared, scene)
+    if chosen == scene.transfer_function.integration:
+        return scene
+    return replace(scene, transfer_function=replace(scene.transfer_function, integration=chosen))
+
+
 @modes.register
 class Composite(modes.Mode):
     name = "composite"
