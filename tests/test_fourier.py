@@ -316,6 +316,33 @@ def test_chirp_z_values_do_not_depend_on_the_batch(axis, tmp_path, chirp_z):
         np.testing.assert_array_equal(slabs(source, size), whole)
 
 
+@pytest.mark.parametrize("axis", [0, 2])
+@pytest.mark.parametrize("derivative", [False, True])
+def test_grid_products_do_not_depend_on_the_slab(axis, derivative):
+    """Below CZT_MIN_LENGTH a frame's grid is resampled in matrix products of GRID_ROWS rows aligned to it: slabs of
+    1, 7, GRID_ROWS + 3 and all slices, a halo before the first, give bit-identical slices, within float32's
+    rounding of the products of SLICES_PER_CALL rows at the callers' positions."""
+    shape = CZT_SHAPES[1]
+    spectrum = np.fft.rfftn(np.random.default_rng(axis).normal(size=shape)).astype(np.complex64)
+    n, origin, step = shape[axis], 0.8, 0.37
+    assert n < fourier.CZT_MIN_LENGTH and fourier.resample_chunk(n) == fourier.GRID_ROWS
+    first, count = -4, int(n / step)
+    positions = origin + np.arange(first, count) * step
+
+    def slabs(size):
+        return np.concatenate([fourier.fourier_resample_axis(spectrum, axis, positions[s:s + size], n,
+                                                             half=(axis == 2), derivative=derivative, block_bytes=4096,
+                                                             grid=(origin, step, first + s))
+                               for s in range(0, len(positions), size)])
+
+    whole = slabs(len(positions))
+    for size in (1, 7, fourier.GRID_ROWS + 3):
+        np.testing.assert_array_equal(slabs(size), whole)
+    eight = fourier.fourier_resample_axis(spectrum, axis, positions, n, half=(axis == 2), derivative=derivative)
+    assert not np.array_equal(eight, whole)  # other products, other rounding
+    np.testing.assert_allclose(whole, eight, rtol=0, atol=2e-6 * np.abs(eight).max())
+
+
 def test_chirp_z_refuses_positions_off_its_grid(chirp_z):
     """A position that is not a sample of the grid passed to the chirp-z path raises ValueError, so the fast path
     never returns values for the wrong positions."""
@@ -324,8 +351,8 @@ def test_chirp_z_refuses_positions_off_its_grid(chirp_z):
         fourier.fourier_resample_axis(spectrum, 0, np.array([1.0, 2.5]), 48, grid=(0.0, 0.5, 2))
 
 
-def test_resample_chunk_is_whole_batches_of_slices_on_a_fast_length():
-    """A chunk is whole batches of SLICES_PER_CALL, at most 72 (a slab at the default budget holds ~76
+def test_resample_chunk_is_whole_batches_of_slices_on_a_fast_length(chirp_z):
+    """A chirp-z chunk is whole batches of SLICES_PER_CALL, at most 72 (a slab at the default budget holds ~76
     slices), and its transforms are of a 7-smooth length."""
     for n in (44, 64, 135, 270, 512):
         chunk = fourier.resample_chunk(n)

@@ -53,6 +53,11 @@ def _mirror_index(array: np.ndarray, axes: tuple[int, ...]) -> np.ndarray:
 # Slices per matrix product and per batched FFT. BLAS and FFTW round differently for different batch
 # sizes, so a fixed count keeps images bit-identical whatever the slab size the memory budget allows.
 SLICES_PER_CALL = 8
+# Rows per matrix product where the positions are a frame's uniform grid (below CZT_MIN_LENGTH), aligned to the
+# grid. A product reads its block of the spectrum whole, so more rows a product read it fewer times: one core,
+# S2's 270-long axis, a 4 MiB block, 632 positions: 8 rows 27 ms, 16 22 ms, 32 18 ms, 64 17 ms, all in one
+# product 15 ms. A slab or halo that starts or ends inside a product computes its other rows for nothing.
+GRID_ROWS = 32
 
 
 # Uniform positions are resampled by a chirp-z transform (Bluestein) in chunks of resample_chunk(n)
@@ -69,7 +74,8 @@ CZT_MIN_LENGTH = 512
 
 
 def resample_chunk(n: int) -> int:
-    """Positions per chirp-z chunk along an axis of length n (a multiple of SLICES_PER_CALL, <= 72).
+    """Positions per chunk of a frame's uniform grid along an axis of length n: GRID_ROWS below CZT_MIN_LENGTH
+    (the matrix product's), else per chirp-z chunk (a multiple of SLICES_PER_CALL, <= 72).
 
     Transforms of length L >= F + C - 1 (F = n + 1 frequency terms) serve C positions. Larger C costs
     less per position, but a chunk is computed whole for every slab that asks for part of it: at S2's
@@ -77,6 +83,8 @@ def resample_chunk(n: int) -> int:
     than the matrix product over a frame, chunks of 72 (L = 343) in slabs of 72 2.5x. Callers that
     slab a frame waste least with slabs of whole chunks.
     """
+    if n < CZT_MIN_LENGTH:
+        return GRID_ROWS
     terms = n + 1
     length = fft.next_fast_length(terms + min(_MAX_CHUNK, max(SLICES_PER_CALL, terms // 2)) - 1)
     return max(SLICES_PER_CALL, min(_MAX_CHUNK, (length - terms + 1) // SLICES_PER_CALL * SLICES_PER_CALL))
@@ -117,15 +125,24 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     (the last remaining axis cut to `columns`).
     """
     count = len(positions)
-    if grid is not None and count and n >= CZT_MIN_LENGTH:
+    if grid is not None and count:
         origin, step, first = float(grid[0]), float(grid[1]), int(grid[2])
         expected = origin + (first + np.arange(count)) * step
         if not np.allclose(positions, expected, rtol=0, atol=1e-9 * max(1.0, np.abs(expected).max())):
             raise ValueError(f"positions are not samples {first}.. of the grid origin {origin} + index * {step}")
-        return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes,
-                                 derivative)[..., :columns]
-    unit = SLICES_PER_CALL
-    padded = np.pad(np.asarray(positions, dtype=np.float64), (0, -count % unit), mode="edge")
+        if n >= CZT_MIN_LENGTH:
+            return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes,
+                                     derivative)[..., :columns]
+        # products of GRID_ROWS rows aligned to the grid, at origin + index * step: BLAS rounds a row by the
+        # product's row count, so each row is always computed in the same product whatever slab asks for it
+        unit = GRID_ROWS
+        first_row = first // unit * unit
+        rows = origin + np.arange(first_row, ((first + count - 1) // unit + 1) * unit) * step
+        skip = first - first_row
+    else:
+        unit = SLICES_PER_CALL
+        rows = np.pad(np.asarray(positions, dtype=np.float64), (0, -count % unit), mode="edge")
+        skip = 0
     others = [a for a in range(spectrum.ndim) if a != axis]
     last = others[-1]
     kept = spectrum.shape[last] if columns is None else min(int(columns), spectrum.shape[last])
@@ -134,10 +151,43 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     # samples, still spectral in the other axes), then sum_m x_m D(position - m) with D the interpolant's
     # periodic sinc (or its derivative), which is real, where the spectral form's e^{2 pi i f x / n} is
     # complex: a real matrix times complex columns, half the arithmetic of the complex product.
-    kernel = sinc_matrix(n, padded, np.finfo(spectrum.dtype).dtype, derivative)
-    out = np.empty((len(padded),) + rest, dtype=spectrum.dtype)
-    # Blocks along the first remaining axis: for axis != 0 each block is a contiguous run of the array,
-    # so a memory-mapped spectrum streams through in bounded memory.
+    kernel = sinc_matrix(n, rows, np.finfo(spectrum.dtype).dtype, derivative)
+    out = np.empty((count,) + rest, dtype=spectrum.dtype)
+    for start, stop, samples, shape in _lines(spectrum, axis, n, half, kept, block_bytes):
+        terms = samples.view(kernel.dtype)  # (n, 2 columns): real and imaginary parts side by side
+        for row in range(0, len(rows), unit):
+            lo, hi = max(row, skip), min(row + unit, skip + count)  # the product's rows the caller asked for
+            if lo < hi:
+                product = (kernel[row:row + unit] @ terms).view(spectrum.dtype).reshape((unit,) + shape)
+                out[lo - skip:hi - skip, start:stop] = product[lo - row:hi - row]
+    return out
+
+
+# The lines' samples along the resampled axis are the same for every slab of a frame and every frame of an orbit
+# that resamples that axis: kept (one axis at a time, for a spectrum in memory up to this size) rather than
+# transformed again by every slab. S2 (270^3): 0.06 s a slab of 64 slices, ten slabs a frame.
+KEPT_LINES_BYTES = 512 * 2**20
+
+
+def _lines(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
+    """The spectrum's lines along `axis` made samples (inverse FFT; spectral in the other axes), by blocks along
+    the first remaining axis: [(start, stop, samples (n, columns), the block's shape less the axis)]. For axis != 0
+    each block is a contiguous run of the array, so a memory-mapped spectrum streams through in bounded memory;
+    one in memory keeps its lines (KEPT_LINES_BYTES), computed by the same blocks, so the same bits."""
+    if isinstance(spectrum, np.memmap) or spectrum.nbytes > KEPT_LINES_BYTES:
+        return _line_blocks(spectrum, axis, n, half, kept, block_bytes)
+    from fdrender.renderer import spectrum as spectra  # noqa: PLC0415 - the cache of what a spectrum implies
+
+    return spectra.kept(spectrum, "lines along the resampled axis", (axis, n, half, kept, block_bytes),
+                        lambda: [(start, stop, samples.copy(), shape)  # copied out of the plan's buffer
+                                 for start, stop, samples, shape in _line_blocks(spectrum, axis, n, half, kept,
+                                                                                 block_bytes)])
+
+
+def _line_blocks(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
+    """_lines, one block at a time."""
+    others = [a for a in range(spectrum.ndim) if a != axis]
+    last = others[-1]
     along = others[0]
     per_index = spectrum.nbytes // max(1, spectrum.shape[along])
     # (a 2D spectrum has one remaining axis, both `along` and `last`: read whole)
@@ -155,12 +205,8 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
             if mirrored.ndim > 3:
                 mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
             block = np.concatenate([block, np.conj(mirrored)])
-        samples = fft.fft_columns(np.ascontiguousarray(block).reshape(n, -1), inverse=True)
-        terms = samples.view(kernel.dtype)  # (n, 2 columns): real and imaginary parts side by side
-        for row in range(0, len(padded), unit):
-            out[row:row + unit, start:stop] = (kernel[row:row + unit] @ terms).view(spectrum.dtype).reshape(
-                (unit,) + block.shape[1:])
-    return out[:count]
+        # (the plan's own buffer, overwritten by the next block's transform)
+        yield start, stop, fft.fft_columns(np.ascontiguousarray(block).reshape(n, -1), inverse=True), block.shape[1:]
 
 
 def _block(spectrum: np.ndarray, along: int, index, axis: int) -> np.ndarray:

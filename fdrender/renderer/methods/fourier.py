@@ -23,11 +23,11 @@ class Fourier(Method):
                                              window_alpha=spec.window_alpha)
 
     def resample_chunk(self, padded_k: int) -> int:
-        # from CZT_MIN_LENGTH on, the uniform grid of a frame's slices is resampled by chirp-z transforms in
-        # chunks aligned to the grid
+        # the uniform grid of a frame's slices is resampled in chunks aligned to the grid: matrix products of
+        # fourier.GRID_ROWS rows, and from CZT_MIN_LENGTH on chirp-z transforms
         from fdrender.renderer import fourier  # noqa: PLC0415
 
-        return fourier.resample_chunk(padded_k) if padded_k >= fourier.CZT_MIN_LENGTH else 1
+        return fourier.resample_chunk(padded_k)
 
     def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
         """Half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y)
