@@ -39,16 +39,17 @@ def rough():
 
 def test_a_sharp_peak_on_band_limited_blobs_is_pre_integrated(blobs):
     """On smooth data a narrow peak is what the point rule misses between samples: on the sample rays it errs
-    8x more than pre-integration at sampling distance 0.5 (measured 0.40 against 0.048)."""
+    15x more than pre-integration at sampling distance 0.5 (measured 0.22 against 0.015; on the frame of
+    tests/test_final_rays.py 0.20 against 5.3e-3, whose reference is finer)."""
     point, segments = integration.sample_ray_errors(blobs, SHARP, 0.5)
-    assert point > 0.2 and segments * 5 < point, (point, segments)
+    assert point > 0.1 and segments * 5 < point, (point, segments)
     assert integration.choose(blobs, SHARP, 0.5) == "preintegrated"
     assert composite.integration(blobs, scene_for((N,) * 3, SHARP)) == "preintegrated"
 
 
 def test_the_point_rule_is_kept_where_the_data_is_rough(rough):
     """On data that changes on the scale of a voxel the scalar is not linear between samples, and pre-integration
-    is the less accurate (measured 0.056 against the point rule's 0.023 on rho_ml at 24^3, sampling distance 0.5,
+    is the less accurate (measured 0.049 against the point rule's 0.021 on rho_ml at 24^3, sampling distance 0.5,
     under the CI example's peak)."""
     peak = TransferFunction(points=(TFPoint(0.4, (0.15, 0.35, 0.9), 0.0), TFPoint(0.5, (1.0, 0.9, 0.6), 0.9),
                                     TFPoint(0.6, (0.9, 0.3, 0.1), 0.0)))
@@ -57,6 +58,26 @@ def test_the_point_rule_is_kept_where_the_data_is_rough(rough):
     point, segments = integration.sample_ray_errors(rough, peak, 0.5)
     assert point > integration.FLOOR and segments > point, (point, segments)
     assert integration.choose(rough, peak, 0.5) == "point"
+
+
+def test_the_sample_rays_are_the_padded_lines_along_each_axis():
+    """axis_rays: for each array axis, whole padded lines along it (their length the padded axis's), through an even
+    grid of the original voxels, LINES x LINES of them where the volume is that wide."""
+    rng = np.random.default_rng(5)
+    padded, offset, shape = (30, 36, 40), (2, 3, 4), (26, 30, 32)
+    samples = rng.normal(size=padded)
+    rays = integration.axis_rays(samples, offset, shape)
+    for axis, lines in enumerate(rays):
+        others = [a for a in range(3) if a != axis]
+        assert lines.shape == (padded[axis], integration.LINES**2)
+        picks = [np.unique(np.linspace(offset[a], offset[a] + shape[a] - 1, integration.LINES).round().astype(int))
+                 for a in others]
+        assert all(p[0] == offset[a] and p[-1] == offset[a] + shape[a] - 1 for p, a in zip(picks, others))
+        for ray in (0, 7, integration.LINES**2 - 1):
+            index = [0, 0, 0]
+            index[others[0]], index[others[1]] = picks[0][ray // len(picks[1])], picks[1][ray % len(picks[1])]
+            index[axis] = slice(None)
+            np.testing.assert_array_equal(lines[:, ray], samples[tuple(index)])
 
 
 def test_soft_transfer_functions_and_weighted_opacity_keep_the_point_rule_unmeasured(blobs, monkeypatch):

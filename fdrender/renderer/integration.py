@@ -59,18 +59,10 @@ def _sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple
     samples = final_rays.padded_samples(prepared)
     data = prepared.spectrum
     unit = view.voxel_unit(prepared.spacing)
-    lines, steps, firsts, counts = [], [], [], []
-    for axis in range(3):  # array axes (z, y, x)
-        others = [a for a in range(3) if a != axis]
-        picks = [np.unique(np.linspace(data.offset[a], data.offset[a] + data.shape[a] - 1, LINES).round().astype(int))
-                 for a in others]
-        index = [slice(None)] * 3
-        index[others[0]], index[others[1]] = np.ix_(*picks)
-        along = np.moveaxis(samples[tuple(index)], axis, 0)  # (padded length along the axis, picks, picks)
-        lines.append(along.reshape(along.shape[0], -1).astype(np.float64))
-        steps.append(distance * unit / float(prepared.spacing[2 - axis]))  # a sampling distance, in voxels
-        firsts.append(data.offset[axis])
-        counts.append(data.shape[axis] - 1)  # the ray's extent in voxels
+    lines = axis_rays(samples, data.offset, data.shape)
+    steps = [distance * unit / float(prepared.spacing[2 - axis]) for axis in range(3)]  # a sampling distance
+    firsts = list(data.offset)
+    counts = [n - 1 for n in data.shape]  # each ray's extent in voxels
     rgba = {}
     for name, integration, refine in (("point", "point", 1), ("preintegrated", "preintegrated", 1),
                                       ("reference", "point", REFINE)):
@@ -82,7 +74,7 @@ def _sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple
             columns.append(fourier.sinc_matrix(line.shape[0], positions, np.float64) @ line)
         length = max(c.shape[0] for c in columns)
         values = np.concatenate([np.pad(c, ((0, length - c.shape[0]), (0, 0)), mode="edge") for c in columns], axis=1)
-        weights = np.concatenate([np.arange(length)[:, None] < c.shape[0] + np.zeros((1, c.shape[1]), dtype=bool)
+        weights = np.concatenate([np.broadcast_to(np.arange(length)[:, None] < c.shape[0], (length, c.shape[1]))
                                   for c in columns], axis=1).astype(np.float64)
         rgba[name] = _composited(values, weights, replace(tf, integration=integration), distance / refine)
     reference = rgba["reference"]
@@ -91,6 +83,20 @@ def _sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple
         return 0.0, 0.0
     return (float(np.sqrt(np.mean((rgba["point"] - reference) ** 2))) / scale,
             float(np.sqrt(np.mean((rgba["preintegrated"] - reference) ** 2))) / scale)
+
+
+def axis_rays(samples: np.ndarray, offset, shape) -> list[np.ndarray]:
+    """Per array axis (z, y, x), the padded samples' whole lines along it through LINES x LINES voxels evenly
+    spread over the original voxels (`offset`, `shape` of them in the padded grid): (padded length, rays)."""
+    rays = []
+    for axis in range(3):
+        others = [a for a in range(3) if a != axis]
+        picks = [np.unique(np.linspace(offset[a], offset[a] + shape[a] - 1, LINES).round().astype(int))
+                 for a in others]
+        chosen = np.take(np.take(samples, picks[0], axis=others[0]), picks[1], axis=others[1])
+        along = np.moveaxis(chosen, axis, 0)  # (padded length along the axis, picks, picks)
+        rays.append(along.reshape(along.shape[0], -1).astype(np.float64))
+    return rays
 
 
 def _composited(values: np.ndarray, weights: np.ndarray, tf: TransferFunction, distance: float) -> np.ndarray:
