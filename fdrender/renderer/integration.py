@@ -1,11 +1,11 @@
 """transfer_function.integration = "auto": whether a scene's composite frames classify by points or by pre-integrated
-segments, decided by compositing both on sample rays through the scene's own data, against the converged integral.
+segments, decided by compositing both on sample rays through the scene's own data, against a finer reference.
 
 Pre-integration composites each segment exactly for a scalar that is linear between two samples. Its error is then
 what the scalar's curvature leaves, where the point rule's is mostly what a sharp transfer function does between
 samples. Which is the larger depends on the data and not only on the transfer function. On band-limited blobs
 under a narrow peak, pre-integration was 15-40x more accurate at every sampling distance. On rho_ml at 41^3 and on
-the CT head, whose values change on the scale of a voxel, it was no more accurate, at 3x the compositing time
+the CT head, whose values change on the scale of a voxel, it was no more accurate, at up to 1.7x the frame's time
 (docs/preintegration.md). So "auto" measures it on the scene. It takes rays along the three axes through a grid
 of the data's voxels. On those rays the frame's band-limited interpolant is exact: the 1-D trigonometric
 interpolant of the padded data's line. Each ray is composited three ways: point-sampled and pre-integrated at the
