@@ -204,25 +204,8 @@ def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slop
             g = values.dtype.type(_at(x, segment, xs, table[1], slopes[1]))
             b = values.dtype.type(_at(x, segment, xs, table[2], slopes[2]))
             d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
-            norm = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            if not norm <= flat_below:
-                n0, n1, n2 = -d0 / norm, -d1 / norm, -d2 / norm
-                if eye[0] * n0 + eye[1] * n1 + eye[2] * n2 < 0:
-                    n0, n1, n2 = -n0, -n1, -n2
-                for c in range(3):
-                    lit[c] = ambient
-                    highlight[c] = 0.0
-                for light in range(directions.shape[0]):
-                    facing = directions[light, 0] * n0 + directions[light, 1] * n1 + directions[light, 2] * n2
-                    facing = facing if facing > 0 else 0.0
-                    cosine = halfway[light, 0] * n0 + halfway[light, 1] * n1 + halfway[light, 2] * n2
-                    glint = _power(cosine, shininess, whole_shininess) if cosine > 0 else zero_glint
-                    for c in range(3):
-                        lit[c] += diffuse * facing * light_colors[light, c]
-                        highlight[c] += specular * glint * light_colors[light, c]
-                r = values.dtype.type(np.float64(r) * lit[0] + highlight[0])
-                g = values.dtype.type(np.float64(g) * lit[1] + highlight[1])
-                b = values.dtype.type(np.float64(b) * lit[2] + highlight[2])
+            r, g, b = _lit(values.dtype.type, r, g, b, d0, d1, d2, flat_below, eye, directions, light_colors, halfway,
+                           ambient, diffuse, specular, shininess, whole_shininess, zero_glint, lit, highlight)
             share = t * a
             color[0, row, col] += r * share
             color[1, row, col] += g * share
@@ -648,9 +631,9 @@ def composite_segments(color, transmittance, value, gradient_state, top, left, v
                 if a != 0:
                     if shaded:
                         d0, d1, d2 = _middle_gradient(value, gradient_state, gradient, row, col, i, j)
-                        r, g, bl = _lit(dtype, r, g, bl, d0, d1, d2, flat_below, eye, directions, light_colors, halfway,
-                                        ambient, diffuse, specular, shininess, whole_shininess, zero_glint, lit,
-                                        highlight)
+                        r, g, bl = _lit(dtype, r, g, bl, d0, d1, d2, flat_below, eye, directions, light_colors,
+                                        halfway, ambient, diffuse, specular, shininess, whole_shininess, zero_glint,
+                                        lit, highlight)
                     share = t * a
                     color[0, row, col] += r * share
                     color[1, row, col] += g * share
