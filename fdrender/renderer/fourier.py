@@ -164,9 +164,10 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
 
 
 # The lines' samples along the resampled axis are the same for every slab of a frame and every frame of an orbit
-# that resamples that axis: kept (one axis at a time, for a spectrum in memory up to this size) rather than
-# transformed again by every slab. S2 (270^3): 0.06 s a slab of 64 slices, ten slabs a frame.
-KEPT_LINES_BYTES = 512 * 2**20
+# that resamples that axis: kept (one axis at a time, for a spectrum in memory up to this size, about a 320^3
+# volume's; outside the memory limit's estimate, as refine.KEPT_GRID_BYTES is) rather than transformed again by
+# every slab. S2 (270^3): 0.06 s a slab of 64 slices, ten slabs a frame.
+KEPT_LINES_BYTES = 256 * 2**20
 
 
 def _lines(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
