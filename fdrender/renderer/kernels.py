@@ -180,6 +180,18 @@ def largest_gradient(gradient):
     return np.sqrt(largest)
 
 
+@_inline
+def _over(color, transmittance, row, col, r, g, b, t, a, floor):
+    """The over operator, front to back, at intermediate pixel (row, col), in the precision: colour += (r, g, b)
+    (T alpha), T *= 1 - alpha, T below `floor` flushed to 0 (denormals); t is T there."""
+    share = t * a
+    color[0, row, col] += r * share
+    color[1, row, col] += g * share
+    color[2, row, col] += b * share
+    t = t * (transmittance.dtype.type(1) - a)
+    transmittance[row, col] = transmittance.dtype.type(0) if t < floor else t
+
+
 @_jit
 def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slopes, floor, gradient,
                  flat_below, eye, directions, light_colors, halfway, ambient, diffuse, specular, shininess,
@@ -188,7 +200,6 @@ def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slop
     the eye, ambient + diffuse max(0, N.L) per light times the colour, plus specular max(0, N.H)^shininess;
     samples with |gradient| <= flat_below keep their colour. In float64, cast to the precision, as shade.
     Like blend, only the samples that add something."""
-    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
     lit = np.empty(3)
     highlight = np.empty(3)
     for i in range(values.shape[0]):
@@ -206,12 +217,7 @@ def blend_shaded(color, transmittance, top, left, values, alpha, xs, table, slop
             d0, d1, d2 = np.float64(gradient[0, i, j]), np.float64(gradient[1, i, j]), np.float64(gradient[2, i, j])
             r, g, b = _lit(values.dtype.type, r, g, b, d0, d1, d2, flat_below, eye, directions, light_colors, halfway,
                            ambient, diffuse, specular, shininess, whole_shininess, zero_glint, lit, highlight)
-            share = t * a
-            color[0, row, col] += r * share
-            color[1, row, col] += g * share
-            color[2, row, col] += b * share
-            t = t * (one - a)
-            transmittance[row, col] = zero if t < floor else t
+            _over(color, transmittance, row, col, r, g, b, t, a, floor)
 
 
 @_inline
@@ -598,7 +604,6 @@ def composite_segments(color, transmittance, value, gradient_state, top, left, v
     Shaded, a sample is flat (keeps its colour) where its middle gradient's norm is at most 1e-12 of the largest
     over the window, as optics.shade decides: the largest is found in a first pass."""
     dtype = values.dtype.type
-    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
     sigma = -np.log(beta)
     beta_log_beta = beta * np.log(beta)
     at_front, at_back = np.empty(7), np.empty(7)
@@ -634,12 +639,7 @@ def composite_segments(color, transmittance, value, gradient_state, top, left, v
                         r, g, bl = _lit(dtype, r, g, bl, d0, d1, d2, flat_below, eye, directions, light_colors,
                                         halfway, ambient, diffuse, specular, shininess, whole_shininess, zero_glint,
                                         lit, highlight)
-                    share = t * a
-                    color[0, row, col] += r * share
-                    color[1, row, col] += g * share
-                    color[2, row, col] += bl * share
-                    t = t * (one - a)
-                    transmittance[row, col] = zero if t < floor else t
+                    _over(color, transmittance, row, col, r, g, bl, t, a, floor)
             value[row, col] = values[i, j] if not (cut and not uniform and not p > 0) else dtype(np.nan)
             if shaded:
                 for c in range(3):
