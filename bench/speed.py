@@ -382,8 +382,7 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
     orbit = [timed_frame(prepared, scene, replace(scene.camera, azimuth=azimuth), timer)[0]
              for azimuth in orbit_azimuths(frames)]
     rows = {key: value / max(1, len(orbit)) for key, value in skip.COUNTS.items()}  # per orbit frame
-    rates = modes.get(scene.render.mode).bracket_rates(scene, scene.camera)  # iso brackets at its own rates
-    plan = pipeline.plan_view(prepared, scene, scene.camera, rates)  # the first view's sizes, for the report
+    plan = pipeline.frame_plan(prepared, scene, scene.camera)  # the first view's sizes, for the report
     per_call = fft_call_seconds({key for timing in orbit for key in timing.ffts})
     per_row_call = row_call_seconds({key for timing in orbit for key in timing.row_ffts or {} if key[0] != "rows"})
     return {

@@ -117,17 +117,18 @@ def test_sharp_panel_pre_integration_beats_point_sampling_for_every_method(quick
     rays) the interpolating filters gain at least 4x (quick, 24^3 blobs of sigma 2 to 3.5: 6x to 8.7x; fourier
     0.46 point against 0.053 pre-integrated at sd 0.5), the blurring ones less (bspline 1.75x to 2.4x, linear
     2.4x to 3.1x, 'standard' 1.4x): their own interpolation error is most of theirs; and fourier's error halves
-    from sd 1 to sd 0.5 (0.118 to 0.053). At zoom 1 the rule keeps the warp (final_rays.MIN_RATE), whose floor
-    every method shares (0.50 to 0.53 pre-integrated; 1.28x to 1.63x below point sampling)."""
+    from sd 1 to sd 0.5 (0.118 to 0.053). At zoom 1 the slices are zoomed to final_rays.MIN_RATE and composited on
+    the final rays too: every method but 'standard' (classic shear-warp, warped) within 12 % of its error at zoom 2
+    (fourier 0.125 and 0.054; warped, as before, every method was at 0.50 to 0.53)."""
     out, _ = quick
     rows = [r for r in rows_of(out) if r["panel"] == "sharp"]
     by = {(r["method"], r["sampling_distance"], r["zoom"], r["integration"]): float(r["error"]) for r in rows}
     for (method, distance, zoom, integration), error in by.items():
         if integration == "preintegrated":
-            gain = 4 if zoom == "2" and method not in ("bspline", "linear", "standard") else 1.2
+            gain = 1.2 if method in ("bspline", "linear", "standard") else 4
             assert gain * error < by[(method, distance, zoom, "point")], (method, distance, zoom, error)
             if zoom == "1" and method != "standard":
-                assert 0.45 < error < 0.6, (method, distance, error)
+                assert error < 1.2 * by[(method, distance, "2", integration)], (method, distance, error)
     assert 2 * by[("fourier", "0.5", "2", "preintegrated")] < by[("fourier", "1", "2", "preintegrated")]
 
 

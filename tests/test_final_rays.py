@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from fdrender.errors import FdrenderWarning
 from fdrender.renderer import final_rays, kernels, pipeline
 from fdrender.renderer.modes import composite
 from fdrender.run.prepare import prepare
@@ -122,8 +123,9 @@ def test_rule_keeps_the_warp_for_a_soft_transfer_function(blobs):
 
 def test_rule_leaves_low_rates_and_classic_shear_warp_to_the_warp(blobs):
     """Below final_rays.MIN_RATE intermediate samples per voxel unit (zoom 0.75 here) the slices' values are too
-    coarse to interpolate onto the rays, and 'standard' is classic shear-warp: both keep the warp, however sharp
-    the transfer function. A crop box does not: each final ray is cut to its own kept interval."""
+    coarse to interpolate onto the rays, and 'standard' is classic shear-warp: neither plan composites on the final
+    rays, however sharp the transfer function (a frame raises the first's rate: the test below). A crop box does
+    not matter: each final ray is cut to its own kept interval."""
     _, volume = blobs
     tf = accuracy.sharp_transfer_function()
     standard, sharp = scene_for(tf, method="standard"), scene_for(tf)
@@ -134,6 +136,36 @@ def test_rule_leaves_low_rates_and_classic_shear_warp_to_the_warp(blobs):
                                     (cropped, CAMERA, True)):
         prepared = prepare(scene, volume)
         assert final_rays.chosen(prepared, scene, pipeline.plan_view(prepared, scene, camera)) is expected
+
+
+def test_sharp_frame_below_the_rate_is_raised_to_it_and_meets_the_target(blobs):
+    """At zoom 0.75 (0.75 intermediate samples per voxel unit) the sharp peak's frame is planned at
+    final_rays.MIN_RATE and composited on its final rays: within 2e-2 of the converged per-pixel ray integral at
+    sampling distance 0.5 (measured 4.8e-3), where warping at its own rate, what it was before, is 0.34 off. A soft
+    transfer function keeps its own rate, to the bit; so does a sharp frame whose raised image would exceed the
+    memory limit, with a warning."""
+    field, volume = blobs
+    low = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+    scene = scene_for(replace(accuracy.sharp_transfer_function(), integration=TransferFunction().integration))
+    prepared = prepare(scene, volume)
+    own = pipeline.plan_view(prepared, scene, low)
+    assert final_rays.raised_rate(prepared, scene, own) == final_rays.MIN_RATE
+    plan = pipeline.frame_plan(prepared, scene, low)
+    assert final_rays.image_rate(prepared, plan) >= final_rays.MIN_RATE
+    assert final_rays.chosen(prepared, scene, plan)
+    ref = reference.render(field, scene, low).rgba
+    error = relative_rms(pipeline.render_frame(prepared, scene, low).rgba, ref)
+    assert error < 2e-2, error
+    fixed, per_slice = pipeline.slab_costs(prepared, scene, plan)
+    tight = replace(prepared, memory_limit=fixed + per_slice - 1)
+    with pytest.warns(FdrenderWarning, match="memory limit"):
+        warped = pipeline.render_frame(tight, scene, low).rgba
+    assert relative_rms(warped, ref) > 10 * error
+    # a third of SOFT's slope: 0.1 x 0.195 / 0.75 = 0.026 per intermediate sample at the frame's own rate
+    soft = scene_for(TransferFunction(points=(SOFT.points[0], replace(SOFT.points[1], opacity=0.1))))
+    prepared = prepare(soft, volume)
+    assert final_rays.raised_rate(prepared, soft, pipeline.plan_view(prepared, soft, low)) is None
+    assert pipeline.frame_plan(prepared, soft, low).grids == pipeline.plan_view(prepared, soft, low).grids
 
 
 def test_sharpness_and_visible_range_of_a_transfer_function():

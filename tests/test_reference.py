@@ -175,12 +175,15 @@ def test_pipeline_resamples_a_band_limited_field_exactly(cosine_volume, mode, re
     assert np.abs(rendered[:, inside] - channels[:, inside]).max() < most * np.abs(channels).max()
 
 
-def test_pipeline_frame_at_an_identity_warp_is_the_reference_to_float32():
+def test_pipeline_frame_at_an_identity_warp_is_the_reference_to_float32(monkeypatch):
     """Axis-aligned at zoom 1, isotropic, with FFT-friendly axes (no zoom) and pixels on voxel centres
     inside the box, every pixel is an intermediate sample and the warp is the identity: the float32 frame
     is the same-quadrature reference rounded (measured 6e-8, one float32 step). The x-ray also equals the
     closed form: along an axis every ray crosses whole periods, on which equispaced samples integrate a
-    cosine below Nyquist exactly."""
+    cosine below Nyquist exactly. The composite frame is held to the warp (final_rays.SHARP = inf): the rule,
+    which does not look for identity warps, would zoom its slices to final_rays.MIN_RATE and interpolate them onto
+    the rays."""
+    monkeypatch.setattr(final_rays, "SHARP", math.inf)
     shape, spacing = (21, 25, 27), (1.0, 1.0, 1.0)
     field = reference.CosineSum(shape, spacing, TERMS, offset=0.6)
     camera = CameraSpec(azimuth=0, elevation=0, size=(21, 23))  # along -x: columns walk y, rows z

@@ -109,6 +109,20 @@ def chosen(prepared, scene: Scene, plan) -> bool:
     return change_per_sample(prepared, scene, plan) > SHARP
 
 
+def raised_rate(prepared, scene: Scene, plan) -> float | None:
+    """MIN_RATE for a composite frame that the rule finds sharp (its classified opacity changes by more than SHARP
+    per intermediate sample) but whose intermediate image is coarser than MIN_RATE: warped, its error would be the
+    warp's, and on the final rays at its own rate the cubic would miss the slices' content near the voxels'
+    Nyquist rate, so its slices are zoomed to MIN_RATE instead (docs/accuracy.md). None where the frame's own
+    rate serves. At MIN_RATE the rule is applied again: on the final rays, or warped where the finer image has
+    brought the change per sample down to SHARP."""
+    render = scene.render
+    if (render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None
+            or image_rate(prepared, plan) >= MIN_RATE):
+        return None
+    return MIN_RATE if change_per_sample(prepared, scene, plan) > SHARP else None
+
+
 def visible_range(tf: TransferFunction) -> tuple[float, float]:
     """(lo, hi): outside it the transfer function's opacity is 0 (the points beside the first and last point of
     nonzero opacity; +-inf where the end points themselves are opaque: they hold beyond)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -11,8 +12,9 @@ import numpy as np
 
 from fdrender.backend import determinism, fft
 from fdrender.config import available_memory, format_size
-from fdrender.errors import ResourceError
-from fdrender.renderer import fourier, gradients as gradient_options, methods, modes, optics, skip, spectrum, view
+from fdrender.errors import FdrenderWarning, ResourceError
+from fdrender.renderer import final_rays, fourier, methods, modes, optics, skip, spectrum, view
+from fdrender.renderer import gradients as gradient_options
 from fdrender.renderer.modes import composite
 from fdrender.renderer.warp import MARGIN
 from fdrender.scene import CameraSpec, Scene
@@ -157,6 +159,28 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
                     forward=view.camera_frame(camera)[0], region=region)
 
 
+def frame_plan(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan:
+    """The plan a frame renders: at the mode's rates (Mode.bracket_rates), or with its intermediate image raised to
+    final_rays.MIN_RATE where a sharp composite needs it (final_rays.raised_rate) and the memory limit holds it;
+    where it does not, the frame keeps its own rate, with a warning."""
+    mode = modes.get(scene.render.mode)
+    plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera))
+    rate = final_rays.raised_rate(prepared, scene, plan)
+    if rate is None:
+        return plan
+    raised = plan_view(prepared, scene, camera, (rate, scene.render.sampling_distance))
+    fixed, per_slice = slab_costs(prepared, scene, raised)
+    if fixed + per_slice <= prepared.memory_limit:
+        return raised
+    where = scene.source or "scene"
+    warnings.warn(f"{where}: transfer_function: this frame's transfer function is sharper than its intermediate "
+                  f"image resolves ({final_rays.image_rate(prepared, plan):.3g} samples per voxel unit), and the "
+                  f"{rate:g} it needs ({format_size(fixed + per_slice)}) exceeds the memory limit "
+                  f"({format_size(prepared.memory_limit)}): warped at its own rate, less accurately "
+                  "(--memory-limit raises the limit)", FdrenderWarning, stacklevel=3)
+    return plan
+
+
 def render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
                  progress: Callable[[int, int], None] | None = None) -> Frame:
     """Render one view of the prepared volume (docs/design.md §2, steps 3-9); frames of one process render one at
@@ -175,7 +199,7 @@ def _render_frame(prepared: Prepared, scene: Scene, camera: CameraSpec,
         rgba, aovs = perspective.render(prepared, scene, camera, progress)
         return Frame(rgba=rgba, mode=render.mode, aovs=aovs)
     mode = modes.get(render.mode)
-    plan = plan_view(prepared, scene, camera, mode.bracket_rates(scene, camera))
+    plan = frame_plan(prepared, scene, camera)
     width, height = plan.size
     if plan.grids is None:
         channels = np.zeros((mode.channels, height, width), dtype=np.float32)
