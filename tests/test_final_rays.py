@@ -66,13 +66,81 @@ def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
     transmittance[8] = 0
     out, weights = np.empty((2, count)), np.empty(count)
     kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out,
-                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, out, weights)
+                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, False, out, weights)
     a, b = rows - top, cols - left
     kept = slice(0, 7)
     np.testing.assert_allclose(out[0, kept], cubic(a, b)[kept], rtol=0, atol=1e-12)
     np.testing.assert_allclose(out[1, kept], 2 * cubic(b, a)[kept], rtol=0, atol=1e-12)
     np.testing.assert_array_equal(weights, [1, 1, 1, 1, 1, 1, 0.75, 0, 0])
     np.testing.assert_array_equal(out[:, 7:], 0)
+
+
+def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
+    """With `bounded` (the point rule), a ray whose stencil's blocks of samples, widened by the cubic's largest sum
+    of |weights|, miss [visible_lo, visible_hi] gets a value well outside that range on the same side instead of its
+    interpolant, and gradient 0: wherever the two differ the interpolant was invisible on that side too, and every
+    other value, gradient and weight is the same bit. Windows of smooth data with spikes (the interpolant overshoots
+    them), NaN and rays across the window's edge."""
+    rng = np.random.default_rng(7)
+    n_i, n_j, count = 40, 56, 4000
+    i, j = np.meshgrid(np.arange(n_i), np.arange(n_j), indexing="ij")
+    value = 100 * np.sin(i / 5.0) * np.cos(j / 7.0)
+    value[rng.integers(0, n_i, 30), rng.integers(0, n_j, 30)] += rng.normal(0, 300, 30)
+    value[3, 50] = np.nan
+    channels = np.ascontiguousarray(np.concatenate([value[None], rng.normal(size=(3, n_i, n_j))]), dtype=np.float32)
+    top, left = 5, 9
+    rows, cols = top + rng.uniform(-2, n_i + 1, count), left + rng.uniform(-2, n_j + 1, count)
+    first_i, first_j = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+    weights_i, weights_j = np.empty((count, 4)), np.empty((count, 4))
+    kernels.lagrange_weights(rows, 4, first_i, weights_i)
+    kernels.lagrange_weights(cols, 4, first_j, weights_j)
+    k_in, k_out = np.full(count, -10.0), np.full(count, 10.0)
+    results = {}
+    for visible in ((40.0, 90.0), (60.0, np.inf), (-np.inf, -60.0)):
+        for bounded in (False, True):
+            out, weights = np.empty((4, count), dtype=np.float32), np.empty(count, dtype=np.float32)
+            kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in,
+                                   k_out, 2.0, 3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan),
+                                   *visible, bounded, out, weights)
+            results[bounded] = out, weights
+        (exact, weights), (bounded, bounded_weights) = results[False], results[True]
+        np.testing.assert_array_equal(bounded_weights, weights)
+        np.testing.assert_array_equal(bounded[1:], exact[1:])
+        differ = ~((bounded[0] == exact[0]) | (np.isnan(bounded[0]) & np.isnan(exact[0])))
+        lo, hi = visible
+        below, above = bounded[0][differ] < lo, bounded[0][differ] > hi
+        assert np.all(below | above)
+        assert np.all(exact[0][differ][below] < lo) and np.all(exact[0][differ][above] > hi)
+        assert differ.sum() > count / 20, (visible, differ.sum())  # measured 210 to 357 of the 4000
+
+
+def test_the_point_rules_bounds_and_row_bands_change_no_bit_of_a_frame(blobs, monkeypatch):
+    """A point-sampled frame on the final rays, shaded and not, raised from zoom 0.75 and at zoom 1.5: the same
+    bits as when every ray of every row is interpolated."""
+    _, volume = blobs
+    low = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+    frames = {}
+    for shading in (False, True):
+        scene = scene_for(accuracy.sharp_transfer_function(), shading=shading)
+        prepared = prepare(scene, volume)
+        for camera in (low, CAMERA):
+            assert final_rays.chosen(prepared, scene, pipeline.frame_plan(prepared, scene, camera))
+            frames[shading, camera.zoom] = pipeline.render_frame(prepared, scene, camera).rgba
+    compiled = final_rays.modes.compiled_kernels()
+
+    class Unbounded:
+        def __getattr__(self, name):
+            return getattr(compiled, name)
+
+        def sample_on_rays(self, *arguments):
+            return compiled.sample_on_rays(*arguments[:18], False, *arguments[19:])
+
+    monkeypatch.setattr(final_rays.modes, "compiled_kernels", Unbounded)
+    monkeypatch.setattr(final_rays.FinalRays, "band", lambda self, c0, c1: (0, self.row_in.size))
+    for (shading, zoom), frame in frames.items():
+        scene = scene_for(accuracy.sharp_transfer_function(), shading=shading)
+        camera = low if zoom == low.zoom else CAMERA
+        np.testing.assert_array_equal(pipeline.render_frame(prepare(scene, volume), scene, camera).rgba, frame)
 
 
 def test_sharp_transfer_function_within_2e_2_of_the_per_pixel_ray_integral(blobs):

@@ -154,6 +154,16 @@ class FinalRays:
     first_j: np.ndarray
     weights_i: np.ndarray
     weights_j: np.ndarray
+    # per image row: the least k_in and the largest k_out of its rays that keep some of their path (inf, -inf
+    # where none does), so that a slice's cell [c0, c1] is kept only by rays of the rows where row_in < c1 and
+    # row_out > c0
+    row_in: np.ndarray
+    row_out: np.ndarray
+
+    def band(self, c0: float, c1: float) -> tuple[int, int]:
+        """The image rows [first, stop) outside which no ray keeps any of the cell [c0, c1]."""
+        reached = np.flatnonzero((self.row_in < c1) & (self.row_out > c0))
+        return (int(reached[0]), int(reached[-1]) + 1) if reached.size else (0, 0)
 
 
 def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool) -> FinalRays:
@@ -176,11 +186,14 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
         first, weights = np.empty(positions.size, dtype=np.int64), np.empty((positions.size, ORDER))
         kernels.lagrange_weights(positions, ORDER, first, weights)
         stencils += [first, weights]
+    keeps = k_in < k_out
+    row_in = np.where(keeps, k_in, np.inf).min(axis=1)
+    row_out = np.where(keeps, k_out, -np.inf).max(axis=1)
     return FinalRays(image=image, rows=rows, cols=cols, first_i=stencils[0], weights_i=stencils[1],
                      first_j=stencils[2], weights_j=stencils[3],
                      k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
-                     shaded=gradients, visible=visible_range(acc.tf))
+                     shaded=gradients, visible=visible_range(acc.tf), row_in=row_in, row_out=row_out)
 
 
 def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, gradient, k: float) -> None:
@@ -190,18 +203,27 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     stack = values[None] if gradient is None or not state.shaded else np.concatenate(
         [values[None], np.asarray(gradient, dtype=values.dtype)])
     stack = np.ascontiguousarray(stack)
-    count = state.rows.size
+    c0, c1 = state.cells[float(k)]
+    height, width = image.transmittance.shape
+    # the point rule composites only the rows whose rays keep some of the cell: the others would add nothing. The
+    # pre-integrated rule composites every ray, as each sample becomes its ray's previous one, kept or not.
+    first, stop = state.band(c0, c1) if image.value is None else (0, height)
+    if stop <= first:
+        return
+    pixels = slice(first * width, stop * width)
+    count = (stop - first) * width
     out = np.empty((stack.shape[0], count), dtype=values.dtype)
     weights = np.empty(count, dtype=values.dtype)
-    c0, c1 = state.cells[float(k)]
-    previous = image.value.reshape(-1) if image.value is not None else np.full(count, np.nan, dtype=values.dtype)
+    previous = (image.value.reshape(-1)[pixels] if image.value is not None
+                else np.full(count, np.nan, dtype=values.dtype))
     modes.compiled_kernels().sample_on_rays(
-        stack, int(top), int(left), state.rows, state.cols, state.first_i, state.first_j, state.weights_i,
-        state.weights_j, state.k_in, state.k_out, c0, c1, state.dk, image.transmittance.reshape(-1), previous,
-        *state.visible, out, weights)
-    shape = image.transmittance.shape
+        stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
+        state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
+        state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous, *state.visible,
+        image.value is None, out, weights)
+    shape = (stop - first, width)
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
-    modes.accumulate(image, out[0].reshape(shape), slice(None), slice(None), weights.reshape(shape),
+    modes.accumulate(image, out[0].reshape(shape), slice(first, stop), slice(0, width), weights.reshape(shape),
                      sampled_gradient, k)
 
 

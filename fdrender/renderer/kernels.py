@@ -1248,9 +1248,37 @@ def lagrange_weights(positions, order, first, weights):
         _lagrange(x, first[p], order, weights[p])
 
 
+# Window samples per block edge of sample_on_rays' value ranges.
+_RANGE_BLOCK = 8
+# The largest sum of |weights| of a 4 x 4 cubic Lagrange stencil between its middle nodes: per axis 1 + t (1 - t)
+# at t in [0, 1) (its two negative weights sum to -t (1 - t) / 2), at most 1.25; the margin covers rounding.
+_CUBIC_REACH = 1.25**2 * (1 + 1e-9)
+
+
+@_jit
+def _block_ranges(value, lo, hi):
+    """lo, hi: the least and largest of the window's samples in each _RANGE_BLOCK-square block (-inf, inf where a
+    block holds a NaN, which is never skipped)."""
+    n_i, n_j = value.shape
+    lo[:] = np.inf
+    hi[:] = -np.inf
+    for a in range(n_i):
+        row = value[a]
+        ba = a // _RANGE_BLOCK
+        for bb in range(lo.shape[1]):
+            least, largest = lo[ba, bb], hi[ba, bb]
+            for b in range(bb * _RANGE_BLOCK, min(n_j, (bb + 1) * _RANGE_BLOCK)):
+                x = np.float64(row[b])
+                least = min(least, x)
+                largest = max(largest, x)
+                if x != x:
+                    least, largest = -np.inf, np.inf
+            lo[ba, bb], hi[ba, bb] = least, largest
+
+
 @_jit
 def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
-                   transmittance, previous, visible_lo, visible_hi, out, weights):
+                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
     it), and its value there is the Lagrange interpolant through order x order window samples around it
@@ -1260,12 +1288,24 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     spends none or the ray is opaque (transmittance[p] == 0). Channels after the first (the gradient) only where
     the value, or the segment from previous[p] (NaN: none) to it, meets [visible_lo, visible_hi], where the
     transfer function's opacity is not 0 (elsewhere 0: nothing shows to be shaded or weighed). Interpolation in
-    float64, out in its dtype."""
+    float64, out in its dtype.
+
+    bounded (only where no value is kept for the next segment, the point rule): a ray whose stencil lies inside the
+    window, in blocks whose samples' range, widened by the stencil's largest sum of |weights| (the interpolant's
+    reach beyond them), misses [visible_lo, visible_hi], is not interpolated: its value is one well outside that range
+    on the same side, invisible like the interpolant it stands for, and what is composited of it is the same
+    (nothing)."""
     n_c, n_i, n_j = channels.shape
     order = weights_i.shape[1]
     size_i, size_j = min(order, n_i), min(order, n_j)
     wr = np.empty(order)
     wc = np.empty(order)
+    bounded = bounded and order == 4 and n_i > 0 and n_j > 0
+    blocks_i = (n_i + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
+    blocks_j = (n_j + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
+    block_lo, block_hi = np.empty((blocks_i, blocks_j)), np.empty((blocks_i, blocks_j))
+    if bounded:
+        _block_ranges(channels[0], block_lo, block_hi)
     for p in range(rows.shape[0]):
         w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
         fr, fc = rows[p] - top, cols[p] - left
@@ -1278,6 +1318,25 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
         si, sj = first_i[p] - top, first_j[p] - left
         inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
         if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
+            if bounded:  # before the weights are read: most rays' bounds miss, and the reads are what they cost
+                i0, i1 = si // _RANGE_BLOCK, (si + 3) // _RANGE_BLOCK
+                j0, j1 = sj // _RANGE_BLOCK, (sj + 3) // _RANGE_BLOCK
+                least = min(min(block_lo[i0, j0], block_lo[i0, j1]), min(block_lo[i1, j0], block_lo[i1, j1]))
+                largest = max(max(block_hi[i0, j0], block_hi[i0, j1]), max(block_hi[i1, j0], block_hi[i1, j1]))
+                middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
+                reach = _CUBIC_REACH * half
+                bound = middle + reach + 1e-9 * abs(middle)
+                if bound < visible_lo:
+                    out[0, p] = visible_lo - (1 + abs(visible_lo))
+                    for c in range(1, n_c):
+                        out[c, p] = 0
+                    continue
+                bound = middle - reach - 1e-9 * abs(middle)
+                if bound > visible_hi:
+                    out[0, p] = visible_hi + (1 + abs(visible_hi))
+                    for c in range(1, n_c):
+                        out[c, p] = 0
+                    continue
             for a in range(4):
                 wr[a], wc[a] = weights_i[p, a], weights_j[p, a]
         else:
