@@ -200,9 +200,6 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     """Composite one slice window (values at intermediate [rows, cols]) on the final rays."""
     image = state.image
     top, left = rows.start or 0, cols.start or 0
-    stack = values[None] if gradient is None or not state.shaded else np.concatenate(
-        [values[None], np.asarray(gradient, dtype=values.dtype)])
-    stack = np.ascontiguousarray(stack)
     c0, c1 = state.cells[float(k)]
     height, width = image.transmittance.shape
     # the point rule composites only the rows whose rays keep some of the cell: the others would add nothing. The
@@ -210,6 +207,9 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     first, stop = state.band(c0, c1) if image.value is None else (0, height)
     if stop <= first:
         return
+    stack = values[None] if gradient is None or not state.shaded else np.concatenate(
+        [values[None], np.asarray(gradient, dtype=values.dtype)])
+    stack = np.ascontiguousarray(stack)
     pixels = slice(first * width, stop * width)
     count = (stop - first) * width
     out = np.empty((stack.shape[0], count), dtype=values.dtype)

@@ -174,9 +174,9 @@ def frame_plan(prepared: Prepared, scene: Scene, camera: CameraSpec) -> ViewPlan
         return raised
     where = scene.source or "scene"
     warnings.warn(f"{where}: transfer_function: this frame's transfer function is sharper than its intermediate "
-                  f"image resolves ({final_rays.image_rate(prepared, plan):.3g} samples per voxel unit), and the "
-                  f"{rate:g} it needs ({format_size(fixed + per_slice)}) exceeds the memory limit "
-                  f"({format_size(prepared.memory_limit)}): warped at its own rate, less accurately "
+                  f"image resolves ({final_rays.image_rate(prepared, plan):.3g} samples per voxel unit), and its "
+                  f"slices zoomed to the {rate:g} it needs would take {format_size(fixed + per_slice)}, over the "
+                  f"memory limit ({format_size(prepared.memory_limit)}): warped at its own rate, less accurately "
                   "(--memory-limit raises the limit)", FdrenderWarning, stacklevel=3)
     return plan
 
