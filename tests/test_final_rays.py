@@ -114,18 +114,51 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
         assert differ.sum() > count / 20, (visible, differ.sum())  # measured 210 to 357 of the 4000
 
 
+def test_a_rounding_of_the_interpolant_is_inside_the_bound():
+    """A stencil whose interpolant (in float64) lies below visible_lo by less than a float32 step rounds, in out's
+    float32, to a value above it: such a ray is interpolated, not skipped (the bound's margin covers the rounding)."""
+    largest = np.float32(0.48)
+    step = float(np.spacing(largest))
+    least = np.float32(largest - np.float32(2 * step))
+    signs = np.sign([-1, 9, 9, -1])  # the weights at t = 0.5 on both axes
+    value = np.full((16, 16), least, dtype=np.float32)
+    for a in range(4):
+        for b in range(4):
+            value[4 + a, 4 + b] = largest if signs[a] == signs[b] else least
+    channels = np.ascontiguousarray(np.stack([value] + [np.ones_like(value)] * 3))
+    rows = cols = np.array([5.5])
+    first_i, first_j, weights_i, weights_j = (np.empty(1, np.int64), np.empty(1, np.int64), np.empty((1, 4)),
+                                              np.empty((1, 4)))
+    kernels.lagrange_weights(rows, 4, first_i, weights_i)
+    kernels.lagrange_weights(cols, 4, first_j, weights_j)
+    lo = float(largest) + 0.8 * step
+    for bounded in (False, True):
+        out, weights = np.empty((4, 1), np.float32), np.empty(1, np.float32)
+        kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, np.array([-10.0]),
+                               np.array([10.0]), 2.0, 3.0, 1.0, np.ones(1, np.float32), np.full(1, np.nan), lo, np.inf,
+                               bounded, out, weights)
+        assert float(out[0, 0]) > lo and np.all(out[1:, 0] == 1), (bounded, out[:, 0])
+
+
 def test_the_point_rules_bounds_and_row_bands_change_no_bit_of_a_frame(blobs, monkeypatch):
     """A point-sampled frame on the final rays, shaded and not, raised from zoom 0.75 and at zoom 1.5: the same
-    bits as when every ray of every row is interpolated."""
-    _, volume = blobs
+    bits as when every ray of every row is interpolated. Also where the transfer function's points are not nodes of
+    its classification table, whose linear pieces then give opacity a little beyond the points (the bounds are the
+    table's): a peak of half-width 0.0201234567 over blobs that stay above 0.476, just below it."""
+    field, _ = blobs
     low = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
+    off_nodes = accuracy.sharp_transfer_function(half_width=0.0201234567)
+    off_nodes = replace(off_nodes, points=off_nodes.points + (TFPoint(1000.0, (0.1, 0.3, 1.0), 0.0),))
+    volumes = {"sharp": blobs[1], "off nodes": np.maximum(blobs[1], np.float32(0.476))}
+    cases = [("sharp", accuracy.sharp_transfer_function(), False), ("sharp", accuracy.sharp_transfer_function(), True),
+             ("off nodes", off_nodes, False)]
     frames = {}
-    for shading in (False, True):
-        scene = scene_for(accuracy.sharp_transfer_function(), shading=shading)
-        prepared = prepare(scene, volume)
+    for name, tf, shading in cases:
+        scene = scene_for(tf, shading=shading)
+        prepared = prepare(scene, volumes[name])
         for camera in (low, CAMERA):
             assert final_rays.chosen(prepared, scene, pipeline.frame_plan(prepared, scene, camera))
-            frames[shading, camera.zoom] = pipeline.render_frame(prepared, scene, camera).rgba
+            frames[name, tf, shading, camera.zoom] = pipeline.render_frame(prepared, scene, camera).rgba
     compiled = final_rays.modes.compiled_kernels()
 
     class Unbounded:
@@ -137,10 +170,10 @@ def test_the_point_rules_bounds_and_row_bands_change_no_bit_of_a_frame(blobs, mo
 
     monkeypatch.setattr(final_rays.modes, "compiled_kernels", Unbounded)
     monkeypatch.setattr(final_rays.FinalRays, "band", lambda self, c0, c1: (0, self.row_in.size))
-    for (shading, zoom), frame in frames.items():
-        scene = scene_for(accuracy.sharp_transfer_function(), shading=shading)
+    for (name, tf, shading, zoom), frame in frames.items():
+        scene = scene_for(tf, shading=shading)
         camera = low if zoom == low.zoom else CAMERA
-        np.testing.assert_array_equal(pipeline.render_frame(prepare(scene, volume), scene, camera).rgba, frame)
+        np.testing.assert_array_equal(pipeline.render_frame(prepare(scene, volumes[name]), scene, camera).rgba, frame)
 
 
 def test_sharp_transfer_function_within_2e_2_of_the_per_pixel_ray_integral(blobs):
@@ -229,6 +262,15 @@ def test_sharp_frame_below_the_rate_is_raised_to_it_and_meets_the_target(blobs):
     with pytest.warns(FdrenderWarning, match="memory limit"):
         warped = pipeline.render_frame(tight, scene, low).rgba
     assert relative_rms(warped, ref) > 10 * error
+    # voxels 0.7 x 1 x 1: the grid planned at 1.5 measures 1.4999999999999998, which counts as 1.5
+    shape, spacing = (24, 24, 24), (0.7, 1.0, 1.0)
+    z, y, x = np.meshgrid(*(np.arange(24) - 11.5,) * 3, indexing="ij")
+    anisotropic = Scene(volume=VolumeSpec(shape=shape, spacing=spacing), render=RenderSpec(sampling_distance=0.5),
+                        transfer_function=accuracy.sharp_transfer_function())
+    prepared = prepare(anisotropic, np.exp(-((0.7 * x) ** 2 + y**2 + z**2) / 32).astype(np.float32))
+    plan = pipeline.frame_plan(prepared, anisotropic, replace(low, size=(24, 24)))
+    assert final_rays.image_rate(prepared, plan) < final_rays.MIN_RATE
+    assert final_rays.chosen(prepared, anisotropic, plan)
     # a third of SOFT's slope: 0.1 x 0.195 / 0.75 = 0.026 per intermediate sample at the frame's own rate
     soft = scene_for(TransferFunction(points=(SOFT.points[0], replace(SOFT.points[1], opacity=0.1))))
     prepared = prepare(soft, volume)

@@ -35,6 +35,9 @@ SHARP = 0.05
 # 0.157 at zoom 0.8, 0.100 / 0.128 at 1, 0.086 / 0.087 at 1.5, 0.050 / 0.050 at 3 (band-limited blobs gain at
 # every zoom: 0.31 / 0.005 at zoom 0.75).
 MIN_RATE = 1.5
+# A grid planned at MIN_RATE can measure a rounding below it (1.4999999999999998 per voxel unit on anisotropic
+# voxels): rates this close count as MIN_RATE.
+_RATE_ROUNDING = 1e-9
 
 
 def sharpness(tf: TransferFunction) -> float:
@@ -104,7 +107,7 @@ def chosen(prepared, scene: Scene, plan) -> bool:
     render = scene.render
     if render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None:
         return False
-    if image_rate(prepared, plan) < MIN_RATE:
+    if image_rate(prepared, plan) < MIN_RATE * (1 - _RATE_ROUNDING):
         return False
     return change_per_sample(prepared, scene, plan) > SHARP
 
@@ -118,7 +121,7 @@ def raised_rate(prepared, scene: Scene, plan) -> float | None:
     brought the change per sample down to SHARP."""
     render = scene.render
     if (render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None
-            or image_rate(prepared, plan) >= MIN_RATE):
+            or image_rate(prepared, plan) >= MIN_RATE * (1 - _RATE_ROUNDING)):
         return None
     return MIN_RATE if change_per_sample(prepared, scene, plan) > SHARP else None
 
@@ -149,7 +152,7 @@ class FinalRays:
     cells: dict  # slice position k -> its cell (k0, k1)
     dk: float
     shaded: bool  # the gradients are sampled too
-    visible: tuple[float, float]  # the values where the transfer function's opacity is not 0 (visible_range)
+    visible: tuple[float, float]  # the values whose classification may give opacity (_visible)
     first_i: np.ndarray  # each pixel's stencil (kernels.lagrange_weights of rows and cols)
     first_j: np.ndarray
     weights_i: np.ndarray
@@ -193,7 +196,20 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
                      first_j=stencils[2], weights_j=stencils[3],
                      k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
-                     shaded=gradients, visible=visible_range(acc.tf), row_in=row_in, row_out=row_out)
+                     shaded=gradients, visible=_visible(acc), row_in=row_in, row_out=row_out)
+
+
+def _visible(acc: modes.Accumulator) -> tuple[float, float]:
+    """Where a sample's classification can give it opacity: the point rule's table (optics.classification_table,
+    which the mode classifies through; its linear pieces reach a little beyond the transfer function's points, and
+    its visible range with them), else the transfer function's own (visible_range)."""
+    tf = acc.tf
+    if tf.integration == "point" and tf.gradient_weight is None:
+        from fdrender.renderer import optics  # noqa: PLC0415
+
+        table = optics.classification_table(tf, acc.transmittance.dtype.type(acc.sampling_distance))
+        return float(table.visible_lo), float(table.visible_hi)
+    return visible_range(tf)
 
 
 def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, gradient, k: float) -> None:

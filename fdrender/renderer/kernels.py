@@ -1253,6 +1253,8 @@ _RANGE_BLOCK = 8
 # The largest sum of |weights| of a 4 x 4 cubic Lagrange stencil between its middle nodes: per axis 1 + t (1 - t)
 # at t in [0, 1) (its two negative weights sum to -t (1 - t) / 2), at most 1.25; the margin covers rounding.
 _CUBIC_REACH = 1.25**2 * (1 + 1e-9)
+# A relative margin for the interpolant rounded to float32 (half a step: 2^-24) or float64, with room to spare.
+_OUT_ROUNDING = 2.0**-22
 
 
 @_jit
@@ -1325,13 +1327,15 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
                 largest = max(max(block_hi[i0, j0], block_hi[i0, j1]), max(block_hi[i1, j0], block_hi[i1, j1]))
                 middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
                 reach = _CUBIC_REACH * half
-                bound = middle + reach + 1e-9 * abs(middle)
+                # and the interpolant rounded to out's precision (float32: half a step is 2^-24 of it)
+                rounding = _OUT_ROUNDING * (abs(middle) + reach)
+                bound = middle + reach + rounding
                 if bound < visible_lo:
                     out[0, p] = visible_lo - (1 + abs(visible_lo))
                     for c in range(1, n_c):
                         out[c, p] = 0
                     continue
-                bound = middle - reach - 1e-9 * abs(middle)
+                bound = middle - reach - rounding
                 if bound > visible_hi:
                     out[0, p] = visible_hi + (1 + abs(visible_hi))
                     for c in range(1, n_c):
