@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fdrender.renderer import gradients as gradient_options
 from fdrender.renderer import methods, modes, spectrum, view
 from fdrender.scene import Scene, TransferFunction
 
@@ -104,10 +105,7 @@ def chosen(prepared, scene: Scene, plan) -> bool:
     """Whether this composite frame composites on its final rays (SHARP, MIN_RATE); not classic shear-warp (its own
     algorithm). A crop box or clip planes cut each final ray to its own kept interval (view.kept_span), as the
     warp path cuts the intermediate rays."""
-    render = scene.render
-    if render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None:
-        return False
-    if image_rate(prepared, plan) < MIN_RATE * (1 - _RATE_ROUNDING):
+    if not _may_composite_on_rays(scene, plan) or not _fine_enough(prepared, plan):
         return False
     return change_per_sample(prepared, scene, plan) > SHARP
 
@@ -119,11 +117,20 @@ def raised_rate(prepared, scene: Scene, plan) -> float | None:
     Nyquist rate, so its slices are zoomed to MIN_RATE instead (docs/accuracy.md). None where the frame's own
     rate serves. At MIN_RATE the rule is applied again: on the final rays, or warped where the finer image has
     brought the change per sample down to SHARP."""
-    render = scene.render
-    if (render.mode != "composite" or methods.get(render.method).voxel_slices or plan.grids is None
-            or image_rate(prepared, plan) >= MIN_RATE * (1 - _RATE_ROUNDING)):
+    if not _may_composite_on_rays(scene, plan) or _fine_enough(prepared, plan):
         return None
     return MIN_RATE if change_per_sample(prepared, scene, plan) > SHARP else None
+
+
+def _may_composite_on_rays(scene: Scene, plan) -> bool:
+    """A composite frame with slices in view, not classic shear-warp (its own algorithm)."""
+    render = scene.render
+    return render.mode == "composite" and not methods.get(render.method).voxel_slices and plan.grids is not None
+
+
+def _fine_enough(prepared, plan) -> bool:
+    """The intermediate image samples the slices at MIN_RATE or finer (_RATE_ROUNDING below it counts)."""
+    return image_rate(prepared, plan) >= MIN_RATE * (1 - _RATE_ROUNDING)
 
 
 def visible_range(tf: TransferFunction) -> tuple[float, float]:
@@ -196,19 +203,16 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
                      first_j=stencils[2], weights_j=stencils[3],
                      k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
-                     shaded=gradients, visible=_visible(acc), row_in=row_in, row_out=row_out)
+                     shaded=gradients, visible=_visible(scene, acc), row_in=row_in, row_out=row_out)
 
 
-def _visible(acc: modes.Accumulator) -> tuple[float, float]:
-    """Where a sample's classification can give it opacity: the point rule's table (optics.classification_table,
-    which the mode classifies through; its linear pieces reach a little beyond the transfer function's points, and
-    its visible range with them), else the transfer function's own (visible_range)."""
+def _visible(scene: Scene, acc: modes.Accumulator) -> tuple[float, float]:
+    """Where a sample's classification can give it opacity: for the point rule through its table, the table's range
+    (gradients.visible_range: its linear pieces reach a little beyond the transfer function's points), else the
+    transfer function's own (visible_range)."""
     tf = acc.tf
     if tf.integration == "point" and tf.gradient_weight is None:
-        from fdrender.renderer import optics  # noqa: PLC0415
-
-        table = optics.classification_table(tf, acc.transmittance.dtype.type(acc.sampling_distance))
-        return float(table.visible_lo), float(table.visible_hi)
+        return gradient_options.visible_range(scene, acc.sampling_distance)
     return visible_range(tf)
 
 

@@ -1329,15 +1329,9 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
                 reach = _CUBIC_REACH * half
                 # and the interpolant rounded to out's precision (float32: half a step is 2^-24 of it)
                 rounding = _OUT_ROUNDING * (abs(middle) + reach)
-                bound = middle + reach + rounding
-                if bound < visible_lo:
-                    out[0, p] = visible_lo - (1 + abs(visible_lo))
-                    for c in range(1, n_c):
-                        out[c, p] = 0
-                    continue
-                bound = middle - reach - rounding
-                if bound > visible_hi:
-                    out[0, p] = visible_hi + (1 + abs(visible_hi))
+                below = middle + reach + rounding < visible_lo
+                if below or middle - reach - rounding > visible_hi:
+                    out[0, p] = visible_lo - (1 + abs(visible_lo)) if below else visible_hi + (1 + abs(visible_hi))
                     for c in range(1, n_c):
                         out[c, p] = 0
                     continue
