@@ -1,4 +1,4 @@
-"""FFT plumbing: fast lengths, the plan cache, wisdom as plain data."""
+"""FFT plumbing: fast lengths, which library transforms what, the plan cache, wisdom as plain data."""
 
 import numpy as np
 import pytest
@@ -21,12 +21,18 @@ def test_next_fast_length_is_the_smallest_7_smooth_length():
         assert fft.next_fast_length(n) == want
 
 
-def test_plan_cache_keeps_only_the_recent_plans():
-    """After transforms of twice as many sizes as the plan cache holds, it holds exactly _MAX_PLANS plans, so memory
-    stays bounded across many views."""
-    for n in range(8, 8 + 2 * fft._MAX_PLANS):
-        fft.irfft2(np.zeros((1, n, n // 2 + 1), np.complex64), (n, n))
-    assert len(fft._plans) == fft._MAX_PLANS
+# irfft2's two libraries: FFTW's plans (every size, as beyond POCKETFFT_LARGEST) and numpy's pocketfft (the default)
+BACKENDS = pytest.mark.parametrize("largest", [0, fft.POCKETFFT_LARGEST], ids=["fftw", "pocketfft"])
+
+
+def test_plan_and_buffer_caches_keep_only_the_recent_ones(monkeypatch):
+    """After transforms of twice as many sizes as the caches hold, FFTW's plan cache and pocketfft's buffers each
+    hold exactly _MAX_PLANS, so memory stays bounded across many views."""
+    for largest, cache in ((0, fft._plans), (fft.POCKETFFT_LARGEST, fft._buffers)):
+        monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
+        for n in range(8, 8 + 2 * fft._MAX_PLANS):
+            fft.irfft2(np.zeros((1, n, n // 2 + 1), np.complex64), (n, n))
+        assert len(cache) == fft._MAX_PLANS
 
 
 def test_wisdom_round_trips_and_rejects_garbage():
@@ -56,11 +62,13 @@ def test_wisdom_is_kept_in_the_cache_directory(tmp_path):
     assert not cache.wisdom_path.exists()
 
 
+@BACKENDS
 @pytest.mark.parametrize("dtype, tol", [(np.complex64, 1e-6), (np.complex128, 1e-14)])
 @pytest.mark.parametrize("shape, cols", [((40, 64), 5), ((33, 45), 4), ((8, 10), 1)])
-def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(dtype, tol, shape, cols):
+def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(monkeypatch, largest, dtype, tol, shape, cols):
     """Columns beyond the given ones are zero: two 1D passes equal the full 2D inverse, call after call
-    (the c2r pass must keep the zero columns of its input)."""
+    (the c2r pass must keep the zero columns of its input), with either library."""
+    monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
     rng = np.random.default_rng(sum(shape) + cols)
     for _ in range(2):
         narrow = (rng.normal(size=(3, shape[0], cols)) + 1j * rng.normal(size=(3, shape[0], cols))).astype(dtype)
@@ -73,15 +81,41 @@ def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(dtype, tol, shap
         np.testing.assert_allclose(fft.irfft2(full, shape), want, rtol=0, atol=tol * np.abs(want).max())
 
 
-@pytest.mark.skipif(fft.THREADS < 2, reason="one FFTW thread: nothing to cap")
-def test_thread_limit_plans_apart_and_gives_the_same_transform():
-    """A frame that composites in its own thread caps FFTW's threads (pipeline): the capped plans are
-    kept apart from the others, and transform to the same bits (FFTW's thread count changes no bits)."""
+@pytest.mark.skipif(fft.THREADS < 2, reason="one FFT thread: nothing to cap")
+@BACKENDS
+def test_thread_limit_gives_the_same_transform(monkeypatch, largest):
+    """A frame that composites in its own thread caps the FFTs' threads (pipeline): the capped transforms give the
+    same bits as the others (neither library's thread count changes them), and FFTW keeps the capped plans apart."""
+    monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
     spectra = np.fft.rfft2(np.random.default_rng(3).normal(size=(8, 270, 270))).astype(np.complex64)
     with fft.thread_limit(1):
         capped = fft.irfft2(spectra.copy(), (270, 270))
         assert fft._threads_for(10**9) == 1
     free = fft.irfft2(spectra.copy(), (270, 270))
     assert fft._threads_for(10**9) == fft.THREADS
-    assert {key[-1] for key in fft._plans if key[0] == "irfftn"} >= {1, fft.THREADS}
+    if largest == 0:
+        assert {key[-1] for key in fft._plans if key[0] == "irfftn"} >= {1, fft.THREADS}
     np.testing.assert_array_equal(capped, free)
+
+
+def test_pocketfft_bits_do_not_depend_on_the_batch_the_rows_or_the_narrow_form():
+    """A slice's pocketfft inverse is the same bits alone or in any batch, whether its spectrum comes narrow or
+    zero-padded to full width, and irfft2_rows gives irfft2's bits at the rows asked for: so the slab budget,
+    the pruned transforms and the caller's choice of form change no bit of a frame."""
+    rng = np.random.default_rng(5)
+    shape, cols = (270, 405), 70
+    narrow = (rng.normal(size=(8, shape[0], cols)) + 1j * rng.normal(size=(8, shape[0], cols))).astype(np.complex64)
+    full = np.zeros((8, shape[0], shape[1] // 2 + 1), np.complex64)
+    full[..., :cols] = narrow
+    batch = fft.irfft2(narrow.copy(), shape)
+    for s in range(8):
+        np.testing.assert_array_equal(fft.irfft2(narrow[s:s + 1].copy(), shape)[0], batch[s])
+    np.testing.assert_array_equal(fft.irfft2(narrow[2:5].copy(), shape), batch[2:5])
+    np.testing.assert_array_equal(fft.irfft2(full, shape), batch)
+    slices, rows = np.array([0, 3, 3, 7]), np.array([0, 5, 269, 100])
+    out = np.full((8, *shape), np.float32(7))
+    fft.irfft2_rows(narrow.copy(), shape[1], slices, rows, out)
+    np.testing.assert_array_equal(out[slices, rows], batch[slices, rows])
+    kept = np.ones((8, shape[0]), bool)
+    kept[slices, rows] = False
+    assert (out[kept] == 7).all()

@@ -1,4 +1,5 @@
-"""The only pyfftw importer: FFTW plans built once per shape and reused, threads, planner effort."""
+"""The FFT backend, the only pyfftw importer: which library transforms what (FFTW's plans, built once per shape and
+reused, or numpy's pocketfft), threads, planner effort."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import os
 import threading
 import warnings
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 
 # pyFFTW's bundled OpenMP spin-waits between calls by default, costing ~8 ms per slice on two cores
 # (docs/design.md §3); the policy must be set before the library loads.
@@ -96,6 +98,18 @@ def rfftn(volume: np.ndarray) -> np.ndarray:
     return _plan("rfftn", volume, None, axes)(volume).copy()
 
 
+# The frames' 2D inverses go to numpy's pocketfft up to this many samples along each side, and to FFTW's plans
+# beyond. Measured on two cores (8 slices a call, one and two threads): pocketfft took 0.4-1.0x FFTW_ESTIMATE's
+# time at every 7-smooth side from 64 to 960 (0.4-0.6x at 270, 405 and 540: FFTW's estimate plans for factors
+# 3 and 5 are poor), and 0.6-1.7x from 1024 to 1536. Its bits depend neither on the thread count nor on the
+# batch (tests/test_fft.py), and it has no planner whose choice could change them.
+POCKETFFT_LARGEST = 1000
+
+
+def _pocketfft(shape: tuple[int, int]) -> bool:
+    return max(shape) <= POCKETFFT_LARGEST
+
+
 def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
     """Inverse real 2D FFT over the last two axes (normalised by 1/(M_i M_j)), batched over the first.
 
@@ -103,19 +117,67 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
     C < M_j // 2 + 1: the columns C.. are zero (a zero-padded spectrum). The inverse is then two 1D
     passes, along i on the C live columns only, then along j. `spectra` may be overwritten (FFTW's
     inverse real transforms destroy their input).
-    out : (..., M_i, M_j) real array of the spectra's precision, C-contiguous, that FFTW writes into
-        (no copy out of a plan's buffer: at S3's 1080^2 that copy was a fifth of the zoom's time); a new
-        one if None. Returned.
+    out : (..., M_i, M_j) real array of the spectra's precision, C-contiguous, written into straight from the
+        transform (at S3's 1080^2 a copy out of a plan's buffer was a fifth of the zoom's time; a fresh array per
+        call, its pages first touched there, made the S2 frame's transforms 1.7x slower); a new one if None.
+        Returned.
     """
     m_i, m_j = (int(s) for s in shape)
     if out is None:
         out = np.empty((*spectra.shape[:-1], m_j), dtype=np.finfo(spectra.dtype).dtype)
+    if _pocketfft((m_i, m_j)):
+        batch = spectra.reshape(-1, m_i, spectra.shape[-1])
+        _pocket_along_i(batch, m_i * m_j)
+        columns, real = _buffer(batch.shape, batch.dtype), out.reshape(-1, m_i, m_j)
+        _in_parts(lambda part: np.fft.irfft(columns[part], m_j, axis=-1, out=real[part]), len(batch), m_i * m_j)
+        return out
     if spectra.shape[-1] < m_j // 2 + 1:
         return _pruned_plan(spectra.shape, spectra.dtype, m_j)(spectra, out)
     axes = (spectra.ndim - 2, spectra.ndim - 1)
     # every call names its output: a plan keeps the arrays of its last call, so the next one that did
     # not would write into this caller's array
     return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra, output_array=out)
+
+
+def _pocket_along_i(batch: np.ndarray, points: int) -> None:
+    """pocketfft's c2c pass along i (normalised by 1/M_i) of (S, M_i, C) half spectra, into _buffer's array."""
+    columns = _buffer(batch.shape, batch.dtype)
+    _in_parts(lambda part: np.fft.ifft(batch[part], axis=-2, out=columns[part]), len(batch), points)
+
+
+# pocketfft's c2c output, one array per shape (the most recent few): reused, so its pages are touched once
+_buffers: OrderedDict[tuple, np.ndarray] = OrderedDict()
+
+
+def _buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
+    key = (tuple(shape), np.dtype(dtype).str)
+    array = _buffers.get(key)
+    if array is None:
+        array = _buffers[key] = np.empty(shape, dtype=dtype)
+        while len(_buffers) > _MAX_PLANS:
+            _buffers.popitem(last=False)
+    _buffers.move_to_end(key)
+    return array
+
+
+_pool: tuple[int, ThreadPoolExecutor] | None = None  # (the process that made it, the pool): a fork makes another
+
+
+def _in_parts(transform, slices: int, points: int) -> None:
+    """transform(part) over the slices 0..slices-1 split into _threads_for(points) runs, one per thread; numpy's
+    transforms release the GIL, and each slice's transform is the same whichever part it is in."""
+    global _pool
+    threads = min(slices, _threads_for(points))
+    if threads <= 1:
+        transform(slice(0, slices))
+        return
+    if _pool is None or _pool[0] != os.getpid():
+        _pool = (os.getpid(), ThreadPoolExecutor(max(1, THREADS - 1), thread_name_prefix="fdrender-fft"))
+    bounds = [slices * t // threads for t in range(threads + 1)]
+    futures = [_pool[1].submit(transform, slice(lo, hi)) for lo, hi in zip(bounds[1:-1], bounds[2:])]
+    transform(slice(bounds[0], bounds[1]))
+    for future in futures:
+        future.result()
 
 
 def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
@@ -270,8 +332,13 @@ class _RowInverse:
 def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
     """irfft2 of (S, M_i, C) half spectra (zero beyond column C <= M_j // 2 + 1) at the rows (slices[t], rows[t])
     of the (S, M_i, M_j) result only, written into `out` (its other rows are left as they are): a c2c pass along
-    i on the C live columns, then c2r passes along j on the rows asked for, ROWS_PER_CALL at a time. A row's bits
-    are the same whichever rows are asked for with it."""
+    i on the C live columns, then c2r passes along j on the rows asked for (FFTW's ROWS_PER_CALL at a time). A
+    row's bits are the same whichever rows are asked for with it, and (pocketfft's) the same as irfft2's."""
+    slices, rows = np.asarray(slices), np.asarray(rows)
+    if _pocketfft((spectra.shape[1], m_j)):
+        _pocket_along_i(spectra, spectra.shape[1] * m_j)
+        out[slices, rows] = np.fft.irfft(_buffer(spectra.shape, spectra.dtype)[slices, rows], m_j, axis=-1)
+        return out
     key = ("rows-irfft2", tuple(spectra.shape), np.dtype(spectra.dtype).str, m_j, _limit)
     plan = _plans.get(key)
     if plan is None:
@@ -279,5 +346,5 @@ def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndar
         while len(_plans) > _MAX_PLANS:
             _plans.popitem(last=False)
     _plans.move_to_end(key)
-    plan(spectra, np.asarray(slices), np.asarray(rows), out)
+    plan(spectra, slices, rows, out)
     return out
