@@ -92,10 +92,10 @@ def normal_error(prepared, scene: Scene, camera: CameraSpec, field: GaussianBlob
 
     calls = [0]
 
-    def compared(acc, values, rows, cols, weights, gradient=None, k=0.0):
+    def compared(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None):
         calls[0] += 1
         if calls[0] % EVERY:
-            return accumulate(acc, values, rows, cols, weights, gradient, k)
+            return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
         plan = plans[-1]
         fact, (grid_i, grid_j) = plan.fact, plan.grids
         gi = np.arange(rows.start, rows.stop)
@@ -113,7 +113,7 @@ def normal_error(prepared, scene: Scene, camera: CameraSpec, field: GaussianBlob
             angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
             sums[0] += float(np.sum(weight * angle))
             sums[1] += float(np.sum(weight))
-        return accumulate(acc, values, rows, cols, weights, gradient, k)
+        return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
 
     pipeline.plan_view, modes.accumulate = planned, compared
     try:

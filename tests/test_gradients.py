@@ -53,7 +53,7 @@ def captured(volume, option: str, azimuth: float = 30, zoom: float = 2.0):
         plans.append(plan_view(*args, **kwargs))
         return plans[-1]
 
-    def kept(acc, values, rows, cols, weights, gradient=None, k=0.0):
+    def kept(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None):
         plan = plans[-1]
         fact, (grid_i, grid_j) = plan.fact, plan.grids
         point = np.empty(values.shape + (3,))
@@ -64,7 +64,7 @@ def captured(volume, option: str, azimuth: float = 30, zoom: float = 2.0):
         point[..., fact.k] = k
         points.append((point - centre).reshape(-1, 3))
         grads.append(np.moveaxis(np.asarray(gradient, dtype=np.float64), 0, -1).reshape(-1, 3))
-        return accumulate(acc, values, rows, cols, weights, gradient, k)
+        return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
 
     # the intermediate image's samples are what this captures: the warp path, whatever the transfer function
     # (a sharp one composites on the final rays otherwise, renderer/final_rays.py)
@@ -148,10 +148,12 @@ def test_compiled_differences_are_numpys(dtype, p):
                                       (0.3, -0.6), -2.0, k_values, (-1.0, 1.5), (2, 0, 1),
                                       np.array([1.0, 2.0, 0.5]), reference)
         compiled = np.empty((3, h, w), dtype=dtype)
-        kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1, along_ray,
-                                    0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
-                                    1 / np.array([1.0, 2.0, 0.5]), compiled)
+        largest = kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1,
+                                              along_ray, 0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
+                                              1 / np.array([1.0, 2.0, 0.5]), compiled)
         np.testing.assert_array_equal(compiled, reference)
+        # the largest norm, folded in row by row, is the separate pass's, to the bit
+        assert largest == kernels.largest_gradient(reference) > 0
         assert not (reference == 0).all()
         if w == 80:
             zero = (reference == 0).all(axis=0)

@@ -20,7 +20,7 @@ import pyfftw.builders  # noqa: E402
 
 from fdrender.errors import FdrenderWarning  # noqa: E402
 
-# FFTW's plans, their buffers (fft_columns hands out a plan's own output) and thread_limit are the
+# FFTW's plans, their buffers (fft_columns hands out a plan's own output), pocketfft's buffers and thread_limit are the
 # process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
 # (a dask worker with two threads did, silently). One at a time, whatever thread asks.
 ONE_AT_A_TIME = threading.RLock()

@@ -154,30 +154,40 @@ def _power(base, exponent, whole):
     return result
 
 
-@_jit
-def largest_gradient(gradient):
-    """max |gradient| over the window, in float64 (optics.shade's reference for a flat sample). Eight running
-    maxima, one per column modulo 8, then theirs: independent chains the compiler keeps in vector registers
-    (one chain waits on each comparison); the same value, as a maximum is exact in any order."""
-    lanes = np.zeros(8)
-    width = gradient.shape[2]
+@_inline
+def _row_largest(g0, g1, g2, lanes):
+    """Fold one row's squared gradient norms, in float64, into the eight running maxima `lanes`, one per column
+    modulo 8: independent chains the compiler keeps in vector registers (one chain waits on each comparison)."""
+    width = g0.shape[0]
     whole = width - width % 8
-    for i in range(gradient.shape[1]):
-        g0, g1, g2 = gradient[0, i], gradient[1, i], gradient[2, i]
-        for start in range(0, whole, 8):
-            for lane in range(8):
-                j = start + lane
-                d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
-                squared = d0 * d0 + d1 * d1 + d2 * d2
-                lanes[lane] = squared if squared > lanes[lane] else lanes[lane]
-        for j in range(whole, width):
+    for start in range(0, whole, 8):
+        for lane in range(8):
+            j = start + lane
             d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
             squared = d0 * d0 + d1 * d1 + d2 * d2
-            lanes[0] = squared if squared > lanes[0] else lanes[0]
+            lanes[lane] = squared if squared > lanes[lane] else lanes[lane]
+    for j in range(whole, width):
+        d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
+        squared = d0 * d0 + d1 * d1 + d2 * d2
+        lanes[0] = squared if squared > lanes[0] else lanes[0]
+
+
+@_inline
+def _lanes_largest(lanes):
+    """The largest norm of _row_largest's maxima (the same value in any order: a maximum is exact)."""
     largest = 0.0
     for lane in range(8):
         largest = lanes[lane] if lanes[lane] > largest else largest
     return np.sqrt(largest)
+
+
+@_jit
+def largest_gradient(gradient):
+    """max |gradient| over the window, in float64 (optics.shade's reference for a flat sample)."""
+    lanes = np.zeros(8)
+    for i in range(gradient.shape[1]):
+        _row_largest(gradient[0, i], gradient[1, i], gradient[2, i], lanes)
+    return _lanes_largest(lanes)
 
 
 @_inline
@@ -1116,7 +1126,9 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed whole.
     Half-width 4 (the default), along the ray or in the slice alone, reads the planes in place (_differences_8),
     each stencil row a contiguous run, copied only in a row where some window wraps around the period; other
-    half-widths copy the rows into one array for a general loop (_differences_any)."""
+    half-widths copy the rows into one array for a general loop (_differences_any). Returns largest_gradient(out),
+    folded in row by row while the row is in cache (a pass of its own re-read the window: 11 % of S2's compositing
+    thread)."""
     half = len(coefficients)
     mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
     centre = planes[mid]
@@ -1159,6 +1171,7 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     copies = (rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows, rows)
     at_row, at_col = np.empty(17, dtype=np.int64), np.empty(17, dtype=np.int64)
     copied_row, copied_col = np.arange(17), np.zeros(17, dtype=np.int64)
+    lanes = np.zeros(8)
     for a in range(height):
         r = (first_i + a + whole_i[mid]) % m_i
         c = first_j + whole_j[mid]
@@ -1224,6 +1237,8 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
                 _differences_any(wide[s:e + 2 * half], rows[:4 * half, s:e], half, along_ray,
                                  k_values[0 if along_ray else a, s:e], k, lo_, hi_, out_i[s:e], out_j[s:e], out_k[s:e])
             first = chunk
+        _row_largest(out[0, a], out[1, a], out[2, a], lanes)  # a zeroed row (nothing visible) adds nothing
+    return _lanes_largest(lanes)
 
 
 @_inline

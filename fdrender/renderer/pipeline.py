@@ -285,9 +285,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
             if wi.stop > wi.first and wj.stop > wj.first:
                 index = first_index + s
                 taps = _taps(wi.rows, wj.rows)
-                gradient = None
+                gradient, largest = None, None
                 if differ is not None:
-                    gradient = differ.gradient(index, wi, wj, real[s], by_axis, s, taps, gradient_type)
+                    gradient, largest = differ.gradient(index, wi, wj, real[s], by_axis, s, taps, gradient_type)
                 elif gradients:  # one pass per stream, straight into the (3, ...) array
                     gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
                     for axis in range(3):
@@ -302,7 +302,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                             continue
                         weights = 0.0
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
-                                     weights, gradient, positions[index])
+                                 weights, gradient, positions[index], largest)
         if pruning is not None:
             pruning.composited(first_index + len(batch), acc)
         return True
@@ -461,8 +461,9 @@ class _Differences:
             compositor.submit(first, *rest)  # waits for the batch before: nothing reads below first - p any more
             self.ring.drop_before(first - self.half)
 
-    def gradient(self, index: int, wi, wj, real_slice, by_axis, s: int, taps, gradient_type) -> np.ndarray:
-        """The window's world gradient (3, h, w) of slice `index` (s of its batch)."""
+    def gradient(self, index: int, wi, wj, real_slice, by_axis, s: int, taps,
+                 gradient_type) -> tuple[np.ndarray, float]:
+        """The window's world gradient (3, h, w) of slice `index` (s of its batch), and its largest norm."""
         p = self.half
         if self.along_ray:
             planes = tuple(self.ring.plane(index + t) for t in range(-p, p + 1))
@@ -474,11 +475,11 @@ class _Differences:
         rows = slice(index, index + 2 * p + 1)
         whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
         # compiled always: numpy's reference (gradients.difference_gradient) gathers every stencil sample by index
-        modes.compiled_kernels().difference_gradient(
+        largest = modes.compiled_kernels().difference_gradient(
             planes, whole_i, whole_j, wi.first, wj.first, self.m[0], self.m[1], self.coefficients, self.scale[0],
             self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k, k_values,
             float(self.visible[0]), float(self.visible[1]), self.axes, self.inverse_spacing, out)
-        return out
+        return out, largest
 
 
 def gradient_option(scene: Scene, plan: ViewPlan) -> str | None:

@@ -50,6 +50,7 @@ class Accumulator:
     hit_gradient: np.ndarray | None = None
     compiled: bool | None = None
     bracket: object | None = None  # a mode's own state where its slice pass only brackets each pixel (iso)
+    largest: float | None = None  # while a window is accumulated: max |gradient| over it, where its maker had it
 
 
 class Mode:
@@ -150,16 +151,22 @@ def new_accumulator(mode: str, shape: tuple[int, int], dtype, sampling_distance:
 
 
 def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, weights,
-               gradient: np.ndarray | None = None, k: float = 0.0) -> None:
+               gradient: np.ndarray | None = None, k: float = 0.0, largest: float | None = None) -> None:
     """Add one slice's samples `values` at intermediate pixels [rows, cols].
 
     weights : the share of a sample's interval each ray spends in the box (1 inside; less where the
     ray enters or leaves), a scalar or an array of the values' shape.
     gradient : (3, ...) world gradient of the samples, where shading, gradient-weighted opacity or the
-    iso mode need it. k : the slice's position along k (iso).
+    iso mode need it. k : the slice's position along k (iso). largest : max |gradient| over the window, in float64
+    (kernels.largest_gradient's value), where the gradients' maker computed it: shading's reference for a flat
+    sample, which the mode otherwise computes from the gradient.
     """
     path = np.asarray(weights, dtype=values.dtype) * values.dtype.type(acc.sampling_distance)
-    MODES[acc.mode].accumulate(acc, values, rows, cols, path, gradient, k)
+    acc.largest = largest
+    try:
+        MODES[acc.mode].accumulate(acc, values, rows, cols, path, gradient, k)
+    finally:
+        acc.largest = None
 
 
 def finished(acc: Accumulator, region: tuple[slice, slice]) -> bool:
