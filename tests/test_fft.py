@@ -119,3 +119,18 @@ def test_pocketfft_bits_do_not_depend_on_the_batch_the_rows_or_the_narrow_form()
     kept = np.ones((8, shape[0]), bool)
     kept[slices, rows] = False
     assert (out[kept] == 7).all()
+
+
+def test_irfft2_refuses_an_out_it_could_not_write_into():
+    """An out of the wrong shape or type, or not C-contiguous, is refused (a reshaped copy would take the
+    result and lose it), with either library."""
+    spectra = np.zeros((2, 20, 16), np.complex64)
+    for largest in (0, fft.POCKETFFT_LARGEST):
+        for out in (np.zeros((2, 6, 20, 30), np.float32)[:, 0], np.zeros((2, 20, 30)),
+                    np.zeros((3, 20, 30), np.float32)):
+            with pytest.raises(ValueError, match="irfft2's out must be C-contiguous float32 of shape"):
+                previous, fft.POCKETFFT_LARGEST = fft.POCKETFFT_LARGEST, largest
+                try:
+                    fft.irfft2(spectra, (20, 30), out=out)
+                finally:
+                    fft.POCKETFFT_LARGEST = previous

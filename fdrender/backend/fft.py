@@ -8,7 +8,7 @@ import os
 import threading
 import warnings
 from collections import OrderedDict
-from concurrent.futures import ThreadPoolExecutor
+import concurrent.futures
 
 # pyFFTW's bundled OpenMP spin-waits between calls by default, costing ~8 ms per slice on two cores
 # (docs/design.md §3); the policy must be set before the library loads.
@@ -123,12 +123,16 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
         Returned.
     """
     m_i, m_j = (int(s) for s in shape)
+    real_type = np.finfo(spectra.dtype).dtype
     if out is None:
-        out = np.empty((*spectra.shape[:-1], m_j), dtype=np.finfo(spectra.dtype).dtype)
+        out = np.empty((*spectra.shape[:-1], m_j), dtype=real_type)
+    elif out.shape != (*spectra.shape[:-1], m_j) or out.dtype != real_type or not out.flags.c_contiguous:
+        # as FFTW's plans refuse them: a reshaped copy of such an array would take the result and lose it
+        raise ValueError(f"irfft2's out must be C-contiguous {real_type} of shape {(*spectra.shape[:-1], m_j)} "
+                         f"(got {out.dtype} of shape {out.shape}, C-contiguous: {out.flags.c_contiguous})")
     if _pocketfft((m_i, m_j)):
         batch = spectra.reshape(-1, m_i, spectra.shape[-1])
-        _pocket_along_i(batch, m_i * m_j)
-        columns, real = _buffer(batch.shape, batch.dtype), out.reshape(-1, m_i, m_j)
+        columns, real = _pocket_along_i(batch, m_i * m_j), out.reshape(-1, m_i, m_j)
         _in_parts(lambda part: np.fft.irfft(columns[part], m_j, axis=-1, out=real[part]), len(batch), m_i * m_j)
         return out
     if spectra.shape[-1] < m_j // 2 + 1:
@@ -139,10 +143,12 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
     return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra, output_array=out)
 
 
-def _pocket_along_i(batch: np.ndarray, points: int) -> None:
-    """pocketfft's c2c pass along i (normalised by 1/M_i) of (S, M_i, C) half spectra, into _buffer's array."""
+def _pocket_along_i(batch: np.ndarray, points: int) -> np.ndarray:
+    """pocketfft's c2c pass along i (normalised by 1/M_i) of (S, M_i, C) half spectra, into a kept buffer
+    (returned; overwritten by the next call of that shape)."""
     columns = _buffer(batch.shape, batch.dtype)
     _in_parts(lambda part: np.fft.ifft(batch[part], axis=-2, out=columns[part]), len(batch), points)
+    return columns
 
 
 # pocketfft's c2c output, one array per shape (the most recent few): reused, so its pages are touched once
@@ -160,7 +166,8 @@ def _buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
     return array
 
 
-_pool: tuple[int, ThreadPoolExecutor] | None = None  # (the process that made it, the pool): a fork makes another
+# (the process that made it, the pool): a fork makes another
+_pool: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
 
 
 def _in_parts(transform, slices: int, points: int) -> None:
@@ -172,10 +179,14 @@ def _in_parts(transform, slices: int, points: int) -> None:
         transform(slice(0, slices))
         return
     if _pool is None or _pool[0] != os.getpid():
-        _pool = (os.getpid(), ThreadPoolExecutor(max(1, THREADS - 1), thread_name_prefix="fdrender-fft"))
+        workers = concurrent.futures.ThreadPoolExecutor(max(1, THREADS - 1), thread_name_prefix="fdrender-fft")
+        _pool = (os.getpid(), workers)
     bounds = [slices * t // threads for t in range(threads + 1)]
     futures = [_pool[1].submit(transform, slice(lo, hi)) for lo, hi in zip(bounds[1:-1], bounds[2:])]
-    transform(slice(bounds[0], bounds[1]))
+    try:
+        transform(slice(bounds[0], bounds[1]))
+    finally:  # every part done before the caller goes on, even past an error: they write its arrays
+        concurrent.futures.wait(futures)
     for future in futures:
         future.result()
 
@@ -212,8 +223,8 @@ _limit: int | None = None  # thread_limit's, while one is in force
 
 @contextlib.contextmanager
 def thread_limit(threads: int):
-    """At most `threads` FFTW threads for the transforms inside (plans are kept per thread count): a frame
-    that composites in a thread of its own leaves that thread a core (pipeline._Compositor)."""
+    """At most `threads` threads for the transforms inside, FFTW's (its plans are kept per thread count) and
+    pocketfft's: a frame that composites in a thread of its own leaves that thread a core (pipeline._Compositor)."""
     global _limit
     previous, _limit = _limit, max(1, int(threads))
     try:
@@ -336,8 +347,8 @@ def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndar
     row's bits are the same whichever rows are asked for with it, and (pocketfft's) the same as irfft2's."""
     slices, rows = np.asarray(slices), np.asarray(rows)
     if _pocketfft((spectra.shape[1], m_j)):
-        _pocket_along_i(spectra, spectra.shape[1] * m_j)
-        out[slices, rows] = np.fft.irfft(_buffer(spectra.shape, spectra.dtype)[slices, rows], m_j, axis=-1)
+        columns = _pocket_along_i(spectra, spectra.shape[1] * m_j)
+        out[slices, rows] = np.fft.irfft(columns[slices, rows], m_j, axis=-1)
         return out
     key = ("rows-irfft2", tuple(spectra.shape), np.dtype(spectra.dtype).str, m_j, _limit)
     plan = _plans.get(key)

@@ -24,10 +24,12 @@ class SpatialFilter(Method):
         self.name, self.summary = name or filter, SUMMARIES[filter]
 
     def prepare(self, volume, spec, precision):
+        from fdrender.backend import fft  # noqa: PLC0415
         from fdrender.renderer import spectrum  # noqa: PLC0415
 
-        extended, offset = spectrum.preprocess(np.asarray(volume, dtype=precision), spec.boundary, spec.pad_value,
-                                               window=spec.window, window_alpha=spec.window_alpha)
+        with fft.ONE_AT_A_TIME:  # a window is applied through the FFTs' plans and buffers, the process's
+            extended, offset = spectrum.preprocess(np.asarray(volume, dtype=precision), spec.boundary,
+                                                   spec.pad_value, window=spec.window, window_alpha=spec.window_alpha)
         return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), self.filter),
                                     padded_shape=extended.shape, offset=offset, shape=volume.shape)
 
