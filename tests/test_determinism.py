@@ -107,6 +107,59 @@ def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatc
         np.testing.assert_array_equal(frames[0].aovs[name], frames[1].aovs[name])
 
 
+@pytest.mark.filterwarnings("ignore:.*ignored with render.mode")
+@pytest.mark.parametrize("overrides", [[], ["render.shading=true"], ["render.shading=true", 'render.gradients="slice"']])
+def test_windows_composited_in_pieces_give_the_same_bits(overrides, monkeypatch):
+    """The compiled kernels composite a window in two pieces of rows that the frame's own thread may take while it
+    waits (modes.in_parts; the difference gradients too): frames of the default scene, unshaded and shaded with
+    either kind of gradient, are bit-identical in one piece or in two, whoever runs which."""
+    scene = load_scene(DEFAULT_SCENE, ["camera.zoom=2", *overrides])
+    prepared = prepare(scene, volume.load_volume(scene.volume))
+    monkeypatch.setattr(modes, "kernels_pay", lambda acc, samples: True)
+    frames = []
+    for rows in (10**9, 2):  # never split, and every window of two rows or more
+        monkeypatch.setattr(modes, "SHARED_ROWS", rows)
+        frames.append(pipeline.render_frame(prepared, scene, scene.frame_camera(0)))
+    np.testing.assert_array_equal(frames[0].rgba, frames[1].rgba)
+    assert frames[0].rgba[..., 3].max() > 0.1
+
+
+def test_a_waiting_caller_takes_the_workers_pieces_and_errors_come_back():
+    """_Compositor: while the caller waits for a batch, it runs the pieces the worker offers (here the worker's own
+    piece waits until the offered one has run, in another thread: the caller's); an error in a piece is raised by
+    the caller's next wait, and no piece stays offered."""
+    import threading
+
+    ran = {}
+
+    def batch(fail):
+        offered_done = threading.Event()
+
+        def mine():
+            assert offered_done.wait(10), "the waiting caller did not take the offered piece"
+            ran["mine"] = threading.current_thread().name
+
+        def offered():
+            ran["offered"] = threading.current_thread().name
+            offered_done.set()
+            if fail:
+                raise ValueError("a piece failed")
+
+        modes.in_parts(mine, offered)
+        return True
+
+    caller = threading.current_thread().name
+    with pipeline._Compositor(batch) as compositor:
+        compositor.submit(False)
+        compositor.submit(True)  # waits for the first batch, taking its offered piece
+        assert ran == {"mine": ran["mine"], "offered": caller} and ran["mine"] != caller
+        with pytest.raises(ValueError, match="a piece failed"):
+            compositor._wait()
+        assert not compositor._offered
+    modes.in_parts(lambda: ran.update(alone=1), lambda: ran.update(alone=2))  # outside a compositor: in order
+    assert ran["alone"] == 2
+
+
 def test_blas_thread_limit_caps_and_never_raises_the_count():
     """blas_thread_limit(1) sets BLAS to one thread and restores the count after; inside deterministic mode a higher
     limit never raises the one thread."""

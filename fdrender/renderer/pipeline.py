@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import math
+import threading
 import warnings
 from dataclasses import dataclass, field
 from typing import Callable
@@ -363,18 +365,22 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 
 class _Compositor:
     """Composites batches in one worker thread while the caller makes the next batch: the kernels, numpy's
-    ufuncs, FFTW and BLAS all release the GIL, so compositing overlaps the FFTs on the second core.
+    ufuncs, the FFTs and BLAS all release the GIL, so compositing overlaps the FFTs on the second core.
 
     Batches are composited in submission order, one at a time, and each decides on the accumulator as the
     previous ones left it whether the image is finished, so the image is the same bits as compositing in
     line. At most one batch waits while the next is made (slab_costs counts two batches of zoomed slices);
-    the caller stops making batches once `finished`, at most one batch late.
+    the caller stops making batches once `finished`, at most one batch late. A caller that waits for the
+    worker takes the pieces of its windows' work the worker offers (modes.in_parts: other rows of the same
+    window), so both cores composite while the worker is the slower.
     """
 
     def __init__(self, composite_batch: Callable[..., bool]):
         self._composite_batch = composite_batch
         self._pending: concurrent.futures.Future | None = None
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fdrender-composite")
+        self._offered: collections.deque[_Piece] = collections.deque()  # pieces the waiting caller may take
+        self._changed = threading.Condition()  # a piece offered, or the pending batch done
         self.finished = False
         self.idle = True
 
@@ -384,15 +390,58 @@ class _Compositor:
         self._wait()
         if not self.finished:
             self._pending = self._executor.submit(self._run, batch)
+            self._pending.add_done_callback(lambda _: self._notify())
 
     def _run(self, batch) -> None:
-        if not self._composite_batch(*batch):
-            self.finished = True
+        modes._sharing.offer = self._offer
+        try:
+            if not self._composite_batch(*batch):
+                self.finished = True
+        finally:
+            modes._sharing.offer = None
+
+    def _offer(self, parts) -> None:
+        """In the worker: run the first part, and the others unless the waiting caller took them first."""
+        pieces = [_Piece(part) for part in parts[1:]]
+        with self._changed:
+            self._offered.extend(pieces)
+            self._changed.notify_all()
+        try:
+            parts[0]()
+        finally:
+            for piece in pieces:
+                if piece.take():
+                    piece.run()
+            with self._changed:  # none stays offered: the caller must not find a piece of a finished call
+                for piece in pieces:
+                    if piece in self._offered:
+                        self._offered.remove(piece)
+            for piece in pieces:
+                piece.wait()
+        for piece in pieces:
+            piece.reraise()
+
+    def _notify(self) -> None:
+        with self._changed:
+            self._changed.notify_all()
 
     def _wait(self) -> None:
-        if self._pending is not None:
-            pending, self._pending = self._pending, None
-            pending.result()  # re-raises the worker's error here
+        """Until the pending batch is done, taking the pieces the worker offers meanwhile."""
+        pending = self._pending
+        if pending is None:
+            return
+        self._pending = None
+        while True:
+            with self._changed:
+                while not self._offered and not pending.done():
+                    self._changed.wait()
+                piece = self._offered.popleft() if self._offered else None
+            if piece is not None:
+                if piece.take():
+                    piece.run()
+            elif pending.done():
+                break
+        pending.result()  # re-raises the worker's error here
 
     def __enter__(self) -> _Compositor:
         return self
@@ -403,6 +452,34 @@ class _Compositor:
                 self._wait()
         finally:
             self._executor.shutdown(wait=True, cancel_futures=True)
+
+
+class _Piece:
+    """One piece of a window's work that the worker offers: run once, by whichever thread takes it first."""
+
+    def __init__(self, part: Callable[[], None]):
+        self._part = part
+        self._taken = threading.Lock()
+        self._done = threading.Event()
+        self._error: BaseException | None = None
+
+    def take(self) -> bool:
+        return self._taken.acquire(blocking=False)
+
+    def run(self) -> None:
+        try:
+            self._part()
+        except BaseException as err:  # noqa: BLE001 - handed to the worker, which re-raises it
+            self._error = err
+        finally:
+            self._done.set()
+
+    def wait(self) -> None:
+        self._done.wait()
+
+    def reraise(self) -> None:
+        if self._error is not None:
+            raise self._error
 
 
 class _Differences:
@@ -475,11 +552,18 @@ class _Differences:
         rows = slice(index, index + 2 * p + 1)
         whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
         # compiled always: numpy's reference (gradients.difference_gradient) gathers every stencil sample by index
-        largest = modes.compiled_kernels().difference_gradient(
-            planes, whole_i, whole_j, wi.first, wj.first, self.m[0], self.m[1], self.coefficients, self.scale[0],
-            self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k, k_values,
-            float(self.visible[0]), float(self.visible[1]), self.axes, self.inverse_spacing, out)
-        return out, largest
+        largest = [0.0, 0.0]
+
+        def rows_of(part: int, piece: slice) -> None:  # the window's rows `piece`, and their largest norm
+            largest[part] = modes.compiled_kernels().difference_gradient(
+                planes, whole_i, whole_j, wi.first + piece.start, wj.first, self.m[0], self.m[1], self.coefficients,
+                self.scale[0], self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k,
+                k_values if self.along_ray else k_values[piece], float(self.visible[0]), float(self.visible[1]),
+                self.axes, self.inverse_spacing, out[:, piece])
+
+        modes.in_parts(*(lambda part=part, piece=piece: rows_of(part, piece)
+                         for part, piece in enumerate(modes.row_halves(out.shape[1]))))
+        return out, max(largest)
 
 
 def gradient_option(scene: Scene, plan: ViewPlan) -> str | None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+import threading
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -167,6 +168,33 @@ def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, w
         MODES[acc.mode].accumulate(acc, values, rows, cols, path, gradient, k)
     finally:
         acc.largest = None
+
+
+# the compositing thread's way to share a window's work (pipeline._Compositor sets `offer` in that thread)
+_sharing = threading.local()
+
+# Windows of fewer rows are composited in one piece: splitting costs a few microseconds a call.
+SHARED_ROWS = 32
+
+
+def in_parts(*parts) -> None:
+    """Run the callables `parts`, independent pieces of one window's work (disjoint rows of the image): in this
+    thread, or where it is the compositing thread of a frame whose own thread waits for it, the later pieces
+    by whichever of the two is free first (pipeline._Compositor). Each ray's operations are the same whichever
+    thread runs its piece, so are the bits."""
+    offer = getattr(_sharing, "offer", None)
+    if offer is None:
+        for part in parts:
+            part()
+        return
+    offer(parts)
+
+
+def row_halves(height: int) -> list[slice]:
+    """A window's rows in two pieces for in_parts, or in one below SHARED_ROWS."""
+    if height < SHARED_ROWS:
+        return [slice(0, height)]
+    return [slice(0, height // 2), slice(height // 2, height)]
 
 
 def finished(acc: Accumulator, region: tuple[slice, slice]) -> bool:

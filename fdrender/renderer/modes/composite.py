@@ -156,8 +156,14 @@ def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: sl
                  table.nodes.reshape(-1), table.beta, table.log2, table.exp2, table.visible_lo,
                  table.visible_hi, dtype(optics.TRANSMITTANCE_FLOOR))
     lights = acc.lights
+    pieces = modes.row_halves(values.shape[0])
+
+    def rows_of(piece: slice, *shaded) -> tuple:  # the arguments for the window's rows `piece`
+        return (*arguments[:2], top + piece.start, left, values[piece], path if uniform else path[piece],
+                *arguments[6:], *shaded)
+
     if lights is None:
-        kernels.composite_table(*arguments)
+        modes.in_parts(*(lambda piece=piece: kernels.composite_table(*rows_of(piece)) for piece in pieces))
         return
     gradient = np.ascontiguousarray(gradient)
     largest = kernels.largest_gradient(gradient) if acc.largest is None else acc.largest
@@ -165,10 +171,11 @@ def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: sl
     shininess = float(lights.shininess)
     with np.errstate(divide="ignore"):
         zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
-    kernels.composite_table_shaded(*arguments, gradient, flat_below, lights.eye, lights.directions, lights.colors,
-                                   lights.halfway, float(lights.ambient), float(lights.diffuse),
-                                   float(lights.specular), shininess, shininess.is_integer() and 0 <= shininess <= 2**16,
-                                   float(zero_glint))
+    lighting = (flat_below, lights.eye, lights.directions, lights.colors, lights.halfway, float(lights.ambient),
+                float(lights.diffuse), float(lights.specular), shininess,
+                shininess.is_integer() and 0 <= shininess <= 2**16, float(zero_glint))
+    modes.in_parts(*(lambda piece=piece: kernels.composite_table_shaded(*rows_of(piece, gradient[:, piece], *lighting))
+                     for piece in pieces))
 
 
 def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
