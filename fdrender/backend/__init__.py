@@ -1,1 +1,2 @@
-"""Numerical backends: FFTW plans and threads (fft), and the settings that make renders bit-reproducible."""
+"""Numerical backends: the FFTs (fft), the worker threads of split work (parallel), and the settings that make
+renders bit-reproducible (determinism)."""

@@ -8,7 +8,6 @@ import os
 import threading
 import warnings
 from collections import OrderedDict
-import concurrent.futures
 
 # pyFFTW's bundled OpenMP spin-waits between calls by default, costing ~8 ms per slice on two cores
 # (docs/design.md §3); the policy must be set before the library loads.
@@ -18,6 +17,7 @@ import numpy as np  # noqa: E402
 import pyfftw  # noqa: E402
 import pyfftw.builders  # noqa: E402
 
+from fdrender.backend import parallel  # noqa: E402
 from fdrender.errors import FdrenderWarning  # noqa: E402
 
 # FFTW's plans, their buffers (fft_columns hands out a plan's own output), pocketfft's buffers and thread_limit are the
@@ -166,29 +166,10 @@ def _buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
     return array
 
 
-# (the process that made it, the pool): a fork makes another
-_pool: tuple[int, concurrent.futures.ThreadPoolExecutor] | None = None
-
-
 def _in_parts(transform, slices: int, points: int) -> None:
-    """transform(part) over the slices 0..slices-1 split into _threads_for(points) runs, one per thread; numpy's
+    """transform(part) over the slices 0..slices-1 in _threads_for(points) threads (parallel.split): numpy's
     transforms release the GIL, and each slice's transform is the same whichever part it is in."""
-    global _pool
-    threads = min(slices, _threads_for(points))
-    if threads <= 1:
-        transform(slice(0, slices))
-        return
-    if _pool is None or _pool[0] != os.getpid():
-        workers = concurrent.futures.ThreadPoolExecutor(max(1, THREADS - 1), thread_name_prefix="fdrender-fft")
-        _pool = (os.getpid(), workers)
-    bounds = [slices * t // threads for t in range(threads + 1)]
-    futures = [_pool[1].submit(transform, slice(lo, hi)) for lo, hi in zip(bounds[1:-1], bounds[2:])]
-    try:
-        transform(slice(bounds[0], bounds[1]))
-    finally:  # every part done before the caller goes on, even past an error: they write its arrays
-        concurrent.futures.wait(futures)
-    for future in futures:
-        future.result()
+    parallel.split(transform, slices, _threads_for(points))
 
 
 def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:

@@ -97,10 +97,18 @@ def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str =
 
     Returns (C, H, W) in the channels' dtype.
     """
+    from fdrender.backend import fft, parallel  # noqa: PLC0415 - with the first frame, not when a scene is read
+
     out = np.empty((channels.shape[0],) + rows.shape, dtype=channels.dtype)
     sample = FILTERS[filter].sample
-    for c, image in enumerate(channels):
-        out[c] = sample(image, rows, cols)
+
+    def channels_of(part: slice) -> None:
+        for c in range(part.start, part.stop):
+            out[c] = sample(channels[c], rows, cols)
+
+    # a channel per thread (scipy.ndimage releases the GIL; S2's four channels took 0.22 s alone, 0.14 s on two):
+    # the warp comes once compositing is done, so every core is free
+    parallel.split(channels_of, channels.shape[0], fft.THREADS)
     return out
 
 
