@@ -253,7 +253,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                        view.slice_windows(grid_j, fact.slope[1], positions, cells, plan.k_ref, bounds[1]), strict=True))
     # the clip planes' k interval on each intermediate ray: the samples' weights are cut to it
     spans = None if region is None else view.plane_spans(region, fact, plan.grids, plan.k_ref)
-    bracketing = acc.bracket is not None  # iso's slice pass cuts each pixel's ray itself
+    bracketing = acc.bracket is not None  # iso's slice pass and the final rays cut each pixel's ray themselves
     total = len(positions)
     # as many slices per pass over the spectrum as the budget holds (up to view.SLAB_BYTES); the images
     # do not depend on it
@@ -294,15 +294,16 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                     gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
                     for axis in range(3):
                         np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
-                weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
-                if spans is not None:
-                    window = (slice(wi.first, wi.stop), slice(wj.first, wj.stop))
-                    weights = view.clipped_weights(weights, cells[index], plan.dk, wi.inside, wj.inside,
-                                                   spans[0][window], spans[1][window])
-                    if weights is None:  # the planes keep nothing of this slice's samples
-                        if not bracketing:
+                if bracketing:  # the final rays and iso's bracket weigh each pixel's own ray: these go unread
+                    weights = 0.0
+                else:
+                    weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
+                    if spans is not None:
+                        window = (slice(wi.first, wi.stop), slice(wj.first, wj.stop))
+                        weights = view.clipped_weights(weights, cells[index], plan.dk, wi.inside, wj.inside,
+                                                       spans[0][window], spans[1][window])
+                        if weights is None:  # the planes keep nothing of this slice's samples
                             continue
-                        weights = 0.0
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
                                  weights, gradient, positions[index], largest)
         if pruning is not None:
