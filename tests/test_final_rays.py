@@ -66,7 +66,8 @@ def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
     transmittance[8] = 0
     out, weights = np.empty((2, count)), np.empty(count)
     kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out,
-                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, False, out, weights)
+                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, False, out, weights,
+                           count, 0, count)
     a, b = rows - top, cols - left
     kept = slice(0, 7)
     np.testing.assert_allclose(out[0, kept], cubic(a, b)[kept], rtol=0, atol=1e-12)
@@ -101,7 +102,7 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
             out, weights = np.empty((4, count), dtype=np.float32), np.empty(count, dtype=np.float32)
             kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in,
                                    k_out, 2.0, 3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan),
-                                   *visible, bounded, out, weights)
+                                   *visible, bounded, out, weights, count, 0, count)
             results[bounded] = out, weights
         (exact, weights), (bounded, bounded_weights) = results[False], results[True]
         np.testing.assert_array_equal(bounded_weights, weights)
@@ -112,6 +113,33 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
         assert np.all(below | above)
         assert np.all(exact[0][differ][below] < lo) and np.all(exact[0][differ][above] > hi)
         assert differ.sum() > count / 20, (visible, differ.sum())  # measured 210 to 357 of the 4000
+
+
+def test_a_band_of_columns_samples_its_rays_as_the_whole_rows_do():
+    """Rays in image rows 13 wide, sampled in columns 4 .. 9 only: out and weights hold those columns, row by row,
+    with the same values and weights as where whole rows are sampled."""
+    rng = np.random.default_rng(5)
+    channels = np.ascontiguousarray(rng.normal(size=(4, 12, 15)), dtype=np.float32)
+    height, width = 6, 13
+    rows, cols = rng.uniform(-1, 13, height * width), rng.uniform(-1, 16, height * width)
+    count = rows.size
+    first_i, first_j = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+    weights_i, weights_j = np.empty((count, 4)), np.empty((count, 4))
+    kernels.lagrange_weights(rows, 4, first_i, weights_i)
+    kernels.lagrange_weights(cols, 4, first_j, weights_j)
+    k_in, k_out = rng.uniform(1, 3, count), rng.uniform(2, 4, count)
+    results = []
+    for col0, col1 in ((0, width), (4, 10)):
+        out = np.full((4, height * (col1 - col0)), np.nan, dtype=np.float32)
+        weights = np.full(height * (col1 - col0), np.nan, dtype=np.float32)
+        kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, 2.0,
+                               3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan), -0.5, 0.5, True,
+                               out, weights, width, col0, col1)
+        results.append((out.reshape(4, height, -1), weights.reshape(height, -1)))
+    (whole, whole_weights), (band, band_weights) = results
+    np.testing.assert_array_equal(band, whole[:, :, 4:10])
+    np.testing.assert_array_equal(band_weights, whole_weights[:, 4:10])
+    assert np.count_nonzero(band_weights) > 10 and not np.isnan(band).any()
 
 
 def test_a_rounding_of_the_interpolant_is_inside_the_bound():
@@ -136,13 +164,13 @@ def test_a_rounding_of_the_interpolant_is_inside_the_bound():
         out, weights = np.empty((4, 1), np.float32), np.empty(1, np.float32)
         kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, np.array([-10.0]),
                                np.array([10.0]), 2.0, 3.0, 1.0, np.ones(1, np.float32), np.full(1, np.nan), lo, np.inf,
-                               bounded, out, weights)
+                               bounded, out, weights, 1, 0, 1)
         assert float(out[0, 0]) > lo and np.all(out[1:, 0] == 1), (bounded, out[:, 0])
 
 
-def test_the_point_rules_bounds_and_row_bands_change_no_bit_of_a_frame(blobs, monkeypatch):
+def test_the_point_rules_bounds_and_bands_change_no_bit_of_a_frame(blobs, monkeypatch):
     """A point-sampled frame on the final rays, shaded and not, raised from zoom 0.75 and at zoom 1.5: the same
-    bits as when every ray of every row is interpolated. Also where the transfer function's points are not nodes of
+    bits as when every ray of every row and column is interpolated. Also where the transfer function's points are not nodes of
     its classification table, whose linear pieces then give opacity a little beyond the points (the bounds are the
     table's): a peak of half-width 0.0201234567 over blobs that stay above 0.476, just below it."""
     field, _ = blobs
@@ -169,7 +197,8 @@ def test_the_point_rules_bounds_and_row_bands_change_no_bit_of_a_frame(blobs, mo
             return compiled.sample_on_rays(*arguments[:18], False, *arguments[19:])
 
     monkeypatch.setattr(final_rays.modes, "compiled_kernels", Unbounded)
-    monkeypatch.setattr(final_rays.FinalRays, "band", lambda self, c0, c1: (0, self.row_in.size))
+    monkeypatch.setattr(final_rays.FinalRays, "band", lambda self, c0, c1: (slice(0, self.row_in.size),
+                                                                              slice(0, self.col_in.size)))
     for (name, tf, shading, zoom), frame in frames.items():
         scene = scene_for(tf, shading=shading)
         camera = low if zoom == low.zoom else CAMERA

@@ -164,16 +164,21 @@ class FinalRays:
     first_j: np.ndarray
     weights_i: np.ndarray
     weights_j: np.ndarray
-    # per image row: the least k_in and the largest k_out of its rays that keep some of their path (inf, -inf
-    # where none does), so that a slice's cell [c0, c1] is kept only by rays of the rows where row_in < c1 and
-    # row_out > c0
+    # per image row and per image column: the least k_in and the largest k_out of its rays that keep some of their
+    # path (inf, -inf where none does), so that a slice's cell [c0, c1] is kept only by rays of the rows where
+    # row_in < c1 and row_out > c0, and of the columns where col_in < c1 and col_out > c0
     row_in: np.ndarray
     row_out: np.ndarray
+    col_in: np.ndarray
+    col_out: np.ndarray
 
-    def band(self, c0: float, c1: float) -> tuple[int, int]:
-        """The image rows [first, stop) outside which no ray keeps any of the cell [c0, c1]."""
-        reached = np.flatnonzero((self.row_in < c1) & (self.row_out > c0))
-        return (int(reached[0]), int(reached[-1]) + 1) if reached.size else (0, 0)
+    def band(self, c0: float, c1: float) -> tuple[slice, slice]:
+        """The image rows and columns outside which no ray keeps any of the cell [c0, c1] (empty where none does)."""
+        spans = []
+        for lo, hi in ((self.row_in, self.row_out), (self.col_in, self.col_out)):
+            reached = np.flatnonzero((lo < c1) & (hi > c0))
+            spans.append(slice(int(reached[0]), int(reached[-1]) + 1) if reached.size else slice(0, 0))
+        return spans[0], spans[1]
 
 
 def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool) -> FinalRays:
@@ -197,13 +202,13 @@ def start(acc: modes.Accumulator, prepared, scene: Scene, plan, gradients: bool)
         kernels.lagrange_weights(positions, ORDER, first, weights)
         stencils += [first, weights]
     keeps = k_in < k_out
-    row_in = np.where(keeps, k_in, np.inf).min(axis=1)
-    row_out = np.where(keeps, k_out, -np.inf).max(axis=1)
+    kept_in, kept_out = np.where(keeps, k_in, np.inf), np.where(keeps, k_out, -np.inf)
     return FinalRays(image=image, rows=rows, cols=cols, first_i=stencils[0], weights_i=stencils[1],
                      first_j=stencils[2], weights_j=stencils[3],
                      k_in=np.ascontiguousarray(k_in.ravel(), dtype=np.float64),
                      k_out=np.ascontiguousarray(k_out.ravel(), dtype=np.float64), cells=cells, dk=float(plan.dk),
-                     shaded=gradients, visible=_visible(scene, acc), row_in=row_in, row_out=row_out)
+                     shaded=gradients, visible=_visible(scene, acc), row_in=kept_in.min(axis=1),
+                     row_out=kept_out.max(axis=1), col_in=kept_in.min(axis=0), col_out=kept_out.max(axis=0))
 
 
 def _visible(scene: Scene, acc: modes.Accumulator) -> tuple[float, float]:
@@ -222,29 +227,30 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     top, left = rows.start or 0, cols.start or 0
     c0, c1 = state.cells[float(k)]
     height, width = image.transmittance.shape
-    # the point rule composites only the rows whose rays keep some of the cell: the others would add nothing. The
-    # pre-integrated rule composites every ray, as each sample becomes its ray's previous one, kept or not.
-    first, stop = state.band(c0, c1) if image.value is None else (0, height)
-    if stop <= first:
+    # the point rule composites only the rows and columns whose rays keep some of the cell: the others would add
+    # nothing (on a box seen at an angle, about half of a frame's rays in each slice). The pre-integrated rule
+    # composites every ray, as each sample becomes its ray's previous one, kept or not.
+    band, columns = state.band(c0, c1) if image.value is None else (slice(0, height), slice(0, width))
+    first, stop = band.start, band.stop
+    if stop <= first or columns.stop <= columns.start:
         return
     stack = values[None] if gradient is None or not state.shaded else np.concatenate(
         [values[None], np.asarray(gradient, dtype=values.dtype)])
     stack = np.ascontiguousarray(stack)
     pixels = slice(first * width, stop * width)
-    count = (stop - first) * width
+    count = (stop - first) * (columns.stop - columns.start)
     out = np.empty((stack.shape[0], count), dtype=values.dtype)
     weights = np.empty(count, dtype=values.dtype)
     previous = (image.value.reshape(-1)[pixels] if image.value is not None
-                else np.full(count, np.nan, dtype=values.dtype))
+                else np.full((stop - first) * width, np.nan, dtype=values.dtype))
     modes.compiled_kernels().sample_on_rays(
         stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
         state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
         state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous, *state.visible,
-        image.value is None, out, weights)
-    shape = (stop - first, width)
+        image.value is None, out, weights, width, columns.start, columns.stop)
+    shape = (stop - first, columns.stop - columns.start)
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
-    modes.accumulate(image, out[0].reshape(shape), slice(first, stop), slice(0, width), weights.reshape(shape),
-                     sampled_gradient, k)
+    modes.accumulate(image, out[0].reshape(shape), band, columns, weights.reshape(shape), sampled_gradient, k)
 
 
 def finished(state: FinalRays, opaque: float) -> bool:

@@ -1295,7 +1295,7 @@ def _block_ranges(value, lo, hi):
 
 @_jit
 def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
-                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights):
+                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights, width, col0, col1):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
     it), and its value there is the Lagrange interpolant through order x order window samples around it
@@ -1311,7 +1311,11 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     window, in blocks whose samples' range, widened by the stencil's largest sum of |weights| (the interpolant's
     reach beyond them), misses [visible_lo, visible_hi], is not interpolated: its value is one well outside that range
     on the same side, invisible like the interpolant it stands for, and what is composited of it is the same
-    (nothing)."""
+    (nothing).
+
+    The rays are image rows `width` wide (p = row * width + column); only columns col0 .. col1 - 1 are sampled,
+    into out[:, q] and weights[q] at q = row * (col1 - col0) + column - col0 (the other rays keep none of the
+    cell: final_rays.FinalRays.band)."""
     n_c, n_i, n_j = channels.shape
     order = weights_i.shape[1]
     size_i, size_j = min(order, n_i), min(order, n_j)
@@ -1323,63 +1327,66 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     block_lo, block_hi = np.empty((blocks_i, blocks_j)), np.empty((blocks_i, blocks_j))
     if bounded:
         _block_ranges(channels[0], block_lo, block_hi)
-    for p in range(rows.shape[0]):
-        w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
-        fr, fc = rows[p] - top, cols[p] - left
-        if not w > 0 or transmittance[p] == 0 or n_i == 0 or n_j == 0 or fr < -1 or fc < -1 or fr > n_i or fc > n_j:
-            weights[p] = 0
-            for c in range(n_c):
-                out[c, p] = 0
-            continue
-        weights[p] = w
-        si, sj = first_i[p] - top, first_j[p] - left
-        inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
-        if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
-            if bounded:  # before the weights are read: most rays' bounds miss, and the reads are what they cost
-                i0, i1 = si // _RANGE_BLOCK, (si + 3) // _RANGE_BLOCK
-                j0, j1 = sj // _RANGE_BLOCK, (sj + 3) // _RANGE_BLOCK
-                least = min(min(block_lo[i0, j0], block_lo[i0, j1]), min(block_lo[i1, j0], block_lo[i1, j1]))
-                largest = max(max(block_hi[i0, j0], block_hi[i0, j1]), max(block_hi[i1, j0], block_hi[i1, j1]))
-                middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
-                reach = _CUBIC_REACH * half
-                # and the interpolant rounded to out's precision (float32: half a step is 2^-24 of it)
-                rounding = _OUT_ROUNDING * (abs(middle) + reach)
-                below = middle + reach + rounding < visible_lo
-                if below or middle - reach - rounding > visible_hi:
-                    out[0, p] = visible_lo - (1 + abs(visible_lo)) if below else visible_hi + (1 + abs(visible_hi))
-                    for c in range(1, n_c):
-                        out[c, p] = 0
-                    continue
-            for a in range(4):
-                wr[a], wc[a] = weights_i[p, a], weights_j[p, a]
-        else:
-            si = min(max(si, 0), n_i - size_i)
-            sj = min(max(sj, 0), n_j - size_j)
-            _lagrange(fr, si, size_i, wr)
-            _lagrange(fc, sj, size_j, wc)
-        for c in range(n_c):
-            if c == 1:
-                low, high = out[0, p], out[0, p]
-                if not np.isnan(previous[p]):
-                    low, high = min(low, previous[p]), max(high, previous[p])
-                if high < visible_lo or low > visible_hi:
-                    for d in range(1, n_c):
-                        out[d, p] = 0
-                    break
-            total = 0.0
-            if inner:
-                w0, w1, w2, w3 = wc[0], wc[1], wc[2], wc[3]
+    columns = col1 - col0
+    for line in range(rows.shape[0] // width):  # the image rows
+        for column in range(columns):
+            p, q = line * width + col0 + column, line * columns + column
+            w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
+            fr, fc = rows[p] - top, cols[p] - left
+            if not w > 0 or transmittance[p] == 0 or n_i == 0 or n_j == 0 or fr < -1 or fc < -1 or fr > n_i or fc > n_j:
+                weights[q] = 0
+                for c in range(n_c):
+                    out[c, q] = 0
+                continue
+            weights[q] = w
+            si, sj = first_i[p] - top, first_j[p] - left
+            inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
+            if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
+                if bounded:  # before the weights are read: most rays' bounds miss, and the reads are what they cost
+                    i0, i1 = si // _RANGE_BLOCK, (si + 3) // _RANGE_BLOCK
+                    j0, j1 = sj // _RANGE_BLOCK, (sj + 3) // _RANGE_BLOCK
+                    least = min(min(block_lo[i0, j0], block_lo[i0, j1]), min(block_lo[i1, j0], block_lo[i1, j1]))
+                    largest = max(max(block_hi[i0, j0], block_hi[i0, j1]), max(block_hi[i1, j0], block_hi[i1, j1]))
+                    middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
+                    reach = _CUBIC_REACH * half
+                    # and the interpolant rounded to out's precision (float32: half a step is 2^-24 of it)
+                    rounding = _OUT_ROUNDING * (abs(middle) + reach)
+                    below = middle + reach + rounding < visible_lo
+                    if below or middle - reach - rounding > visible_hi:
+                        out[0, q] = visible_lo - (1 + abs(visible_lo)) if below else visible_hi + (1 + abs(visible_hi))
+                        for c in range(1, n_c):
+                            out[c, q] = 0
+                        continue
                 for a in range(4):
-                    r = channels[c, si + a]
-                    total += wr[a] * (w0 * np.float64(r[sj]) + w1 * np.float64(r[sj + 1]) + w2 * np.float64(r[sj + 2])
-                                      + w3 * np.float64(r[sj + 3]))
+                    wr[a], wc[a] = weights_i[p, a], weights_j[p, a]
             else:
-                for a in range(size_i):
-                    row = 0.0
-                    for b in range(size_j):
-                        row += wc[b] * np.float64(channels[c, si + a, sj + b])
-                    total += wr[a] * row
-            out[c, p] = total
+                si = min(max(si, 0), n_i - size_i)
+                sj = min(max(sj, 0), n_j - size_j)
+                _lagrange(fr, si, size_i, wr)
+                _lagrange(fc, sj, size_j, wc)
+            for c in range(n_c):
+                if c == 1:
+                    low, high = out[0, q], out[0, q]
+                    if not np.isnan(previous[p]):
+                        low, high = min(low, previous[p]), max(high, previous[p])
+                    if high < visible_lo or low > visible_hi:
+                        for d in range(1, n_c):
+                            out[d, q] = 0
+                        break
+                total = 0.0
+                if inner:
+                    w0, w1, w2, w3 = wc[0], wc[1], wc[2], wc[3]
+                    for a in range(4):
+                        r = channels[c, si + a]
+                        total += wr[a] * (w0 * np.float64(r[sj]) + w1 * np.float64(r[sj + 1])
+                                          + w2 * np.float64(r[sj + 2]) + w3 * np.float64(r[sj + 3]))
+                else:
+                    for a in range(size_i):
+                        row = 0.0
+                        for b in range(size_j):
+                            row += wc[b] * np.float64(channels[c, si + a, sj + b])
+                        total += wr[a] * row
+                out[c, q] = total
 
 
 @_jit
