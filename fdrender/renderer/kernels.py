@@ -1294,6 +1294,31 @@ def _block_ranges(value, lo, hi):
 
 
 @_jit
+def _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides):
+    """sides[di, dj, a, b]: whether the interpolant of any stencil inside the blocks a .. a + di, b .. b + dj (of
+    _block_ranges) misses [visible_lo, visible_hi]: -1 below it, 1 above it, 0 where it may not. Its reach beyond
+    the blocks' samples is the cubic's largest sum of |weights|, and it is rounded to out's precision (float32:
+    half a step is 2^-24 of it). A 4-sample stencil spans one block or two on each axis: made once per window,
+    each ray looks its side up."""
+    blocks_i, blocks_j = block_lo.shape
+    for di in range(2):
+        for dj in range(2):
+            for a in range(blocks_i - di):
+                for b in range(blocks_j - dj):
+                    least = min(min(block_lo[a, b], block_lo[a, b + dj]),
+                                min(block_lo[a + di, b], block_lo[a + di, b + dj]))
+                    largest = max(max(block_hi[a, b], block_hi[a, b + dj]),
+                                  max(block_hi[a + di, b], block_hi[a + di, b + dj]))
+                    middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
+                    reach = _CUBIC_REACH * half
+                    rounding = _OUT_ROUNDING * (abs(middle) + reach)
+                    if middle + reach + rounding < visible_lo:
+                        sides[di, dj, a, b] = -1
+                    elif middle - reach - rounding > visible_hi:
+                        sides[di, dj, a, b] = 1
+
+
+@_jit
 def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
                    transmittance, previous, visible_lo, visible_hi, bounded, out, weights, width, col0, col1):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
@@ -1325,8 +1350,10 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     blocks_i = (n_i + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
     blocks_j = (n_j + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
     block_lo, block_hi = np.empty((blocks_i, blocks_j)), np.empty((blocks_i, blocks_j))
+    sides = np.zeros((2, 2, blocks_i, blocks_j), dtype=np.int8)
     if bounded:
         _block_ranges(channels[0], block_lo, block_hi)
+        _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides)
     columns = col1 - col0
     for line in range(rows.shape[0] // width):  # the image rows
         for column in range(columns):
@@ -1343,17 +1370,11 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
             inner = order == 4 and si >= 0 and si + 4 <= n_i and sj >= 0 and sj + 4 <= n_j
             if inner:  # the stencil inside the window: the weights made once, the taps unrolled (2.6x faster)
                 if bounded:  # before the weights are read: most rays' bounds miss, and the reads are what they cost
-                    i0, i1 = si // _RANGE_BLOCK, (si + 3) // _RANGE_BLOCK
-                    j0, j1 = sj // _RANGE_BLOCK, (sj + 3) // _RANGE_BLOCK
-                    least = min(min(block_lo[i0, j0], block_lo[i0, j1]), min(block_lo[i1, j0], block_lo[i1, j1]))
-                    largest = max(max(block_hi[i0, j0], block_hi[i0, j1]), max(block_hi[i1, j0], block_hi[i1, j1]))
-                    middle, half = 0.5 * (least + largest), 0.5 * (largest - least)
-                    reach = _CUBIC_REACH * half
-                    # and the interpolant rounded to out's precision (float32: half a step is 2^-24 of it)
-                    rounding = _OUT_ROUNDING * (abs(middle) + reach)
-                    below = middle + reach + rounding < visible_lo
-                    if below or middle - reach - rounding > visible_hi:
-                        out[0, q] = visible_lo - (1 + abs(visible_lo)) if below else visible_hi + (1 + abs(visible_hi))
+                    i0, j0 = si // _RANGE_BLOCK, sj // _RANGE_BLOCK
+                    side = sides[(si + 3) // _RANGE_BLOCK - i0, (sj + 3) // _RANGE_BLOCK - j0, i0, j0]
+                    if side != 0:
+                        out[0, q] = (visible_lo - (1 + abs(visible_lo)) if side < 0
+                                     else visible_hi + (1 + abs(visible_hi)))
                         for c in range(1, n_c):
                             out[c, q] = 0
                         continue
