@@ -150,10 +150,18 @@ def test_compiled_differences_are_numpys(dtype, p):
         compiled = np.empty((3, h, w), dtype=dtype)
         largest = kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1,
                                               along_ray, 0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
-                                              1 / np.array([1.0, 2.0, 0.5]), compiled)
+                                              1 / np.array([1.0, 2.0, 0.5]), 0, h, compiled)
         np.testing.assert_array_equal(compiled, reference)
         # the largest norm, folded in row by row, is the separate pass's, to the bit
         assert largest == kernels.largest_gradient(reference) > 0
+        # in two pieces of rows (as the frame's two threads share a window), the same bits and largest norm
+        halves = np.full((3, h, w), np.nan, dtype=dtype)
+        pieces = [kernels.difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, c, 1.7, 2.1,
+                                              along_ray, 0.3, -0.6, -2.0, k_values, -1.0, 1.5, np.array([2, 0, 1]),
+                                              1 / np.array([1.0, 2.0, 0.5]), start, stop, halves)
+                  for start, stop in ((h // 2, h), (0, h // 2))]
+        np.testing.assert_array_equal(halves, reference)
+        assert max(pieces) == largest
         assert not (reference == 0).all()
         if w == 80:
             zero = (reference == 0).all(axis=0)
@@ -181,7 +189,7 @@ def test_compiled_differences_keep_the_visible_range_exactly():
                                   (lo, hi), (0, 1, 2), np.ones(3), reference)
     compiled = np.empty((3, 1, 40), dtype=np.float32)
     kernels.difference_gradient(planes, *args, 12, 40, c, 1.0, 1.0, True, 0.0, 0.0, 1.0, np.zeros((1, 1), np.float32),
-                                lo, hi, np.array([0, 1, 2]), np.ones(3), compiled)
+                                lo, hi, np.array([0, 1, 2]), np.ones(3), 0, 1, compiled)
     np.testing.assert_array_equal(compiled, reference)
     seen = (compiled != 0).any(axis=0)[0, :7]
     assert seen.tolist() == [values[b] >= lo and values[b] <= hi for b in range(7)]

@@ -1119,20 +1119,21 @@ def _differences_any(wide, rows, half, along_ray, k_row, k, lo, hi, out_i, out_j
 
 @_jit
 def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, coefficients, scale_i, scale_j,
-                        along_ray, slope_i, slope_j, per_k, k_values, lo, hi, axes, inverse_spacing, out):
+                        along_ray, slope_i, slope_j, per_k, k_values, lo, hi, axes, inverse_spacing, start, stop, out):
     """One slice window's gradient by central differences (fdrender.renderer.gradients.difference_gradient, its
     numpy reference, says what each argument is and the arithmetic: in the planes' type, in the same order), stored
     in out's type, 0 where the value is outside [lo, hi]. A row at a time: the differences are taken over the
     runs of _CHUNK columns that hold a visible value, the rest zeroed; rows with nothing visible are zeroed whole.
     Half-width 4 (the default), along the ray or in the slice alone, reads the planes in place (_differences_8),
     each stencil row a contiguous run, copied only in a row where some window wraps around the period; other
-    half-widths copy the rows into one array for a general loop (_differences_any). Returns largest_gradient(out),
-    folded in row by row while the row is in cache (a pass of its own re-read the window: 11 % of S2's compositing
-    thread)."""
+    half-widths copy the rows into one array for a general loop (_differences_any). Only the window's rows
+    start .. stop - 1 (of out, whole: a view of some of its rows would not be C-contiguous, and numba's code for
+    such arrays took 3x as long). Returns largest_gradient of those rows, folded in row by row while the row is in
+    cache (a pass of its own re-read the window: 11 % of S2's compositing thread)."""
     half = len(coefficients)
     mid = len(planes) // 2  # the window's slice; its neighbours along the ray around it (along_ray)
     centre = planes[mid]
-    height, width = out.shape[1], out.shape[2]
+    width = out.shape[2]
     axis_i, axis_j, axis_k = axes[0], axes[1], axes[2]
     fast = half == 4  # _differences_8
     streams = 17 if along_ray else 9
@@ -1172,7 +1173,7 @@ def difference_gradient(planes, whole_i, whole_j, first_i, first_j, m_i, m_j, co
     at_row, at_col = np.empty(17, dtype=np.int64), np.empty(17, dtype=np.int64)
     copied_row, copied_col = np.arange(17), np.zeros(17, dtype=np.int64)
     lanes = np.zeros(8)
-    for a in range(height):
+    for a in range(start, stop):
         r = (first_i + a + whole_i[mid]) % m_i
         c = first_j + whole_j[mid]
         wide = _run(centre[r], c - half, width + 2 * half, wide_buffer)

@@ -553,17 +553,17 @@ class _Differences:
         rows = slice(index, index + 2 * p + 1)
         whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
         # compiled always: numpy's reference (gradients.difference_gradient) gathers every stencil sample by index
-        largest = [0.0, 0.0]
+        pieces = modes.row_halves(out.shape[1])
+        largest = [0.0] * len(pieces)
 
         def rows_of(part: int, piece: slice) -> None:  # the window's rows `piece`, and their largest norm
             largest[part] = modes.compiled_kernels().difference_gradient(
-                planes, whole_i, whole_j, wi.first + piece.start, wj.first, self.m[0], self.m[1], self.coefficients,
-                self.scale[0], self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k,
-                k_values if self.along_ray else k_values[piece], float(self.visible[0]), float(self.visible[1]),
-                self.axes, self.inverse_spacing, out[:, piece])
+                planes, whole_i, whole_j, wi.first, wj.first, self.m[0], self.m[1], self.coefficients, self.scale[0],
+                self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k, k_values,
+                float(self.visible[0]), float(self.visible[1]), self.axes, self.inverse_spacing, piece.start,
+                piece.stop, out)
 
-        modes.in_parts(*(lambda part=part, piece=piece: rows_of(part, piece)
-                         for part, piece in enumerate(modes.row_halves(out.shape[1]))))
+        modes.in_parts(*(lambda part=part, piece=piece: rows_of(part, piece) for part, piece in enumerate(pieces)))
         return out, max(largest)
 
 
