@@ -108,7 +108,8 @@ def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatc
 
 
 @pytest.mark.filterwarnings("ignore:.*ignored with render.mode")
-@pytest.mark.parametrize("overrides", [[], ["render.shading=true"], ["render.shading=true", 'render.gradients="slice"']])
+@pytest.mark.parametrize("overrides", [[], ["render.shading=true"],
+                                       ["render.shading=true", 'render.gradients="slice"']])
 def test_windows_composited_in_pieces_give_the_same_bits(overrides, monkeypatch):
     """The compiled kernels composite a window in two pieces of rows that the frame's own thread may take while it
     waits (modes.in_parts; the difference gradients too): frames of the default scene, unshaded and shaded with

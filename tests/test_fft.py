@@ -123,14 +123,19 @@ def test_pocketfft_bits_do_not_depend_on_the_batch_the_rows_or_the_narrow_form()
 
 def test_irfft2_refuses_an_out_it_could_not_write_into():
     """An out of the wrong shape or type, or not C-contiguous, is refused (a reshaped copy would take the
-    result and lose it), with either library."""
+    result and lose it)."""
     spectra = np.zeros((2, 20, 16), np.complex64)
-    for largest in (0, fft.POCKETFFT_LARGEST):
-        for out in (np.zeros((2, 6, 20, 30), np.float32)[:, 0], np.zeros((2, 20, 30)),
-                    np.zeros((3, 20, 30), np.float32)):
-            with pytest.raises(ValueError, match="irfft2's out must be C-contiguous float32 of shape"):
-                previous, fft.POCKETFFT_LARGEST = fft.POCKETFFT_LARGEST, largest
-                try:
-                    fft.irfft2(spectra, (20, 30), out=out)
-                finally:
-                    fft.POCKETFFT_LARGEST = previous
+    for out in (np.zeros((2, 6, 20, 30), np.float32)[:, 0], np.zeros((2, 20, 30)), np.zeros((3, 20, 30), np.float32)):
+        with pytest.raises(ValueError, match="irfft2's out must be C-contiguous float32 of shape"):
+            fft.irfft2(spectra, (20, 30), out=out)
+
+
+@BACKENDS
+def test_irfft2_refuses_spectra_that_do_not_fit_the_shape(largest, monkeypatch):
+    """Spectra whose rows are not the result's M_i, or with more columns than M_j // 2 + 1, are refused by either
+    library (FFTW's plans would pad or crop them; pocketfft's passes would read them as another shape)."""
+    monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
+    for spectra, shape in ((np.zeros((2, 10, 6), np.complex64), (20, 10)), (np.zeros((2, 20, 17), np.complex64),
+                                                                           (20, 30))):
+        with pytest.raises(ValueError, match="irfft2's spectra must be"):
+            fft.irfft2(spectra, shape)

@@ -117,11 +117,13 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
 
 def test_a_band_of_columns_samples_its_rays_as_the_whole_rows_do():
     """Rays in image rows 13 wide, sampled in columns 4 .. 9 only: out and weights hold those columns, row by row,
-    with the same values and weights as where whole rows are sampled."""
+    with the same values and weights as where whole rows are sampled, the rays skipped by the bound among them."""
     rng = np.random.default_rng(5)
-    channels = np.ascontiguousarray(rng.normal(size=(4, 12, 15)), dtype=np.float32)
+    channels = rng.normal(size=(4, 12, 40))
+    channels[0] = np.linspace(-10, 10, 40)[None, :] + 0.1 * channels[0]  # blocks of low j miss [0.5, 0.6] below it
+    channels = np.ascontiguousarray(channels, dtype=np.float32)
     height, width = 6, 13
-    rows, cols = rng.uniform(-1, 13, height * width), rng.uniform(-1, 16, height * width)
+    rows, cols = rng.uniform(-1, 13, height * width), rng.uniform(-1, 41, height * width)
     count = rows.size
     first_i, first_j = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
     weights_i, weights_j = np.empty((count, 4)), np.empty((count, 4))
@@ -133,13 +135,14 @@ def test_a_band_of_columns_samples_its_rays_as_the_whole_rows_do():
         out = np.full((4, height * (col1 - col0)), np.nan, dtype=np.float32)
         weights = np.full(height * (col1 - col0), np.nan, dtype=np.float32)
         kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, 2.0,
-                               3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan), -0.5, 0.5, True,
+                               3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan), 0.5, 0.6, True,
                                out, weights, width, col0, col1)
         results.append((out.reshape(4, height, -1), weights.reshape(height, -1)))
     (whole, whole_weights), (band, band_weights) = results
     np.testing.assert_array_equal(band, whole[:, :, 4:10])
     np.testing.assert_array_equal(band_weights, whole_weights[:, 4:10])
     assert np.count_nonzero(band_weights) > 10 and not np.isnan(band).any()
+    assert (band[0] == np.float32(0.5 - 1.5)).sum() > 5  # the stand-in below the range: the bound skipped these
 
 
 def test_a_rounding_of_the_interpolant_is_inside_the_bound():
@@ -170,9 +173,9 @@ def test_a_rounding_of_the_interpolant_is_inside_the_bound():
 
 def test_the_point_rules_bounds_and_bands_change_no_bit_of_a_frame(blobs, monkeypatch):
     """A point-sampled frame on the final rays, shaded and not, raised from zoom 0.75 and at zoom 1.5: the same
-    bits as when every ray of every row and column is interpolated. Also where the transfer function's points are not nodes of
-    its classification table, whose linear pieces then give opacity a little beyond the points (the bounds are the
-    table's): a peak of half-width 0.0201234567 over blobs that stay above 0.476, just below it."""
+    bits as when every ray of every row and column is interpolated. Also where the transfer function's points are
+    not nodes of its classification table, whose linear pieces then give opacity a little beyond the points (the
+    bounds are the table's): a peak of half-width 0.0201234567 over blobs that stay above 0.476, just below it."""
     field, _ = blobs
     low = CameraSpec(azimuth=30, elevation=20, zoom=0.75, size=(36, 36))
     off_nodes = accuracy.sharp_transfer_function(half_width=0.0201234567)

@@ -92,11 +92,13 @@ def test_the_bounds_hold_where_the_interpolant_overshoots(kind):
         assert (bounds.hi < 150).mean() > 0.2
 
 
+@pytest.mark.parametrize("largest", [0, fft.POCKETFFT_LARGEST], ids=["fftw", "pocketfft"])
 @pytest.mark.parametrize("n, m", [((135, 140), (270, 288)), ((40, 41), (81, 80)), ((64, 63), (41, 30))])
-def test_the_pruned_transform_is_the_zoom_at_the_rows_asked_for(n, m):
+def test_the_pruned_transform_is_the_zoom_at_the_rows_asked_for(n, m, largest, monkeypatch):
     """fourier_zoom_shift_rows is fourier_zoom_shift (magnifying and minifying) to float32 rounding at the rows asked
     for and `fill` elsewhere, and a row's bits do not depend on which rows are computed with it, nor on the FFT
-    thread count."""
+    thread count: with FFTW's plans (the sides beyond fft.POCKETFFT_LARGEST; here every size) and pocketfft."""
+    monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
     rng = np.random.default_rng(3)
     slices = 11
     spectra = (rng.standard_normal((slices, n[0], n[1] // 2 + 1))

@@ -4,6 +4,7 @@ reused, or numpy's pocketfft), threads, planner effort."""
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import threading
 import warnings
@@ -24,6 +25,19 @@ from fdrender.errors import FdrenderWarning  # noqa: E402
 # process's: frames (and spectra) rendered from two threads at once would share them and come out wrong
 # (a dask worker with two threads did, silently). One at a time, whatever thread asks.
 ONE_AT_A_TIME = threading.RLock()
+
+
+
+def _one_at_a_time(function):
+    """function under ONE_AT_A_TIME: the frames hold it already; so are the other callers (a spectrum for the CLI's
+    info, the verify tools) safe from one another. Never from a part that parallel.split runs: the caller that
+    holds the lock waits for that part."""
+    @functools.wraps(function)
+    def locked(*args, **kwargs):
+        with ONE_AT_A_TIME:
+            return function(*args, **kwargs)
+    return locked
+
 
 _PLANNER_EFFORTS = ("FFTW_ESTIMATE", "FFTW_MEASURE", "FFTW_PATIENT", "FFTW_EXHAUSTIVE")
 
@@ -72,7 +86,8 @@ def pin_planner(effort: str) -> str:
 _THREADED_MIN_POINTS = 128 * 128
 
 # Plans keyed conservatively (kind, input shape, dtype, output shape, axes): when in doubt, miss.
-# Each plan holds buffers as large as its batch, so only the most recently used few are kept.
+# Each plan holds buffers as large as its batch, so only the most recently used few are kept (and as many of
+# pocketfft's buffers, _buffers).
 _plans: OrderedDict[tuple, object] = OrderedDict()
 _MAX_PLANS = 6
 
@@ -110,6 +125,7 @@ def _pocketfft(shape: tuple[int, int]) -> bool:
     return max(shape) <= POCKETFFT_LARGEST
 
 
+@_one_at_a_time
 def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
     """Inverse real 2D FFT over the last two axes (normalised by 1/(M_i M_j)), batched over the first.
 
@@ -124,6 +140,9 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
     """
     m_i, m_j = (int(s) for s in shape)
     real_type = np.finfo(spectra.dtype).dtype
+    if spectra.ndim < 2 or spectra.shape[-2] != m_i or spectra.shape[-1] > m_j // 2 + 1:
+        raise ValueError(f"irfft2's spectra must be (..., {m_i}, at most {m_j // 2 + 1}) for a {m_i}x{m_j} result "
+                         f"(got {spectra.shape})")
     if out is None:
         out = np.empty((*spectra.shape[:-1], m_j), dtype=real_type)
     elif out.shape != (*spectra.shape[:-1], m_j) or out.dtype != real_type or not out.flags.c_contiguous:
@@ -321,6 +340,7 @@ class _RowInverse:
             out[s, r] = self.out[:len(r)]
 
 
+@_one_at_a_time
 def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndarray, out: np.ndarray) -> np.ndarray:
     """irfft2 of (S, M_i, C) half spectra (zero beyond column C <= M_j // 2 + 1) at the rows (slices[t], rows[t])
     of the (S, M_i, M_j) result only, written into `out` (its other rows are left as they are): a c2c pass along

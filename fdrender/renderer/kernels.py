@@ -1326,12 +1326,12 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
     it), and its value there is the Lagrange interpolant through order x order window samples around it
     (first_*, weights_*: lagrange_weights of rows and cols; a stencil beside the window's edge moves inside it,
-    one-sided there, and a window narrower than order uses all it has). weights[p]: the share of the cell
-    [c0, c1] (k) the ray spends in its kept k interval [k_in[p], k_out[p]], per dk; 0 (and out 0) where it
-    spends none or the ray is opaque (transmittance[p] == 0). Channels after the first (the gradient) only where
-    the value, or the segment from previous[p] (NaN: none) to it, meets [visible_lo, visible_hi], where the
-    transfer function's opacity is not 0 (elsewhere 0: nothing shows to be shaded or weighed). Interpolation in
-    float64, out in its dtype.
+    one-sided there, and a window narrower than order uses all it has), into out[:, q] (q: below). weights[q]:
+    the share of the cell [c0, c1] (k) the ray spends in its kept k interval [k_in[p], k_out[p]], per dk; 0 (and
+    out 0) where it spends none or the ray is opaque (transmittance[p] == 0). Channels after the first (the
+    gradient) only where the value, or the segment from previous[p] (NaN: none) to it, meets [visible_lo,
+    visible_hi], where the transfer function's opacity is not 0 (elsewhere 0: nothing shows to be shaded or
+    weighed). Interpolation in float64, out in its dtype.
 
     bounded (only where no value is kept for the next segment, the point rule): a ray whose stencil lies inside the
     window, in blocks whose samples' range, widened by the stencil's largest sum of |weights| (the interpolant's

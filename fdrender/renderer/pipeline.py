@@ -335,8 +335,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 # skip.Pruning: only the rows that may add something (the others hold values that add nothing)
                 zoom = method.zoom_shift if pruning is None else pruning.zoom(start + first, len(batch))
                 # the transforms take every core while the compositing thread waits for work, and leave it
-                # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); FFTW's
-                # thread count changes no bits
+                # its core while it is the slower (three threads on two cores made S1 ~1.5-3x slower); the
+                # thread count changes no bits (FFTW's plans, pocketfft's parts alike)
                 with fft.thread_limit(cores if compositor.idle else cores - 1):
                     real = zoom(slices[unit], *zoomed)
                     by_axis, gradient_type = None, None

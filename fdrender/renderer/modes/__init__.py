@@ -183,7 +183,7 @@ def in_parts(*parts) -> None:
     by whichever of the two is free first (pipeline._Compositor). Each ray's operations are the same whichever
     thread runs its piece, so are the bits."""
     offer = getattr(_sharing, "offer", None)
-    if offer is None:
+    if offer is None or len(parts) == 1:  # one piece: nothing to share, and no wake-up of the waiting thread
         for part in parts:
             part()
         return
