@@ -100,9 +100,11 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
     for visible in ((40.0, 90.0), (60.0, np.inf), (-np.inf, -60.0)):
         for bounded in (False, True):
             out, weights = np.empty((4, count), dtype=np.float32), np.empty(count, dtype=np.float32)
-            kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in,
-                                   k_out, 2.0, 3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan),
-                                   *visible, bounded, out, weights, count, 0, count)
+            largest = kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j,
+                                             k_in, k_out, 2.0, 3.0, 1.0, np.ones(count, dtype=np.float32),
+                                             np.full(count, np.nan), *visible, bounded, out, weights, count, 0, count)
+            # the largest norm of the gradient sampled, found as it is made, is the separate pass's to the bit
+            assert largest == kernels.largest_gradient(out[1:].reshape(3, 1, count)) > 0
             results[bounded] = out, weights
         (exact, weights), (bounded, bounded_weights) = results[False], results[True]
         np.testing.assert_array_equal(bounded_weights, weights)

@@ -243,14 +243,15 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     weights = np.empty(count, dtype=values.dtype)
     previous = (image.value.reshape(-1)[pixels] if image.value is not None
                 else np.full((stop - first) * width, np.nan, dtype=values.dtype))
-    modes.compiled_kernels().sample_on_rays(
+    largest = modes.compiled_kernels().sample_on_rays(
         stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
         state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
         state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous, *state.visible,
         image.value is None, out, weights, width, columns.start, columns.stop)
     shape = (stop - first, columns.stop - columns.start)
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
-    modes.accumulate(image, out[0].reshape(shape), band, columns, weights.reshape(shape), sampled_gradient, k)
+    modes.accumulate(image, out[0].reshape(shape), band, columns, weights.reshape(shape), sampled_gradient, k,
+                     largest if sampled_gradient is not None else None)
 
 
 def finished(state: FinalRays, opaque: float) -> bool:

@@ -1341,7 +1341,10 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
 
     The rays are image rows `width` wide (p = row * width + column); only columns col0 .. col1 - 1 are sampled,
     into out[:, q] and weights[q] at q = row * (col1 - col0) + column - col0 (the other rays keep none of the
-    cell: final_rays.FinalRays.band)."""
+    cell: final_rays.FinalRays.band).
+
+    Returns largest_gradient of the gradient sampled (out[1:], 0 without one), in float64, found as it is made:
+    shading's reference for a flat sample, which a pass of its own would re-read."""
     n_c, n_i, n_j = channels.shape
     order = weights_i.shape[1]
     size_i, size_j = min(order, n_i), min(order, n_j)
@@ -1356,6 +1359,7 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
         _block_ranges(channels[0], block_lo, block_hi)
         _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides)
     columns = col1 - col0
+    largest = 0.0  # the largest squared norm of the gradient sampled
     for line in range(rows.shape[0] // width):  # the image rows
         for column in range(columns):
             p, q = line * width + col0 + column, line * columns + column
@@ -1409,6 +1413,12 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
                             row += wc[b] * np.float64(channels[c, si + a, sj + b])
                         total += wr[a] * row
                 out[c, q] = total
+            else:  # every channel made (the loop's break leaves the gradient 0): its norm, as largest_gradient folds it
+                if n_c == 4:
+                    d0, d1, d2 = np.float64(out[1, q]), np.float64(out[2, q]), np.float64(out[3, q])
+                    squared = d0 * d0 + d1 * d1 + d2 * d2
+                    largest = squared if squared > largest else largest
+    return np.sqrt(largest)
 
 
 @_jit
