@@ -271,7 +271,8 @@ def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, c
     if lights is None:
         kernels.blend(acc.color, acc.transmittance, top, left, values, alpha, *tables, dtype(optics.TRANSMITTANCE_FLOOR))
         return
-    flat_below = 1e-12 * max(float(kernels.largest_gradient(gradient)), 1e-300)  # as shade decides flatness
+    largest = kernels.largest_gradient(gradient) if acc.largest is None else acc.largest
+    flat_below = 1e-12 * max(float(largest), 1e-300)  # as shade decides flatness
     shininess = float(lights.shininess)
     with np.errstate(divide="ignore"):
         zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
