@@ -27,7 +27,6 @@ from fdrender.errors import FdrenderWarning  # noqa: E402
 ONE_AT_A_TIME = threading.RLock()
 
 
-
 def _one_at_a_time(function):
     """function under ONE_AT_A_TIME: the frames hold it already; so are the other callers (a spectrum for the CLI's
     info, the verify tools) safe from one another. Never from a part that parallel.split runs: the caller that

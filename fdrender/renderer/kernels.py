@@ -155,6 +155,14 @@ def _power(base, exponent, whole):
 
 
 @_inline
+def _squared_norm(g0, g1, g2):
+    """A gradient's squared norm in float64: every fold of the largest gradient compares these, so they agree to
+    the bit."""
+    d0, d1, d2 = np.float64(g0), np.float64(g1), np.float64(g2)
+    return d0 * d0 + d1 * d1 + d2 * d2
+
+
+@_inline
 def _row_largest(g0, g1, g2, lanes):
     """Fold one row's squared gradient norms, in float64, into the eight running maxima `lanes`, one per column
     modulo 8: independent chains the compiler keeps in vector registers (one chain waits on each comparison)."""
@@ -163,12 +171,10 @@ def _row_largest(g0, g1, g2, lanes):
     for start in range(0, whole, 8):
         for lane in range(8):
             j = start + lane
-            d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
-            squared = d0 * d0 + d1 * d1 + d2 * d2
+            squared = _squared_norm(g0[j], g1[j], g2[j])
             lanes[lane] = squared if squared > lanes[lane] else lanes[lane]
     for j in range(whole, width):
-        d0, d1, d2 = np.float64(g0[j]), np.float64(g1[j]), np.float64(g2[j])
-        squared = d0 * d0 + d1 * d1 + d2 * d2
+        squared = _squared_norm(g0[j], g1[j], g2[j])
         lanes[0] = squared if squared > lanes[0] else lanes[0]
 
 
@@ -1415,8 +1421,7 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
                 out[c, q] = total
             else:  # every channel made (the loop's break leaves the gradient 0): its norm, as largest_gradient folds it
                 if n_c == 4:
-                    d0, d1, d2 = np.float64(out[1, q]), np.float64(out[2, q]), np.float64(out[3, q])
-                    squared = d0 * d0 + d1 * d1 + d2 * d2
+                    squared = _squared_norm(out[1, q], out[2, q], out[3, q])
                     largest = squared if squared > largest else largest
     return np.sqrt(largest)
 

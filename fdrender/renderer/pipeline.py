@@ -411,8 +411,7 @@ class _Compositor:
             parts[0]()
         finally:
             for piece in pieces:
-                if piece.take():
-                    piece.run()
+                piece.run_unless_taken()
             with self._changed:  # none stays offered: the caller must not find a piece of a finished call
                 for piece in pieces:
                     if piece in self._offered:
@@ -438,8 +437,7 @@ class _Compositor:
                     self._changed.wait()
                 piece = self._offered.popleft() if self._offered else None
             if piece is not None:
-                if piece.take():
-                    piece.run()
+                piece.run_unless_taken()
             elif pending.done():
                 break
         pending.result()  # re-raises the worker's error here
@@ -464,10 +462,10 @@ class _Piece:
         self._done = threading.Event()
         self._error: BaseException | None = None
 
-    def take(self) -> bool:
-        return self._taken.acquire(blocking=False)
-
-    def run(self) -> None:
+    def run_unless_taken(self) -> None:
+        """Run the piece here, unless another thread has taken it."""
+        if not self._taken.acquire(blocking=False):
+            return
         try:
             self._part()
         except BaseException as err:  # noqa: BLE001 - handed to the worker, which re-raises it

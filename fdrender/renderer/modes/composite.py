@@ -166,8 +166,7 @@ def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: sl
         modes.in_parts(*(lambda piece=piece: kernels.composite_table(*rows_of(piece)) for piece in pieces))
         return
     gradient = np.ascontiguousarray(gradient)
-    largest = kernels.largest_gradient(gradient) if acc.largest is None else acc.largest
-    flat_below = 1e-12 * max(float(largest), 1e-300)  # as shade decides flatness
+    flat_below = _flat_below(acc, gradient)
     shininess = float(lights.shininess)
     with np.errstate(divide="ignore"):
         zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
@@ -176,6 +175,13 @@ def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: sl
                 shininess.is_integer() and 0 <= shininess <= 2**16, float(zero_glint))
     modes.in_parts(*(lambda piece=piece: kernels.composite_table_shaded(*rows_of(piece, gradient[:, piece], *lighting))
                      for piece in pieces))
+
+
+def _flat_below(acc: modes.Accumulator, gradient) -> float:
+    """The |gradient| below which the compiled shading takes a sample as flat, as optics.shade decides it: from the
+    window's largest norm, the gradients' maker's where it had it (modes.accumulate's largest)."""
+    largest = modes.compiled_kernels().largest_gradient(gradient) if acc.largest is None else acc.largest
+    return 1e-12 * max(float(largest), 1e-300)
 
 
 def _composite_segments(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path) -> None:
@@ -271,8 +277,7 @@ def _composite_compiled(acc: modes.Accumulator, values, gradient, rows: slice, c
     if lights is None:
         kernels.blend(acc.color, acc.transmittance, top, left, values, alpha, *tables, dtype(optics.TRANSMITTANCE_FLOOR))
         return
-    largest = kernels.largest_gradient(gradient) if acc.largest is None else acc.largest
-    flat_below = 1e-12 * max(float(largest), 1e-300)  # as shade decides flatness
+    flat_below = _flat_below(acc, gradient)
     shininess = float(lights.shininess)
     with np.errstate(divide="ignore"):
         zero_glint = np.power(0.0, shininess)  # a surface facing away from the halfway vector, as numpy has it
