@@ -81,6 +81,20 @@ def test_irfft2_of_a_narrow_spectrum_is_the_zero_padded_inverse(monkeypatch, lar
         np.testing.assert_allclose(fft.irfft2(full, shape), want, rtol=0, atol=tol * np.abs(want).max())
 
 
+@BACKENDS
+def test_irfft2_of_spectra_of_one_shape_at_alternating_widths(monkeypatch, largest):
+    """Narrow spectra of one shape at widths 3, 9 and 3 again, each called twice: each is its zero-padded
+    inverse, so no width's live columns leave anything in the zero columns another width's inverse reads."""
+    monkeypatch.setattr(fft, "POCKETFFT_LARGEST", largest)
+    rng = np.random.default_rng(11)
+    shape = (24, 30)
+    for cols in (3, 9, 3, 9):
+        narrow = rng.normal(size=(2, shape[0], cols)) + 1j * rng.normal(size=(2, shape[0], cols))
+        full = np.zeros((2, shape[0], shape[1] // 2 + 1), np.complex128)
+        full[..., :cols] = narrow
+        np.testing.assert_allclose(fft.irfft2(narrow, shape), np.fft.irfft2(full, s=shape), rtol=0, atol=1e-13)
+
+
 @pytest.mark.skipif(fft.THREADS < 2, reason="one FFT thread: nothing to cap")
 @BACKENDS
 def test_thread_limit_gives_the_same_transform(monkeypatch, largest):

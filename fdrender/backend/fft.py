@@ -124,6 +124,15 @@ def _pocketfft(shape: tuple[int, int]) -> bool:
     return max(shape) <= POCKETFFT_LARGEST
 
 
+def live_columns_pay(shape: tuple[int, int], cols: int) -> bool:
+    """Whether irfft2 of a (M_i, M_j) = shape result is faster handed only the C = cols live columns of its half
+    spectra (the rest zero) than all M_j // 2 + 1: always with pocketfft, whose pass along i then runs on the
+    live columns alone (at zoom 2, 270^2 to 540^2: 19-27 % less time for the whole inverse, the same bits);
+    with FFTW's two 1D plans only from zoom 3 (at zoom ~2 they cost what one 2D plan does: 0.7-1.05x at 520^2,
+    1.7-2.4x at 1080^2)."""
+    return _pocketfft(shape) or 3 * cols <= shape[1] // 2 + 1
+
+
 @_one_at_a_time
 def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None = None) -> np.ndarray:
     """Inverse real 2D FFT over the last two axes (normalised by 1/(M_i M_j)), batched over the first.
@@ -150,7 +159,7 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
                          f"(got {out.dtype} of shape {out.shape}, C-contiguous: {out.flags.c_contiguous})")
     if _pocketfft((m_i, m_j)):
         batch = spectra.reshape(-1, m_i, spectra.shape[-1])
-        columns, real = _pocket_along_i(batch, m_i * m_j), out.reshape(-1, m_i, m_j)
+        columns, real = _pocket_along_i(batch, m_j), out.reshape(-1, m_i, m_j)
         _in_parts(lambda part: np.fft.irfft(columns[part], m_j, axis=-1, out=real[part]), len(batch), m_i * m_j)
         return out
     if spectra.shape[-1] < m_j // 2 + 1:
@@ -161,23 +170,27 @@ def irfft2(spectra: np.ndarray, shape: tuple[int, int], out: np.ndarray | None =
     return _plan("irfftn", spectra, (m_i, m_j), axes)(spectra, output_array=out)
 
 
-def _pocket_along_i(batch: np.ndarray, points: int) -> np.ndarray:
-    """pocketfft's c2c pass along i (normalised by 1/M_i) of (S, M_i, C) half spectra, into a kept buffer
-    (returned; overwritten by the next call of that shape)."""
-    columns = _buffer(batch.shape, batch.dtype)
-    _in_parts(lambda part: np.fft.ifft(batch[part], axis=-2, out=columns[part]), len(batch), points)
+def _pocket_along_i(batch: np.ndarray, m_j: int) -> np.ndarray:
+    """pocketfft's c2c pass along i (normalised by 1/M_i) of (S, M_i, C) half spectra, on their C columns alone,
+    into the first C columns of a kept (S, M_i, M_j // 2 + 1) buffer whose others stay zero (returned; overwritten
+    by the next call of that shape). The pass along j then reads whole rows: numpy's c2r padding a narrow row
+    itself took 1.2-1.5x the time of the whole pass."""
+    slices, m_i, cols = batch.shape
+    columns = _buffer((slices, m_i, m_j // 2 + 1), batch.dtype, cols)
+    _in_parts(lambda part: np.fft.ifft(batch[part], axis=-2, out=columns[part, :, :cols]), slices, m_i * m_j)
     return columns
 
 
-# pocketfft's c2c output, one array per shape (the most recent few): reused, so its pages are touched once
+# pocketfft's c2c output, one array per shape and live width (the most recent few): reused, so its pages are
+# touched once, and its columns from the live width on are zeroed once
 _buffers: OrderedDict[tuple, np.ndarray] = OrderedDict()
 
 
-def _buffer(shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
-    key = (tuple(shape), np.dtype(dtype).str)
+def _buffer(shape: tuple[int, ...], dtype: np.dtype, cols: int) -> np.ndarray:
+    key = (tuple(shape), np.dtype(dtype).str, cols)
     array = _buffers.get(key)
     if array is None:
-        array = _buffers[key] = np.empty(shape, dtype=dtype)
+        array = _buffers[key] = np.zeros(shape, dtype=dtype)
         while len(_buffers) > _MAX_PLANS:
             _buffers.popitem(last=False)
     _buffers.move_to_end(key)
@@ -347,7 +360,7 @@ def irfft2_rows(spectra: np.ndarray, m_j: int, slices: np.ndarray, rows: np.ndar
     row's bits are the same whichever rows are asked for with it, and (pocketfft's) the same as irfft2's."""
     slices, rows = np.asarray(slices), np.asarray(rows)
     if _pocketfft((spectra.shape[1], m_j)):
-        columns = _pocket_along_i(spectra, spectra.shape[1] * m_j)
+        columns = _pocket_along_i(spectra, m_j)
         out[slices, rows] = np.fft.irfft(columns[slices, rows], m_j, axis=-1)
         return out
     key = ("rows-irfft2", tuple(spectra.shape), np.dtype(spectra.dtype).str, m_j, _limit)

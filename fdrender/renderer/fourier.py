@@ -409,9 +409,8 @@ def fourier_zoom_shift(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple
     out = np.empty((-(-slices // unit) * unit, m_i, m_j), dtype=np.finfo(spectra.dtype).dtype)
     cols = min(n_j, m_j) // 2 + 1
     # Zoomed by f, only ~1/f of the spectrum's columns are non-zero: the inverse then runs along i on
-    # those columns alone (fft.irfft2's narrow form). At zoom ~2 the two 1D passes cost what one 2D
-    # transform does (measured 0.7-1.05x at 520^2, 1.7-2.4x at 1080^2 from 135^2), so only from zoom 3.
-    width = cols if 3 * cols <= m_j // 2 + 1 else m_j // 2 + 1
+    # those columns alone (fft.irfft2's narrow form), where that pays
+    width = cols if fft.live_columns_pay((m_i, m_j), cols) else m_j // 2 + 1
     for start, padded in _zoomed_spectra(spectra, n, out_shape, shift, derivative, width):
         fft.irfft2(padded, (m_i, m_j), out=out[start:start + unit])
     return out[:slices]
