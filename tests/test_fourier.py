@@ -359,3 +359,31 @@ def test_resample_chunk_is_whole_batches_of_slices_on_a_fast_length(chirp_z):
         assert chunk % fourier.SLICES_PER_CALL == 0 and min(72, n // 3) <= chunk <= min(72, n)
         length = fft.next_fast_length(n + chunk)
         assert length - n <= 1.2 * chunk
+
+
+@pytest.mark.parametrize("cdtype", [np.complex64, np.complex128])
+@pytest.mark.parametrize("n, m, derivative", [
+    ((24, 30), (48, 60), None),  # zoom 2, even sides: the Nyquist pair split
+    ((25, 31), (50, 62), 0),  # odd sides, the derivative along i
+    ((24, 30), (24, 30), 1),  # the same size: an even side's Nyquist twins land in one bin (added terms)
+    ((30, 30), (20, 22), None),  # minified: truncated, the new Nyquist column joined
+])
+def test_the_zooms_compiled_pass_makes_its_numpy_formulas_bits(monkeypatch, cdtype, n, m, derivative):
+    """fourier_zoom_shift with the zoom's spectra made by kernels.zoomed_spectra (used once the process has loaded
+    the kernels) is its numpy formulas' frame bit for bit, so where the process loads them changes no frame; and
+    the process does use it wherever it makes those bits, as it does here."""
+    from fdrender.renderer import kernels, modes
+
+    assert fourier._same_bits_as_numpy(kernels), "the compiled pass differs from numpy's bits on this machine"
+    rng = np.random.default_rng(sum(n) + sum(m))
+    slices = 11  # a batch and a part
+    spectra = np.fft.rfft2(rng.normal(size=(slices, *n))).astype(cdtype)
+    shifts = rng.uniform(-0.5, 0.5, size=(slices, 2))
+    monkeypatch.setattr(modes, "_compiled_kernels", None)
+    want = fourier.fourier_zoom_shift(spectra.copy(), n, m, shifts, derivative)
+    monkeypatch.setattr(modes, "_compiled_kernels", kernels)
+    assert fourier._loaded_kernels() is kernels
+    np.testing.assert_array_equal(fourier.fourier_zoom_shift(spectra.copy(), n, m, shifts, derivative), want)
+    rows = [np.arange(0, m[0], 3)] * slices
+    np.testing.assert_array_equal(fourier.fourier_zoom_shift_rows(spectra, n, m, shifts, rows, 0.0, derivative)[:, ::3],
+                                  want[:, ::3])

@@ -7,6 +7,8 @@ Nyquist bins are split half to +n/2 and half to -n/2, so real signals stay real 
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from fdrender.backend import fft
@@ -449,28 +451,76 @@ def _zoomed_spectra(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[in
     first = np.unique(dst, return_index=True)[1]  # one term per output bin, then the leftovers added
     rest = np.setdiff1d(np.arange(len(dst)), first)
     mirror_i = -np.arange(m_i) % m_i
+    kernels = _loaded_kernels()
+    if kernels is not None:  # one batch's array, written whole by each call (its caller is done with the last)
+        padded, real = np.empty((unit, m_i, width), dtype=cdtype), np.finfo(cdtype).dtype
+        views = [np.ascontiguousarray(a).view(real) for a in (spectra, ramp_i, ramp_j)]
     # SLICES_PER_CALL slices per FFT (the last batch padded with zeros): one plan, and the same
     # rounding, for every slice whatever the caller's batch; memory for one batch of zoomed slices
     for start in range(0, slices, unit):
         chunk = slice(start, min(slices, start + unit))
-        padded = np.zeros((unit, m_i, width), dtype=cdtype)
+        if kernels is not None:
+            kernels.zoomed_spectra(views[0], start, src, dst, first, rest, views[1], views[2], padded.view(real))
+        else:
+            padded = np.zeros((unit, m_i, width), dtype=cdtype)
+            _ramped(spectra[chunk], src, dst, first, rest, ramp_i[chunk], ramp_j[chunk], padded)
         live = padded[: chunk.stop - start]
-        for terms, accumulate in ((first, False), (rest, True)):
-            if len(terms) == 0:
-                continue
-            values = spectra[chunk][:, src[terms], :cols]  # a gathered copy: the ramps apply in place
-            values *= ramp_i[chunk][:, terms, None]
-            values *= ramp_j[chunk][:, None, :]
-            if accumulate:
-                live[:, dst[terms], :cols] += values
-            else:
-                live[:, dst[terms], :cols] = values
         if hermitian_last:
             # the new Nyquist column holds +m/2 only; its -m/2 partner (the conjugate at the mirrored
             # i frequency) is joined to it, which leaves the column Hermitian, as an inverse rFFT reads it
             column = live[:, :, cols - 1]
             live[:, :, cols - 1] = column + np.conj(column[:, mirror_i])
         yield start, padded
+
+
+def _ramped(spectra, src, dst, first, rest, ramp_i, ramp_j, padded) -> None:
+    """kernels.zoomed_spectra's formulas in numpy (their reference), into a zeroed batch `padded`."""
+    live, cols = padded[:len(spectra)], ramp_j.shape[1]
+    for terms, accumulate in ((first, False), (rest, True)):
+        if len(terms) == 0:
+            continue
+        values = spectra[:, src[terms], :cols]  # a gathered copy: the ramps apply in place
+        values *= ramp_i[:, terms, None]
+        values *= ramp_j[:, None, :]
+        if accumulate:
+            live[:, dst[terms], :cols] += values
+        else:
+            live[:, dst[terms], :cols] = values
+
+
+def _loaded_kernels():
+    """fdrender.renderer.kernels where this process has loaded them for compositing (so the zoom's compiled pass
+    pays for no start-up of its own: modes.kernels_pay) and they make _ramped's bits here, else None."""
+    from fdrender.renderer import modes  # noqa: PLC0415  (modes -> methods -> fourier)
+
+    kernels = modes.loaded_kernels()
+    return kernels if kernels is not None and _same_bits_as_numpy(kernels) else None
+
+
+@functools.cache
+def _same_bits_as_numpy(kernels) -> bool:
+    """Whether kernels.zoomed_spectra makes _ramped's bits on this machine, complex64 and complex128. It forms
+    numpy's complex products as numpy's SIMD loops do (with fused multiply-adds); a numpy that formed them
+    otherwise would give frames whose bits depended on when the process loaded the kernels, so there the zoom
+    keeps numpy."""
+    rng = np.random.default_rng(0)
+    src, dst = np.array([0, 1, 2, 1]), np.array([0, 2, 3, 2])
+    first, rest = np.array([0, 1, 2]), np.array([3])
+    for cdtype in (np.complex64, np.complex128):
+        real = np.finfo(cdtype).dtype
+
+        def draw(*shape):
+            return (rng.normal(size=shape) + 1j * rng.normal(size=shape)).astype(cdtype)  # noqa: B023
+
+        spectra, ramp_i, ramp_j = draw(3, 3, 64), draw(3, 4), draw(3, 64)
+        want = np.zeros((SLICES_PER_CALL, 5, 70), cdtype)
+        _ramped(spectra, src, dst, first, rest, ramp_i, ramp_j, want)
+        got = np.full_like(want, np.nan)
+        kernels.zoomed_spectra(spectra.view(real), 0, src, dst, first, rest, ramp_i.view(real), ramp_j.view(real),
+                               got.view(real))
+        if not np.array_equal(got, want):
+            return False
+    return True
 
 
 def fourier_shift_zoom_1d(signal: np.ndarray, m: int, shift: float) -> np.ndarray:

@@ -1,5 +1,5 @@
 """The only numba importer: compiled per-sample loops of compositing (fdrender.renderer.modes: the composite
-and iso modes).
+and iso modes), and the zoom's phase-ramped spectra (fdrender.renderer.fourier), once compositing has loaded them.
 
 The kernels repeat the modes' numpy formulas (fdrender.renderer.modes.composite, .iso) sample by sample, with numpy's rounding.
 The composite mode's point rule is one pass per slice window (composite_table, composite_table_shaded): each
@@ -1912,3 +1912,52 @@ def _fmax(x, y):
     if np.isnan(y):
         return x
     return max(x, y)
+
+
+@intrinsic
+def _fma(typingctx, x, y, z):
+    """x * y + z rounded once (LLVM's fma), for three floats of one type."""
+    if not (isinstance(x, types.Float) and x == y == z):
+        return None  # numba then refuses the call
+
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+
+    return x(x, y, z), codegen
+
+
+@_inline
+def _complex_product(a_re, a_im, b_re, b_im):
+    """(a_re + i a_im)(b_re + i b_im) with numpy's bits, as (real, imaginary): its SIMD loops form the real part as
+    fma(a_re, b_re, -(a_im b_im)) and the imaginary part as fma(a_re, b_im, a_im b_re) (measured identical,
+    complex64 and complex128; the textbook form, two roundings a part, differs in a quarter of them)."""
+    return _fma(a_re, b_re, -(a_im * b_im)), _fma(a_re, b_im, a_im * b_re)
+
+
+@_jit
+def zoomed_spectra(spectra, start, src, dst, first, rest, ramp_i, ramp_j, padded):
+    """fourier._zoomed_spectra's batch in one pass, with its numpy formulas' bits (fourier._ramped): padded[s, dst[t],
+    :C] = spectra[start + s, src[t], :C] ramp_i[start + s, t] ramp_j[start + s, :C] for the terms t of `first` (one
+    per output row), those of `rest` then added (C: ramp_j's columns); every other element of `padded` (one batch,
+    written whole) 0, as are its slices from spectra's end on. Each complex array comes as its real view (real
+    and imaginary parts interleaved along the last axis)."""
+    unit = padded.shape[0]
+    cols = ramp_j.shape[1] // 2
+    count = min(unit, spectra.shape[0] - start)
+    padded[...] = 0
+    for s in range(count):
+        for terms, add in ((first, False), (rest, True)):
+            for q in range(terms.shape[0]):
+                t = terms[q]
+                ramp_re, ramp_im = ramp_i[start + s, 2 * t], ramp_i[start + s, 2 * t + 1]
+                line, out, along_j = spectra[start + s, src[t]], padded[s, dst[t]], ramp_j[start + s]
+                for c in range(cols):
+                    # as numpy: the gathered row times ramp_i, then times ramp_j, each product rounded to the type
+                    re, im = _complex_product(line[2 * c], line[2 * c + 1], ramp_re, ramp_im)
+                    re, im = _complex_product(re, im, along_j[2 * c], along_j[2 * c + 1])
+                    if add:
+                        out[2 * c] += re
+                        out[2 * c + 1] += im
+                    else:
+                        out[2 * c] = re
+                        out[2 * c + 1] = im

@@ -230,6 +230,11 @@ def kernels_pay(acc: Accumulator, samples: int) -> bool:
     return False
 
 
+def loaded_kernels():
+    """fdrender.renderer.kernels if compiled_kernels has loaded it, else None (nothing is loaded)."""
+    return _compiled_kernels
+
+
 def compiled_kernels():
     """fdrender.renderer.kernels, imported on first use: numba takes ~0.2 s to import (and ~0.3 s more to
     start on the first call), and only frames that composite or find surfaces need it."""
