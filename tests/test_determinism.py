@@ -108,15 +108,22 @@ def test_numpy_and_compiled_compositing_give_the_same_bits(overrides, monkeypatc
 
 
 @pytest.mark.filterwarnings("ignore:.*ignored with render.mode")
-@pytest.mark.parametrize("overrides", [[], ["render.shading=true"],
-                                       ["render.shading=true", 'render.gradients="slice"']])
-def test_windows_composited_in_pieces_give_the_same_bits(overrides, monkeypatch):
+@pytest.mark.parametrize("overrides, on_final_rays", [([], False), (["render.shading=true"], False),
+                                                      (["render.shading=true", 'render.gradients="slice"'], False),
+                                                      (["render.shading=true"], True)])
+def test_windows_composited_in_pieces_give_the_same_bits(overrides, on_final_rays, monkeypatch):
     """The compiled kernels composite a window in two pieces of rows that the frame's own thread may take while it
-    waits (modes.in_parts; the difference gradients too): frames of the default scene, unshaded and shaded with
-    either kind of gradient, are bit-identical in one piece or in two, whoever runs which."""
+    waits (modes.in_parts; the difference gradients and the sampling on the final rays too): frames of the default
+    scene, unshaded and shaded with either kind of gradient, and shaded on its final rays, are bit-identical in one
+    piece or in two, whoever runs which."""
+    from fdrender.renderer import final_rays
+
     scene = load_scene(DEFAULT_SCENE, ["camera.zoom=2", *overrides])
     prepared = prepare(scene, volume.load_volume(scene.volume))
     monkeypatch.setattr(modes, "kernels_pay", lambda acc, samples: True)
+    monkeypatch.setattr(final_rays, "SHARP", -1.0 if on_final_rays else np.inf)  # every frame sharp, or none
+    plan = pipeline.frame_plan(prepared, scene, scene.frame_camera(0))
+    assert final_rays.chosen(prepared, scene, plan) == on_final_rays
     frames = []
     for rows in (10**9, 2):  # never split, and every window of two rows or more
         monkeypatch.setattr(modes, "SHARED_ROWS", rows)

@@ -243,11 +243,23 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     weights = np.empty(count, dtype=values.dtype)
     previous = (image.value.reshape(-1)[pixels] if image.value is not None
                 else np.full((stop - first) * width, np.nan, dtype=values.dtype))
-    largest = modes.compiled_kernels().sample_on_rays(
-        stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
-        state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
-        state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous, *state.visible,
-        image.value is None, out, weights, width, columns.start, columns.stop)
+    kernels = modes.compiled_kernels()
+    pieces = modes.row_halves(stop - first)
+    largest = [0.0] * len(pieces)
+
+    def sample(index: int, lines: slice):
+        def run() -> None:
+            largest[index] = kernels.sample_on_rays(
+                stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
+                state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
+                state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous,
+                *state.visible, image.value is None, out, weights, width, columns.start, columns.stop, lines.start,
+                lines.stop)
+        return run
+
+    # the band's rows in pieces, shared with the frame's thread where it waits (each ray's bits are the same)
+    modes.in_parts(*(sample(index, lines) for index, lines in enumerate(pieces)))
+    largest = max(largest)  # the norms' largest: that of the pieces' largest
     shape = (stop - first, columns.stop - columns.start)
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
     modes.accumulate(image, out[0].reshape(shape), band, columns, weights.reshape(shape), sampled_gradient, k,

@@ -1327,7 +1327,8 @@ def _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides):
 
 @_jit
 def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
-                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights, width, col0, col1):
+                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights, width, col0, col1, line0=0,
+                   line1=-1):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
     it), and its value there is the Lagrange interpolant through order x order window samples around it
@@ -1347,7 +1348,9 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
 
     The rays are image rows `width` wide (p = row * width + column); only columns col0 .. col1 - 1 are sampled,
     into out[:, q] and weights[q] at q = row * (col1 - col0) + column - col0 (the other rays keep none of the
-    cell: final_rays.FinalRays.band).
+    cell: final_rays.FinalRays.band), and only the rows line0 .. line1 - 1 (-1: to the last), the others' out and
+    weights left as they are: the rows are independent, so a window's rows may be sampled in pieces, by
+    different threads, with the same bits.
 
     Returns largest_gradient of the gradient sampled (out[1:], 0 without one), in float64, found as it is made:
     shading's reference for a flat sample, which a pass of its own would re-read."""
@@ -1366,7 +1369,7 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
         _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides)
     columns = col1 - col0
     largest = 0.0  # the largest squared norm of the gradient sampled
-    for line in range(rows.shape[0] // width):  # the image rows
+    for line in range(line0, rows.shape[0] // width if line1 < 0 else line1):  # the image rows
         for column in range(columns):
             p, q = line * width + col0 + column, line * columns + column
             w = (min(c1, k_out[p]) - max(c0, k_in[p])) / dk
