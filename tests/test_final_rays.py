@@ -66,8 +66,8 @@ def test_sampling_on_rays_reproduces_cubics_inside_and_beside_the_window():
     transmittance[8] = 0
     out, weights = np.empty((2, count)), np.empty(count)
     kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out,
-                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, False, out, weights,
-                           count, 0, count)
+                           2.0, 3.0, 1.0, transmittance, np.full(count, np.nan), -np.inf, np.inf, False,
+                           kernels.block_sides(channels[0], -np.inf, np.inf), out, weights, count, 0, count)
     a, b = rows - top, cols - left
     kept = slice(0, 7)
     np.testing.assert_allclose(out[0, kept], cubic(a, b)[kept], rtol=0, atol=1e-12)
@@ -102,7 +102,8 @@ def test_rays_whose_bounds_miss_the_visible_range_are_not_interpolated():
             out, weights = np.empty((4, count), dtype=np.float32), np.empty(count, dtype=np.float32)
             largest = kernels.sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j,
                                              k_in, k_out, 2.0, 3.0, 1.0, np.ones(count, dtype=np.float32),
-                                             np.full(count, np.nan), *visible, bounded, out, weights, count, 0, count)
+                                             np.full(count, np.nan), *visible, bounded,
+                                             kernels.block_sides(channels[0], *visible), out, weights, count, 0, count)
             # the largest norm of the gradient sampled, found as it is made, is the separate pass's to the bit
             assert largest == kernels.largest_gradient(out[1:].reshape(3, 1, count)) > 0
             results[bounded] = out, weights
@@ -138,7 +139,7 @@ def test_a_band_of_columns_samples_its_rays_as_the_whole_rows_do():
         weights = np.full(height * (col1 - col0), np.nan, dtype=np.float32)
         kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, 2.0,
                                3.0, 1.0, np.ones(count, dtype=np.float32), np.full(count, np.nan), 0.5, 0.6, True,
-                               out, weights, width, col0, col1)
+                               kernels.block_sides(channels[0], 0.5, 0.6), out, weights, width, col0, col1)
         results.append((out.reshape(4, height, -1), weights.reshape(height, -1)))
     (whole, whole_weights), (band, band_weights) = results
     np.testing.assert_array_equal(band, whole[:, :, 4:10])
@@ -169,7 +170,7 @@ def test_a_rounding_of_the_interpolant_is_inside_the_bound():
         out, weights = np.empty((4, 1), np.float32), np.empty(1, np.float32)
         kernels.sample_on_rays(channels, 0, 0, rows, cols, first_i, first_j, weights_i, weights_j, np.array([-10.0]),
                                np.array([10.0]), 2.0, 3.0, 1.0, np.ones(1, np.float32), np.full(1, np.nan), lo, np.inf,
-                               bounded, out, weights, 1, 0, 1)
+                               bounded, kernels.block_sides(channels[0], lo, np.inf), out, weights, 1, 0, 1)
         assert float(out[0, 0]) > lo and np.all(out[1:, 0] == 1), (bounded, out[:, 0])
 
 

@@ -221,6 +221,10 @@ def _visible(scene: Scene, acc: modes.Accumulator) -> tuple[float, float]:
     return visible_range(tf)
 
 
+# sample_on_rays' block sides where it reads none (not bounded)
+_NO_SIDES = np.zeros((2, 2, 0, 0), dtype=np.int8)
+
+
 def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, gradient, k: float) -> None:
     """Composite one slice window (values at intermediate [rows, cols]) on the final rays."""
     image = state.image
@@ -244,6 +248,8 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     previous = (image.value.reshape(-1)[pixels] if image.value is not None
                 else np.full((stop - first) * width, np.nan, dtype=values.dtype))
     kernels = modes.compiled_kernels()
+    bounded = image.value is None
+    sides = kernels.block_sides(stack[0], *state.visible) if bounded else _NO_SIDES
     pieces = modes.row_halves(stop - first)
     largest = [0.0] * len(pieces)
 
@@ -253,7 +259,7 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
                 stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
                 state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
                 state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous,
-                *state.visible, image.value is None, out, weights, width, columns.start, columns.stop, lines.start,
+                *state.visible, bounded, sides, out, weights, width, columns.start, columns.stop, lines.start,
                 lines.stop)
         return run
 

@@ -1326,9 +1326,21 @@ def _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides):
 
 
 @_jit
+def block_sides(value, visible_lo, visible_hi):
+    """_block_sides of a window's values (n_i, n_j) for sample_on_rays: (2, 2, blocks i, blocks j)."""
+    n_i, n_j = value.shape
+    blocks_i, blocks_j = (n_i + _RANGE_BLOCK - 1) // _RANGE_BLOCK, (n_j + _RANGE_BLOCK - 1) // _RANGE_BLOCK
+    block_lo, block_hi = np.empty((blocks_i, blocks_j)), np.empty((blocks_i, blocks_j))
+    sides = np.zeros((2, 2, blocks_i, blocks_j), dtype=np.int8)
+    _block_ranges(value, block_lo, block_hi)
+    _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides)
+    return sides
+
+
+@_jit
 def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i, weights_j, k_in, k_out, c0, c1, dk,
-                   transmittance, previous, visible_lo, visible_hi, bounded, out, weights, width, col0, col1, line0=0,
-                   line1=-1):
+                   transmittance, previous, visible_lo, visible_hi, bounded, sides, out, weights, width, col0, col1,
+                   line0=0, line1=-1):
     """One slice window's channels (C, n_i, n_j) at each final pixel's ray (modes.composite on final rays,
     renderer/final_rays.py): the ray sits at intermediate-image coordinates (rows[p], cols[p]) (fixed along
     it), and its value there is the Lagrange interpolant through order x order window samples around it
@@ -1344,7 +1356,8 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     window, in blocks whose samples' range, widened by the stencil's largest sum of |weights| (the interpolant's
     reach beyond them), misses [visible_lo, visible_hi], is not interpolated: its value is one well outside that range
     on the same side, invisible like the interpolant it stands for, and what is composited of it is the same
-    (nothing).
+    (nothing). sides: block_sides of the window's values and that range, made once per window for every piece of
+    its rows (unread where not bounded).
 
     The rays are image rows `width` wide (p = row * width + column); only columns col0 .. col1 - 1 are sampled,
     into out[:, q] and weights[q] at q = row * (col1 - col0) + column - col0 (the other rays keep none of the
@@ -1360,13 +1373,6 @@ def sample_on_rays(channels, top, left, rows, cols, first_i, first_j, weights_i,
     wr = np.empty(order)
     wc = np.empty(order)
     bounded = bounded and order == 4 and n_i > 0 and n_j > 0
-    blocks_i = (n_i + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
-    blocks_j = (n_j + _RANGE_BLOCK - 1) // _RANGE_BLOCK if bounded else 0
-    block_lo, block_hi = np.empty((blocks_i, blocks_j)), np.empty((blocks_i, blocks_j))
-    sides = np.zeros((2, 2, blocks_i, blocks_j), dtype=np.int8)
-    if bounded:
-        _block_ranges(channels[0], block_lo, block_hi)
-        _block_sides(block_lo, block_hi, visible_lo, visible_hi, sides)
     columns = col1 - col0
     largest = 0.0  # the largest squared norm of the gradient sampled
     for line in range(line0, rows.shape[0] // width if line1 < 0 else line1):  # the image rows
