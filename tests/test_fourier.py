@@ -374,6 +374,11 @@ def test_the_zooms_compiled_pass_makes_its_numpy_formulas_bits(monkeypatch, cdty
     the process does use it wherever it makes those bits, as it does here."""
     from fdrender.renderer import kernels, modes
 
+    a, b = (np.random.default_rng(seed).normal(size=(2, 1000)).astype(np.float32) for seed in (1, 2))
+    textbook = a[0] * b[0] - a[1] * b[1]
+    if np.array_equal(((a[0] + 1j * a[1]).astype(np.complex64) * (b[0] + 1j * b[1]).astype(np.complex64)).real,
+                      textbook):
+        pytest.skip("this numpy forms complex products without fused multiply-adds: the zoom keeps numpy's pass")
     assert fourier._same_bits_as_numpy(kernels), "the compiled pass differs from numpy's bits on this machine"
     rng = np.random.default_rng(sum(n) + sum(m))
     slices = 11  # a batch and a part
