@@ -250,22 +250,16 @@ def accumulate(state: FinalRays, values: np.ndarray, rows: slice, cols: slice, g
     kernels = modes.compiled_kernels()
     bounded = image.value is None
     sides = kernels.block_sides(stack[0], *state.visible) if bounded else _NO_SIDES
-    pieces = modes.row_halves(stop - first)
-    largest = [0.0] * len(pieces)
 
-    def sample(index: int, lines: slice):
-        def run() -> None:
-            largest[index] = kernels.sample_on_rays(
-                stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
-                state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
-                state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous,
-                *state.visible, bounded, sides, out, weights, width, columns.start, columns.stop, lines.start,
-                lines.stop)
-        return run
+    def sample(lines: slice) -> float:
+        return kernels.sample_on_rays(
+            stack, int(top), int(left), state.rows[pixels], state.cols[pixels], state.first_i[pixels],
+            state.first_j[pixels], state.weights_i[pixels], state.weights_j[pixels], state.k_in[pixels],
+            state.k_out[pixels], c0, c1, state.dk, image.transmittance.reshape(-1)[pixels], previous, *state.visible,
+            bounded, sides, out, weights, width, columns.start, columns.stop, lines.start, lines.stop)
 
     # the band's rows in pieces, shared with the frame's thread where it waits (each ray's bits are the same)
-    modes.in_parts(*(sample(index, lines) for index, lines in enumerate(pieces)))
-    largest = max(largest)  # the norms' largest: that of the pieces' largest
+    largest = modes.largest_in_row_halves(stop - first, sample)
     shape = (stop - first, columns.stop - columns.start)
     sampled_gradient = out[1:].reshape((3,) + shape) if stack.shape[0] > 1 else None
     modes.accumulate(image, out[0].reshape(shape), band, columns, weights.reshape(shape), sampled_gradient, k,

@@ -551,18 +551,15 @@ class _Differences:
         rows = slice(index, index + 2 * p + 1)
         whole_i, whole_j = self.whole_i[rows], self.whole_j[rows]
         # compiled always: numpy's reference (gradients.difference_gradient) gathers every stencil sample by index
-        pieces = modes.row_halves(out.shape[1])
-        largest = [0.0] * len(pieces)
 
-        def rows_of(part: int, piece: slice) -> None:  # the window's rows `piece`, and their largest norm
-            largest[part] = modes.compiled_kernels().difference_gradient(
+        def rows_of(piece: slice) -> float:  # the window's rows `piece`, and their largest norm
+            return modes.compiled_kernels().difference_gradient(
                 planes, whole_i, whole_j, wi.first, wj.first, self.m[0], self.m[1], self.coefficients, self.scale[0],
                 self.scale[1], self.along_ray, self.slopes[0], self.slopes[1], self.per_k, k_values,
                 float(self.visible[0]), float(self.visible[1]), self.axes, self.inverse_spacing, piece.start,
                 piece.stop, out)
 
-        modes.in_parts(*(lambda part=part, piece=piece: rows_of(part, piece) for part, piece in enumerate(pieces)))
-        return out, max(largest)
+        return out, modes.largest_in_row_halves(out.shape[1], rows_of)
 
 
 def gradient_option(scene: Scene, plan: ViewPlan) -> str | None:

@@ -11,7 +11,7 @@ import importlib
 import pkgutil
 import threading
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 
@@ -195,6 +195,21 @@ def row_halves(height: int) -> list[slice]:
     if height < SHARED_ROWS:
         return [slice(0, height)]
     return [slice(0, height // 2), slice(height // 2, height)]
+
+
+def largest_in_row_halves(height: int, work: Callable[[slice], float]) -> float:
+    """work(rows) over the row_halves of a window `height` rows high, through in_parts, and the largest of what the
+    pieces return: where each returns its rows' largest gradient norm, the window's, whoever ran which piece."""
+    pieces = row_halves(height)
+    largest = [0.0] * len(pieces)
+
+    def piece(index: int, rows: slice) -> Callable[[], None]:
+        def run() -> None:
+            largest[index] = work(rows)
+        return run
+
+    in_parts(*(piece(index, rows) for index, rows in enumerate(pieces)))
+    return max(largest)
 
 
 def finished(acc: Accumulator, region: tuple[slice, slice]) -> bool:
