@@ -1,8 +1,8 @@
 """Benchmark: seconds per frame of scenes S1-S3 and the CT head, split by stage, against the frame's FFT
 lower bound and VTK's CPU ray caster.
 
-Each scene runs in its own process (its peak RSS is that process's VmHWM), fdrender and VTK apart. The
-stages are timed by wrapping the library's module functions in the benchmark process; the library is
+Each scene runs in its own process (its peak RSS is that process's VmHWM), fdrender and VTK apart, both kept
+running while the parent alternates their frames azimuth by azimuth (measure_paired). The stages are timed by wrapping the library's module functions in the benchmark process; the library is
 not edited. Run one scene quickly with `python bench/speed.py --scene S1 --frames 3`.
 """
 
@@ -368,54 +368,186 @@ def measure_fdrender(spec: SpeedScene, frames: int, work: Path, png: Path | None
     """Prepare once, the first frame (FFTW planning included), then the orbit with the spectrum warm; the
     lower bound of each orbit frame from FFTs timed standalone afterwards. n, size: a smaller volume and
     image (tests)."""
-    scene, volume = spec.scene(size), spec.volume(work, n)
-    started = time.perf_counter()
-    prepared = prepare(scene, volume)
-    prepare_seconds = time.perf_counter() - started
-    timer = StageTimer()
-    first, image = timed_frame(prepared, scene, scene.camera, timer)
-    if png is not None:
-        from fdrender.io.image import write_frame  # noqa: PLC0415 - only when a picture is asked for
+    orbit = FdrenderOrbit(spec, work, png, n, size)
+    for azimuth in orbit_azimuths(frames):
+        orbit.frame(azimuth)
+    return orbit.close()
 
-        write_frame(png, image)
-    skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
-    orbit = [timed_frame(prepared, scene, replace(scene.camera, azimuth=azimuth), timer)[0]
-             for azimuth in orbit_azimuths(frames)]
-    rows = {key: value / max(1, len(orbit)) for key, value in skip.COUNTS.items()}  # per orbit frame
-    plan = pipeline.frame_plan(prepared, scene, scene.camera)  # the first view's sizes, for the report
-    per_call = fft_call_seconds({key for timing in orbit for key in timing.ffts})
-    per_row_call = row_call_seconds({key for timing in orbit for key in timing.row_ffts or {} if key[0] != "rows"})
-    return {
-        "scene": spec.name, "prepare": prepare_seconds, "first": first.seconds,
-        "frames": [t.seconds for t in orbit], "stages": [t.stages for t in orbit],
-        "lower_bounds": [lower_bound(t.ffts, per_call, t.row_ffts, per_row_call) for t in orbit],
-        "fft_calls": [sum(t.ffts.values()) + sum(c for k, c in (t.row_ffts or {}).items() if k[0] != "rows")
-                      for t in orbit], "samples": [t.samples for t in orbit],
-        "compositing_cpu": [t.compositing_cpu for t in orbit],
-        "fft_shapes": sorted({f"{k[2][0]}x{k[2][1]} (batch {k[0][0]})" for t in orbit for k in t.ffts}
-                             | {f"{k[0][1]}x{k[2]} rows (batch {k[0][0]})" for t in orbit for k in t.row_ffts or {}
-                                if k[0] != "rows"}),
-        "intermediate": [grid.count for grid in plan.grids], "slices": len(plan.positions),
-        "padded_shape": list(prepared.spectrum.padded_shape),
-        "peak_rss": peak_rss(), "threads": fft.THREADS, "skip": skip.MODE, "rows": rows,
-    }
+
+class FdrenderOrbit:
+    """One scene prepared and its first frame rendered, then orbit frames one azimuth at a time (so that VTK's can
+    be timed between them): frame(azimuth) -> seconds, close() -> the measurements (measure_fdrender's)."""
+
+    def __init__(self, spec: SpeedScene, work: Path, png: Path | None = None, n: int | None = None,
+                 size: int | None = None):
+        self.spec = spec
+        self.scene, volume = spec.scene(size), spec.volume(work, n)
+        started = time.perf_counter()
+        self.prepared = prepare(self.scene, volume)
+        self.prepare_seconds = time.perf_counter() - started
+        self.timer = StageTimer()
+        self.first, image = timed_frame(self.prepared, self.scene, self.scene.camera, self.timer)
+        if png is not None:
+            from fdrender.io.image import write_frame  # noqa: PLC0415 - only when a picture is asked for
+
+            write_frame(png, image)
+        skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
+        self.orbit: list[FrameTiming] = []
+
+    def frame(self, azimuth: float) -> float:
+        timing = timed_frame(self.prepared, self.scene, replace(self.scene.camera, azimuth=azimuth), self.timer)[0]
+        self.orbit.append(timing)
+        return timing.seconds
+
+    def close(self) -> dict:
+        orbit, prepared = self.orbit, self.prepared
+        rows = {key: value / max(1, len(orbit)) for key, value in skip.COUNTS.items()}  # per orbit frame
+        plan = pipeline.frame_plan(prepared, self.scene, self.scene.camera)  # the first view's sizes, for the report
+        per_call = fft_call_seconds({key for timing in orbit for key in timing.ffts})
+        per_row_call = row_call_seconds({key for timing in orbit for key in timing.row_ffts or {} if key[0] != "rows"})
+        return {
+            "scene": self.spec.name, "prepare": self.prepare_seconds, "first": self.first.seconds,
+            "frames": [t.seconds for t in orbit], "stages": [t.stages for t in orbit],
+            "lower_bounds": [lower_bound(t.ffts, per_call, t.row_ffts, per_row_call) for t in orbit],
+            "fft_calls": [sum(t.ffts.values()) + sum(c for k, c in (t.row_ffts or {}).items() if k[0] != "rows")
+                          for t in orbit], "samples": [t.samples for t in orbit],
+            "compositing_cpu": [t.compositing_cpu for t in orbit],
+            "fft_shapes": sorted({f"{k[2][0]}x{k[2][1]} (batch {k[0][0]})" for t in orbit for k in t.ffts}
+                                 | {f"{k[0][1]}x{k[2]} rows (batch {k[0][0]})" for t in orbit for k in t.row_ffts or {}
+                                    if k[0] != "rows"}),
+            "intermediate": [grid.count for grid in plan.grids], "slices": len(plan.positions),
+            "padded_shape": list(prepared.spectrum.padded_shape),
+            "peak_rss": peak_rss(), "threads": fft.THREADS, "skip": skip.MODE, "rows": rows,
+        }
 
 
 def measure_vtk(spec: SpeedScene, frames: int, work: Path, png: Path | None = None) -> dict:
     """VTK's fixed-point ray caster on the same volume, image size, zoom and sample distance."""
+    orbit = vtk_orbit(spec, work)
+    if isinstance(orbit, dict):
+        return orbit
+    seconds = [orbit.frame(azimuth, str(png) if png and n == 0 else None)
+               for n, azimuth in enumerate(orbit_azimuths(frames))]
+    return {"scene": spec.name, "seconds": seconds, **orbit.close(), "peak_rss": peak_rss()}
+
+
+def vtk_orbit(spec: SpeedScene, work: Path):
+    """vtk_raycast.Orbit set up on the scene (warmed up at the orbit's first azimuth), or {"scene", "unavailable":
+    why} where VTK cannot render here."""
     import vtk_raycast  # noqa: PLC0415 - vtk is a benchmark-only dependency, and only this process loads it
 
     reason = vtk_raycast.available()
     if reason is not None:
         return {"scene": spec.name, "unavailable": reason}
     lighting = LightingSpec()
-    result = vtk_raycast.render_orbit(
+    return vtk_raycast.Orbit(
         spec.vtk_volume(work), spec.spacing, (spec.size, spec.size), spec.zoom, spec.sampling_distance,
         spec.vtk_points(), spec.shading,
         {"ambient": lighting.ambient, "diffuse": lighting.diffuse, "specular": lighting.specular,
-         "shininess": lighting.shininess},
-        orbit_azimuths(frames), ELEVATION, str(png) if png else None)
-    return {"scene": spec.name, **result, "peak_rss": peak_rss()}
+         "shininess": lighting.shininess}, FIRST_AZIMUTH, ELEVATION)
+
+
+# Lines of the serving children's protocol on stdout start with this (anything else a library prints is not theirs).
+_SAID = "@@ "
+
+
+def serve(engine: str, spec: SpeedScene, work: Path, png_dir: Path | None) -> None:
+    """A child that sets the scene up on one engine, says so, then renders one frame per "frame AZIMUTH" line on
+    stdin (answering its seconds) until "done", when it answers its measurements: the parent alternates the two
+    engines' frames, so that both see the same machine (measure)."""
+    png = png_dir / f"speed_{spec.name}_{engine}.png" if png_dir else None
+
+    def say(message: dict) -> None:
+        print(_SAID + json.dumps(message), flush=True)
+
+    if engine == "fdrender":
+        orbit = FdrenderOrbit(spec, work, png)
+    else:
+        orbit = vtk_orbit(spec, work)
+        if isinstance(orbit, dict):
+            say(orbit)
+            return
+    say({"ready": True})
+    first = True
+    for line in sys.stdin:
+        command, *rest = line.split()
+        if command == "done":
+            break
+        azimuth = float(rest[0])
+        if engine == "fdrender":
+            seconds = orbit.frame(azimuth)
+        else:
+            seconds = orbit.frame(azimuth, str(png) if png and first else None)
+        first = False
+        say({"seconds": seconds})
+    if engine == "fdrender":
+        say(orbit.close())
+    else:
+        say({"scene": spec.name, **orbit.close(), "peak_rss": peak_rss()})
+
+
+class _Served:
+    """The parent's end of one serving child."""
+
+    def __init__(self, engine: str, name: str, work: Path, png_dir: Path | None):
+        command = [sys.executable, __file__, "--serve", engine, "--scene", name, "--work", str(work)] + (
+            ["--png-dir", str(png_dir)] if png_dir else [])
+        self.name = name
+        self.errors = tempfile.TemporaryFile(mode="w+")  # a file, not a pipe: a chatty child cannot fill it and stall
+        self.proc = subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.errors,
+                                     text=True)
+
+    def answer(self) -> dict:
+        for line in self.proc.stdout:
+            if line.startswith(_SAID):
+                return json.loads(line[len(_SAID):])
+        self.proc.wait()
+        self.errors.seek(0)
+        last = (self.errors.read().strip().splitlines() or ["no message"])[-1]
+        return {"scene": self.name, "unavailable": f"exit status {self.proc.returncode}: {last}"}
+
+    def ask(self, line: str) -> dict:
+        self.proc.stdin.write(line + "\n")
+        self.proc.stdin.flush()
+        return self.answer()
+
+    def close(self) -> None:
+        with contextlib.suppress(OSError):
+            self.proc.stdin.close()
+        self.proc.wait()
+        self.errors.close()
+
+
+def measure_paired(name: str, frames: int, work: Path, png_dir: Path | None) -> tuple[dict, dict]:
+    """fdrender and VTK on one scene, each in its own serving child, their frames alternated azimuth by azimuth
+    (which goes first alternating too): (fdrender's measurements, VTK's), VTK's with the paired ratios."""
+    fd_child = _Served("fdrender", name, work, png_dir)
+    ready = fd_child.answer()
+    if "unavailable" in ready:
+        fd_child.close()
+        return ready, None
+    vt_child = _Served("vtk", name, work, png_dir)
+    vt_ready = vt_child.answer()
+    if "unavailable" in vt_ready:
+        vt_child.close()
+        vt_child = None
+    paired: list[tuple[float, float]] = []
+    for n, azimuth in enumerate(orbit_azimuths(frames)):
+        if vt_child is None:
+            fd_child.ask(f"frame {azimuth!r}")
+            continue
+        order = (fd_child, vt_child) if n % 2 == 0 else (vt_child, fd_child)
+        seconds = {child: child.ask(f"frame {azimuth!r}")["seconds"] for child in order}
+        paired.append((seconds[fd_child], seconds[vt_child]))
+    fd = fd_child.ask("done")
+    fd_child.close()
+    if vt_child is None:
+        return fd, vt_ready
+    vt = vt_child.ask("done")
+    vt_child.close()
+    vt["seconds"] = [v for _, v in paired]
+    vt["paired_ratios"] = [f / v for f, v in paired]
+    return fd, vt
 
 
 def run_child(engine: str, name: str, frames: int, work: Path, png_dir: Path | None, skipping: str = "prune") -> dict:
@@ -449,7 +581,15 @@ def summarize(fd: dict, vt: dict | None) -> dict:
            "mean_frame": float(np.mean(fd["frames"]))}
     if vt is not None and "seconds" in vt:
         out["vtk"] = float(np.median(vt["seconds"]))
+        # the azimuths' own ratios where the frames were paired (measure_paired), else the medians'
+        ratios = vt.get("paired_ratios")
+        out["vtk_ratio"] = float(np.median(ratios)) if ratios else frame / out["vtk"]
     return out
+
+
+def _spread(ratios: list[float] | None) -> str:
+    """ (min–max) of the paired ratios, where there are several."""
+    return f" ({min(ratios):.2f}–{max(ratios):.2f})" if ratios and len(ratios) > 1 else ""
 
 
 def _per_sample(fd: dict, split: dict) -> list[str]:
@@ -474,7 +614,7 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         elif "unavailable" in vt:
             vtk_cells = [f"not available: {vt['unavailable']}", "", ""]
         else:
-            vtk_cells = [_s(s["vtk"]), _mib(vt["peak_rss"]), f"{s['frame'] / s['vtk']:.2f}"]
+            vtk_cells = [_s(s["vtk"]), _mib(vt["peak_rss"]), f"{s['vtk_ratio']:.2f}" + _spread(vt.get("paired_ratios"))]
         spread = f" ({_s(min(fd['frames']))}–{_s(max(fd['frames']))})" if len(fd["frames"]) > 1 else ""
         main_rows.append([f"{name}: {spec.what}", _s(s["frame"]) + spread, _s(fd["first"]), _mib(fd["peak_rss"]),
                           f"{_s(s['bound'])} ({int(np.median(fd['fft_calls']))} calls)", f"{s['ratio']:.2f}",
@@ -489,18 +629,18 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         target_rows.append([name, "frame ≤ 2 × FFT lower bound", f"{s['ratio']:.2f} ×",
                             "met" if s["ratio"] <= 2 else "not met"])
         if name == "CT" and "vtk" in s:
-            target_rows.append([name, "≤ 1.0 × VTK's time", f"{s['frame'] / s['vtk']:.2f} × VTK's time",
-                                "met" if s["frame"] <= s["vtk"] else "not met"])
+            target_rows.append([name, "≤ 1.0 × VTK's time", f"{s['vtk_ratio']:.2f} × VTK's time",
+                                "met" if s["vtk_ratio"] <= 1 else "not met"])
         if name in ("S1", "S2"):
-            met = "vtk" in s and s["frame"] < s["vtk"]
+            met = "vtk" in s and s["vtk_ratio"] < 1
             target_rows.append([name, "faster than VTK's CPU ray caster",
-                                f"{s['frame'] / s['vtk']:.2f} × VTK's time" if "vtk" in s else vtk_cells[0],
+                                f"{s['vtk_ratio']:.2f} × VTK's time" if "vtk" in s else vtk_cells[0],
                                 "met" if met else "not met" if "vtk" in s else "not measured"])
         if name == "S1":
             target_rows.append([name, "≤ 0.25 s per frame", _s(s["frame"]),
                                 "met" if s["frame"] <= 0.25 else "not met"])
     main = table(["scene", "frame (median; min–max)", "first frame", "peak RSS", "FFT lower bound", "frame / bound",
-                  "VTK frame (median)", "VTK peak RSS", "fdrender / VTK"], main_rows)
+                  "VTK frame (median)", "VTK peak RSS", "fdrender / VTK (paired median; min–max)"], main_rows)
     split = table(["scene", *STAGES, "rest", "frame (mean)", *(f"{k} (worker thread)" for k in OVERLAPPED),
                    "samples composited", "compositing per sample", "its CPU time per sample"], split_rows)
     targets = table(["scene", "target", "measured", ""], target_rows)
@@ -515,7 +655,11 @@ def report(results: dict[str, tuple[dict, dict | None]], frames: dict[str, int])
         "in the volume. Elevation 20°, orthographic. Frame: median over an orbit "
         f"of evenly spaced azimuths from {FIRST_AZIMUTH:g}° ({orbit}) after `prepare` (fdrender.run.prepare) once (spectrum in "
         "memory, i.e. the cache warm); the first frame is timed separately and includes FFTW's planning. Peak RSS: "
-        "VmHWM of the process that ran the scene (fdrender and VTK each in their own). fdrender: method fourier, "
+        "VmHWM of the process that ran the scene (fdrender and VTK each in their own). fdrender / VTK: the median "
+        "over the orbit of each azimuth's ratio, fdrender's frame over VTK's, the two rendered one right after the "
+        "other (which goes first alternating) by two processes kept running side by side, so that the machine's "
+        "drift shifts both alike; the frame medians alone were seen to put S1's ratio anywhere from 1.6 to 3.1 on "
+        "one machine within an hour. fdrender: method fourier, "
         f"warp bspline5, float32, boundary zero, {fd_any.get('threads', '?')} FFTW threads.\n\n"
         f"{main}\n\n"
         "**FFT lower bound**: the frame's own inverse 2D FFT calls (`fft.irfft2`, counted by shape during each "
@@ -559,13 +703,13 @@ def measure(names: list[str], frames: int | None, vtk: bool, work: Path, png_dir
     results, used = {}, {}
     for name in names:
         used[name] = frames or DEFAULT_FRAMES[name]
-        print(f"speed: {name} fdrender, {used[name]} orbit frames ...", file=sys.stderr, flush=True)
-        fd = run_child("fdrender", name, used[name], work, png_dir)
-        vt = None
         if vtk:
-            print(f"speed: {name} VTK ...", file=sys.stderr, flush=True)
-            vt = run_child("vtk", name, used[name], work, png_dir)
-        results[name] = (fd, vt)
+            print(f"speed: {name} fdrender and VTK, {used[name]} orbit frames each, alternating ...", file=sys.stderr,
+                  flush=True)
+            results[name] = measure_paired(name, used[name], work, png_dir)
+        else:
+            print(f"speed: {name} fdrender, {used[name]} orbit frames ...", file=sys.stderr, flush=True)
+            results[name] = (run_child("fdrender", name, used[name], work, png_dir), None)
     return results, used
 
 
@@ -664,12 +808,16 @@ def _arguments(argv=None):
                         help="skip.MODE of the fdrender runs: prune (the default) or off (before skipping)")
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--child", choices=("fdrender", "vtk"), help=argparse.SUPPRESS)
+    parser.add_argument("--serve", choices=("fdrender", "vtk"), help=argparse.SUPPRESS)
     return parser.parse_args(argv)
 
 
 if __name__ == "__main__":
     args = _arguments()
-    if args.child:
+    if args.serve:
+        skip.MODE = args.skip
+        serve(args.serve, SCENES[args.scene[0]], args.work, args.png_dir)
+    elif args.child:
         spec = SCENES[args.scene[0]]
         skip.MODE = args.skip
         png = args.png_dir / f"speed_{spec.name}_{args.child}.png" if args.png_dir else None

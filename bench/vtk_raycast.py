@@ -45,98 +45,109 @@ def _window(size: tuple[int, int]):
     return window
 
 
-def render_orbit(volume: np.ndarray, spacing: tuple[float, float, float], size: tuple[int, int], zoom: float,
+class Orbit:
+    """One scene set up in VTK, its frames rendered one azimuth at a time (so that another renderer's frames can
+    be timed between them): frame(azimuth) -> seconds, then close() -> threads and version."""
+
+    def __init__(self, volume: np.ndarray, spacing: tuple[float, float, float], size: tuple[int, int], zoom: float,
                  sampling_distance: float, points: list[tuple[float, tuple[float, float, float], float]],
-                 shading: bool, lighting: dict, azimuths: list[float], elevation: float,
-                 png: str | None = None) -> dict:
-    """Seconds per frame of each azimuth after one untimed warm-up render, with fdrender's camera.
+                 shading: bool, lighting: dict, warm_azimuth: float, elevation: float):
+        """volume : (nz, ny, nx) float32, centred on the origin as docs/design.md §1 places it.
+        sampling_distance : in voxel units, as fdrender's; VTK's SetSampleDistance takes world units.
+        points : the transfer function as (value, colour, opacity per voxel unit); VTK's opacity is per
+            ScalarOpacityUnitDistance, set to the voxel unit, so both correct opacity the same way.
+        lighting : ambient, diffuse, specular, shininess (VTK's default headlight stands for fdrender's).
+        warm_azimuth : the untimed warm-up render's view.
+        """
+        self._vtk, self._elevation = _vtk(), elevation
+        self._setup(volume, spacing, size, zoom, sampling_distance, points, shading, lighting)
+        self._look(warm_azimuth)
+        self._window.Render()  # warm-up: builds the mapper's gradient and classification tables
 
-    volume : (nz, ny, nx) float32, centred on the origin as docs/design.md §1 places it.
-    sampling_distance : in voxel units, as fdrender's; VTK's SetSampleDistance takes world units.
-    points : the transfer function as (value, colour, opacity per voxel unit); VTK's opacity is per
-        ScalarOpacityUnitDistance, set to the voxel unit, so both correct opacity the same way.
-    lighting : ambient, diffuse, specular, shininess (VTK's default headlight stands for fdrender's).
-    png : where to save the first timed frame.
-    """
-    vtk = _vtk()
-    from vtk.util import numpy_support  # noqa: PLC0415
+    def _setup(self, volume, spacing, size, zoom, sampling_distance, points, shading, lighting) -> None:
+        vtk = self._vtk
+        from vtk.util import numpy_support  # noqa: PLC0415
 
-    nz, ny, nx = volume.shape
-    unit = min(spacing)
-    image = vtk.vtkImageData()
-    image.SetDimensions(nx, ny, nz)
-    image.SetSpacing(*spacing)
-    image.SetOrigin(*(-(n - 1) / 2 * s for n, s in zip((nx, ny, nz), spacing, strict=True)))
-    scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(volume, dtype=np.float32).ravel(), deep=True)
-    image.GetPointData().SetScalars(scalars)
+        nz, ny, nx = volume.shape
+        unit = min(spacing)
+        image = vtk.vtkImageData()
+        image.SetDimensions(nx, ny, nz)
+        image.SetSpacing(*spacing)
+        image.SetOrigin(*(-(n - 1) / 2 * s for n, s in zip((nx, ny, nz), spacing, strict=True)))
+        scalars = numpy_support.numpy_to_vtk(np.ascontiguousarray(volume, dtype=np.float32).ravel(), deep=True)
+        image.GetPointData().SetScalars(scalars)
 
-    mapper = vtk.vtkFixedPointVolumeRayCastMapper()
-    mapper.SetInputData(image)
-    mapper.SetBlendModeToComposite()
-    mapper.SetAutoAdjustSampleDistances(0)
-    mapper.SetSampleDistance(sampling_distance * unit)
-    mapper.SetImageSampleDistance(1.0)
-    mapper.SetInteractiveSampleDistance(sampling_distance * unit)
-    mapper.SetLockSampleDistanceToInputSpacing(0)
+        mapper = vtk.vtkFixedPointVolumeRayCastMapper()
+        mapper.SetInputData(image)
+        mapper.SetBlendModeToComposite()
+        mapper.SetAutoAdjustSampleDistances(0)
+        mapper.SetSampleDistance(sampling_distance * unit)
+        mapper.SetImageSampleDistance(1.0)
+        mapper.SetInteractiveSampleDistance(sampling_distance * unit)
+        mapper.SetLockSampleDistanceToInputSpacing(0)
 
-    opacity, color = vtk.vtkPiecewiseFunction(), vtk.vtkColorTransferFunction()
-    for value, rgb, alpha in points:
-        opacity.AddPoint(value, alpha)
-        color.AddRGBPoint(value, *rgb)
-    prop = vtk.vtkVolumeProperty()
-    prop.SetScalarOpacity(opacity)
-    prop.SetColor(color)
-    prop.SetScalarOpacityUnitDistance(unit)
-    prop.SetInterpolationTypeToLinear()
-    if shading:
-        prop.ShadeOn()
-        prop.SetAmbient(lighting["ambient"])
-        prop.SetDiffuse(lighting["diffuse"])
-        prop.SetSpecular(lighting["specular"])
-        prop.SetSpecularPower(lighting["shininess"])
-    else:
-        prop.ShadeOff()
-    actor = vtk.vtkVolume()
-    actor.SetMapper(mapper)
-    actor.SetProperty(prop)
+        opacity, color = vtk.vtkPiecewiseFunction(), vtk.vtkColorTransferFunction()
+        for value, rgb, alpha in points:
+            opacity.AddPoint(value, alpha)
+            color.AddRGBPoint(value, *rgb)
+        prop = vtk.vtkVolumeProperty()
+        prop.SetScalarOpacity(opacity)
+        prop.SetColor(color)
+        prop.SetScalarOpacityUnitDistance(unit)
+        prop.SetInterpolationTypeToLinear()
+        if shading:
+            prop.ShadeOn()
+            prop.SetAmbient(lighting["ambient"])
+            prop.SetDiffuse(lighting["diffuse"])
+            prop.SetSpecular(lighting["specular"])
+            prop.SetSpecularPower(lighting["shininess"])
+        else:
+            prop.ShadeOff()
+        actor = vtk.vtkVolume()
+        actor.SetMapper(mapper)
+        actor.SetProperty(prop)
 
-    renderer = vtk.vtkRenderer()
-    renderer.AddVolume(actor)
-    renderer.SetBackground(0.0, 0.0, 0.0)
-    window = _window(size)
-    window.AddRenderer(renderer)
-    camera = renderer.GetActiveCamera()
-    camera.ParallelProjectionOn()
-    # fdrender: pixel pitch h/zoom world units, so the view is H * h/zoom high; VTK's scale is half of it
-    camera.SetParallelScale(size[1] * unit / zoom / 2)
-    distance = 4 * float(np.linalg.norm(np.multiply(volume.shape[::-1], spacing)))
+        renderer = vtk.vtkRenderer()
+        renderer.AddVolume(actor)
+        renderer.SetBackground(0.0, 0.0, 0.0)
+        window = _window(size)
+        window.AddRenderer(renderer)
+        camera = renderer.GetActiveCamera()
+        camera.ParallelProjectionOn()
+        # fdrender: pixel pitch h/zoom world units, so the view is H * h/zoom high; VTK's scale is half of it
+        camera.SetParallelScale(size[1] * unit / zoom / 2)
+        self._distance = 4 * float(np.linalg.norm(np.multiply(volume.shape[::-1], spacing)))
+        self._renderer, self._window, self._camera, self._mapper = renderer, window, camera, mapper
 
-    def look(azimuth: float) -> None:
-        phi, theta = np.radians(azimuth), np.radians(elevation)
+    def _look(self, azimuth: float) -> None:
+        phi, theta = np.radians(azimuth), np.radians(self._elevation)
         eye = np.array([np.cos(theta) * np.cos(phi), np.cos(theta) * np.sin(phi), np.sin(theta)])
         right = np.array([-np.sin(phi), np.cos(phi), 0.0])
-        camera.SetFocalPoint(0.0, 0.0, 0.0)
-        camera.SetPosition(*(eye * distance))
-        camera.SetViewUp(*np.cross(eye, right))
-        renderer.ResetCameraClippingRange()
+        self._camera.SetFocalPoint(0.0, 0.0, 0.0)
+        self._camera.SetPosition(*(eye * self._distance))
+        self._camera.SetViewUp(*np.cross(eye, right))
+        self._renderer.ResetCameraClippingRange()
 
-    look(azimuths[0])
-    window.Render()  # warm-up: builds the mapper's gradient and classification tables
-    seconds = []
-    for n, azimuth in enumerate(azimuths):
-        look(azimuth)
+    def frame(self, azimuth: float, png: str | None = None) -> float:
+        """Seconds to render the view from `azimuth`; png: where to save it."""
+        self._look(azimuth)
         started = time.perf_counter()
-        window.Render()
-        seconds.append(time.perf_counter() - started)
-        if n == 0 and png:
+        self._window.Render()
+        seconds = time.perf_counter() - started
+        if png:
+            vtk = self._vtk
             grab = vtk.vtkWindowToImageFilter()
-            grab.SetInput(window)
+            grab.SetInput(self._window)
             grab.ReadFrontBufferOff()
             grab.Update()
             writer = vtk.vtkPNGWriter()  # writes VTK's bottom-up rows upright
             writer.SetFileName(png)
             writer.SetInputConnection(grab.GetOutputPort())
             writer.Write()
-    threads = mapper.GetNumberOfThreads() if hasattr(mapper, "GetNumberOfThreads") else None
-    window.Finalize()
-    return {"seconds": seconds, "threads": threads, "version": vtk.vtkVersion.GetVTKVersion()}
+        return seconds
+
+    def close(self) -> dict:
+        mapper = self._mapper
+        threads = mapper.GetNumberOfThreads() if hasattr(mapper, "GetNumberOfThreads") else None
+        self._window.Finalize()
+        return {"threads": threads, "version": self._vtk.vtkVersion.GetVTKVersion()}

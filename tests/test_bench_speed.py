@@ -147,3 +147,56 @@ def test_report_says_when_vtk_is_not_available():
     assert "| 1.100 s (1.000 s–1.200 s) | 2.000 s | 512 MiB | 0.500 s (80 calls) | 2.20 |" in text
     assert "| S1 | ≤ 0.25 s per frame | 1.100 s | not met |" in text
     assert "| S1 | 135×135×135 | 0.10 s | 630 | 358×328 | 270x270 (batch 8) |" in text
+
+
+class _FakeChild:
+    """A serving child that answers from a script: frame seconds by azimuth, and logs the order it was asked in."""
+
+    log: list = []
+
+    def __init__(self, engine, name, work, png_dir):
+        self.engine, self.name = engine, name
+        self.seconds = {"fdrender": {30.0: 2.0, 150.0: 3.0, 270.0: 8.0}, "vtk": {30.0: 1.0, 150.0: 1.0, 270.0: 2.0}}[engine]
+
+    def answer(self):
+        return {"ready": True}
+
+    def ask(self, line):
+        command, *rest = line.split()
+        if command == "done":
+            return {"scene": self.name, "engine": self.engine}
+        _FakeChild.log.append((self.engine, float(rest[0])))
+        return {"seconds": self.seconds[float(rest[0])]}
+
+    def close(self):
+        pass
+
+
+def test_paired_frames_alternate_and_give_each_azimuths_ratio(monkeypatch, tmp_path):
+    """measure_paired asks both children for each azimuth in turn, fdrender first on even azimuths and VTK first on
+    odd ones, and gives VTK's seconds in orbit order with each azimuth's ratio (2/1, 3/1, 8/2 by hand); the report's
+    fdrender / VTK is their median, 3.00, not the medians' ratio 3/1."""
+    monkeypatch.setattr(speed, "_Served", _FakeChild)
+    _FakeChild.log = []
+    fd, vt = speed.measure_paired("S1", 3, tmp_path, None)
+    assert _FakeChild.log == [("fdrender", 30.0), ("vtk", 30.0), ("vtk", 150.0), ("fdrender", 150.0),
+                              ("fdrender", 270.0), ("vtk", 270.0)]
+    assert fd == {"scene": "S1", "engine": "fdrender"}
+    assert vt["seconds"] == [1.0, 1.0, 2.0] and vt["paired_ratios"] == [2.0, 3.0, 4.0]
+    frames = {"frames": [2.0, 3.0, 8.0], "lower_bounds": [0.5] * 3,
+              "stages": [dict.fromkeys((*speed.STAGES, "rest", *speed.OVERLAPPED), 0.1)] * 3}
+    summary = speed.summarize(frames, vt)
+    assert summary["vtk"] == 1.0 and summary["vtk_ratio"] == 3.0
+
+
+def test_a_serving_child_answers_frames_then_its_measurements(tmp_path):
+    """A real fdrender child (bench/speed.py --serve) on a tiny S1: ready, one frame's seconds, then its
+    measurements for exactly the frames asked."""
+    served = speed._Served("fdrender", "S1", tmp_path, None)
+    try:
+        assert served.answer() == {"ready": True}
+        assert served.ask("frame 75.0")["seconds"] > 0
+        result = served.ask("done")
+    finally:
+        served.close()
+    assert result["scene"] == "S1" and len(result["frames"]) == 1 and result["first"] > 0
