@@ -16,6 +16,7 @@ from fdrender.io import volume
 from fdrender.renderer import modes, pipeline
 from fdrender.run.load import load_scene
 from fdrender.run.prepare import prepare
+from fdrender.scene import RenderSpec, Scene, VolumeSpec
 
 REPO = Path(__file__).parent.parent
 DEFAULT_SCENE = REPO / "scenes" / "marschner_lobb.toml"
@@ -157,15 +158,52 @@ def test_a_waiting_caller_takes_the_workers_pieces_and_errors_come_back():
         return True
 
     caller = threading.current_thread().name
-    with pipeline._Compositor(batch) as compositor:
+    with pipeline._Compositor(batch, queued=1) as compositor:
         compositor.submit(False)
-        compositor.submit(True)  # waits for the first batch, taking its offered piece
+        compositor.submit(True)  # one may wait: this waits for the first batch, taking its offered piece
         assert ran == {"mine": ran["mine"], "offered": caller} and ran["mine"] != caller
         with pytest.raises(ValueError, match="a piece failed"):
             compositor._wait()
         assert not compositor._offered
     modes.in_parts(lambda: ran.update(alone=1), lambda: ran.update(alone=2))  # outside a compositor: in order
     assert ran["alone"] == 2
+
+
+def test_queued_batches_are_composited_in_order_while_the_caller_goes_on():
+    """_Compositor(queued=3): three batches are submitted while the first is still compositing (the caller does not
+    wait), the fourth waits for the oldest; they are composited in submission order, `oldest` names the first slice
+    of the oldest not yet done, and leaving the block waits for them all."""
+    import threading
+
+    release, order = threading.Event(), []
+
+    def batch(first):
+        if first == 0:
+            assert release.wait(10), "the first batch was never released"
+        order.append(first)
+        return True
+
+    with pipeline._Compositor(batch, queued=3) as compositor:
+        for first in (0, 8, 16):
+            compositor.submit(first)
+        assert order == [] and compositor.oldest() == 0  # three submitted, none done: the caller went on
+        release.set()
+        compositor.submit(24)  # the fourth waits for the first
+        assert order[0] == 0
+    assert order == [0, 8, 16, 24] and compositor.oldest() is None
+
+
+def test_queued_batches_follow_the_memory_left():
+    """queued_batches: one where nothing is left beyond the budget slab_costs counts, one more per batch of zoomed
+    streams the memory left holds, QUEUED_BATCHES at most."""
+    scene = Scene(volume=VolumeSpec(shape=(16, 16, 16)), render=RenderSpec(sampling_distance=0.5))
+    prepared = prepare(scene, np.zeros((16, 16, 16), dtype=np.float32))
+    plan = pipeline.frame_plan(prepared, scene, scene.camera)
+    grid_i, grid_j = plan.grids
+    batch = 8 * 4 * grid_i.m * grid_j.m  # SLICES_PER_CALL float32 value slices: one stream unshaded
+    assert pipeline.queued_batches(scene, plan, 0) == 1
+    assert pipeline.queued_batches(scene, plan, 2 * batch) == 3
+    assert pipeline.queued_batches(scene, plan, 10**12) == pipeline.QUEUED_BATCHES
 
 
 def test_blas_thread_limit_caps_and_never_raises_the_count():

@@ -117,8 +117,9 @@ def test_an_error_in_the_compositing_thread_reaches_the_caller_and_leaves_no_thr
 
 
 def test_early_termination_in_the_compositing_thread_changes_no_bit(monkeypatch):
-    """An opaque volume finishes the image after a few batches; compositing every slice instead (nothing
-    ever finished) adds colour x 0 and gives the same bits."""
+    """An opaque volume finishes the image before its last batches (the batches still queued then find it finished
+    and add nothing, and no more are made); compositing every slice instead (nothing ever finished) adds colour x 0
+    and gives the same bits."""
     from fdrender.renderer import modes
 
     scene = Scene(volume=VolumeSpec(shape=(32, 32, 32), boundary="periodic"),
@@ -127,18 +128,18 @@ def test_early_termination_in_the_compositing_thread_changes_no_bit(monkeypatch)
     volume = np.random.default_rng(5).random((32, 32, 32)).astype(np.float32)
     prepared = prepare(scene, volume)
     camera = CameraSpec(azimuth=30, elevation=20, size=(8, 8))  # central rays, all through the thick middle
-    batches = {"n": 0}
+    found = []  # what each batch found: True, the image finished before it
     real_finished = modes.finished
 
     def counted(acc, region):
-        batches["n"] += 1
-        return real_finished(acc, region)
+        found.append(real_finished(acc, region))
+        return found[-1]
 
     monkeypatch.setattr(modes, "finished", counted)
     early = pipeline.render_frame(prepared, scene, camera).rgba
-    early_batches = batches["n"]
     monkeypatch.setattr(modes, "finished", lambda acc, region: False)
     every = pipeline.render_frame(prepared, scene, camera).rgba
     plan = pipeline.plan_view(prepared, scene, camera)
-    assert early_batches < len(plan.positions) / 8  # it did stop early
+    finished_at = found.index(True)  # it did stop early: the batches from here on added nothing
+    assert finished_at < len(plan.positions) / 8 and all(found[finished_at:])
     np.testing.assert_array_equal(early, every)

@@ -312,7 +312,8 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 
     cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
-    with _Compositor(composite_batch) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
+    queued = queued_batches(scene, plan, prepared.memory_limit - fixed - slab * per_slice)
+    with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
             differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
                             grid_origin, grid_step)
@@ -364,34 +365,53 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     return modes.finish(acc)
 
 
+# Batches that may wait for the compositing thread while the next is made, where the memory limit leaves room
+# (queued_batches). With one, the thread stood idle whenever the frame's thread resampled a slab along k (one
+# product for the whole slab's slices): 0.42 s of S2's 2.1 s frame, 0.36 s of it during those products, 0.24 s of
+# the CT head's 2.0 s. With 8 ahead it works through them meanwhile: S2's thread idle 0.07 s, the frame 0.84x
+# (docs/speed.md).
+QUEUED_BATCHES = 8
+
+
 class _Compositor:
-    """Composites batches in one worker thread while the caller makes the next batch: the kernels, numpy's
+    """Composites batches in one worker thread while the caller makes the next batches: the kernels, numpy's
     ufuncs, the FFTs and BLAS all release the GIL, so compositing overlaps the FFTs on the second core.
 
     Batches are composited in submission order, one at a time, and each decides on the accumulator as the
     previous ones left it whether the image is finished, so the image is the same bits as compositing in
-    line. At most one batch waits while the next is made (slab_costs counts two batches of zoomed slices);
-    the caller stops making batches once `finished`, at most one batch late. A caller that waits for the
+    line, however many wait. Up to `queued` wait while the next is made (queued_batches); the caller stops making
+    batches once `finished`, at most that many batches late. A caller that waits for the
     worker takes the pieces of its windows' work the worker offers (modes.in_parts: other rows of the same
     window), so both cores composite while the worker is the slower.
     """
 
-    def __init__(self, composite_batch: Callable[..., bool]):
+    def __init__(self, composite_batch: Callable[..., bool], queued: int | None = None):
         self._composite_batch = composite_batch
-        self._pending: concurrent.futures.Future | None = None
+        self._queued = QUEUED_BATCHES if queued is None else queued
+        # (the batch's first slice, its future), oldest first
+        self._pending: collections.deque[tuple[int, concurrent.futures.Future]] = collections.deque()
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="fdrender-composite")
         self._offered: collections.deque[_Piece] = collections.deque()  # pieces the waiting caller may take
-        self._changed = threading.Condition()  # a piece offered, or the pending batch done
+        self._changed = threading.Condition()  # a piece offered, or a pending batch done
         self.finished = False
         self.idle = True
 
-    def submit(self, *batch) -> None:
-        # idle: the previous batch was done before this one was made, so the caller is the slower
-        self.idle = self._pending is None or self._pending.done()
-        self._wait()
+    def submit(self, first: int, *batch) -> None:
+        """Composite the batch whose first slice is `first` after those submitted before it."""
+        # idle: every batch before was done before this one was made, so the caller is the slower
+        self.idle = all(future.done() for _, future in self._pending)
+        while len(self._pending) >= self._queued:
+            self._wait()
         if not self.finished:
-            self._pending = self._executor.submit(self._run, batch)
-            self._pending.add_done_callback(lambda _: self._notify())
+            future = self._executor.submit(self._run, (first, *batch))
+            future.add_done_callback(lambda _: self._notify())
+            self._pending.append((first, future))
+
+    def oldest(self) -> int | None:
+        """The first slice of the oldest batch not yet composited (None: none is): what it reads must stay."""
+        while self._pending and self._pending[0][1].done() and self._pending[0][1].exception() is None:
+            self._pending.popleft()
+        return self._pending[0][0] if self._pending else None
 
     def _run(self, batch) -> None:
         modes._sharing.offer = self._offer
@@ -426,11 +446,10 @@ class _Compositor:
             self._changed.notify_all()
 
     def _wait(self) -> None:
-        """Until the pending batch is done, taking the pieces the worker offers meanwhile."""
-        pending = self._pending
-        if pending is None:
+        """Until the oldest pending batch is done, taking the pieces the worker offers meanwhile."""
+        if not self._pending:
             return
-        self._pending = None
+        _, pending = self._pending.popleft()
         while True:
             with self._changed:
                 while not self._offered and not pending.done():
@@ -448,7 +467,8 @@ class _Compositor:
     def __exit__(self, *exc_info) -> None:
         try:
             if exc_info[0] is None:
-                self._wait()
+                while self._pending:
+                    self._wait()
         finally:
             self._executor.shutdown(wait=True, cancel_futures=True)
 
@@ -534,8 +554,10 @@ class _Differences:
         while self.pending and (final or self.pending[0][0] + len(self.pending[0][1]) + self.half
                                 <= self.ring.reaches()):
             first, *rest = self.pending.pop(0)
-            compositor.submit(first, *rest)  # waits for the batch before: nothing reads below first - p any more
-            self.ring.drop_before(first - self.half)
+            compositor.submit(first, *rest)
+            # the batches still to be composited read from p slices before their first on
+            oldest = compositor.oldest()
+            self.ring.drop_before((first if oldest is None else min(first, oldest)) - self.half)
 
     def gradient(self, index: int, wi, wj, real_slice, by_axis, s: int, taps,
                  gradient_type) -> tuple[np.ndarray, float]:
@@ -587,12 +609,23 @@ def _lights(scene: Scene, plan: ViewPlan) -> optics.Lights | None:
     return None
 
 
+def queued_batches(scene: Scene, plan: ViewPlan, left: int) -> int:
+    """How many batches may wait for compositing (up to QUEUED_BATCHES; one, which slab_costs counts, at least) in
+    the `left` bytes of the memory limit: each holds its zoomed streams."""
+    derived = gradient_options.streams(gradient_option(scene, plan))
+    streams = 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
+    grid_i, grid_j = plan.grids
+    batch = fourier.SLICES_PER_CALL * np.dtype(scene.render.precision).itemsize * streams * grid_i.m * grid_j.m
+    return 1 + int(min(QUEUED_BATCHES - 1, max(0, left // batch)))
+
+
 def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, int]:
     """(bytes a frame needs whatever its slab, bytes per slice of the slab) for a planned view.
 
     The slab holds slices resampled along k (still spectral in i, j); zooming, the FFTs and
     compositing go fourier.SLICES_PER_CALL slices at a time, beside the intermediate and final images;
-    one batch's zoomed streams are composited while the next batch's are made (_Compositor).
+    one batch's zoomed streams wait for compositing while the next batch's are made (_Compositor; more wait where
+    the memory left holds them: queued_batches).
     """
     spec, grid_i, grid_j = prepared.spectrum, *plan.grids
     complex_size = spec.data.dtype.itemsize
