@@ -16,16 +16,24 @@ TF = TransferFunction(points=(TFPoint(0.0, (0.2, 0.4, 1.0), 0.0), TFPoint(0.5, (
                               TFPoint(1.0, (1.0, 1.0, 1.0), 0.8)))
 
 
-def slab_of(prepared, scene, camera):
-    """How many slices one pass over the spectrum resamples under this budget."""
-    seen = []
+def passes_of(prepared, scene, camera) -> list[int]:
+    """How many slices each pass over the spectrum resamples under this budget."""
+    seen = [0]
     pipeline.render_frame(prepared, scene, camera, progress=lambda done, total: seen.append(done))
-    return seen[0]
+    return np.diff(seen).tolist()
 
 
 # iso and shaded composite add the gradient streams: the k-derivative is a second k-resampling
 RENDERS = {"composite": {}, "xray": {}, "mip": {}, "iso": {"iso_value": 0.5},
            "shaded": {"mode": "composite", "shading": True}}
+
+
+def test_the_passes_start_with_one_chunk_and_double():
+    """_slabs, by hand: 630 slices that all fit one pass go 32, 64, 128, 256 and the 150 left; a budget of 96 goes
+    32, 64, then 96 a pass; passes never smaller than one slice, and each starts on a chunk."""
+    assert pipeline._slabs(630, 630, 32) == [(0, 32), (32, 96), (96, 224), (224, 480), (480, 630)]
+    assert pipeline._slabs(300, 96, 32) == [(0, 32), (32, 96), (96, 192), (192, 288), (288, 300)]
+    assert pipeline._slabs(3, 1, 32) == [(0, 1), (1, 2), (2, 3)]
 
 
 @pytest.mark.parametrize("render", list(RENDERS))
@@ -44,9 +52,12 @@ def test_images_are_identical_at_three_budgets(render, angles):
     for extra in (1, 12, 10**6):  # room for about 1, 12 and all of the slices beyond the fixed costs
         fixed, per_slice = pipeline.slab_costs(reference, scene, plan)
         prepared = prepare(scene, volume, memory_limit=fixed + extra * per_slice)
-        slabs.append(slab_of(prepared, scene, camera))
+        slabs.append(passes_of(prepared, scene, camera))
         frames.append(pipeline.render_frame(prepared, scene, camera))
-    assert slabs[0] == 1 and 1 < slabs[1] < len(plan.positions) == slabs[2]
+    # one slice a pass; about 12; as many as a pass may hold (the first pass one grid chunk, each next twice the last)
+    chunk = pipeline.methods.get("fourier").resample_chunk(reference.spectrum.padded_shape[2 - plan.fact.k])
+    assert set(slabs[0]) == {1} and 1 < max(slabs[1]) < len(plan.positions) and sum(slabs[1]) == len(plan.positions)
+    assert slabs[2] == [chunk, len(plan.positions) - chunk]
     for frame in frames[1:]:
         np.testing.assert_array_equal(frame.rgba, frames[0].rgba)
         assert frame.aovs.keys() == frames[0].aovs.keys()

@@ -317,10 +317,10 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
             differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
                             grid_origin, grid_step)
-        for start in range(0, total, slab):
+        for start, stop in _slabs(total, slab, chunk):
             if compositor.finished:
                 break
-            ks = positions[start:start + slab] + spec.offset[k_array]
+            ks = positions[start:stop] + spec.offset[k_array]
             grid = (grid_origin, grid_step, start)
             slices = method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=False)
             # the derivative theorem along k changes the kernel of the resampling
@@ -357,7 +357,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 else:
                     compositor.submit(start + first, batch, real, by_axis, gradient_type)
             if progress is not None:
-                progress(min(total, start + slab), total)
+                progress(stop, total)
         if differ is not None and differ.along_ray and not compositor.finished:
             differ.add_halo(total, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
                             grid_origin, grid_step)
@@ -371,6 +371,19 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 # the CT head's 2.0 s. With 8 ahead it works through them meanwhile: S2's thread idle 0.07 s, the frame 0.84x
 # (docs/speed.md).
 QUEUED_BATCHES = 8
+
+
+def _slabs(total: int, slab: int, chunk: int) -> list[tuple[int, int]]:
+    """The frame's passes over the spectrum, (start, stop) of its slices: one grid chunk first, then each twice the
+    last up to `slab` slices. The compositing thread waits for the first batch until the first pass is resampled,
+    and works through the queued batches while the frame's thread resamples each next one: S1's whole frame in
+    one pass left that thread idle for 0.08 s of a 0.48 s frame. The passes do not change the image."""
+    passes, start, size = [], 0, max(1, min(slab, chunk))
+    while start < total:
+        stop = min(total, start + size)
+        passes.append((start, stop))
+        start, size = stop, min(slab, 2 * size)
+    return passes
 
 
 class _Compositor:
