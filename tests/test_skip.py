@@ -233,6 +233,25 @@ def test_skipping_frames_do_not_depend_on_threads_or_slabs(shading, monkeypatch)
         np.testing.assert_array_equal(frame, frames[0][0])
 
 
+def test_a_pruning_frame_keeps_the_compositing_thread_one_batch_behind(monkeypatch):
+    """Where rows are pruned for opacity, the snapshot a slice is pruned with must be one the compositing thread
+    has taken: one batch waits for it, not pipeline.QUEUED_BATCHES (the same frame without skipping queues more)."""
+    scene, volume = blob_scene(0.99, False, walls=True)
+    camera = CameraSpec(azimuth=0, elevation=0, zoom=2)
+    prepared = prepare(scene, volume)
+    queued = []
+    real = pipeline._Compositor.__init__
+
+    def recording(self, composite_batch, queued_batches=None):
+        queued.append(queued_batches)
+        real(self, composite_batch, queued_batches)
+
+    monkeypatch.setattr(pipeline._Compositor, "__init__", recording)
+    _, counts = render(prepared, scene, camera, "prune", monkeypatch)
+    render(prepared, scene, camera, "off", monkeypatch)
+    assert counts["opaque"] > 0 and queued[0] == 1 and queued[1] > 1
+
+
 def test_what_does_not_skip(monkeypatch):
     """Pre-integrated segments (each needs its ray's previous sample), gradient-weighted opacity, the spatial
     methods and the other modes compute whole slices; skip.MODE "off" turns it off for composite frames too."""

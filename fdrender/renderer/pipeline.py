@@ -312,7 +312,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 
     cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
-    queued = queued_batches(scene, plan, prepared.memory_limit - fixed - slab * per_slice)
+    # skip.Pruning prunes each slice with an opacity snapshot the compositing thread surely took, at most one batch
+    # behind: one batch waits there, as its rule has it
+    queued = 1 if pruning is not None else queued_batches(scene, plan, prepared.memory_limit - fixed - slab * per_slice)
     with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
             differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
