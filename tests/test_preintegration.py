@@ -221,11 +221,15 @@ def test_pre_integrated_frames_are_identical_at_three_budgets(shading, angles):
     frames, slabs = [], []
     for extra in (1, 12, 10**6):
         prepared = prepare(scene, volume, memory_limit=fixed + extra * per_slice)
-        seen = []
+        seen = [0]
         frames.append(pipeline.render_frame(prepared, scene, camera,
                                             progress=lambda done, total, seen=seen: seen.append(done)))
-        slabs.append(seen[0])
-    assert slabs[0] == 1 and 1 < slabs[1] < len(plan.positions) == slabs[2]
+        slabs.append(np.diff(seen).tolist())  # the slices of each pass over the spectrum
+    total = len(plan.positions)
+    chunk = pipeline.methods.get("fourier").resample_chunk(base.spectrum.padded_shape[2 - plan.fact.k])
+    # one slice a pass; about 12; as many as a pass may hold (one grid chunk first, each next twice the last)
+    assert set(slabs[0]) == {1} and 1 < max(slabs[1]) < total
+    assert slabs[2] == [b - a for a, b in pipeline._slabs(total, total, chunk)] and max(slabs[2]) > 12
     for frame in frames[1:]:
         np.testing.assert_array_equal(frame.rgba, frames[0].rgba)
     assert frames[0].rgba[..., 3].max() > 0.5
