@@ -370,7 +370,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
 # Batches that may wait for the compositing thread while the next is made, where the memory limit leaves room
 # (queued_batches). With one, the thread stood idle whenever the frame's thread resampled a slab along k (one
 # product for the whole slab's slices): 0.42 s of S2's 2.1 s frame, 0.36 s of it during those products, 0.24 s of
-# the CT head's 2.0 s. With 8 ahead it works through them meanwhile: S2's thread idle 0.07 s, the frame 0.84x
+# the CT head's 2.0 s. With 8 ahead it works through them meanwhile: S2's thread idle 0.07 s, its frame 0.84-0.90x
 # (docs/speed.md).
 QUEUED_BATCHES = 8
 
@@ -627,11 +627,17 @@ def _lights(scene: Scene, plan: ViewPlan) -> optics.Lights | None:
 def queued_batches(scene: Scene, plan: ViewPlan, left: int) -> int:
     """How many batches may wait for compositing (up to QUEUED_BATCHES; one, which slab_costs counts, at least) in
     the `left` bytes of the memory limit: each holds its zoomed streams."""
-    derived = gradient_options.streams(gradient_option(scene, plan))
-    streams = 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
     grid_i, grid_j = plan.grids
-    batch = fourier.SLICES_PER_CALL * np.dtype(scene.render.precision).itemsize * streams * grid_i.m * grid_j.m
+    batch = (fourier.SLICES_PER_CALL * np.dtype(scene.render.precision).itemsize * _zoomed_streams(scene, plan)
+             * grid_i.m * grid_j.m)
     return 1 + int(min(QUEUED_BATCHES - 1, max(0, left // batch)))
+
+
+def _zoomed_streams(scene: Scene, plan: ViewPlan) -> int:
+    """Zoomed slices a batch holds per slice: the value and the derivative streams; "differences" holds a batch and
+    its neighbours' slices instead."""
+    derived = gradient_options.streams(gradient_option(scene, plan))
+    return 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
 
 
 def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, int]:
@@ -647,8 +653,7 @@ def slab_costs(prepared: Prepared, scene: Scene, plan: ViewPlan) -> tuple[int, i
     real_size = np.dtype(scene.render.precision).itemsize
     n_i, n_j = spec.padded_shape[2 - plan.fact.i], spec.padded_shape[2 - plan.fact.j]
     derived = gradient_options.streams(gradient_option(scene, plan))
-    # value and the derivative streams; "differences" holds a batch and its neighbours' slices instead
-    streams = 1 + len(derived) + (2 if needs_gradients(scene) and not derived else 0)
+    streams = _zoomed_streams(scene, plan)
     zoomed = fourier.SLICES_PER_CALL * (complex_size * 3 * grid_i.m * (grid_j.m // 2 + 1)
                                         + real_size * (1 + 2 * streams) * grid_i.m * grid_j.m)
     images = real_size * grid_i.count * grid_j.count * (8 + 4 * streams) + plan.size[0] * plan.size[1] * _BYTES_PER_PIXEL
