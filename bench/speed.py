@@ -537,8 +537,16 @@ def measure_paired(name: str, frames: int, work: Path, png_dir: Path | None) -> 
             fd_child.ask(f"frame {azimuth!r}")
             continue
         order = (fd_child, vt_child) if n % 2 == 0 else (vt_child, fd_child)
-        seconds = {child: child.ask(f"frame {azimuth!r}")["seconds"] for child in order}
-        paired.append((seconds[fd_child], seconds[vt_child]))
+        answers = {child: child.ask(f"frame {azimuth!r}") for child in order}
+        if "seconds" not in answers[fd_child]:  # it failed: what it said
+            for child in order:
+                child.close()
+            return answers[fd_child], None
+        if "seconds" not in answers[vt_child]:  # VTK failed: fdrender's orbit goes on alone
+            vt_child.close()
+            vt_child, vt_ready = None, answers[vt_child]
+            continue
+        paired.append((answers[fd_child]["seconds"], answers[vt_child]["seconds"]))
     fd = fd_child.ask("done")
     fd_child.close()
     if vt_child is None:
@@ -588,7 +596,7 @@ def summarize(fd: dict, vt: dict | None) -> dict:
 
 
 def _spread(ratios: list[float] | None) -> str:
-    """ (min–max) of the paired ratios, where there are several."""
+    """The paired ratios' range, " (min–max)", where there are several."""
     return f" ({min(ratios):.2f}–{max(ratios):.2f})" if ratios and len(ratios) > 1 else ""
 
 

@@ -200,3 +200,20 @@ def test_a_serving_child_answers_frames_then_its_measurements(tmp_path):
     finally:
         served.close()
     assert result["scene"] == "S1" and len(result["frames"]) == 1 and result["first"] > 0
+
+
+def test_a_vtk_child_that_fails_mid_orbit_leaves_fdrenders_orbit_going(monkeypatch, tmp_path):
+    """Where VTK's child stops answering frames (it died), fdrender's frames go on for every azimuth and VTK's
+    column says why it is missing."""
+
+    class Dying(_FakeChild):
+        def ask(self, line):
+            if self.engine == "vtk" and line.startswith("frame") and float(line.split()[1]) > 100:
+                return {"scene": self.name, "unavailable": "exit status -9: killed"}
+            return super().ask(line)
+
+    monkeypatch.setattr(speed, "_Served", Dying)
+    _FakeChild.log = []
+    fd, vt = speed.measure_paired("S1", 3, tmp_path, None)
+    assert [azimuth for engine, azimuth in _FakeChild.log if engine == "fdrender"] == [30.0, 150.0, 270.0]
+    assert fd["engine"] == "fdrender" and vt == {"scene": "S1", "unavailable": "exit status -9: killed"}
