@@ -424,9 +424,7 @@ class _Compositor:
 
     def oldest(self) -> int | None:
         """The first slice of the oldest batch not yet composited (None: none is): what it reads must stay."""
-        while self._pending and self._pending[0][1].done() and self._pending[0][1].exception() is None:
-            self._pending.popleft()
-        return self._pending[0][0] if self._pending else None
+        return next((first for first, future in self._pending if not future.done()), None)
 
     def _run(self, batch) -> None:
         modes._sharing.offer = self._offer
