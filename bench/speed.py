@@ -423,17 +423,16 @@ class FdrenderOrbit:
 
 def measure_vtk(spec: SpeedScene, frames: int, work: Path, png: Path | None = None) -> dict:
     """VTK's fixed-point ray caster on the same volume, image size, zoom and sample distance."""
-    orbit = vtk_orbit(spec, work)
+    orbit = vtk_orbit(spec, work, png)
     if isinstance(orbit, dict):
         return orbit
-    seconds = [orbit.frame(azimuth, str(png) if png and n == 0 else None)
-               for n, azimuth in enumerate(orbit_azimuths(frames))]
+    seconds = [orbit.frame(azimuth) for azimuth in orbit_azimuths(frames)]
     return {"scene": spec.name, "seconds": seconds, **orbit.close(), "peak_rss": peak_rss()}
 
 
-def vtk_orbit(spec: SpeedScene, work: Path):
-    """vtk_raycast.Orbit set up on the scene (warmed up at the orbit's first azimuth), or {"scene", "unavailable":
-    why} where VTK cannot render here."""
+def vtk_orbit(spec: SpeedScene, work: Path, png: Path | None = None):
+    """vtk_raycast.Orbit set up on the scene (warmed up at the orbit's first azimuth; its first timed frame saved to
+    `png`), or {"scene", "unavailable": why} where VTK cannot render here."""
     import vtk_raycast  # noqa: PLC0415 - vtk is a benchmark-only dependency, and only this process loads it
 
     reason = vtk_raycast.available()
@@ -444,7 +443,7 @@ def vtk_orbit(spec: SpeedScene, work: Path):
         spec.vtk_volume(work), spec.spacing, (spec.size, spec.size), spec.zoom, spec.sampling_distance,
         spec.vtk_points(), spec.shading,
         {"ambient": lighting.ambient, "diffuse": lighting.diffuse, "specular": lighting.specular,
-         "shininess": lighting.shininess}, FIRST_AZIMUTH, ELEVATION)
+         "shininess": lighting.shininess}, FIRST_AZIMUTH, ELEVATION, str(png) if png else None)
 
 
 # Lines of the serving children's protocol on stdout start with this (anything else a library prints is not theirs).
@@ -463,23 +462,16 @@ def serve(engine: str, spec: SpeedScene, work: Path, png_dir: Path | None) -> No
     if engine == "fdrender":
         orbit = FdrenderOrbit(spec, work, png)
     else:
-        orbit = vtk_orbit(spec, work)
+        orbit = vtk_orbit(spec, work, png)
         if isinstance(orbit, dict):
             say(orbit)
             return
     say({"ready": True})
-    first = True
     for line in sys.stdin:
         command, *rest = line.split()
         if command == "done":
             break
-        azimuth = float(rest[0])
-        if engine == "fdrender":
-            seconds = orbit.frame(azimuth)
-        else:
-            seconds = orbit.frame(azimuth, str(png) if png and first else None)
-        first = False
-        say({"seconds": seconds})
+        say({"seconds": orbit.frame(float(rest[0]))})
     if engine == "fdrender":
         say(orbit.close())
     else:

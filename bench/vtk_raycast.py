@@ -51,15 +51,16 @@ class Orbit:
 
     def __init__(self, volume: np.ndarray, spacing: tuple[float, float, float], size: tuple[int, int], zoom: float,
                  sampling_distance: float, points: list[tuple[float, tuple[float, float, float], float]],
-                 shading: bool, lighting: dict, warm_azimuth: float, elevation: float):
+                 shading: bool, lighting: dict, warm_azimuth: float, elevation: float, png: str | None = None):
         """volume : (nz, ny, nx) float32, centred on the origin as docs/design.md §1 places it.
         sampling_distance : in voxel units, as fdrender's; VTK's SetSampleDistance takes world units.
         points : the transfer function as (value, colour, opacity per voxel unit); VTK's opacity is per
             ScalarOpacityUnitDistance, set to the voxel unit, so both correct opacity the same way.
         lighting : ambient, diffuse, specular, shininess (VTK's default headlight stands for fdrender's).
         warm_azimuth : the untimed warm-up render's view.
+        png : where to save the first timed frame.
         """
-        self._vtk, self._elevation = _vtk(), elevation
+        self._vtk, self._elevation, self._png = _vtk(), elevation, png
         self._setup(volume, spacing, size, zoom, sampling_distance, points, shading, lighting)
         self._look(warm_azimuth)
         self._window.Render()  # warm-up: builds the mapper's gradient and classification tables
@@ -128,12 +129,13 @@ class Orbit:
         self._camera.SetViewUp(*np.cross(eye, right))
         self._renderer.ResetCameraClippingRange()
 
-    def frame(self, azimuth: float, png: str | None = None) -> float:
-        """Seconds to render the view from `azimuth`; png: where to save it."""
+    def frame(self, azimuth: float) -> float:
+        """Seconds to render the view from `azimuth` (the first such view saved to `png`, untimed)."""
         self._look(azimuth)
         started = time.perf_counter()
         self._window.Render()
         seconds = time.perf_counter() - started
+        png, self._png = self._png, None
         if png:
             vtk = self._vtk
             grab = vtk.vtkWindowToImageFilter()
