@@ -48,6 +48,25 @@ def assert_bounds_hold(volume, shifts=3, factor=3, seed=0, pad_value=0.0):
     return bounds, spec
 
 
+@pytest.mark.parametrize(("shape", "padded"), [((30, 24, 23), (35, 28, 27)), ((24, 29, 26), (28, 35, 30))])
+def test_the_spectrum_inverted_a_few_planes_at_a_time_is_the_interpolant(shape, padded):
+    """spectrum.inverse_planes, which the bounds and the data's steepest gradient read so as to hold one array the
+    spectrum's size: runs of 4 planes of the grid's samples, of the fine grid's (y and x twice as fine) and of its
+    odd planes (half a voxel beyond each) are the interpolant there (odd and even padded lengths), to float32's
+    rounding."""
+    volume = np.random.default_rng(5).standard_normal(shape).astype(np.float32)
+    spec = spectrum.compute_spectrum(volume, "zero")
+    assert spec.padded_shape == padded  # odd and even lengths along each axis, the split one (z) first
+    fine = dense_interpolant(spec, 2, np.zeros(3))
+    grid = np.fft.irfftn(np.asarray(spec.data, dtype=np.complex128), s=spec.padded_shape, axes=(0, 1, 2))
+    expected = {(False, False): grid, (False, True): fine[0::2], (True, True): fine[1::2]}
+    for (odd, fine_grid), values in expected.items():
+        runs = list(spectrum.inverse_planes(spec, 4, odd=odd, fine=fine_grid))
+        assert [start for start, _ in runs] == list(range(0, spec.padded_shape[0], 4))
+        got = np.concatenate([run for _, run in runs])
+        np.testing.assert_allclose(got, values, rtol=0, atol=2e-6 * np.abs(values).max())
+
+
 def test_the_fine_kernel_reproduces_the_interpolant():
     """The rule's foundation: on the grid twice as fine, sum_m y_m K(t - m) is the interpolant itself at any t
     (odd and even n), and its sum of |K| (L) and tails are what the bound uses (with the 5 % margin): L about 1.68,

@@ -36,6 +36,8 @@ SHARP = 0.05
 # 0.157 at zoom 0.8, 0.100 / 0.128 at 1, 0.086 / 0.087 at 1.5, 0.050 / 0.050 at 3 (band-limited blobs gain at
 # every zoom: 0.31 / 0.005 at zoom 0.75).
 MIN_RATE = 1.5
+# z planes of the spectrum's inverse per run of data_gradient's differences
+_STEEPEST_PLANES = 16
 # A grid planned at MIN_RATE can measure a rounding below it (1.4999999999999998 per voxel unit on anisotropic
 # voxels): rates this close count as MIN_RATE.
 _RATE_ROUNDING = 1e-9
@@ -76,12 +78,25 @@ def padded_samples(prepared) -> np.ndarray:
 
 
 def _steepest(prepared) -> float:
-    """data_gradient, computed."""
+    """data_gradient, computed: for fourier from the spectrum's inverse a few planes at a time (each run joined to
+    the last plane of the run before, for the steps across), so that it holds one array the spectrum's size, not
+    the copies of a whole inverse."""
     data = prepared.spectrum
-    samples = padded_samples(prepared)
-    region = tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape, strict=True))
-    steps = np.zeros(3)
-    modes.compiled_kernels().largest_steps(samples[region], steps)
+    (z0, y0, x0), (nz, ny, nx) = data.offset, data.shape
+    kernels = modes.compiled_kernels()
+    steps, run = np.zeros(3), np.zeros(3)
+    if not np.iscomplexobj(data.data):
+        kernels.largest_steps(data.data[z0:z0 + nz, y0:y0 + ny, x0:x0 + nx], steps)
+    else:
+        previous = None  # the last plane of the run before, the first step across
+        for start, values in spectrum.inverse_planes(data, _STEEPEST_PLANES):
+            planes = values[max(0, z0 - start):max(0, z0 + nz - start), y0:y0 + ny, x0:x0 + nx]
+            if previous is not None and planes.shape[0]:
+                planes = np.concatenate([previous, planes])
+            if planes.shape[0]:
+                kernels.largest_steps(planes, run)
+                np.maximum(steps, run, out=steps)
+                previous = planes[-1:].copy()
     unit = view.voxel_unit(prepared.spacing)
     steepest = sum((float(steps[array_axis]) / float(prepared.spacing[2 - array_axis]) * unit) ** 2
                    for array_axis in range(3))

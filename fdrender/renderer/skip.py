@@ -27,10 +27,8 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
 
-from fdrender.backend import fft
-from fdrender.renderer.spectrum import kept
+from fdrender.renderer.spectrum import inverse_planes, kept
 
 # Voxels per brick edge; the bound looks BRICK voxels beyond a brick on every side (R = 2 BRICK fine samples).
 BRICK = 4
@@ -93,25 +91,6 @@ def kernel_constants(n: int, reach: int) -> tuple[float, float]:
     return float(total * _MARGIN), float(tail * _MARGIN)
 
 
-def _fine_axis(spectrum: np.ndarray, axis: int, n: int) -> np.ndarray:
-    """Zero-pad a full (complex, numpy order) spectral axis from n to 2n bins, an even n's Nyquist split."""
-    shape = list(spectrum.shape)
-    shape[axis] = 2 * n
-    out = np.zeros(shape, dtype=spectrum.dtype)
-    low, high = (n + 1) // 2, n // 2  # bins 0 .. low-1 and -high .. -1 (even n: bin n/2 is split below)
-
-    def at(array, index):
-        return (slice(None),) * axis + (index,)
-
-    out[at(out, slice(0, low))] = spectrum[at(spectrum, slice(0, low))]
-    out[at(out, slice(2 * n - high, 2 * n))] = spectrum[at(spectrum, slice(n - high, n))]
-    if n % 2 == 0:
-        nyquist = spectrum[at(spectrum, slice(n // 2, n // 2 + 1))]
-        out[at(out, slice(n // 2, n // 2 + 1))] = nyquist / 2
-        out[at(out, slice(3 * n // 2, 3 * n // 2 + 1))] = nyquist / 2
-    return out
-
-
 def _cells(array: np.ndarray, axis: int, width: int, function) -> np.ndarray:
     """function (np.min or np.max) over consecutive runs of `width` samples along `axis` (width divides it)."""
     shape = array.shape[:axis] + (array.shape[axis] // width, width) + array.shape[axis + 1:]
@@ -130,33 +109,34 @@ def _dilate(cells: np.ndarray, radius: int, function) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def fine_samples_cells(spec, brick: tuple[int, int, int], planes: int = 16) -> tuple[np.ndarray, np.ndarray]:
-    """(min, max) of the fine samples (the interpolant at half-voxel steps) in each brick, (bricks z, y, x); from
-    the spectrum, a few fine z planes at a time."""
-    nz, ny, nx = spec.padded_shape
-    bz, by, bx = (2 * b for b in brick)  # fine samples per brick edge
-    scale = 1.0 / (nz * ny * nx)  # the spectrum is unnormalised; the fine inverses below are not normalised
-    workers = fft.THREADS  # scipy's FFTs in threads (numpy's are serial); once per spectrum
-    along_z = scipy.fft.ifft(_fine_axis(np.asarray(spec.data), 0, nz), axis=0, norm="forward", workers=workers)
-    planes = max(bz, planes // bz * bz)
-    lo = np.empty((2 * nz // bz, 2 * ny // by, 2 * nx // bx))
-    hi = np.empty_like(lo)
-    for start in range(0, 2 * nz, planes):
-        block = scipy.fft.ifft(_fine_axis(along_z[start:start + planes], 1, ny), axis=1, norm="forward",
-                               workers=workers)
-        # the half axis x: bins 0 .. nx//2 of nx to bins 0 .. nx of 2nx (an even nx's Nyquist halved: its twin
-        # at -nx/2 is implicit in the inverse rFFT)
-        half = np.zeros(block.shape[:2] + (nx + 1,), dtype=block.dtype)
-        half[..., :nx // 2 + 1] = block
-        if nx % 2 == 0:
-            half[..., nx // 2] /= 2
-        fine = scipy.fft.irfft(half, 2 * nx, axis=2, norm="forward", workers=workers)
-        fine *= scale
-        rows = slice(start // bz, (start + fine.shape[0]) // bz)
-        for out, function in ((lo, np.min), (hi, np.max)):
-            # z first, then y: runs over whole contiguous planes and rows (the small x runs last, on little)
-            out[rows] = _cells(_cells(_cells(fine, 0, bz, function), 1, by, function), 2, bx, function)
+def _brick_cells(spec, brick: tuple[int, int, int], fine: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) per brick of the interpolant's samples on the grid (fine False) or the grid twice as fine: the
+    even planes and then the odd ones (fine), whole bricks of planes at a time."""
+    bz, by, bx = brick
+    nz = spec.padded_shape[0]
+    lo = hi = None
+    for odd in ((False, True) if fine else (False,)):
+        # a brick of planes at a time where fine (each plane is 4x the grid's), else about 16
+        for start, values in inverse_planes(spec, bz if fine else max(bz, 16 // bz * bz), odd, fine):
+            rows = slice(start // bz, (start + values.shape[0]) // bz)
+            step = 2 if fine else 1  # fine samples per grid sample along y and x
+            cells = [_cells(_cells(_cells(values, 0, bz, function), 1, step * by, function), 2, step * bx, function)
+                     for function in (np.min, np.max)]
+            if lo is None:
+                lo = np.empty((nz // bz,) + cells[0].shape[1:])
+                hi = np.empty_like(lo)
+            if odd:
+                np.minimum(lo[rows], cells[0], out=lo[rows])
+                np.maximum(hi[rows], cells[1], out=hi[rows])
+            else:
+                lo[rows], hi[rows] = cells
     return lo, hi
+
+
+def fine_samples_cells(spec, brick: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of the fine samples (the interpolant at half-voxel steps) in each brick, (bricks z, y, x); from
+    the spectrum, a few planes at a time."""
+    return _brick_cells(spec, brick, fine=True)
 
 
 # The rings (in bricks) beyond the near one whose own ranges bound the kernel's tails there; beyond the last,
@@ -194,11 +174,8 @@ def sample_ranges(spec, target: int = BRICK) -> BrickBounds:
     (the rings' terms are left out, and the samples are not the fine samples): a frame asks it first, and the
     bounds only where pruning may pay by it."""
     brick = tuple(brick_size(n, target) for n in spec.padded_shape)
-    samples = scipy.fft.irfftn(np.asarray(spec.data), s=spec.padded_shape, axes=(0, 1, 2), workers=fft.THREADS)
-    ranges = []
-    for function in (np.min, np.max):
-        cells = _cells(_cells(_cells(samples, 0, brick[0], function), 1, brick[1], function), 2, brick[2], function)
-        ranges.append(_dilate(cells, RINGS[0], function))
+    ranges = [_dilate(cells, RINGS[0], function)
+              for cells, function in zip(_brick_cells(spec, brick, fine=False), (np.min, np.max), strict=True)]
     lebesgue = float(np.prod([kernel_constants(n, 1)[0] for n in spec.padded_shape]))
     c, h = (ranges[0] + ranges[1]) / 2, (ranges[1] - ranges[0]) / 2
     return BrickBounds(lo=c - h * lebesgue, hi=c + h * lebesgue, brick=brick)

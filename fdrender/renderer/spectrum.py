@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft
 
 from fdrender.backend import fft
 from fdrender.scene import WINDOWS
@@ -202,3 +203,77 @@ def compute_spectrum(volume: np.ndarray, boundary: str | Sequence[str], precisio
     if window != "none":
         _apply_window(data, extended.shape, window, window_alpha)
     return Spectrum(data=data, padded_shape=extended.shape, offset=offset, shape=volume.shape)
+
+
+# Bytes of the spectrum read and inverse-transformed along z at a time (_along_z): the analyses of a spectrum
+# (the skip bounds, the data's steepest gradient) hold one array the spectrum's size, the z inverse, not the
+# several a whole-volume inverse FFT makes.
+_CHUNK_BYTES = 16 << 20
+
+
+def _along_z(spec, odd: bool) -> np.ndarray:
+    """The spectrum inverse-transformed along z (unnormalised), at the grid's planes m or (odd) at m + 1/2, the
+    fine grid's odd planes; a few y rows of the (mapped) spectrum at a time, into one array the spectrum's size.
+
+    At m + 1/2 each signed bin k turns by exp(i pi k / n), and an even n's Nyquist pair, split as the interpolant
+    splits it, cancels: the same planes as the 2n-point inverse of the zero-padded axis (_fine_axis), half of them."""
+    data = spec.data
+    nz, ny = data.shape[0], data.shape[1]
+    out = np.empty(data.shape, dtype=np.result_type(data.dtype, np.complex64))
+    turn = None
+    if odd:
+        bins = np.fft.fftfreq(nz, 1.0 / nz)
+        turn = np.exp(1j * np.pi * bins / nz).astype(out.dtype)
+        if nz % 2 == 0:
+            turn[nz // 2] = 0
+    rows = max(1, _CHUNK_BYTES // max(1, nz * data.shape[2] * out.itemsize))
+    for start in range(0, ny, rows):
+        block = np.asarray(data[:, start:start + rows], dtype=out.dtype)
+        if turn is not None:
+            block = block * turn[:, None, None]
+        out[:, start:start + rows] = scipy.fft.ifft(block, axis=0, norm="forward", workers=fft.THREADS)
+    return out
+
+
+def inverse_planes(spec, planes: int, odd: bool = False, fine: bool = False):
+    """(start, values) per run of `planes` z planes of the interpolant, normalised: at the grid's planes or (odd)
+    half a voxel beyond each (_along_z), on the grid's y and x samples or (fine) on the grid twice as fine."""
+    nz, ny, nx = spec.padded_shape
+    scale = 1.0 / (nz * ny * nx)  # the spectrum is unnormalised; the inverses here are not normalised
+    workers = fft.THREADS  # scipy's FFTs in threads (numpy's are serial); once per spectrum
+    along = _along_z(spec, odd)
+    for start in range(0, nz, planes):
+        block = along[start:start + planes]
+        if fine:
+            block = scipy.fft.ifft(_fine_axis(block, 1, ny), axis=1, norm="forward", workers=workers)
+            # the half axis x: bins 0 .. nx//2 of nx to bins 0 .. nx of 2nx (an even nx's Nyquist halved: its twin
+            # at -nx/2 is implicit in the inverse rFFT)
+            half = np.zeros(block.shape[:2] + (nx + 1,), dtype=block.dtype)
+            half[..., :nx // 2 + 1] = block
+            if nx % 2 == 0:
+                half[..., nx // 2] /= 2
+            values = scipy.fft.irfft(half, 2 * nx, axis=2, norm="forward", workers=workers)
+        else:
+            block = scipy.fft.ifft(block, axis=1, norm="forward", workers=workers)
+            values = scipy.fft.irfft(block, nx, axis=2, norm="forward", workers=workers)
+        values *= scale
+        yield start, values
+
+
+def _fine_axis(spectrum: np.ndarray, axis: int, n: int) -> np.ndarray:
+    """Zero-pad a full (complex, numpy order) spectral axis from n to 2n bins, an even n's Nyquist split."""
+    shape = list(spectrum.shape)
+    shape[axis] = 2 * n
+    out = np.zeros(shape, dtype=spectrum.dtype)
+    low, high = (n + 1) // 2, n // 2  # bins 0 .. low-1 and -high .. -1 (even n: bin n/2 is split below)
+
+    def at(array, index):
+        return (slice(None),) * axis + (index,)
+
+    out[at(out, slice(0, low))] = spectrum[at(spectrum, slice(0, low))]
+    out[at(out, slice(2 * n - high, 2 * n))] = spectrum[at(spectrum, slice(n - high, n))]
+    if n % 2 == 0:
+        nyquist = spectrum[at(spectrum, slice(n // 2, n // 2 + 1))]
+        out[at(out, slice(n // 2, n // 2 + 1))] = nyquist / 2
+        out[at(out, slice(3 * n // 2, 3 * n // 2 + 1))] = nyquist / 2
+    return out
