@@ -68,6 +68,31 @@ def test_images_are_identical_at_three_budgets(render, angles):
         assert set(frames[0].aovs) == {"Z", "N.X", "N.Y", "N.Z"}
 
 
+def test_passes_shorter_than_a_chirp_z_chunk_grow_to_one_where_the_limit_holds_it(monkeypatch):
+    """A chirp-z chunk is computed whole for every pass that asks for part of it, so where view.SLAB_BYTES holds
+    fewer slices than a chunk, each pass is one chunk if the memory limit holds that, and the frame is the same
+    bits; under a limit that does not, the passes stay as short as it has them. (The chirp-z transform serves
+    axes from fourier.CZT_MIN_LENGTH on: lowered here, so that this small volume takes it.)"""
+    monkeypatch.setattr(pipeline.fourier, "CZT_MIN_LENGTH", 16)
+    volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0), ((3, -2, 4), 2.5, 0.6)])
+    scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.25), transfer_function=TF)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    reference = prepare(scene, volume)
+    plan = pipeline.plan_view(reference, scene, camera)
+    fixed, per_slice = pipeline.slab_costs(reference, scene, plan)
+    chunk = pipeline.methods.get("fourier").resample_chunk(reference.spectrum.padded_shape[2 - plan.fact.k])
+    total = len(plan.positions)
+    assert 3 < chunk < total // 3  # several chunks, and the passes below (3 slices) are shorter than one
+    whole = pipeline.render_frame(reference, scene, camera)
+    monkeypatch.setattr(pipeline.view, "SLAB_BYTES", 3 * per_slice)
+    grown = passes_of(reference, scene, camera)
+    assert grown == [chunk] * (total // chunk) + ([total % chunk] if total % chunk else [])
+    tight = prepare(scene, volume, memory_limit=fixed + 3 * per_slice)
+    assert set(passes_of(tight, scene, camera)[:-1]) == {3}
+    for prepared in (reference, tight):
+        np.testing.assert_array_equal(pipeline.render_frame(prepared, scene, camera).rgba, whole.rgba)
+
+
 @pytest.mark.parametrize("rows_i, rows_j", [
     (np.arange(3, 9), np.arange(0, 11)),  # one run each: basic slices, a view
     (np.arange(9, 15) % 12, np.arange(2, 7)),  # i wraps around the period

@@ -267,6 +267,11 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     chunk = method.resample_chunk(padded_k)
     if chunk <= slab < total:
         slab = slab // chunk * chunk
+    elif slab < chunk <= (prepared.memory_limit - fixed) // per_slice:
+        # a chirp-z chunk (up to 72 slices) is computed whole for every pass that asks for part of it: passes
+        # shorter than one computed most chunks twice (a 512^3 frame's k-resampling took 55 s in passes of 40,
+        # 20 s in passes of one chunk). So one chunk a pass wherever the memory limit holds it, past SLAB_BYTES.
+        slab = min(total, chunk)
     step = fourier.SLICES_PER_CALL
     remaining = view.reach_of_remaining((wi.first, wi.stop, wj.first, wj.stop) for wi, wj in windows)
     # skip.Pruning: None, every row of every zoomed slice; so too where gradients are differences of the
