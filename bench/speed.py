@@ -550,7 +550,8 @@ def measure_paired(name: str, frames: int, work: Path, png_dir: Path | None) -> 
     return fd, vt
 
 
-def run_child(engine: str, name: str, frames: int, work: Path, png_dir: Path | None, skipping: str = "prune") -> dict:
+def run_child(engine: str, name: str, frames: int, work: Path, png_dir: Path | None,
+              skipping: str = skip.MODE) -> dict:
     """Run one scene on one engine in a fresh interpreter; its JSON, or {"unavailable": why} if it failed."""
     command = [sys.executable, __file__, "--child", engine, "--scene", name, "--frames", str(frames),
                "--work", str(work), "--skip", skipping] + (["--png-dir", str(png_dir)] if png_dir else [])
@@ -804,8 +805,8 @@ def _arguments(argv=None):
                         help="in this process, N frames each with skipping off and on, alternating: prints the medians")
     parser.add_argument("--compare-skip", action="store_true",
                         help="each scene with skipping off and on, back to back (and VTK): prints the comparison")
-    parser.add_argument("--skip", choices=("prune", "off"), default="prune",
-                        help="skip.MODE of the fdrender runs: prune (the default) or off (before skipping)")
+    parser.add_argument("--skip", choices=("prune", "off"), default=skip.MODE,
+                        help=f"skip.MODE of the fdrender runs: prune or off (default {skip.MODE}, the frames')")
     parser.add_argument("--work", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--child", choices=("fdrender", "vtk"), help=argparse.SUPPRESS)
     parser.add_argument("--serve", choices=("fdrender", "vtk"), help=argparse.SUPPRESS)

@@ -273,7 +273,9 @@ def test_a_pruning_frame_keeps_the_compositing_thread_one_batch_behind(monkeypat
 
 def test_what_does_not_skip(monkeypatch):
     """Pre-integrated segments (each needs its ray's previous sample), gradient-weighted opacity, the spatial
-    methods and the other modes compute whole slices; skip.MODE "off" turns it off for composite frames too."""
+    methods and the other modes compute whole slices; skip.MODE "off" (the frames' default) turns it off for
+    composite frames too."""
+    monkeypatch.setattr(skip, "MODE", "prune")
     monkeypatch.setattr(skip, "PAYS_BELOW", 1.01)  # whatever the frame's share (it has no windows here)
     scene, volume = blob_scene(0.02, False)
     prepared = prepare(scene, volume)
@@ -292,7 +294,8 @@ def test_what_does_not_skip(monkeypatch):
 def test_frames_prune_only_where_it_pays(monkeypatch):
     """Where the bounds prove less than 1 - skip.PAYS_BELOW of a frame's zoomed rows unneeded, the frame keeps the
     whole slices' transforms: the same bits as with skipping off. These blobs fill only part of the volume: about
-    half of the rows are proved invisible, and the frame prunes."""
+    half of the rows are proved invisible, and the frame prunes (skip.MODE "prune": frames default to "off")."""
+    monkeypatch.setattr(skip, "MODE", "prune")
     scene, volume = blob_scene(0.02, False)
     camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
     prepared = prepare(scene, volume)
@@ -307,3 +310,17 @@ def test_frames_prune_only_where_it_pays(monkeypatch):
     kept = pipeline.render_frame(prepared, scene, camera).rgba
     monkeypatch.setattr(skip, "MODE", "off")
     np.testing.assert_array_equal(kept, pipeline.render_frame(prepared, scene, camera).rgba)
+
+
+def test_frames_by_default_make_no_bounds_and_compute_whole_slices():
+    """skip.MODE's default, "off": a frame that could prune (these blobs leave half of the rows provably invisible)
+    makes neither the forecast nor the bounds (a spectrum's worth of inverse FFTs each) and computes whole slices,
+    the frame of skipping off."""
+    assert skip.MODE == "off"
+    scene, volume = blob_scene(0.02, False)
+    prepared = prepare(scene, volume)
+    skip.COUNTS.update(dict.fromkeys(skip.COUNTS, 0))
+    frame = pipeline.render_frame(prepared, scene, CameraSpec(azimuth=30, elevation=20, zoom=2))
+    assert frame.rgba[..., 3].max() > 0.1 and not any(skip.COUNTS.values())
+    assert not any(name.startswith("skip") and entry[0]() is prepared.spectrum
+                   for name, entry in spectrum._KEPT.items())

@@ -188,10 +188,18 @@ def bounds_of(spec, kind: str = "bounds") -> BrickBounds:
     return kept(spec, f"skip {kind}", None, lambda: compute(spec))
 
 
-# "prune": the zoomed slices' rows that are provably invisible or whose rays are opaque are not computed;
-# "rows": the same pruned transforms with every row of each slice's window (the reference pruning is held to);
-# "off": fourier_zoom_shift's whole slices. Tests switch it; frames use "prune".
-MODE = "prune"
+# "prune": the zoomed slices' rows that are provably invisible or whose rays are opaque are not computed, where
+# the rule says it pays (PAYS_BELOW); "rows": the same pruned transforms with every row of each slice's window (the
+# reference pruning is held to); "off": fourier_zoom_shift's whole slices. Frames use "off": since the compositing
+# thread works through queued batches and the passes ramp up, the 2D transforms are not what a frame waits for,
+# and pruning paid nowhere measured (docs/speed.md, "Where it pays"). On the 2-core machine, "prune" against
+# "off" (warm frames; the first frame of a spectrum also makes the bounds): 12 blobs of 256^3 at 256^2, 64 % of
+# the rows computed, 1.12 against 1.06 s (first frame 2.52 against 1.60 s); one blob, 8 % of the rows, 0.81
+# against 0.75 s at zoom 1 and 1.11 against 1.17 s at zoom 2, 512^2 (first frames 2.6 and 2.9 against 0.7 and
+# 1.2 s); the 12 blobs at 512^3, 45 %, 28.0 against 25.3 s (first frame 38.0 against 27.5 s). No scene of
+# scenes/ prunes: the shaded ones take difference gradients, and rho_ml's 95 % forecast keeps whole slices.
+# Tests and bench/speed.py --skip switch it.
+MODE = "off"
 # rows computed, rows in the slices' windows, rows of the whole zoomed slices (the FFT's); summed over frames
 COUNTS = {"computed": 0, "window": 0, "zoomed": 0, "invisible": 0, "opaque": 0}
 
