@@ -153,3 +153,15 @@ def test_irfft2_refuses_spectra_that_do_not_fit_the_shape(largest, monkeypatch):
                                                                            (20, 30))):
         with pytest.raises(ValueError, match="irfft2's spectra must be"):
             fft.irfft2(spectra, shape)
+
+
+def test_the_backend_loads_pyfftw_without_dask_and_leaves_dask_importable():
+    """pyfftw's __init__ imports each interface it finds, dask.array's among them (a quarter of a render's imports);
+    fdrender.backend.fft keeps that one out, in a fresh interpreter, and `import dask.array.fft` still works after."""
+    import subprocess
+    import sys
+
+    code = ("import sys, fdrender.backend.fft as f; print(sorted(m for m in sys.modules if m.split('.')[0] == 'dask'));"
+            " import dask.array.fft; print(callable(dask.array.fft.fft_wrap), f.pyfftw.builders.rfftn is not None)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split("\n")
+    assert out[0] == "[]" and out[1] == "True True"

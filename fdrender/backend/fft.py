@@ -15,8 +15,27 @@ from collections import OrderedDict
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
-import pyfftw  # noqa: E402
-import pyfftw.builders  # noqa: E402
+
+
+def _import_pyfftw():
+    """pyfftw, without its dask interface: pyfftw's __init__ imports every interface it finds, and dask.array (which
+    fdrender's Dask scale-out does not use) took 0.24 s of each invocation's 0.73 s of imports. A None entry in
+    sys.modules makes that one import fail at once; it is taken out again, so a later `import dask.array.fft`
+    works."""
+    import sys  # noqa: PLC0415
+
+    blocked = "dask.array.fft" not in sys.modules
+    if blocked:
+        sys.modules["dask.array.fft"] = None
+    try:
+        import pyfftw.builders  # noqa: PLC0415
+    finally:
+        if blocked and sys.modules.get("dask.array.fft", ...) is None:
+            del sys.modules["dask.array.fft"]
+    return pyfftw
+
+
+pyfftw = _import_pyfftw()
 
 from fdrender.backend import parallel  # noqa: E402
 from fdrender.errors import FdrenderWarning  # noqa: E402
