@@ -78,25 +78,28 @@ def padded_samples(prepared) -> np.ndarray:
 
 
 def _steepest(prepared) -> float:
-    """data_gradient, computed: for fourier from the spectrum's inverse a few planes at a time (each run joined to
-    the last plane of the run before, for the steps across), so that it holds one array the spectrum's size, not
-    the copies of a whole inverse."""
+    """data_gradient, computed a few z planes at a time (each run joined to the last plane of the run before, for the
+    steps across): for fourier from the spectrum's inverse (spectrum.inverse_planes), so that it holds one array the
+    spectrum's size, not the copies of a whole inverse."""
     data = prepared.spectrum
     (z0, y0, x0), (nz, ny, nx) = data.offset, data.shape
+    if np.iscomplexobj(data.data):
+        runs = spectrum.inverse_planes(data, _STEEPEST_PLANES)
+    else:
+        runs = ((start, data.data[start:start + _STEEPEST_PLANES]) for start in range(0, data.data.shape[0],
+                                                                                      _STEEPEST_PLANES))
     kernels = modes.compiled_kernels()
     steps, run = np.zeros(3), np.zeros(3)
-    if not np.iscomplexobj(data.data):
-        kernels.largest_steps(data.data[z0:z0 + nz, y0:y0 + ny, x0:x0 + nx], steps)
-    else:
-        previous = None  # the last plane of the run before, the first step across
-        for start, values in spectrum.inverse_planes(data, _STEEPEST_PLANES):
-            planes = values[max(0, z0 - start):max(0, z0 + nz - start), y0:y0 + ny, x0:x0 + nx]
-            if previous is not None and planes.shape[0]:
-                planes = np.concatenate([previous, planes])
-            if planes.shape[0]:
-                kernels.largest_steps(planes, run)
-                np.maximum(steps, run, out=steps)
-                previous = planes[-1:].copy()
+    previous = None  # the last plane of the run before, the first step across
+    for start, values in runs:
+        planes = values[max(0, z0 - start):max(0, z0 + nz - start), y0:y0 + ny, x0:x0 + nx]
+        if not planes.shape[0]:
+            continue
+        # contiguous, one layout for the kernel (each layout is a compiled signature of its own)
+        planes = np.ascontiguousarray(planes if previous is None else np.concatenate([previous, planes]))
+        kernels.largest_steps(planes, run)
+        np.maximum(steps, run, out=steps)
+        previous = planes[-1:].copy()
     unit = view.voxel_unit(prepared.spacing)
     steepest = sum((float(steps[array_axis]) / float(prepared.spacing[2 - array_axis]) * unit) ** 2
                    for array_axis in range(3))
