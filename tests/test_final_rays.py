@@ -328,19 +328,21 @@ def test_sharpness_and_visible_range_of_a_transfer_function():
 @pytest.mark.parametrize("method", ["fourier", "cubic"])
 def test_the_data_gradient_is_the_steepest_step_of_the_samples_read_plane_by_plane(method):
     """final_rays.data_gradient reads the samples a few z planes at a time (for fourier, the spectrum's inverse run
-    by run): it is the largest neighbouring difference per axis of the whole samples (numpy's), per the axis's
+    by run): it is the largest neighbouring difference per axis of the whole samples (numpy's inverse), per the axis's
     spacing, combined over the axes, on anisotropic voxels and more planes than one run holds, the steepest step
     between two runs."""
     volume = np.random.default_rng(4).standard_normal((45, 21, 30)).astype(np.float32)
     spacing = (1.0, 2.0, 0.5)  # x, y, z
     scene = Scene(volume=VolumeSpec(shape=volume.shape, spacing=spacing), render=RenderSpec(method=method))
     # the steepest step, along z, between the last plane of the first run and the first of the second
-    volume[final_rays._STEEPEST_PLANES - prepare(scene, volume).spectrum.offset[0]:] += 40
+    volume[final_rays.RUN_PLANES - prepare(scene, volume).spectrum.offset[0]:] += 40
     prepared = prepare(scene, volume)
     data = prepared.spectrum
-    samples = final_rays.padded_samples(prepared)[tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape))]
-    assert samples.shape[0] > 2 * final_rays._STEEPEST_PLANES
+    padded = (np.fft.irfftn(data.data, s=data.padded_shape, axes=(0, 1, 2)) if method == "fourier"
+              else data.data)
+    samples = padded[tuple(slice(o, o + n) for o, n in zip(data.offset, data.shape, strict=True))]
+    assert samples.shape[0] > 2 * final_rays.RUN_PLANES
     unit = min(spacing)
     expected = math.sqrt(sum((float(np.abs(np.diff(samples.astype(np.float64), axis=a)).max())
                               / spacing[2 - a] * unit) ** 2 for a in range(3)))
-    assert final_rays.data_gradient(prepared) == pytest.approx(expected, rel=1e-12)
+    assert final_rays.data_gradient(prepared) == pytest.approx(expected, rel=1e-6)  # float32's inverse

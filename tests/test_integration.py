@@ -62,11 +62,13 @@ def test_the_point_rule_is_kept_where_the_data_is_rough(rough):
 
 def test_the_sample_rays_are_the_padded_lines_along_each_axis():
     """axis_rays: for each array axis, whole padded lines along it (their length the padded axis's), through an even
-    grid of the original voxels, LINES x LINES of them where the volume is that wide."""
+    grid of the original voxels, LINES x LINES of them where the volume is that wide, gathered from runs of 7 z
+    planes (the picked z planes in every run but one)."""
     rng = np.random.default_rng(5)
     padded, offset, shape = (30, 36, 40), (2, 3, 4), (26, 30, 32)
     samples = rng.normal(size=padded)
-    rays = integration.axis_rays(samples, offset, shape)
+    rays = integration.axis_rays(((start, samples[start:start + 7]) for start in range(0, padded[0], 7)), padded,
+                                 offset, shape)
     for axis, lines in enumerate(rays):
         others = [a for a in range(3) if a != axis]
         assert lines.shape == (padded[axis], integration.LINES**2)

@@ -36,8 +36,8 @@ SHARP = 0.05
 # 0.157 at zoom 0.8, 0.100 / 0.128 at 1, 0.086 / 0.087 at 1.5, 0.050 / 0.050 at 3 (band-limited blobs gain at
 # every zoom: 0.31 / 0.005 at zoom 0.75).
 MIN_RATE = 1.5
-# z planes of the spectrum's inverse per run of data_gradient's differences
-_STEEPEST_PLANES = 16
+# z planes per run of sample_runs (the data gradient's differences, "auto" integration's sample rays)
+RUN_PLANES = 16
 # A grid planned at MIN_RATE can measure a rounding below it (1.4999999999999998 per voxel unit on anisotropic
 # voxels): rates this close count as MIN_RATE.
 _RATE_ROUNDING = 1e-9
@@ -65,33 +65,27 @@ def data_gradient(prepared) -> float:
     return spectrum.kept(prepared.spectrum, "data gradient", prepared.spacing, lambda: _steepest(prepared))
 
 
-def padded_samples(prepared) -> np.ndarray:
-    """The samples the frames interpolate, on the padded grid: the spectrum's inverse for fourier, the spatial
-    filters' data otherwise (the original voxels at spectrum.offset)."""
+def sample_runs(prepared, planes: int = RUN_PLANES):
+    """(start, values) per run of `planes` z planes of the samples the frames interpolate, on the padded grid: the
+    spectrum's inverse for fourier (spectrum.inverse_planes: one array the spectrum's size meanwhile, not the copies
+    of a whole inverse), the spatial filters' data otherwise (the original voxels at spectrum.offset)."""
     data = prepared.spectrum
-    if not np.iscomplexobj(data.data):
-        return data.data
-    from scipy import fft as scipy_fft  # noqa: PLC0415 - loads with the first sharp frame
-
-    # float32 in, float32 out, on both cores: 0.23 s for the CT head's 112 x 270 x 270 (numpy's: 0.42 s)
-    return scipy_fft.irfftn(data.data, s=data.padded_shape, axes=(0, 1, 2), workers=-1)
+    if np.iscomplexobj(data.data):
+        yield from spectrum.inverse_planes(data, planes)
+        return
+    for start in range(0, data.data.shape[0], planes):
+        yield start, data.data[start:start + planes]
 
 
 def _steepest(prepared) -> float:
-    """data_gradient, computed a few z planes at a time (each run joined to the last plane of the run before, for the
-    steps across): for fourier from the spectrum's inverse (spectrum.inverse_planes), so that it holds one array the
-    spectrum's size, not the copies of a whole inverse."""
+    """data_gradient, computed a run of z planes at a time (sample_runs; each run joined to the last plane of the run
+    before, for the steps across)."""
     data = prepared.spectrum
     (z0, y0, x0), (nz, ny, nx) = data.offset, data.shape
-    if np.iscomplexobj(data.data):
-        runs = spectrum.inverse_planes(data, _STEEPEST_PLANES)
-    else:
-        runs = ((start, data.data[start:start + _STEEPEST_PLANES]) for start in range(0, data.data.shape[0],
-                                                                                      _STEEPEST_PLANES))
     kernels = modes.compiled_kernels()
     steps, run = np.zeros(3), np.zeros(3)
     previous = None  # the last plane of the run before, the first step across
-    for start, values in runs:
+    for start, values in sample_runs(prepared):
         planes = values[max(0, z0 - start):max(0, z0 + nz - start), y0:y0 + ny, x0:x0 + nx]
         if not planes.shape[0]:
             continue

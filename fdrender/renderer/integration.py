@@ -56,10 +56,9 @@ def sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple[
 
 
 def _sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple[float, float]:
-    samples = final_rays.padded_samples(prepared)
     data = prepared.spectrum
     unit = view.voxel_unit(prepared.spacing)
-    lines = axis_rays(samples, data.offset, data.shape)
+    lines = axis_rays(final_rays.sample_runs(prepared), data.padded_shape, data.offset, data.shape)
     steps = [distance * unit / float(prepared.spacing[2 - axis]) for axis in range(3)]  # a sampling distance
     firsts = list(data.offset)
     counts = [n - 1 for n in data.shape]  # each ray's extent in voxels
@@ -85,18 +84,23 @@ def _sample_ray_errors(prepared, tf: TransferFunction, distance: float) -> tuple
             float(np.sqrt(np.mean((rgba["preintegrated"] - reference) ** 2))) / scale)
 
 
-def axis_rays(samples: np.ndarray, offset, shape) -> list[np.ndarray]:
+def axis_rays(runs, padded_shape, offset, shape) -> list[np.ndarray]:
     """Per array axis (z, y, x), the padded samples' whole lines along it through LINES x LINES voxels evenly
-    spread over the original voxels (`offset`, `shape` of them in the padded grid): (padded length, rays)."""
-    rays = []
-    for axis in range(3):
-        others = [a for a in range(3) if a != axis]
-        picks = [np.unique(np.linspace(offset[a], offset[a] + shape[a] - 1, LINES).round().astype(int))
-                 for a in others]
-        chosen = np.take(np.take(samples, picks[0], axis=others[0]), picks[1], axis=others[1])
-        along = np.moveaxis(chosen, axis, 0)  # (padded length along the axis, picks, picks)
-        rays.append(along.reshape(along.shape[0], -1).astype(np.float64))
-    return rays
+    spread over the original voxels (`offset`, `shape` of them in the padded grid): (padded length along the axis,
+    rays), gathered from `runs` of z planes ((start, values) in order, final_rays.sample_runs) as they come."""
+    picks = [np.unique(np.linspace(offset[a], offset[a] + shape[a] - 1, LINES).round().astype(int)) for a in range(3)]
+    along_z = np.empty((padded_shape[0], len(picks[1]), len(picks[2])))
+    along_y = np.empty((len(picks[0]), padded_shape[1], len(picks[2])))
+    along_x = np.empty((len(picks[0]), len(picks[1]), padded_shape[2]))
+    for start, values in runs:
+        along_z[start:start + values.shape[0]] = values[:, picks[1]][:, :, picks[2]]
+        here = (picks[0] >= start) & (picks[0] < start + values.shape[0])  # the picked z planes in this run
+        planes = values[picks[0][here] - start]
+        along_y[here] = planes[:, :, picks[2]]
+        along_x[here] = planes[:, picks[1], :]
+    # the rays in the order of the two other axes' picks, the first's outer
+    return [along_z.reshape(padded_shape[0], -1), np.moveaxis(along_y, 1, 0).reshape(padded_shape[1], -1),
+            np.moveaxis(along_x, 2, 0).reshape(padded_shape[2], -1)]
 
 
 def _composited(values: np.ndarray, weights: np.ndarray, tf: TransferFunction, distance: float) -> np.ndarray:
