@@ -93,6 +93,39 @@ def test_passes_shorter_than_a_chirp_z_chunk_grow_to_one_where_the_limit_holds_i
         np.testing.assert_array_equal(pipeline.render_frame(prepared, scene, camera).rgba, whole.rgba)
 
 
+def test_a_mapped_spectrum_keeps_its_lines_along_k_where_the_limit_leaves_room(tmp_path, monkeypatch):
+    """The spectrum's lines along k, which each pass over the spectrum would transform again, are kept for a mapped
+    spectrum (the cache's) as for one in memory, where the memory limit leaves room for them beyond the slab: one
+    transform of the lines a frame, against one a pass under a tight limit, and the same bits."""
+    from fdrender.io.cache import SpectrumCache  # noqa: PLC0415
+
+    volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0), ((3, -2, 4), 2.5, 0.6)])
+    scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.25), transfer_function=TF)
+    camera = CameraSpec(azimuth=30, elevation=20, zoom=2)
+    transforms = [0]
+    blocks = pipeline.fourier._line_blocks
+
+    def counted(*args):
+        transforms[0] += 1
+        return blocks(*args)
+
+    monkeypatch.setattr(pipeline.fourier, "_line_blocks", counted)
+    frames, counts = [], []
+    for room in (10**6, 3):  # slices beyond the fixed costs: the lines fit, then they do not
+        mapped = prepare(scene, volume, cache=SpectrumCache(tmp_path / str(room)))
+        assert isinstance(mapped.spectrum.data, np.memmap)
+        fixed, per_slice = pipeline.slab_costs(mapped, scene, pipeline.plan_view(mapped, scene, camera))
+        mapped = prepare(scene, volume, cache=SpectrumCache(tmp_path / str(room)),
+                         memory_limit=fixed + room * per_slice)
+        transforms[0] = 0
+        passes = len(passes_of(mapped, scene, camera))
+        counts.append((transforms[0], passes))
+        frames.append(pipeline.render_frame(mapped, scene, camera).rgba)
+    (kept, passes_kept), (streamed, passes_streamed) = counts
+    assert kept == 1 < passes_kept and streamed == passes_streamed > 1
+    np.testing.assert_array_equal(frames[0], frames[1])
+
+
 @pytest.mark.parametrize("rows_i, rows_j", [
     (np.arange(3, 9), np.arange(0, 11)),  # one run each: basic slices, a view
     (np.arange(9, 15) % 12, np.arange(2, 7)),  # i wraps around the period

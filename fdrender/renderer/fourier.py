@@ -98,7 +98,8 @@ _MAX_CHUNK = 72
 def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray, n: int,
                           half: bool = False, block_bytes: int = 2 * 2**20,
                           derivative: bool = False,
-                          grid: tuple[float, float, int] | None = None, columns: int | None = None) -> np.ndarray:
+                          grid: tuple[float, float, int] | None = None, columns: int | None = None,
+                          keep_lines: bool | None = None) -> np.ndarray:
     """Evaluate the band-limited interpolant along `axis` at `positions`; other axes stay spectral.
 
     Parameters
@@ -120,6 +121,8 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
         many of the grid's positions a call asks for. None: the matrix product at `positions`.
     columns : int, or None (all). Only the first `columns` entries of the last remaining axis, e.g. a
         half spectrum of the slices where `half` makes the result a full one (what an inverse rFFT reads).
+    keep_lines : whether the matrix product keeps the spectrum's lines for the next calls (_lines, up to
+        KEPT_LINES_BYTES; the same bits either way); None: where the spectrum is in memory, not mapped.
 
     Returns
     -------
@@ -155,7 +158,7 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     # complex: a real matrix times complex columns, half the arithmetic of the complex product.
     kernel = sinc_matrix(n, rows, np.finfo(spectrum.dtype).dtype, derivative)
     out = np.empty((count,) + rest, dtype=spectrum.dtype)
-    for start, stop, samples, shape in _lines(spectrum, axis, n, half, kept, block_bytes):
+    for start, stop, samples, shape in _lines(spectrum, axis, n, half, kept, block_bytes, keep_lines):
         terms = samples.view(kernel.dtype)  # (n, 2 columns): real and imaginary parts side by side
         for row in range(0, len(rows), unit):
             lo, hi = max(row, skip), min(row + unit, skip + count)  # the product's rows the caller asked for
@@ -166,18 +169,22 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
 
 
 # The lines' samples along the resampled axis are the same for every slab of a frame and every frame of an orbit
-# that resamples that axis: kept (one axis at a time, for a spectrum in memory up to this size, about a 320^3
-# volume's; outside the memory limit's estimate, as refine.KEPT_GRID_BYTES is) rather than transformed again by
-# every slab. S2 (270^3): 0.06 s a slab of 64 slices, ten slabs a frame.
+# that resamples that axis: kept (one axis at a time, for a spectrum up to this size, about a 320^3 volume's, where
+# the caller keeps them: a frame where its memory limit leaves room) rather than transformed again by every slab.
+# S2 (270^3): 0.06 s a slab of 64 slices, ten slabs a frame.
 KEPT_LINES_BYTES = 256 * 2**20
 
 
-def _lines(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
+def _lines(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int,
+           keep: bool | None = None):
     """The spectrum's lines along `axis` made samples (inverse FFT; spectral in the other axes), by blocks along
     the first remaining axis: [(start, stop, samples (n, columns), the block's shape less the axis)]. For axis != 0
     each block is a contiguous run of the array, so a memory-mapped spectrum streams through in bounded memory;
-    one in memory keeps its lines (KEPT_LINES_BYTES), computed by the same blocks, so the same bits."""
-    if isinstance(spectrum, np.memmap) or spectrum.nbytes > KEPT_LINES_BYTES:
+    where `keep` (None: a spectrum in memory, not mapped) the lines are kept (KEPT_LINES_BYTES), computed by the
+    same blocks, so the same bits."""
+    if keep is None:
+        keep = not isinstance(spectrum, np.memmap)
+    if not keep or spectrum.nbytes > KEPT_LINES_BYTES:
         return _line_blocks(spectrum, axis, n, half, kept, block_bytes)
     from fdrender.renderer import spectrum as spectra  # noqa: PLC0415 - the cache of what a spectrum implies
 

@@ -319,19 +319,25 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
     # skip.Pruning prunes each slice with an opacity snapshot the compositing thread surely took, at most one batch
     # behind: one batch waits there, as its rule has it
-    queued = 1 if pruning is not None else queued_batches(scene, plan, prepared.memory_limit - fixed - slab * per_slice)
+    left = prepared.memory_limit - fixed - slab * per_slice
+    # the spectrum's lines along k, which every pass transforms again unless kept (fourier: up to
+    # fourier.KEPT_LINES_BYTES, the spectrum's size), where the memory limit leaves room for them: a mapped spectrum's
+    # too (streaming them cost the memory bench's 256^3 frame 15 %). The same bits either way.
+    keep_lines = np.iscomplexobj(spec.data) and spec.data.nbytes <= min(left, fourier.KEPT_LINES_BYTES)
+    left -= spec.data.nbytes if keep_lines else 0
+    queued = 1 if pruning is not None else queued_batches(scene, plan, left)
     with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
             differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
-                            grid_origin, grid_step)
+                            grid_origin, grid_step, keep_lines)
         for start, stop in _slabs(total, slab, chunk):
             if compositor.finished:
                 break
             ks = positions[start:stop] + spec.offset[k_array]
             grid = (grid_origin, grid_step, start)
-            slices = method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=False)
+            slices = method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=False, keep_lines=keep_lines)
             # the derivative theorem along k changes the kernel of the resampling
-            along_k = (method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=True)
+            along_k = (method.resample_along_k(spec, k_array, ks, n_j, grid, derivative=True, keep_lines=keep_lines)
                        if "k" in derived else None)
             for first in range(0, len(ks), step):
                 if compositor.finished:
@@ -367,7 +373,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                 progress(stop, total)
         if differ is not None and differ.along_ray and not compositor.finished:
             differ.add_halo(total, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
-                            grid_origin, grid_step)
+                            grid_origin, grid_step, keep_lines)
             differ.release(compositor, final=True)
     return modes.finish(acc)
 
@@ -552,12 +558,14 @@ class _Differences:
         self.ring = gradient_options.Ring()
         self.pending: list[tuple] = []
 
-    def add_halo(self, first: int, method, spec, k_array: int, n_j: int, n, m, positions, grid_origin, grid_step):
+    def add_halo(self, first: int, method, spec, k_array: int, n_j: int, n, m, positions, grid_origin, grid_step,
+                 keep_lines: bool | None = None):
         """Zoom the p halo slices first.. (first = -p before the frame, len(positions) after it)."""
         p = self.half
         index = np.arange(first, first + p)
         ks = grid_origin + index * grid_step
-        slices = method.resample_along_k(spec, k_array, ks, n_j, (grid_origin, grid_step, first), derivative=False)
+        slices = method.resample_along_k(spec, k_array, ks, n_j, (grid_origin, grid_step, first), derivative=False,
+                                         keep_lines=keep_lines)
         shifts = np.stack([self.shift_i[index + p], self.shift_j[index + p]], axis=1)
         with fft.thread_limit(fft.THREADS):
             self.ring.add(first, method.zoom_shift(slices, n, m, shifts))

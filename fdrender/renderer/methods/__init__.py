@@ -45,8 +45,9 @@ class Method:
         return 1
 
     def resample_along_k(self, spec, k_array: int, ks: np.ndarray, n_j: int, grid: tuple[float, float, int],
-                         derivative: bool):
-        """The slab's slices at positions ks along array axis k_array (or their k derivatives)."""
+                         derivative: bool, keep_lines: bool | None = None):
+        """The slab's slices at positions ks along array axis k_array (or their k derivatives); keep_lines: whether
+        what every slab of the frame recomputes may be kept (fourier's lines; None: the method's default)."""
         raise NotImplementedError
 
     def zoom_shift(self, slices, n: tuple[int, int], out_shape: tuple[int, int], shifts: np.ndarray,

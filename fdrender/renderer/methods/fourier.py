@@ -29,13 +29,14 @@ class Fourier(Method):
 
         return fourier.resample_chunk(padded_k)
 
-    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
+    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative, keep_lines=None):
         """Half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y)
         spectra)."""
         from fdrender.renderer import fourier  # noqa: PLC0415
 
         return fourier.fourier_resample_axis(spec.data, k_array, ks, spec.padded_shape[k_array], half=(k_array == 2),
-                                             derivative=derivative, grid=grid, columns=n_j // 2 + 1)
+                                             derivative=derivative, grid=grid, columns=n_j // 2 + 1,
+                                             keep_lines=keep_lines)
 
     def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
         from fdrender.renderer import fourier  # noqa: PLC0415

@@ -33,7 +33,7 @@ class SpatialFilter(Method):
         return spatial.Coefficients(data=spatial.prefilter(np.ascontiguousarray(extended), self.filter),
                                     padded_shape=extended.shape, offset=offset, shape=volume.shape)
 
-    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
+    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative, keep_lines=None):
         return spatial.spatial_resample_axis(spec.data, k_array, ks, self.filter, derivative)
 
     def zoom_shift(self, slices, n, out_shape, shifts, derivative=None) -> np.ndarray:
