@@ -315,16 +315,16 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
             pruning.composited(first_index + len(batch), acc)
         return True
 
-    cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
-    # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
-    # skip.Pruning prunes each slice with an opacity snapshot the compositing thread surely took, at most one batch
-    # behind: one batch waits there, as its rule has it
     left = prepared.memory_limit - fixed - slab * per_slice
     # the spectrum's lines along k, which every pass transforms again unless kept (fourier: up to
     # fourier.KEPT_LINES_BYTES, the spectrum's size), where the memory limit leaves room for them: a mapped spectrum's
     # too (streaming them cost the memory bench's 256^3 frame 15 %). The same bits either way.
     keep_lines = np.iscomplexobj(spec.data) and spec.data.nbytes <= min(left, fourier.KEPT_LINES_BYTES)
     left -= spec.data.nbytes if keep_lines else 0
+    cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
+    # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
+    # skip.Pruning prunes each slice with an opacity snapshot the compositing thread surely took, at most one batch
+    # behind: one batch waits there, as its rule has it
     queued = 1 if pruning is not None else queued_batches(scene, plan, left)
     with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
