@@ -69,10 +69,11 @@ GRID_ROWS = 32
 CZT_COLUMN_BYTES = 2**20
 # Below this length the matrix product is used even on a grid. On a quiet 2-core machine (72 positions a
 # call, complex64) BLAS's product was the faster one at every length measured: n = 135, 10 ms against the
-# transform's 35 ms; 270, 105 against 187 ms; 400, 343 against 600 ms (the half axis 902 against 824 ms).
-# The transform won (3-6x) only while other work shared the cores with BLAS's threads. Beyond 400 nothing
-# was measured.
-CZT_MIN_LENGTH = 512
+# transform's 35 ms; 270, 105 against 187 ms; 400, 343 against 600 ms (the half axis 902 against 824 ms);
+# 525, 1.15 against 1.35 s (a 512^3 volume's mapped spectrum). In a frame too: that 512^3 volume's warm frame
+# (256^2, zoom 1, sampling 0.5) took 22.7 s with the product against 32.8 s with the transform. The transform
+# won (3-6x) only while other work shared the cores with BLAS's threads. Beyond 525 nothing was measured.
+CZT_MIN_LENGTH = 1024
 
 
 def resample_chunk(n: int) -> int:

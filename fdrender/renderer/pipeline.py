@@ -269,8 +269,9 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
         slab = slab // chunk * chunk
     elif slab < chunk <= (prepared.memory_limit - fixed) // per_slice:
         # a chirp-z chunk (up to 72 slices) is computed whole for every pass that asks for part of it: passes
-        # shorter than one computed most chunks twice (a 512^3 frame's k-resampling took 55 s in passes of 40,
-        # 20 s in passes of one chunk). So one chunk a pass wherever the memory limit holds it, past SLAB_BYTES.
+        # shorter than one computed most chunks twice (a 512^3 frame's k-resampling, when chirp-z transforms
+        # served its 525 samples, took 55 s in passes of 40, 20 s in passes of one chunk). So one chunk a pass
+        # wherever the memory limit holds it, past SLAB_BYTES.
         slab = min(total, chunk)
     step = fourier.SLICES_PER_CALL
     remaining = view.reach_of_remaining((wi.first, wi.stop, wj.first, wj.stop) for wi, wj in windows)
