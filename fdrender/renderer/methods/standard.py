@@ -31,7 +31,7 @@ class Standard(SpatialFilter):
     def warp_filter(self, render) -> str:
         return _FILTER
 
-    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative):
+    def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative, keep_lines=None):
         """The voxel slices (ks are whole voxels), or their central differences."""
         return spatial.spatial_resample_axis(spec.data, k_array, ks, _CENTRAL_DIFFERENCE if derivative else _FILTER,
                                              derivative)
