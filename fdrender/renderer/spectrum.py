@@ -1,4 +1,5 @@
-"""Boundary handling and the 3D spectrum of a volume: computed once, view independent."""
+"""Boundary handling and the 3D spectrum of a volume (computed once, view independent), and its inverse a run of
+planes at a time."""
 
 from __future__ import annotations
 
@@ -206,8 +207,8 @@ def compute_spectrum(volume: np.ndarray, boundary: str | Sequence[str], precisio
 
 
 # Bytes of the spectrum read and inverse-transformed along z at a time (_along_z): the analyses of a spectrum
-# (the skip bounds, the data's steepest gradient) hold one array the spectrum's size, the z inverse, not the
-# several a whole-volume inverse FFT makes.
+# (the data's steepest gradient, "auto" integration's sample rays, the skip bounds) hold one array the spectrum's
+# size, the z inverse, not the several a whole-volume inverse FFT makes.
 _CHUNK_BYTES = 16 << 20
 
 
