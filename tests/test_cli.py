@@ -287,6 +287,30 @@ def test_validate_reports_scene_problems(tmp_path, monkeypatch):
     assert "fdrender: error: s.toml: camera.zoom: out of range" in result.stderr
 
 
+@pytest.mark.parametrize(("argv", "status", "stdout", "stderr"), [
+    (["fdrender", "--version"], 0, "fdrender, version", ""),
+    (["fdrender", "no-such-scene.toml"], 1, "", "fdrender: error: no-such-scene.toml: cannot read scene file"),
+    (["fdrender", "render", "--bogus"], 2, "", "No such option '--bogus'"),
+])
+def test_the_entry_point_ends_with_the_exit_status_after_the_exit_handlers(argv, status, stdout, stderr):
+    """fdrender.cli.main leaves by os._exit, without the interpreter's module teardown (which took 0.2-0.35 s after
+    numba's kernels had run; an object's __del__ that the teardown would call does not run): in a fresh interpreter
+    its exit status is the command's, what it printed is flushed, and the exit handlers registered before it still
+    run (their line comes last)."""
+    import subprocess
+    import sys
+
+    code = ("import atexit, sys\n"
+            "class Torn:\n    def __del__(self): print('torn down', flush=True)\n"
+            "kept = Torn(); atexit.register(lambda: print('handlers ran', flush=True))\n"
+            f"sys.argv = {argv!r}; from fdrender.cli import main; main(); print('not reached')")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == status, done.stderr
+    assert stdout in done.stdout and done.stdout.rstrip().endswith("handlers ran")
+    assert "not reached" not in done.stdout and "torn down" not in done.stdout
+    assert stderr in done.stderr
+
+
 def test_help_and_version():
     """--help lists the commands, render --help shows the --frames syntax, and --version prints the package's
     version."""

@@ -64,4 +64,35 @@ for _command in (render.render, validate.validate, new.new, movie.movie, golden.
 
 def main() -> None:
     """Console-script entry point (``fdrender`` in pyproject.toml)."""
-    cli.main(prog_name="fdrender")
+    try:
+        cli.main(prog_name="fdrender")
+    except SystemExit as done:
+        _end(done.code)
+    _end(0)
+
+
+def _end(code) -> None:
+    """Leave the process as the interpreter would, less its last step: wait for the threads and run the exit
+    handlers (what Python's shutdown does first), flush the streams, then os._exit. The step left out, tearing the
+    modules down, took 0.2-0.35 s after any compiled kernel had run (numba's and llvmlite's objects), against
+    0.04 s: 8 % of a warm invocation of the orbit bench. Every file fdrender writes is closed by then."""
+    import atexit  # noqa: PLC0415
+    import os  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # as SystemExit prints a message and exits 1
+        print(code, file=sys.stderr)
+        status = 1
+    threading._shutdown()  # the thread pools' own exit (concurrent.futures registers it there), non-daemon threads
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing more reaches it
+            pass
+    os._exit(status)
