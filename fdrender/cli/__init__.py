@@ -9,6 +9,8 @@ are imported inside the commands so that ``--help`` and ``validate`` stay fast.
 
 from __future__ import annotations
 
+from typing import NoReturn
+
 import click
 
 from fdrender.cli import bench, cache, golden, info, movie, new, render, validate
@@ -71,7 +73,7 @@ def main() -> None:
     _end(0)
 
 
-def _end(code) -> None:
+def _end(code) -> NoReturn:
     """Leave the process as the interpreter would, less its last step: wait for the threads and run the exit
     handlers (what Python's shutdown does first), flush the streams, then os._exit. The step left out, tearing the
     modules down, took 0.2-0.35 s after any compiled kernel had run (numba's and llvmlite's objects), against
