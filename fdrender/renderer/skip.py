@@ -113,18 +113,15 @@ def _brick_cells(spec, brick: tuple[int, int, int], fine: bool) -> tuple[np.ndar
     """(min, max) per brick of the interpolant's samples on the grid (fine False) or the grid twice as fine: the
     even planes and then the odd ones (fine), whole bricks of planes at a time."""
     bz, by, bx = brick
-    nz = spec.padded_shape[0]
-    lo = hi = None
+    lo = np.empty(tuple(n // b for n, b in zip(spec.padded_shape, brick, strict=True)))
+    hi = np.empty_like(lo)
+    step = 2 if fine else 1  # samples per grid sample along y and x
     for odd in ((False, True) if fine else (False,)):
         # a brick of planes at a time where fine (each plane is 4x the grid's), else about 16
         for start, values in inverse_planes(spec, bz if fine else max(bz, 16 // bz * bz), odd, fine):
             rows = slice(start // bz, (start + values.shape[0]) // bz)
-            step = 2 if fine else 1  # fine samples per grid sample along y and x
             cells = [_cells(_cells(_cells(values, 0, bz, function), 1, step * by, function), 2, step * bx, function)
                      for function in (np.min, np.max)]
-            if lo is None:
-                lo = np.empty((nz // bz,) + cells[0].shape[1:])
-                hi = np.empty_like(lo)
             if odd:
                 np.minimum(lo[rows], cells[0], out=lo[rows])
                 np.maximum(hi[rows], cells[1], out=hi[rows])
