@@ -282,6 +282,163 @@ def _table_alpha(p, on_table, nodes, beta, node, f, log2, exp2):
     return 1 - _power_table(beta[node] * (1 - f) + beta[node + 1] * f, p, log2, exp2)
 
 
+# The point rule's lookups on LLVM's vectors. numba compiles composite_table's loop to scalar code, branches and
+# spills (~6.6 ns a sample on S1's windows): LLVM does not vectorize loads at computed indices on a CPU whose
+# gathers it takes for slow (AMD's among them). _table_lanes does eight samples at once without gathers: the
+# position on the table, the transmittance, the blend and the flush on vectors of eight, and each sample's node
+# and the next as two loads of their four columns (a node's r, g, b, alpha lie side by side), lerped as one
+# vector and transposed into channels. Each lane's operations and their order are composite_table's one sample's
+# (no fused multiply-add: llvmlite's builder does not contract), so the bits are too; the lanes that the scalar
+# loop skips (opaque, invisible, alpha 0) add colour x 0 and keep their transmittance. 2.7 ns a sample there.
+_F32, _F64, _I64, _I32 = ir.FloatType(), ir.DoubleType(), ir.IntType(64), ir.IntType(32)
+_LANES = 8
+_MASK = ir.IntType(_LANES)
+
+
+def _table_lanes_codegen(context, builder, signature, args):
+    """LLVM IR of _table_lanes: the blend of eight float32 samples (values at x_at; transmittance and the three
+    colour planes at t_at, red_at, green_at, blue_at; their paths at path_at where not `uniform`), or 1 with
+    nothing written where one of them needs composite_table's scalar rule (a NaN value, a path off the table,
+    an opacity the table leaves to `power`); 0 where they are done (all eight skipped included)."""
+    (nodes, x_at, t_at, red_at, green_at, blue_at, path_at, uniform, lo, scale, last, table_path, visible_lo,
+     visible_hi, floor) = args
+    lanes_f32, lanes_f64 = ir.VectorType(_F32, _LANES), ir.VectorType(_F64, _LANES)
+    lanes_i32, node_f64, node_f32 = ir.VectorType(_I32, _LANES), ir.VectorType(_F64, 4), ir.VectorType(_F32, 4)
+
+    def splat(x, vector_type):
+        vector = ir.Constant(vector_type, ir.Undefined)
+        for n in range(vector_type.count):
+            vector = builder.insert_element(vector, x, ir.Constant(_I32, n))
+        return vector
+
+    def constant(x, vector_type):
+        return ir.Constant(vector_type, [x] * vector_type.count)
+
+    def load(address, vector_type, align=4):
+        return builder.load(builder.inttoptr(address, vector_type.as_pointer()), align=align)
+
+    def store(vector, address):
+        builder.store(vector, builder.inttoptr(address, vector.type.as_pointer()), align=4)
+
+    def any_lane(mask):
+        return builder.icmp_unsigned("!=", builder.bitcast(mask, _MASK), ir.Constant(_MASK, 0))
+
+    def shuffle(a, b, order):
+        return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, len(order)), order))
+
+    function = builder.function
+    blocks = [function.append_basic_block(f"table_lanes_{name}") for name in ("check", "work", "blend", "scalar",
+                                                                               "done", "end")]
+    check, work, blend, scalar, done, end = blocks
+    t = load(t_at, lanes_f32)
+    x = builder.fpext(load(x_at, lanes_f32), lanes_f64)
+    # skipped as composite_table skips them: the ray opaque, or the value where the table's alpha is 0 (not NaN)
+    skipped = builder.or_(builder.or_(builder.fcmp_ordered("<", x, splat(visible_lo, lanes_f64)),
+                                      builder.fcmp_ordered(">", x, splat(visible_hi, lanes_f64))),
+                          builder.fcmp_ordered("==", t, constant(0.0, lanes_f32)))
+    every = builder.icmp_unsigned("==", builder.bitcast(skipped, _MASK), ir.Constant(_MASK, (1 << _LANES) - 1))
+    builder.cbranch(every, done, check)
+
+    builder.position_at_end(check)
+    off_table = builder.fcmp_unordered("!=", builder.fpext(load(path_at, lanes_f32), lanes_f64),
+                                       splat(table_path, lanes_f64))
+    off_table = builder.and_(builder.icmp_unsigned("==", uniform, ir.Constant(uniform.type, 0)), any_lane(off_table))
+    builder.cbranch(builder.or_(any_lane(builder.fcmp_unordered("uno", x, x)), off_table), scalar, work)
+
+    builder.position_at_end(work)  # _locate's node and fraction
+    u = builder.fmul(builder.fsub(x, splat(lo, lanes_f64)), splat(scale, lanes_f64))
+    top = splat(builder.fadd(builder.sitofp(last, _F64), ir.Constant(_F64, 1.0)), lanes_f64)
+    u = builder.select(builder.fcmp_ordered("<", u, constant(0.0, lanes_f64)), constant(0.0, lanes_f64),
+                       builder.select(builder.fcmp_ordered(">", u, top), top, u))
+    node = builder.fptosi(u, lanes_i32)  # u <= last + 1 < 2^31
+    last_node = splat(builder.trunc(last, _I32), lanes_i32)
+    node = builder.select(builder.icmp_signed(">", node, last_node), last_node, node)
+    f = builder.fsub(u, builder.sitofp(node, lanes_f64))
+    g = builder.fsub(constant(1.0, lanes_f64), f)
+    rows = []  # each sample's (r, g, b, alpha) in float32
+    for lane in range(_LANES):
+        at = builder.add(nodes, builder.mul(builder.zext(builder.extract_element(node, ir.Constant(_I32, lane)),
+                                                         _I64), ir.Constant(_I64, 32)))
+        front, back = load(at, node_f64, 8), load(builder.add(at, ir.Constant(_I64, 32)), node_f64, 8)
+        lerped = builder.fadd(builder.fmul(front, shuffle(g, g, [lane] * 4)),
+                              builder.fmul(back, shuffle(f, f, [lane] * 4)))
+        rows.append(builder.fptrunc(lerped, node_f32))
+    quarters = [[], [], [], []]  # per channel, a vector of four lanes per four samples
+    for first in range(0, _LANES, 4):
+        r0, r1, r2, r3 = rows[first:first + 4]
+        low01, low23 = shuffle(r0, r1, [0, 4, 1, 5]), shuffle(r2, r3, [0, 4, 1, 5])
+        high01, high23 = shuffle(r0, r1, [2, 6, 3, 7]), shuffle(r2, r3, [2, 6, 3, 7])
+        for c, (a, b, order) in enumerate(((low01, low23, [0, 1, 4, 5]), (low01, low23, [2, 3, 6, 7]),
+                                           (high01, high23, [0, 1, 4, 5]), (high01, high23, [2, 3, 6, 7]))):
+            quarters[c].append(shuffle(a, b, order))
+    red, green, blue, alpha = (shuffle(a, b, list(range(_LANES))) for a, b in quarters)
+    builder.cbranch(any_lane(builder.fcmp_unordered("uno", alpha, alpha)), scalar, blend)
+
+    builder.position_at_end(blend)  # the over operator, T below floor flushed to 0
+    share = builder.fmul(t, alpha)
+    for channel, at in ((red, red_at), (green, green_at), (blue, blue_at)):
+        store(builder.fadd(load(at, lanes_f32), builder.fmul(channel, share)), at)
+    t = builder.fmul(t, builder.fsub(constant(1.0, lanes_f32), alpha))
+    store(builder.select(builder.fcmp_ordered("<", t, splat(floor, lanes_f32)), constant(0.0, lanes_f32), t), t_at)
+    builder.branch(done)
+
+    for block in (done, scalar):
+        builder.position_at_end(block)
+        builder.branch(end)
+    builder.position_at_end(end)
+    result = builder.phi(_I64)
+    result.add_incoming(ir.Constant(_I64, 0), done)
+    result.add_incoming(ir.Constant(_I64, 1), scalar)
+    return result
+
+
+@intrinsic
+def _table_lanes(typingctx, nodes, x_at, t_at, red_at, green_at, blue_at, path_at, uniform, lo, scale, last,
+                 table_path, visible_lo, visible_hi, floor):
+    """The intrinsic (see _table_lanes_codegen): addresses and integers as int64, then float64s, floor float32."""
+    signature = types.int64(*(types.int64,) * 8, types.float64, types.float64, types.int64, types.float64,
+                            types.float64, types.float64, types.float32)
+    return signature, _table_lanes_codegen
+
+
+@_jit
+def _table_samples(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes, beta, log2,
+                   exp2, visible_lo, visible_hi, floor, i, start, stop):
+    """composite_table's rule, one sample at a time, for the window's row i, columns start..stop - 1 (a call, not
+    inlined: the lanes' loop keeps its registers)."""
+    dtype = values.dtype.type
+    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
+    nan = np.nan
+    last = nodes.shape[0] // 4 - 2
+    samples, through = values[i], transmittance[top + i]
+    red, green, blue = color[0, top + i], color[1, top + i], color[2, top + i]
+    for j in range(start, stop):
+        t = through[left + j]
+        if t == 0:
+            continue
+        x = np.float64(samples[j])
+        if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
+            continue
+        p = np.float64(path[0, 0]) if uniform else np.float64(path[i, j])
+        if np.isnan(x):
+            a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+        else:
+            node, f = _locate(x, lo, scale, last)
+            a = dtype(_table_alpha(p, p == table_path, nodes, beta, node, f, log2, exp2))
+            if a == 0:
+                continue
+            k = 4 * node
+            r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+            g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+            b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
+        share = t * a
+        red[left + j] += r * share
+        green[left + j] += g * share
+        blue[left + j] += b * share
+        t = t * (one - a)
+        through[left + j] = zero if t < floor else t
+
+
 @_jit
 def composite_table(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes, beta,
                     log2, exp2, visible_lo, visible_hi, floor):
@@ -289,42 +446,31 @@ def composite_table(color, transmittance, top, left, values, path, uniform, lo, 
     optics.classify_table's table (the same bits), then the over operator in the precision: colour += C (T alpha),
     T *= 1 - alpha, T below `floor` flushed to 0 (denormals). Rays already opaque (T = 0) are skipped before the
     lookup, and so are values the table says are invisible (visible_lo, visible_hi), samples with alpha 0 after it
-    (they add colour x 0). path: (n_i, n_j), or (1, 1) where `uniform`."""
-    dtype = values.dtype.type
-    zero, one = transmittance.dtype.type(0), transmittance.dtype.type(1)
-    nan = np.nan
-    uniform_path = np.float64(path[0, 0])
-    on_table = uniform_path == table_path
+    (they add colour x 0). path: (n_i, n_j), or (1, 1) where `uniform`. In float32 (the default precision),
+    eight samples at a time on vectors (_table_lanes), the rest and those it hands back one at a time."""
+    n_i, n_j = values.shape
+    lanes = (values.strides[1] == color.strides[2] == transmittance.strides[1] == path.strides[1] == 4
+             and (not uniform or np.float64(path[0, 0]) == table_path))  # float32, each row contiguous
     last = nodes.shape[0] // 4 - 2
-    for i in range(values.shape[0]):
-        samples, through = values[i], transmittance[top + i]
-        red, green, blue = color[0, top + i], color[1, top + i], color[2, top + i]
-        for j in range(values.shape[1]):
-            t = through[left + j]
-            if t == 0:
-                continue
-            x = np.float64(samples[j])
-            if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
-                continue
-            p = uniform_path if uniform else np.float64(path[i, j])
-            if np.isnan(x):
-                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
-            else:
-                node, f = _locate(x, lo, scale, last)
-                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
-                                       exp2))
-                if a == 0:
-                    continue
-                k = 4 * node
-                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
-                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
-                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
-            share = t * a
-            red[left + j] += r * share
-            green[left + j] += g * share
-            blue[left + j] += b * share
-            t = t * (one - a)
-            through[left + j] = zero if t < floor else t
+    plane = color.strides[0]
+    for i in range(n_i):
+        j = 0
+        if lanes:
+            row = top + i
+            x_at = values.ctypes.data + i * values.strides[0]
+            path_at, path_step = (path.ctypes.data, 0) if uniform else (path.ctypes.data + i * path.strides[0], 4)
+            t_at = transmittance.ctypes.data + row * transmittance.strides[0] + 4 * left
+            red_at = color.ctypes.data + row * color.strides[1] + 4 * left
+            while j + _LANES <= n_j:
+                if _table_lanes(nodes.ctypes.data, x_at + 4 * j, t_at + 4 * j, red_at + 4 * j, red_at + plane + 4 * j,
+                                red_at + 2 * plane + 4 * j, path_at + path_step * j, 1 if uniform else 0, lo, scale,
+                                last, table_path, visible_lo, visible_hi, np.float32(floor)):
+                    _table_samples(color, transmittance, top, left, values, path, uniform, lo, scale, table_path,
+                                   nodes, beta, log2, exp2, visible_lo, visible_hi, floor, i, j, j + _LANES)
+                j += _LANES
+        if j < n_j:
+            _table_samples(color, transmittance, top, left, values, path, uniform, lo, scale, table_path, nodes, beta,
+                           log2, exp2, visible_lo, visible_hi, floor, i, j, n_j)
 
 
 @_jit
@@ -1517,9 +1663,6 @@ def _plane_sums(plane, i1, l2, w, k1, d1, k2, d2, weighted, sloped, with_gradien
 # of the rest), each tap's weight is broadcast across them, and each lane's operations and their order are
 # _series_point_any's, so the bits are too (tests/test_iso_exact.py holds the two to the bit). LLVM lowers the
 # vectors to whatever the machine has (AVX2: one instruction each; SSE2: two).
-_F64, _I64, _I32 = ir.DoubleType(), ir.IntType(64), ir.IntType(32)
-
-
 def _series_sums_codegen(w, with_gradient):
     """LLVM IR of _series_sums at width w: args (all scalars: a call passes nothing else) the grid's address
     (n0, n1, period + w float64, C-contiguous), its strides along 0 and 1 in bytes, n0, n1, the first grid point
