@@ -148,7 +148,9 @@ def _composite_table(acc: modes.Accumulator, values, gradient, rows: slice, cols
 def _composite_table_compiled(acc: modes.Accumulator, values, gradient, rows: slice, cols: slice, path,
                               table: optics.ClassificationTable) -> None:
     kernels, dtype = modes.compiled_kernels(), values.dtype.type
-    values = np.ascontiguousarray(values)
+    # the window as it comes, mostly a view of the zoomed slice: the kernels read its rows where they lie (a copy
+    # cost S1's compositing thread 0.03 s a frame)
+    values = values if values.strides[-1] == values.itemsize else np.ascontiguousarray(values)
     uniform = np.ndim(path) == 0
     path = np.asarray(path, dtype=values.dtype).reshape(1, 1) if uniform else np.ascontiguousarray(path)
     top, left = rows.indices(acc.transmittance.shape[0])[0], cols.indices(acc.transmittance.shape[1])[0]
