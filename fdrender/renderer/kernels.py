@@ -295,6 +295,37 @@ _LANES = 8
 _MASK = ir.IntType(_LANES)
 
 
+def _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi):
+    """IR: eight float32 samples' transmittance (at t_at), values in float64 (at x_at), and whether composite_table
+    skips all eight: each ray opaque (T = 0) or its value where the table's alpha is 0 (not NaN)."""
+    lanes_f32, lanes_f64 = ir.VectorType(_F32, _LANES), ir.VectorType(_F64, _LANES)
+    t = builder.load(builder.inttoptr(t_at, lanes_f32.as_pointer()), align=4)
+    x = builder.fpext(builder.load(builder.inttoptr(x_at, lanes_f32.as_pointer()), align=4), lanes_f64)
+    below, above = (builder.fcmp_ordered(op, x, _splat(builder, bound, lanes_f64))
+                    for op, bound in (("<", visible_lo), (">", visible_hi)))
+    opaque = builder.fcmp_ordered("==", t, ir.Constant(lanes_f32, [0.0] * _LANES))
+    skipped = builder.or_(builder.or_(below, above), opaque)
+    every = builder.icmp_unsigned("==", builder.bitcast(skipped, _MASK), ir.Constant(_MASK, (1 << _LANES) - 1))
+    return t, x, every
+
+
+def _splat(builder, x, vector_type):
+    """IR: the scalar x in every lane."""
+    vector = ir.Constant(vector_type, ir.Undefined)
+    for n in range(vector_type.count):
+        vector = builder.insert_element(vector, x, ir.Constant(_I32, n))
+    return vector
+
+
+@intrinsic
+def _lanes_all_skipped(typingctx, x_at, t_at, visible_lo, visible_hi):
+    """1 where composite_table skips all eight float32 samples at x_at (their transmittance at t_at), else 0."""
+    def codegen(context, builder, signature, args):
+        return builder.zext(_lanes_skipped(builder, *args)[2], _I64)
+
+    return types.int64(types.int64, types.int64, types.float64, types.float64), codegen
+
+
 def _table_lanes_codegen(context, builder, signature, args):
     """LLVM IR of _table_lanes: the blend of eight float32 samples (values at x_at; transmittance and the three
     colour planes at t_at, red_at, green_at, blue_at; their paths at path_at where not `uniform`), or 1 with
@@ -306,10 +337,7 @@ def _table_lanes_codegen(context, builder, signature, args):
     lanes_i32, node_f64, node_f32 = ir.VectorType(_I32, _LANES), ir.VectorType(_F64, 4), ir.VectorType(_F32, 4)
 
     def splat(x, vector_type):
-        vector = ir.Constant(vector_type, ir.Undefined)
-        for n in range(vector_type.count):
-            vector = builder.insert_element(vector, x, ir.Constant(_I32, n))
-        return vector
+        return _splat(builder, x, vector_type)
 
     def constant(x, vector_type):
         return ir.Constant(vector_type, [x] * vector_type.count)
@@ -330,13 +358,7 @@ def _table_lanes_codegen(context, builder, signature, args):
     blocks = [function.append_basic_block(f"table_lanes_{name}") for name in ("check", "work", "blend", "scalar",
                                                                                "done", "end")]
     check, work, blend, scalar, done, end = blocks
-    t = load(t_at, lanes_f32)
-    x = builder.fpext(load(x_at, lanes_f32), lanes_f64)
-    # skipped as composite_table skips them: the ray opaque, or the value where the table's alpha is 0 (not NaN)
-    skipped = builder.or_(builder.or_(builder.fcmp_ordered("<", x, splat(visible_lo, lanes_f64)),
-                                      builder.fcmp_ordered(">", x, splat(visible_hi, lanes_f64))),
-                          builder.fcmp_ordered("==", t, constant(0.0, lanes_f32)))
-    every = builder.icmp_unsigned("==", builder.bitcast(skipped, _MASK), ir.Constant(_MASK, (1 << _LANES) - 1))
+    t, x, every = _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi)
     builder.cbranch(every, done, check)
 
     builder.position_at_end(check)
@@ -500,35 +522,42 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
     lit = np.empty(width, dtype=np.bool_)  # not flat (optics.shade leaves a flat sample's colour as it is)
     glint, square = np.empty(width), np.empty(width)
     whole = int(shininess) if whole_shininess else 0
+    lanes = values.strides[1] == transmittance.strides[1] == 4  # float32: eight skipped samples tested at once
     for i in range(values.shape[0]):
         row = top + i
         through = transmittance[row]
+        x_at = values.ctypes.data + i * values.strides[0]
+        t_at = transmittance.ctypes.data + row * transmittance.strides[0] + 4 * left
         n = 0
-        for j in range(width):
-            t = through[left + j]
-            if t == 0:
+        for first in range(0, width, _LANES):
+            if lanes and first + _LANES <= width and _lanes_all_skipped(x_at + 4 * first, t_at + 4 * first,
+                                                                         visible_lo, visible_hi):
                 continue
-            x = np.float64(values[i, j])
-            if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
-                continue
-            p = uniform_path if uniform else np.float64(path[i, j])
-            if np.isnan(x):
-                a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
-            else:
-                node, f = _locate(x, lo, scale, last)
-                a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
-                                       exp2))
-                if a == 0:
+            for j in range(first, min(first + _LANES, width)):
+                t = through[left + j]
+                if t == 0:
                     continue
-                k = 4 * node
-                r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
-                g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
-                b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
-            at[n], alpha[n], reds[n], greens[n], blues[n] = j, a, r, g, b
-            g0[n] = np.float64(gradient[0, i, j])
-            g1[n] = np.float64(gradient[1, i, j])
-            g2[n] = np.float64(gradient[2, i, j])
-            n += 1
+                x = np.float64(values[i, j])
+                if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
+                    continue
+                p = uniform_path if uniform else np.float64(path[i, j])
+                if np.isnan(x):
+                    a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+                else:
+                    node, f = _locate(x, lo, scale, last)
+                    a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
+                                           exp2))
+                    if a == 0:
+                        continue
+                    k = 4 * node
+                    r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                    g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                    b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
+                at[n], alpha[n], reds[n], greens[n], blues[n] = j, a, r, g, b
+                g0[n] = np.float64(gradient[0, i, j])
+                g1[n] = np.float64(gradient[1, i, j])
+                g2[n] = np.float64(gradient[2, i, j])
+                n += 1
         if n == 0:
             continue
         for q in range(n):
