@@ -296,8 +296,8 @@ _MASK = ir.IntType(_LANES)
 
 
 def _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi):
-    """IR: eight float32 samples' transmittance (at t_at), values in float64 (at x_at), and whether composite_table
-    skips all eight: each ray opaque (T = 0) or its value where the table's alpha is 0 (not NaN)."""
+    """IR: eight float32 samples' transmittance (at t_at), values in float64 (at x_at), which of them composite_table
+    skips (the ray opaque, T = 0, or the value where the table's alpha is 0, not NaN), and whether it skips all."""
     lanes_f32, lanes_f64 = ir.VectorType(_F32, _LANES), ir.VectorType(_F64, _LANES)
     t = builder.load(builder.inttoptr(t_at, lanes_f32.as_pointer()), align=4)
     x = builder.fpext(builder.load(builder.inttoptr(x_at, lanes_f32.as_pointer()), align=4), lanes_f64)
@@ -306,7 +306,7 @@ def _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi):
     opaque = builder.fcmp_ordered("==", t, ir.Constant(lanes_f32, [0.0] * _LANES))
     skipped = builder.or_(builder.or_(below, above), opaque)
     every = builder.icmp_unsigned("==", builder.bitcast(skipped, _MASK), ir.Constant(_MASK, (1 << _LANES) - 1))
-    return t, x, every
+    return t, x, skipped, every
 
 
 def _splat(builder, x, vector_type):
@@ -317,110 +317,154 @@ def _splat(builder, x, vector_type):
     return vector
 
 
-@intrinsic
-def _lanes_all_skipped(typingctx, x_at, t_at, visible_lo, visible_hi):
-    """1 where composite_table skips all eight float32 samples at x_at (their transmittance at t_at), else 0."""
+def _lanes_codegen(blend: bool):
+    """LLVM IR of _table_lanes (blend) or _classify_lanes (not blend), for eight float32 samples: values at x_at,
+    transmittance at t_at, their paths at path_at where not `uniform`. 1, with nothing written, where one of them
+    needs composite_table's scalar rule (a NaN value, a path off the table, an opacity the table leaves to
+    `power`). Else blend: the over operator on the colour planes at red_at, green_at, blue_at, T below floor
+    flushed to 0, and 0 (all eight skipped included); not blend: each sample's (r, g, b, alpha) in float32 at
+    out_at (eight rows of four) and 0, or 2 with nothing written where all eight are skipped."""
+
     def codegen(context, builder, signature, args):
-        return builder.zext(_lanes_skipped(builder, *args)[2], _I64)
+        if blend:
+            (nodes, x_at, t_at, red_at, green_at, blue_at, path_at, uniform, lo, scale, last, table_path,
+             visible_lo, visible_hi, floor) = args
+        else:
+            (nodes, x_at, t_at, path_at, uniform, lo, scale, last, table_path, visible_lo, visible_hi, out_at,
+             first_column, gradient_at, plane, kept_at, kept_count) = args
+        lanes_f32, lanes_f64 = ir.VectorType(_F32, _LANES), ir.VectorType(_F64, _LANES)
+        lanes_i32, node_f64, node_f32 = ir.VectorType(_I32, _LANES), ir.VectorType(_F64, 4), ir.VectorType(_F32, 4)
 
-    return types.int64(types.int64, types.int64, types.float64, types.float64), codegen
+        def splat(x, vector_type):
+            return _splat(builder, x, vector_type)
 
+        def constant(x, vector_type):
+            return ir.Constant(vector_type, [x] * vector_type.count)
 
-def _table_lanes_codegen(context, builder, signature, args):
-    """LLVM IR of _table_lanes: the blend of eight float32 samples (values at x_at; transmittance and the three
-    colour planes at t_at, red_at, green_at, blue_at; their paths at path_at where not `uniform`), or 1 with
-    nothing written where one of them needs composite_table's scalar rule (a NaN value, a path off the table,
-    an opacity the table leaves to `power`); 0 where they are done (all eight skipped included)."""
-    (nodes, x_at, t_at, red_at, green_at, blue_at, path_at, uniform, lo, scale, last, table_path, visible_lo,
-     visible_hi, floor) = args
-    lanes_f32, lanes_f64 = ir.VectorType(_F32, _LANES), ir.VectorType(_F64, _LANES)
-    lanes_i32, node_f64, node_f32 = ir.VectorType(_I32, _LANES), ir.VectorType(_F64, 4), ir.VectorType(_F32, 4)
+        def load(address, vector_type, align=4):
+            return builder.load(builder.inttoptr(address, vector_type.as_pointer()), align=align)
 
-    def splat(x, vector_type):
-        return _splat(builder, x, vector_type)
+        def store(vector, address):
+            builder.store(vector, builder.inttoptr(address, vector.type.as_pointer()), align=4)
 
-    def constant(x, vector_type):
-        return ir.Constant(vector_type, [x] * vector_type.count)
+        def any_lane(mask):
+            return builder.icmp_unsigned("!=", builder.bitcast(mask, _MASK), ir.Constant(_MASK, 0))
 
-    def load(address, vector_type, align=4):
-        return builder.load(builder.inttoptr(address, vector_type.as_pointer()), align=align)
+        def shuffle(a, b, order):
+            return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, len(order)), order))
 
-    def store(vector, address):
-        builder.store(vector, builder.inttoptr(address, vector.type.as_pointer()), align=4)
+        function = builder.function
+        check, work, finish, scalar, skipped, done, end = (function.append_basic_block(f"lanes_{name}") for name in (
+            "check", "work", "finish", "scalar", "skipped", "done", "end"))
+        gathered = None if blend else function.append_basic_block("lanes_gathered")
+        t, x, skipped_lanes, every = _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi)
+        builder.cbranch(every, skipped, check)
 
-    def any_lane(mask):
-        return builder.icmp_unsigned("!=", builder.bitcast(mask, _MASK), ir.Constant(_MASK, 0))
+        builder.position_at_end(check)
+        off_table = builder.fcmp_unordered("!=", builder.fpext(load(path_at, lanes_f32), lanes_f64),
+                                           splat(table_path, lanes_f64))
+        off_table = builder.and_(builder.icmp_unsigned("==", uniform, ir.Constant(uniform.type, 0)),
+                                 any_lane(off_table))
+        builder.cbranch(builder.or_(any_lane(builder.fcmp_unordered("uno", x, x)), off_table), scalar, work)
 
-    def shuffle(a, b, order):
-        return builder.shuffle_vector(a, b, ir.Constant(ir.VectorType(_I32, len(order)), order))
+        builder.position_at_end(work)  # _locate's node and fraction
+        u = builder.fmul(builder.fsub(x, splat(lo, lanes_f64)), splat(scale, lanes_f64))
+        top = splat(builder.fadd(builder.sitofp(last, _F64), ir.Constant(_F64, 1.0)), lanes_f64)
+        u = builder.select(builder.fcmp_ordered("<", u, constant(0.0, lanes_f64)), constant(0.0, lanes_f64),
+                           builder.select(builder.fcmp_ordered(">", u, top), top, u))
+        node = builder.fptosi(u, lanes_i32)  # u <= last + 1 < 2^31
+        last_node = splat(builder.trunc(last, _I32), lanes_i32)
+        node = builder.select(builder.icmp_signed(">", node, last_node), last_node, node)
+        f = builder.fsub(u, builder.sitofp(node, lanes_f64))
+        g = builder.fsub(constant(1.0, lanes_f64), f)
+        rows = []  # each sample's (r, g, b, alpha) in float32
+        for lane in range(_LANES):
+            at = builder.add(nodes, builder.mul(builder.zext(builder.extract_element(node, ir.Constant(_I32, lane)),
+                                                             _I64), ir.Constant(_I64, 32)))
+            front, back = load(at, node_f64, 8), load(builder.add(at, ir.Constant(_I64, 32)), node_f64, 8)
+            lerped = builder.fadd(builder.fmul(front, shuffle(g, g, [lane] * 4)),
+                                  builder.fmul(back, shuffle(f, f, [lane] * 4)))
+            rows.append(builder.fptrunc(lerped, node_f32))
+        quarters = [[], [], [], []]  # per channel, a vector of four lanes per four samples
+        for first in range(0, _LANES, 4):
+            r0, r1, r2, r3 = rows[first:first + 4]
+            low01, low23 = shuffle(r0, r1, [0, 4, 1, 5]), shuffle(r2, r3, [0, 4, 1, 5])
+            high01, high23 = shuffle(r0, r1, [2, 6, 3, 7]), shuffle(r2, r3, [2, 6, 3, 7])
+            for c, (a, b, order) in enumerate(((low01, low23, [0, 1, 4, 5]), (low01, low23, [2, 3, 6, 7]),
+                                               (high01, high23, [0, 1, 4, 5]), (high01, high23, [2, 3, 6, 7]))):
+                quarters[c].append(shuffle(a, b, order))
+        red, green, blue, alpha = (shuffle(a, b, list(range(_LANES))) for a, b in quarters)
+        builder.cbranch(any_lane(builder.fcmp_unordered("uno", alpha, alpha)), scalar, finish)
 
-    function = builder.function
-    blocks = [function.append_basic_block(f"table_lanes_{name}") for name in ("check", "work", "blend", "scalar",
-                                                                               "done", "end")]
-    check, work, blend, scalar, done, end = blocks
-    t, x, every = _lanes_skipped(builder, x_at, t_at, visible_lo, visible_hi)
-    builder.cbranch(every, done, check)
+        builder.position_at_end(finish)
+        if blend:  # the over operator, T below floor flushed to 0
+            share = builder.fmul(t, alpha)
+            for channel, at in ((red, red_at), (green, green_at), (blue, blue_at)):
+                store(builder.fadd(load(at, lanes_f32), builder.fmul(channel, share)), at)
+            t = builder.fmul(t, builder.fsub(constant(1.0, lanes_f32), alpha))
+            store(builder.select(builder.fcmp_ordered("<", t, splat(floor, lanes_f32)), constant(0.0, lanes_f32), t),
+                  t_at)
+            builder.branch(done)
+        else:  # all eight kept (none skipped, alpha not 0): gathered whole, else their rows for the scalar loop
+            gather, rows_out = (function.append_basic_block(f"lanes_{name}") for name in ("gather", "rows"))
+            dropped = builder.or_(skipped_lanes, builder.fcmp_ordered("==", alpha, constant(0.0, lanes_f32)))
+            builder.cbranch(any_lane(dropped), rows_out, gather)
+            builder.position_at_end(gather)
+            columns = builder.add(splat(first_column, ir.VectorType(_I64, _LANES)),
+                                  ir.Constant(ir.VectorType(_I64, _LANES), list(range(_LANES))))
+            addresses = builder.inttoptr(kept_at, _I64.as_pointer())
+            kept = [builder.add(builder.load(builder.gep(addresses, [ir.Constant(_I32, n)]), align=8),
+                                builder.mul(kept_count, ir.Constant(_I64, size)))
+                    for n, size in enumerate((8, 4, 4, 4, 4, 8, 8, 8))]
+            store(columns, kept[0])
+            for channel, at in zip((alpha, red, green, blue), kept[1:5]):
+                store(channel, at)
+            for component in range(3):
+                gradient = load(builder.add(gradient_at, builder.mul(plane, ir.Constant(_I64, component))),
+                                lanes_f32)
+                store(builder.fpext(gradient, lanes_f64), kept[5 + component])
+            builder.branch(gathered)
+            builder.position_at_end(rows_out)
+            for lane, row in enumerate(rows):
+                store(row, builder.add(out_at, ir.Constant(_I64, 16 * lane)))
+            builder.branch(done)
 
-    builder.position_at_end(check)
-    off_table = builder.fcmp_unordered("!=", builder.fpext(load(path_at, lanes_f32), lanes_f64),
-                                       splat(table_path, lanes_f64))
-    off_table = builder.and_(builder.icmp_unsigned("==", uniform, ir.Constant(uniform.type, 0)), any_lane(off_table))
-    builder.cbranch(builder.or_(any_lane(builder.fcmp_unordered("uno", x, x)), off_table), scalar, work)
+        for block in (done, scalar, skipped) + (() if blend else (gathered,)):
+            builder.position_at_end(block)
+            builder.branch(end)
+        builder.position_at_end(end)
+        result = builder.phi(_I64)
+        result.add_incoming(ir.Constant(_I64, 0), done)
+        result.add_incoming(ir.Constant(_I64, 1), scalar)
+        result.add_incoming(ir.Constant(_I64, 0 if blend else 2), skipped)
+        if not blend:
+            result.add_incoming(ir.Constant(_I64, 3), gathered)
+        return result
 
-    builder.position_at_end(work)  # _locate's node and fraction
-    u = builder.fmul(builder.fsub(x, splat(lo, lanes_f64)), splat(scale, lanes_f64))
-    top = splat(builder.fadd(builder.sitofp(last, _F64), ir.Constant(_F64, 1.0)), lanes_f64)
-    u = builder.select(builder.fcmp_ordered("<", u, constant(0.0, lanes_f64)), constant(0.0, lanes_f64),
-                       builder.select(builder.fcmp_ordered(">", u, top), top, u))
-    node = builder.fptosi(u, lanes_i32)  # u <= last + 1 < 2^31
-    last_node = splat(builder.trunc(last, _I32), lanes_i32)
-    node = builder.select(builder.icmp_signed(">", node, last_node), last_node, node)
-    f = builder.fsub(u, builder.sitofp(node, lanes_f64))
-    g = builder.fsub(constant(1.0, lanes_f64), f)
-    rows = []  # each sample's (r, g, b, alpha) in float32
-    for lane in range(_LANES):
-        at = builder.add(nodes, builder.mul(builder.zext(builder.extract_element(node, ir.Constant(_I32, lane)),
-                                                         _I64), ir.Constant(_I64, 32)))
-        front, back = load(at, node_f64, 8), load(builder.add(at, ir.Constant(_I64, 32)), node_f64, 8)
-        lerped = builder.fadd(builder.fmul(front, shuffle(g, g, [lane] * 4)),
-                              builder.fmul(back, shuffle(f, f, [lane] * 4)))
-        rows.append(builder.fptrunc(lerped, node_f32))
-    quarters = [[], [], [], []]  # per channel, a vector of four lanes per four samples
-    for first in range(0, _LANES, 4):
-        r0, r1, r2, r3 = rows[first:first + 4]
-        low01, low23 = shuffle(r0, r1, [0, 4, 1, 5]), shuffle(r2, r3, [0, 4, 1, 5])
-        high01, high23 = shuffle(r0, r1, [2, 6, 3, 7]), shuffle(r2, r3, [2, 6, 3, 7])
-        for c, (a, b, order) in enumerate(((low01, low23, [0, 1, 4, 5]), (low01, low23, [2, 3, 6, 7]),
-                                           (high01, high23, [0, 1, 4, 5]), (high01, high23, [2, 3, 6, 7]))):
-            quarters[c].append(shuffle(a, b, order))
-    red, green, blue, alpha = (shuffle(a, b, list(range(_LANES))) for a, b in quarters)
-    builder.cbranch(any_lane(builder.fcmp_unordered("uno", alpha, alpha)), scalar, blend)
-
-    builder.position_at_end(blend)  # the over operator, T below floor flushed to 0
-    share = builder.fmul(t, alpha)
-    for channel, at in ((red, red_at), (green, green_at), (blue, blue_at)):
-        store(builder.fadd(load(at, lanes_f32), builder.fmul(channel, share)), at)
-    t = builder.fmul(t, builder.fsub(constant(1.0, lanes_f32), alpha))
-    store(builder.select(builder.fcmp_ordered("<", t, splat(floor, lanes_f32)), constant(0.0, lanes_f32), t), t_at)
-    builder.branch(done)
-
-    for block in (done, scalar):
-        builder.position_at_end(block)
-        builder.branch(end)
-    builder.position_at_end(end)
-    result = builder.phi(_I64)
-    result.add_incoming(ir.Constant(_I64, 0), done)
-    result.add_incoming(ir.Constant(_I64, 1), scalar)
-    return result
+    return codegen
 
 
 @intrinsic
 def _table_lanes(typingctx, nodes, x_at, t_at, red_at, green_at, blue_at, path_at, uniform, lo, scale, last,
                  table_path, visible_lo, visible_hi, floor):
-    """The intrinsic (see _table_lanes_codegen): addresses and integers as int64, then float64s, floor float32."""
+    """composite_table's rule for eight samples (see _lanes_codegen): addresses and integers as int64, then
+    float64s, floor float32."""
     signature = types.int64(*(types.int64,) * 8, types.float64, types.float64, types.int64, types.float64,
                             types.float64, types.float64, types.float32)
-    return signature, _table_lanes_codegen
+    return signature, _lanes_codegen(blend=True)
+
+
+@intrinsic
+def _classify_lanes(typingctx, nodes, x_at, t_at, path_at, uniform, lo, scale, last, table_path, visible_lo,
+                    visible_hi, out_at, first_column, gradient_at, plane, kept_at, kept_count):
+    """composite_table's classification of eight samples (see _lanes_codegen), for the shaded kernel: 3 where all
+    eight are kept, gathered from element kept_count on of the arrays whose addresses kept_at holds (eight int64s:
+    the columns (int64), alpha, r, g, b (float32), the gradient's three components (float64)): their columns
+    first_column.., and their gradient (float32, at gradient_at, its components `plane` bytes apart)."""
+    signature = types.int64(*(types.int64,) * 5, types.float64, types.float64, types.int64, types.float64,
+                            types.float64, types.float64, types.int64, types.int64, types.int64, types.int64,
+                            types.int64, types.int64)
+    return signature, _lanes_codegen(blend=False)
 
 
 @_jit
@@ -522,16 +566,31 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
     lit = np.empty(width, dtype=np.bool_)  # not flat (optics.shade leaves a flat sample's colour as it is)
     glint, square = np.empty(width), np.empty(width)
     whole = int(shininess) if whole_shininess else 0
-    lanes = values.strides[1] == transmittance.strides[1] == 4  # float32: eight skipped samples tested at once
+    # float32 (the default precision): eight samples classified at a time on vectors (_classify_lanes)
+    lanes = (values.strides[1] == transmittance.strides[1] == path.strides[1] == gradient.strides[2] == 4
+             and (not uniform or on_table))
+    classified = np.empty(4 * _LANES, dtype=np.float32)  # its eight samples' (r, g, b, alpha)
+    kept = np.array([at.ctypes.data, alpha.ctypes.data, reds.ctypes.data, greens.ctypes.data, blues.ctypes.data,
+                     g0.ctypes.data, g1.ctypes.data, g2.ctypes.data], dtype=np.int64)  # where _classify_lanes gathers
     for i in range(values.shape[0]):
         row = top + i
         through = transmittance[row]
         x_at = values.ctypes.data + i * values.strides[0]
         t_at = transmittance.ctypes.data + row * transmittance.strides[0] + 4 * left
+        path_at, path_step = (path.ctypes.data, 0) if uniform else (path.ctypes.data + i * path.strides[0], 4)
         n = 0
         for first in range(0, width, _LANES):
-            if lanes and first + _LANES <= width and _lanes_all_skipped(x_at + 4 * first, t_at + 4 * first,
-                                                                         visible_lo, visible_hi):
+            done = 1  # _classify_lanes's codes: 0 classified, 1 one at a time, 2 all skipped, 3 all kept
+            if lanes and first + _LANES <= width:
+                done = _classify_lanes(nodes.ctypes.data, x_at + 4 * first, t_at + 4 * first,
+                                       path_at + path_step * first, 1 if uniform else 0, lo, scale, last, table_path,
+                                       visible_lo, visible_hi, classified.ctypes.data, first,
+                                       gradient.ctypes.data + i * gradient.strides[1] + 4 * first, gradient.strides[0],
+                                       kept.ctypes.data, n)
+            if done == 3:
+                n += _LANES
+                continue
+            if done == 2:
                 continue
             for j in range(first, min(first + _LANES, width)):
                 t = through[left + j]
@@ -540,19 +599,25 @@ def composite_table_shaded(color, transmittance, top, left, values, path, unifor
                 x = np.float64(values[i, j])
                 if x < visible_lo or x > visible_hi:  # alpha 0: adds nothing
                     continue
-                p = uniform_path if uniform else np.float64(path[i, j])
-                if np.isnan(x):
-                    a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
-                else:
-                    node, f = _locate(x, lo, scale, last)
-                    a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f, log2,
-                                           exp2))
+                if done == 0:
+                    q = 4 * (j - first)
+                    r, g, b, a = classified[q], classified[q + 1], classified[q + 2], classified[q + 3]
                     if a == 0:
                         continue
-                    k = 4 * node
-                    r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
-                    g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
-                    b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
+                else:
+                    p = uniform_path if uniform else np.float64(path[i, j])
+                    if np.isnan(x):
+                        a, r, g, b = dtype(nan), dtype(nan), dtype(nan), dtype(nan)
+                    else:
+                        node, f = _locate(x, lo, scale, last)
+                        a = dtype(_table_alpha(p, on_table if uniform else p == table_path, nodes, beta, node, f,
+                                               log2, exp2))
+                        if a == 0:
+                            continue
+                        k = 4 * node
+                        r = dtype(nodes[k] * (1 - f) + nodes[k + 4] * f)
+                        g = dtype(nodes[k + 1] * (1 - f) + nodes[k + 5] * f)
+                        b = dtype(nodes[k + 2] * (1 - f) + nodes[k + 6] * f)
                 at[n], alpha[n], reds[n], greens[n], blues[n] = j, a, r, g, b
                 g0[n] = np.float64(gradient[0, i, j])
                 g1[n] = np.float64(gradient[1, i, j])
