@@ -6,7 +6,8 @@ The composite mode's point rule is one pass per slice window (composite_table, c
 sample is classified through the frame's table (optics.classify_table: colour and corrected opacity linear
 between nodes, exact arithmetic but for numpy's own ops; no log1p or expm1 per sample), shaded where lit, blended,
 rays already opaque skipped and denormals flushed; the same bits as numpy's table lookup and blend unshaded
-(tests/test_classification_table.py). Gradient-weighted opacity, which no table of the value holds, keeps the
+(tests/test_classification_table.py). In float32, eight samples at a time on LLVM's vectors (_table_lanes,
+_classify_lanes), each lane with one sample's operations in order. Gradient-weighted opacity, which no table of the value holds, keeps the
 three passes (opacity, numpy's SIMD log1p and expm1, blend or blend_shaded): np.interp's segment and slope in
 float64, cast to the precision; the weight and the blend in the precision; the shading in float64; numpy's bits
 (tests/test_composite.py).
