@@ -197,3 +197,59 @@ def test_the_largest_gradient_is_numpys():
         expected = np.sqrt(np.max(np.sum(gradient.astype(np.float64) ** 2, axis=0)))
         gradient[1, 0, 0] = np.nan
         assert kernels.largest_gradient(gradient) == expected
+
+
+def _lanes_case(kind, seed=5):
+    """A window of one row of eight float32 samples under the "decimals" table at path 0.4: visible values, then
+    as `kind` makes them."""
+    tf = TransferFunction(points=TFS["decimals"])
+    table = optics.classification_table(tf, np.float32(0.4))
+    rng = np.random.default_rng(seed)
+    values = rng.uniform(0.2, 1.4, (1, 8)).astype(np.float32)
+    path = np.full((1, 8), 0.4, np.float32)
+    transmittance = rng.uniform(0.2, 1.0, (1, 8)).astype(np.float32)
+    if kind == "nan":
+        values[0, 3] = np.nan
+    elif kind == "off table":
+        path[0, 5] = 0.3
+    elif kind == "skipped":
+        transmittance[0, ::2] = 0
+        values[0, 1::2] = 0.05  # below the first point: the table's alpha is 0 there
+    elif kind == "alpha 0":
+        values[0, 6] = 0.05
+    color = rng.uniform(0, 0.5, (3, 1, 8)).astype(np.float32)
+    return table, values, path, transmittance, color
+
+
+@pytest.mark.parametrize("kind", ["visible", "nan", "off table", "skipped", "alpha 0"])
+def test_eight_lanes_are_the_one_pass_kernel_or_hand_back(kind):
+    """kernels._table_lanes blends eight samples with composite_table's bits (the rule one sample at a time,
+    kernels._table_samples), or hands back (1, nothing written) those it cannot: a NaN value, a path off the table."""
+    import numba  # noqa: PLC0415 - the kernels' own dependency
+
+    from fdrender.renderer import kernels  # noqa: PLC0415
+
+    @numba.njit
+    def lanes(table_nodes, values, transmittance, color, path, uniform, lo, scale, last, table_path, vlo, vhi,
+              floor):
+        return kernels._table_lanes(table_nodes.ctypes.data, values.ctypes.data, transmittance.ctypes.data,
+                                    color.ctypes.data, color.ctypes.data + color.strides[0],
+                                    color.ctypes.data + 2 * color.strides[0], path.ctypes.data, uniform, lo, scale,
+                                    last, table_path, vlo, vhi, floor)
+
+    table, values, path, transmittance, color = _lanes_case(kind)
+    nodes = table.nodes.reshape(-1)
+    floor = np.float32(optics.TRANSMITTANCE_FLOOR)
+    constants = (table.lo, table.scale, table.path, nodes, table.beta, table.log2, table.exp2, table.visible_lo,
+                 table.visible_hi, floor)
+    before_color, before_t = color.copy(), transmittance.copy()
+    expected_color, expected_t = color.copy(), transmittance.copy()
+    kernels._table_samples(expected_color, expected_t, 0, 0, values, path, False, *constants, 0, 0, 8)
+    handed_back = lanes(nodes, values, transmittance, color, path, 0, table.lo, table.scale, nodes.shape[0] // 4 - 2,
+                        table.path, table.visible_lo, table.visible_hi, floor)
+    assert handed_back == (1 if kind in ("nan", "off table") else 0)
+    if handed_back:
+        expected_color, expected_t = before_color, before_t
+    np.testing.assert_array_equal(color, expected_color)
+    np.testing.assert_array_equal(transmittance, expected_t)
+    assert np.array_equal(transmittance, before_t) == (kind in ("nan", "off table", "skipped"))
