@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # _common and vtk_rayc
 
 from _common import blob_volume, publish, table  # noqa: E402
 
-from fdrender.backend import fft
+from fdrender.backend import fft, heap
 from fdrender.io import phantoms
 from fdrender.renderer import fourier, modes, pipeline, skip  # noqa: E402
 from fdrender.renderer import warp as warp_module  # noqa: E402
@@ -815,6 +815,8 @@ def _arguments(argv=None):
 
 if __name__ == "__main__":
     args = _arguments()
+    if "fdrender" in (args.serve, args.child):
+        heap.keep_pages()  # as the command line does (fdrender.cli.main)
     if args.serve:
         skip.MODE = args.skip
         serve(args.serve, SCENES[args.scene[0]], args.work, args.png_dir)

@@ -1,2 +1,2 @@
-"""Numerical backends: the FFTs (fft), the worker threads of split work (parallel), and the settings that make
-renders bit-reproducible (determinism)."""
+"""Numerical backends: the FFTs (fft), the worker threads of split work (parallel), the settings that make
+renders bit-reproducible (determinism), and the C heap's (heap)."""

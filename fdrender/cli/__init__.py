@@ -13,6 +13,7 @@ from typing import NoReturn
 
 import click
 
+from fdrender.backend import heap
 from fdrender.cli import bench, cache, golden, info, movie, new, render, validate
 from fdrender.cli.helpers import Failure, show_warnings
 from fdrender.errors import FdrenderError
@@ -66,6 +67,7 @@ for _command in (render.render, validate.validate, new.new, movie.movie, golden.
 
 def main() -> None:
     """Console-script entry point (``fdrender`` in pyproject.toml)."""
+    heap.keep_pages()  # a frame's per-slice arrays reused with their pages (fdrender.backend.heap)
     try:
         cli.main(prog_name="fdrender")
     except SystemExit as done:
