@@ -8,9 +8,9 @@ between nodes, exact arithmetic but for numpy's own ops; no log1p or expm1 per s
 rays already opaque skipped and denormals flushed; the same bits as numpy's table lookup and blend unshaded
 (tests/test_classification_table.py). In float32, eight samples at a time on LLVM's vectors (_table_lanes,
 _classify_lanes), each lane with one sample's operations in order. Gradient-weighted opacity, which no table of
-the value holds, keeps the three passes (opacity, numpy's SIMD log1p and expm1, blend or blend_shaded): np.interp's segment and slope in
-float64, cast to the precision; the weight and the blend in the precision; the shading in float64; numpy's bits
-(tests/test_composite.py).
+the value holds, keeps the three passes (opacity, numpy's SIMD log1p and expm1, blend or blend_shaded): np.interp's
+segment and slope in float64, cast to the precision; the weight and the blend in the precision; the shading in
+float64; numpy's bits (tests/test_composite.py).
 
 Serial on purpose (no parallel=True): numba's threading layers spin-wait like OpenMP and would fight
 FFTW's threads on two cores (docs/design.md §3), so no threading layer is ever started. cache=True keeps the
