@@ -14,7 +14,6 @@ may. Nothing else changes the process's allocator.
 from __future__ import annotations
 
 import ctypes
-import ctypes.util
 import sys
 
 # glibc's mallopt parameters (malloc.h)
@@ -48,8 +47,8 @@ def glibc_mallopt():
     """glibc's mallopt, None where the process's C library is another (musl, macOS's) or none is found."""
     if not sys.platform.startswith("linux"):
         return None
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+    try:  # glibc's soname; find_library would run ldconfig at every start of the command line
+        libc = ctypes.CDLL("libc.so.6")
         mallopt = libc.mallopt
         libc.gnu_get_libc_version  # noqa: B018 - glibc's alone: musl has mallopt but not this
     except (OSError, AttributeError):
