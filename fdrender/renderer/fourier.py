@@ -456,8 +456,7 @@ def _zoomed_spectra(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[in
     factor_j, hermitian_last = _half_axis_factor(n_j, m_j, shift[:, 1], derivative == 1)
     ramp_j = (factor_j * ((m_i * m_j) / (n_i * n_j))).astype(cdtype)
     cols = factor_j.shape[1]
-    first = np.unique(dst, return_index=True)[1]  # one term per output bin, then the leftovers added
-    rest = np.setdiff1d(np.arange(len(dst)), first)
+    first, rest = _first_and_rest(dst.tobytes())
     mirror_i = -np.arange(m_i) % m_i
     kernels = _loaded_kernels()
     if kernels is not None:  # one batch's array, written whole by each call (its caller is done with the last)
@@ -479,6 +478,18 @@ def _zoomed_spectra(spectra: np.ndarray, n: tuple[int, int], out_shape: tuple[in
             column = live[:, :, cols - 1]
             live[:, :, cols - 1] = column + np.conj(column[:, mirror_i])
         yield start, padded
+
+
+@functools.lru_cache(maxsize=16)
+def _first_and_rest(dst_bytes: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """The terms of output bins dst (int64, as bytes): one per output bin, then the leftovers added to theirs. Kept
+    (every batch of a frame asks for the same: np.unique and np.setdiff1d took 68 us a batch, 5 ms of S1's frame
+    thread); read-only."""
+    dst = np.frombuffer(dst_bytes, dtype=np.int64)
+    first = np.unique(dst, return_index=True)[1]
+    rest = np.setdiff1d(np.arange(len(dst)), first)
+    first.flags.writeable = rest.flags.writeable = False
+    return first, rest
 
 
 def _ramped(spectra, src, dst, first, rest, ramp_i, ramp_j, padded) -> None:
