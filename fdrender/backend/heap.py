@@ -14,6 +14,7 @@ may. Nothing else changes the process's allocator.
 from __future__ import annotations
 
 import ctypes
+import functools
 import sys
 
 # glibc's mallopt parameters (malloc.h)
@@ -24,19 +25,11 @@ MMAP_THRESHOLD = 32 << 20
 # free memory at the heap's top kept for the next allocation, not given back to the system
 TRIM_THRESHOLD = 256 << 20
 
-_kept: bool | None = None  # keep_pages's result, once it has run
 
-
+@functools.cache
 def keep_pages() -> bool:
     """Fix glibc's mmap threshold at MMAP_THRESHOLD and its trim threshold at TRIM_THRESHOLD (once per process);
     True where it did, False where the C library is not glibc (macOS, musl) or refused."""
-    global _kept
-    if _kept is None:
-        _kept = _mallopt()
-    return _kept
-
-
-def _mallopt() -> bool:
     mallopt = glibc_mallopt()
     if mallopt is None:
         return False

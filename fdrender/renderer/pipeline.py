@@ -560,7 +560,7 @@ class _Differences:
         self.pending: list[tuple] = []
 
     def add_halo(self, first: int, method, spec, k_array: int, n_j: int, n, m, positions, grid_origin, grid_step,
-                 keep_lines: bool | None = None):
+                 keep_lines: bool):
         """Zoom the p halo slices first.. (first = -p before the frame, len(positions) after it)."""
         p = self.half
         index = np.arange(first, first + p)
