@@ -34,6 +34,7 @@ deterministic unless the planner variable asks for measuring or the thread envir
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections.abc import Iterator
 
 from fdrender.backend import fft, nufft
@@ -63,12 +64,19 @@ def deterministic() -> Iterator[None]:
             fft.pin_planner(previous)
 
 
+@functools.cache
+def _loaded_blas():
+    """The BLAS libraries loaded in this process, found once: finding them walks every loaded library (2-7 ms,
+    a tenth of a small frame), and numpy's, which the k-resampling's products use, is loaded before any frame."""
+    from threadpoolctl import ThreadpoolController  # noqa: PLC0415
+
+    return ThreadpoolController().select(user_api="blas")
+
+
 @contextlib.contextmanager
 def blas_thread_limit(threads: int) -> Iterator[None]:
     """At most `threads` BLAS threads inside, never more than are in force (deterministic mode's one stays one)."""
-    from threadpoolctl import ThreadpoolController  # noqa: PLC0415
-
-    blas = ThreadpoolController().select(user_api="blas")
+    blas = _loaded_blas()
     in_force = min((lib["num_threads"] for lib in blas.info()), default=threads)
     with blas.limit(limits=max(1, min(in_force, int(threads)))):
         yield
