@@ -2208,3 +2208,105 @@ def zoomed_spectra(spectra, start, src, dst, first, rest, ramp_i, ramp_j, padded
                     else:
                         out[2 * c] = re
                         out[2 * c + 1] = im
+
+
+# The final warp's B-splines (renderer/warp.py): scipy.ndimage.map_coordinates(order=1, 3 or 5, mode="constant",
+# cval=0) on coefficients scipy's own spline_filter made, to the bit (tests/test_warp.py). scipy samples each channel
+# on its own through a general n-dimensional loop, ~5 ns a tap; here the channels of a point share its weights and
+# indices, and a stencil inside the image reads its rows straight: S1's four channels 54 -> 4.6 ms.
+
+
+@_inline
+def _spline_weights(x, order, w):
+    """scipy's get_spline_interpolation_weights (ni_splines.c) for the odd orders 1, 3, 5, in its operations' order:
+    the weights of the order + 1 taps from floor(x) - order // 2, the last one minus the sum of the others."""
+    x = x - np.floor(x)
+    y = x
+    z = 1.0 - x
+    if order == 5:
+        t = y * y
+        w[2] = t * (t * (0.25 - y / 12.0) - 0.5) + 0.55
+        t = z * z
+        w[3] = t * (t * (0.25 - z / 12.0) - 0.5) + 0.55
+        y += 1.0
+        w[1] = y * (y * (y * (y * (y / 24.0 - 0.375) + 1.25) - 1.75) + 0.625) + 0.425
+        z += 1.0
+        w[4] = z * (z * (z * (z * (z / 24.0 - 0.375) + 1.25) - 1.75) + 0.625) + 0.425
+        y = 1.0 - x
+        t = y * y
+        w[0] = y * t * t / 120.0
+    elif order == 3:
+        w[1] = (y * y * (y - 2.0) * 3.0 + 4.0) / 6.0
+        w[2] = (z * z * (z - 2.0) * 3.0 + 4.0) / 6.0
+        w[0] = z * z * z / 6.0
+    else:
+        w[0] = 1.0 - x
+    last = 1.0
+    for i in range(order):
+        last -= w[i]
+    w[order] = last
+
+
+@_inline
+def _mirrored(index, n):
+    """scipy's map_coordinate for a tap outside 0 .. n - 1 under its spline boundary mode, mirror (ni_interpolation.c)."""
+    if n <= 1:
+        return 0
+    period = 2 * n - 2
+    if index < 0:
+        index = period * (-index // period) + index
+        return index + period if index <= 1 - n else -index
+    if index > n - 1:
+        index -= period * (index // period)
+        return period - index if index >= n else index
+    return index
+
+
+@_jit
+def spline_sample(coefficients, rows, cols, order, out, line0, line1):
+    """out[c, line, q] = the order-`order` B-spline (1, 3 or 5) with coefficients[c] at (rows, cols)[line, q], for the
+    lines line0 .. line1 - 1 (independent: any split of them gives the same bits); 0 where a position lies outside
+    0 .. n - 1 on either axis (or is NaN), as scipy's mode "constant" has it. Each point's sum is scipy's: the taps
+    row by row, each coefficient times the row's weight, then the column's, added in turn."""
+    n_c, n_i, n_j = coefficients.shape
+    taps = order + 1
+    wr, wc = np.empty(taps), np.empty(taps)
+    at_i, at_j = np.empty(taps, dtype=np.int64), np.empty(taps, dtype=np.int64)
+    for line in range(line0, line1):
+        for q in range(rows.shape[1]):
+            r, c = rows[line, q], cols[line, q]
+            if not (r >= 0 and r <= n_i - 1 and c >= 0 and c <= n_j - 1):
+                for ch in range(n_c):
+                    out[ch, line, q] = 0
+                continue
+            si = np.int64(np.floor(r)) - order // 2
+            sj = np.int64(np.floor(c)) - order // 2
+            _spline_weights(r, order, wr)
+            _spline_weights(c, order, wc)
+            if si >= 0 and si + taps <= n_i and sj >= 0 and sj + taps <= n_j:
+                if n_c == 4:  # RGBA: four independent sums a tap at a time (one sum waits on each addition)
+                    t0 = t1 = t2 = t3 = 0.0
+                    for a in range(taps):
+                        w_a = wr[a]
+                        p0, p1 = coefficients[0, si + a], coefficients[1, si + a]
+                        p2, p3 = coefficients[2, si + a], coefficients[3, si + a]
+                        for b in range(taps):
+                            w_b, j = wc[b], sj + b
+                            t0 += p0[j] * w_a * w_b
+                            t1 += p1[j] * w_a * w_b
+                            t2 += p2[j] * w_a * w_b
+                            t3 += p3[j] * w_a * w_b
+                    out[0, line, q], out[1, line, q], out[2, line, q], out[3, line, q] = t0, t1, t2, t3
+                    continue
+                for a in range(taps):
+                    at_i[a], at_j[a] = si + a, sj + a
+            else:
+                for a in range(taps):
+                    at_i[a], at_j[a] = _mirrored(si + a, n_i), _mirrored(sj + a, n_j)
+            for ch in range(n_c):
+                total = 0.0
+                for a in range(taps):
+                    w_a, row = wr[a], coefficients[ch, at_i[a]]
+                    for b in range(taps):
+                        total += row[at_j[b]] * w_a * wc[b]
+                out[ch, line, q] = total

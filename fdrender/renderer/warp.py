@@ -31,16 +31,17 @@ class WarpFilter:
     summary: str
     reach: int
     sample: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+    spline_order: int | None = None  # the B-splines': what kernels.spline_sample computes with scipy's bits
 
 
 FILTERS: dict[str, WarpFilter] = {}
 
 
-def register(name: str, summary: str, reach: int, position: float):
+def register(name: str, summary: str, reach: int, position: float, spline_order: int | None = None):
     """Decorator: the function sample(image, rows, cols) is the warp filter `name`, a value render.warp accepts."""
 
     def add(sample):
-        FILTERS[name] = WarpFilter(name, summary, reach, sample)
+        FILTERS[name] = WarpFilter(name, summary, reach, sample, spline_order)
         NAMES.add(Entry(name, summary, position))
         return sample
 
@@ -57,13 +58,23 @@ def _spline(order: int):
     return sample
 
 
+def _coefficients(image: np.ndarray, order: int) -> np.ndarray:
+    """The B-spline coefficients _spline(order) samples, made as map_coordinates makes them (mode "constant" pads
+    nothing first), in float64."""
+    from scipy import ndimage  # noqa: PLC0415
+
+    image = image.astype(np.float64)
+    return ndimage.spline_filter(image, order, output=np.float64, mode="constant") if order > 1 else image
+
+
 # The splines' prefilter rings further than their reach (0.43^n for the quintic), but a wider reach measured
 # worse: near a silhouette the surface is steep enough to count as a jump, and the nearest sample's depth is
 # then up to half a sample's slope off (0.09 against 0.04 voxel units on a Gaussian sphere; rho_ml gained 1 degree).
 register("bspline5", "the interpolating quintic B-spline (prefiltered): ~1e-6 on features 3 pixels wide; the default",
-         reach=3, position=1)(_spline(5))
-register("bspline3", "the interpolating cubic B-spline (prefiltered)", reach=2, position=2)(_spline(3))
-register("linear", "bilinear (cannot ring; classic shear-warp's warp)", reach=1, position=5)(_spline(1))
+         reach=3, position=1, spline_order=5)(_spline(5))
+register("bspline3", "the interpolating cubic B-spline (prefiltered)", reach=2, position=2, spline_order=3)(_spline(3))
+register("linear", "bilinear (cannot ring; classic shear-warp's warp)", reach=1, position=5,
+         spline_order=1)(_spline(1))
 
 
 def _separable(filter: str, image: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -98,9 +109,29 @@ def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str =
     Returns (C, H, W) in the channels' dtype.
     """
     from fdrender.backend import fft, parallel  # noqa: PLC0415 - with the first frame, not when a scene is read
+    from fdrender.renderer import modes  # noqa: PLC0415 - (modes -> warp at a frame's end)
 
     out = np.empty((channels.shape[0],) + rows.shape, dtype=channels.dtype)
-    sample = FILTERS[filter].sample
+    chosen = FILTERS[filter]
+    kernels = modes.loaded_kernels()
+    if chosen.spline_order is not None and kernels is not None and rows.size:
+        # where compositing has loaded the kernels: scipy's prefilter a channel per thread, then its sampling,
+        # compiled, every channel of a point at once, by rows per thread (the same bits: kernels.spline_sample)
+        order = chosen.spline_order
+        coefficients = np.empty(channels.shape, dtype=np.float64)
+
+        def prefilter(part: slice) -> None:
+            for c in range(part.start, part.stop):
+                coefficients[c] = _coefficients(channels[c], order)
+
+        parallel.split(prefilter, channels.shape[0], fft.THREADS)
+        at_rows = np.ascontiguousarray(rows, dtype=np.float64).reshape(rows.shape[0], -1)
+        at_cols = np.ascontiguousarray(cols, dtype=np.float64).reshape(at_rows.shape)
+        lines = out.reshape(out.shape[0], *at_rows.shape)
+        parallel.split(lambda part: kernels.spline_sample(coefficients, at_rows, at_cols, order, lines, part.start,
+                                                          part.stop), at_rows.shape[0], fft.THREADS)
+        return out
+    sample = chosen.sample
 
     def channels_of(part: slice) -> None:
         for c in range(part.start, part.stop):
