@@ -153,14 +153,13 @@ def _scipy_warp(channels, rows, cols, order):
 @pytest.mark.parametrize("filter, order", [("bspline5", 5), ("bspline3", 3), ("linear", 1)])
 @pytest.mark.parametrize("count", [1, 4, 5])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_compiled_spline_warp_is_scipys_to_the_bit(monkeypatch, filter, order, count, dtype):
-    """With the kernels loaded, the B-spline warps sample through kernels.spline_sample: the bits of scipy's
+def test_compiled_spline_warp_is_scipys_to_the_bit(filter, order, count, dtype):
+    """Given the kernels, the B-spline warps sample through kernels.spline_sample: the bits of scipy's
     map_coordinates (float64 shows every bit of the sums), RGBA or any other channel count, at positions inside,
     on and just past the edges (where the taps mirror, and outside the image is 0), NaN, and on images one, two and
     three rows high (whose taps mirror more than once)."""
     from fdrender.renderer import modes
 
-    monkeypatch.setattr(modes, "_compiled_kernels", None)
     rng = np.random.default_rng(7)
     channels = rng.standard_normal((count, 40, 37)).astype(dtype)
     rows, cols = rotated_grid(31.0)
@@ -168,13 +167,14 @@ def test_compiled_spline_warp_is_scipys_to_the_bit(monkeypatch, filter, order, c
     edges = [-0.5, -1e-9, 0.0, 0.3, 1.7, 38.2, 39.0, 39.0 + 1e-9, np.nan]
     rows[0, :9], cols[1, :9] = edges, [c * 36 / 39 for c in edges]
     reference = _scipy_warp(channels, rows, cols, order)
-    assert np.array_equal(warp(channels, rows, cols, filter), reference)  # no kernels loaded: scipy itself
-    modes.compiled_kernels()
-    compiled = warp(channels, rows, cols, filter)
+    assert np.array_equal(warp(channels, rows, cols, filter), reference)  # no kernels: scipy itself
+    kernels = modes.compiled_kernels()
+    compiled = warp(channels, rows, cols, filter, kernels)
     assert compiled.dtype == dtype
     assert np.array_equal(compiled, reference, equal_nan=True)
     assert (compiled[:, 0, 0] == 0).all() and (compiled[:, 0, 8] == 0).all()  # outside, NaN
     for height in (1, 2, 3):
         flat = channels[:, :height]
         line_rows, line_cols = np.linspace(-0.2, height - 0.9, 50), np.linspace(-1, 37, 50)
-        assert np.array_equal(warp(flat, line_rows, line_cols, filter), _scipy_warp(flat, line_rows, line_cols, order))
+        assert np.array_equal(warp(flat, line_rows, line_cols, filter, kernels),
+                              _scipy_warp(flat, line_rows, line_cols, order))

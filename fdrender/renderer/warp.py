@@ -101,21 +101,22 @@ register("d0c3-4ef", "Moller et al.'s D0 C3 4EF, 6x6 taps (the paper's warp filt
          position=4)(lambda image, rows, cols: _separable("d0c3-4ef", image, rows, cols))
 
 
-def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str = "bspline5") -> np.ndarray:
+def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str = "bspline5",
+         kernels=None) -> np.ndarray:
     """Sample (C, G_i, G_j) intermediate channels at fractional (rows, cols) of shape (H, W).
 
     filter : a name in FILTERS (render.warp's vocabulary)
+    kernels : fdrender.renderer.kernels where the caller has them loaded (modes.loaded_kernels): the B-splines then
+        sample through kernels.spline_sample, with scipy's bits; None: scipy's map_coordinates
 
     Returns (C, H, W) in the channels' dtype.
     """
     from fdrender.backend import fft, parallel  # noqa: PLC0415 - with the first frame, not when a scene is read
-    from fdrender.renderer import modes  # noqa: PLC0415 - (modes -> warp at a frame's end)
 
     out = np.empty((channels.shape[0],) + rows.shape, dtype=channels.dtype)
     chosen = FILTERS[filter]
-    kernels = modes.loaded_kernels()
     if chosen.spline_order is not None and kernels is not None and rows.size:
-        # where compositing has loaded the kernels: scipy's prefilter a channel per thread, then its sampling,
+        # scipy's prefilter a channel per thread, then its sampling,
         # compiled, every channel of a point at once, by rows per thread (the same bits: kernels.spline_sample)
         order = chosen.spline_order
         coefficients = np.empty(channels.shape, dtype=np.float64)
@@ -144,7 +145,7 @@ def warp(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str =
 
 
 def warp_surface(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filter: str, jump: float,
-                 on_surface: np.ndarray) -> np.ndarray:
+                 on_surface: np.ndarray, kernels=None) -> np.ndarray:
     """Warp a surface's channels (C, G_i, G_j), depth first, like `warp`, except across occlusions.
 
     Where one surface hides another the depth jumps between neighbouring samples, and any filter would
@@ -153,7 +154,7 @@ def warp_surface(channels: np.ndarray, rows: np.ndarray, cols: np.ndarray, filte
     instead: one surface's exact values at most half a sample away. (Samples off the surface are fill,
     whose jumps mean nothing.)
     """
-    smooth = warp(channels, rows, cols, filter)
+    smooth = warp(channels, rows, cols, filter, kernels)
     depth = channels[0]
     steps = np.zeros(depth.shape, dtype=bool)
     down = (np.abs(np.diff(depth, axis=0)) > jump) & on_surface[:-1] & on_surface[1:]

@@ -107,7 +107,7 @@ class Mode:
         """The channels at the final pixels' positions in the intermediate image."""
         from fdrender.renderer.warp import warp  # noqa: PLC0415 - scipy loads with the first frame, not the scene
 
-        return warp(intermediate, rows, cols, filter)
+        return warp(intermediate, rows, cols, filter, loaded_kernels())
 
     def rgba(self, channels: np.ndarray, coverage: np.ndarray,
              background: tuple[float, float, float, float]) -> np.ndarray:

@@ -106,8 +106,10 @@ class Iso(modes.Mode):
         warped like values except across occlusions (warp.warp_surface)."""
         from fdrender.renderer.warp import warp, warp_surface  # noqa: PLC0415 - scipy loads with the first frame
 
-        return np.concatenate([warp(intermediate[:1], rows, cols, "linear"),
-                               warp_surface(intermediate[1:], rows, cols, filter, _OCCLUSION_JUMP, intermediate[0] > 0)])
+        kernels = modes.loaded_kernels()
+        return np.concatenate([warp(intermediate[:1], rows, cols, "linear", kernels),
+                               warp_surface(intermediate[1:], rows, cols, filter, _OCCLUSION_JUMP, intermediate[0] > 0,
+                                            kernels)])
 
     def on_final_rays(self, intermediate, rows, cols, filter, prepared, scene: Scene, plan) -> np.ndarray:
         """The (5, H, W) channels of finish, each pixel's from its own ray P + t f: the bracket from the
