@@ -1,5 +1,7 @@
 """The theorems on band-limited signals, where sinc reconstruction is exact."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -392,3 +394,87 @@ def test_the_zooms_compiled_pass_makes_its_numpy_formulas_bits(monkeypatch, cdty
     rows = [np.arange(0, m[0], 3)] * slices
     np.testing.assert_array_equal(fourier.fourier_zoom_shift_rows(spectra, n, m, shifts, rows, 0.0, derivative)[:, ::3],
                                   want[:, ::3])
+
+
+@pytest.fixture
+def grid_fft(monkeypatch):
+    """The FFT grid for these small lengths too (by default from fourier.GRID_FFT_MIN_LENGTH); what it keeps is
+    forgotten after."""
+    monkeypatch.setattr(fourier, "GRID_FFT_MIN_LENGTH", 40)
+    yield
+    fourier.forget_grid_samples()
+
+
+@pytest.mark.parametrize("shape", CZT_SHAPES)
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("derivative", [False, True])
+@pytest.mark.parametrize("cdtype, tol", [(np.complex64, 2e-6), (np.complex128, 1e-13)])
+def test_grid_ffts_equal_the_matrix_product(shape, axis, derivative, cdtype, tol, grid_fft):
+    """A grid of step n / M: one FFT of length M per line gives the matrix product's values (the reference) at each
+    dtype's precision, half and full axes, forward and backward steps, M above, at and below n (the bins that meet
+    in the length-M DFT added), and a halo on either side of the period."""
+    rng = np.random.default_rng(sum(shape) + axis)
+    spectrum = np.fft.rfftn(rng.normal(size=shape)).astype(cdtype)
+    n = shape[axis]
+    for length, sign, first in ((fourier.grid_length(n, 0.37), 1, -4), (n, -1, 3), (n - 7, 1, n - 12),
+                                (2 * n + 1, -1, -2)):
+        step, origin = sign * n / length, 0.61
+        count = min(length + 8, 60)
+        positions = origin + (first + np.arange(count)) * step
+        fourier.forget_grid_samples()
+        got = fourier.fourier_resample_axis(spectrum, axis, positions, n, half=(axis == 2), derivative=derivative,
+                                            grid=(origin, step, first), columns=9)
+        assert fourier._grid_kept  # the FFTs served it
+        want = fourier.fourier_resample_axis(spectrum, axis, positions, n, half=(axis == 2), derivative=derivative,
+                                             columns=9)
+        assert got.dtype == cdtype and got.shape == want.shape
+        assert np.abs(got - want).max() <= tol * np.abs(want).max()
+
+
+def test_grid_length_rounds_the_spacing_down_to_a_fast_length():
+    """M is the least 11-smooth length whose spacing n / M is at most the one asked for; the FFT grid serves only
+    from GRID_FFT_MIN_LENGTH to CZT_MIN_LENGTH."""
+    n = 270
+    for spacing in (0.41, 0.25, 1.0, 1.7):
+        length = fourier.grid_length(n, spacing)
+        assert n / length <= spacing < n / (length - 1) or not fourier._smooth(length - 1)
+        assert fourier._smooth(length) and length >= n / spacing - 1e-9
+        assert all(not fourier._smooth(m) for m in range(math.ceil(n / spacing - 1e-9), length))
+    assert fourier.grid_length(n, 0.41) == 660 and fourier._smooth(660)
+    assert fourier.grid_length(fourier.GRID_FFT_MIN_LENGTH - 1, 0.5) is None
+    assert fourier.grid_length(fourier.CZT_MIN_LENGTH, 0.5) is None
+
+
+@pytest.mark.parametrize("axis", [0, 2])
+def test_grid_ffts_do_not_depend_on_the_slab_or_the_threads(axis, grid_fft):
+    """The FFT grid's values are computed once for the whole period and kept: slabs of 1, 7 and all slices, with one
+    thread or every core, and slabs that keep nothing (a tight memory limit), give bit-identical slices; a slab's
+    slices are views of the kept (read-only) samples."""
+    shape = CZT_SHAPES[1]
+    spectrum = np.fft.rfftn(np.random.default_rng(axis).normal(size=shape)).astype(np.complex64)
+    n = shape[axis]
+    step, origin, first = n / fourier.grid_length(n, 0.37), 0.8, -4
+    count = int(n / step)
+    positions = origin + np.arange(first, count) * step
+
+    def slabs(size):
+        fourier.forget_grid_samples()
+        return np.concatenate([fourier.fourier_resample_axis(spectrum, axis, positions[s:s + size], n,
+                                                             half=(axis == 2), block_bytes=4096,
+                                                             grid=(origin, step, first + s))
+                               for s in range(0, len(positions), size)])
+
+    whole = slabs(len(positions))
+    for size in (1, 7):
+        np.testing.assert_array_equal(slabs(size), whole)
+    with fft.thread_limit(1):
+        np.testing.assert_array_equal(slabs(len(positions)), whole)
+    fourier.forget_grid_samples()
+    unkept = [fourier.fourier_resample_axis(spectrum, axis, positions[s:s + 7], n, half=(axis == 2), block_bytes=4096,
+                                            grid=(origin, step, first + s), keep_lines=False)
+              for s in range(0, len(positions), 7)]
+    assert not fourier._grid_kept  # each slab computed its own rows
+    np.testing.assert_array_equal(np.concatenate(unkept), whole)
+    inside = fourier.fourier_resample_axis(spectrum, axis, positions[4:10], n, half=(axis == 2), block_bytes=4096,
+                                           grid=(origin, step, 0))
+    assert not inside.flags.writeable and not inside.flags.owndata

@@ -38,9 +38,14 @@ def test_the_passes_start_with_one_chunk_and_double():
 
 @pytest.mark.parametrize("render", list(RENDERS))
 @pytest.mark.parametrize("angles", [(30, 20), (100, -40), (0, 90)])  # k = x, y and z
-def test_images_are_identical_at_three_budgets(render, angles):
+@pytest.mark.parametrize("grid_ffts", [False, True])
+def test_images_are_identical_at_three_budgets(render, angles, grid_ffts, monkeypatch):
     """Budgets for 1, about 12 and all slices per pass give bit-identical frames and AOVs in every mode and for k
-    along x, y and z: the memory limit changes how much is resampled at once, not the picture."""
+    along x, y and z: the memory limit changes how much is resampled at once, not the picture. So too where the
+    slices are a grid of FFTs (fourier.grid_length; here from 16 samples), whose samples the smaller budgets do not
+    keep between passes."""
+    if grid_ffts:
+        monkeypatch.setattr(pipeline.fourier, "GRID_FFT_MIN_LENGTH", 16)
     volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0), ((3, -2, 4), 2.5, 0.6)])
     options = {"mode": render, **RENDERS[render]}
     scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.5, **options),
@@ -49,6 +54,8 @@ def test_images_are_identical_at_three_budgets(render, angles):
     frames, slabs = [], []
     reference = prepare(scene, volume)
     plan = pipeline.plan_view(reference, scene, camera)
+    padded_k = reference.spectrum.padded_shape[2 - plan.fact.k]
+    assert (pipeline.fourier._grid_period(padded_k, plan.dk) is not None) == grid_ffts
     for extra in (1, 12, 10**6):  # room for about 1, 12 and all of the slices beyond the fixed costs
         fixed, per_slice = pipeline.slab_costs(reference, scene, plan)
         prepared = prepare(scene, volume, memory_limit=fixed + extra * per_slice)
@@ -212,3 +219,27 @@ def test_early_termination_in_the_compositing_thread_changes_no_bit(monkeypatch)
     finished_at = found.index(True)  # it did stop early: the batches from here on added nothing
     assert finished_at < len(plan.positions) / 8 and all(found[finished_at:])
     np.testing.assert_array_equal(early, every)
+
+
+@pytest.mark.parametrize("angles", [(30, 20), (100, -40), (0, 90)])
+def test_a_grid_of_ffts_samples_the_rays_at_most_as_far_apart_as_asked(angles, monkeypatch):
+    """Where the slices are a grid of FFTs, the plan's spacing along k is n / M for the padded axis's n (M from
+    fourier.grid_length), so its sampling distance is at most the scene's and within 4.5 % of it (the largest gap
+    between 11-smooth lengths from 128 on); the composite frame agrees with the one that samples the same positions
+    by the matrix product to float32's rounding."""
+    monkeypatch.setattr(pipeline.fourier, "GRID_FFT_MIN_LENGTH", 16)
+    volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0), ((3, -2, 4), 2.5, 0.6)])
+    scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.5, mode="composite"),
+                  transfer_function=TF)
+    camera = CameraSpec(azimuth=angles[0], elevation=angles[1], zoom=2)
+    prepared = prepare(scene, volume)
+    plan = pipeline.plan_view(prepared, scene, camera)
+    n = prepared.spectrum.padded_shape[2 - plan.fact.k]
+    length = pipeline.fourier.grid_length(n, 0.5 / plan.fact.step_length)
+    assert plan.dk == pytest.approx(n / length, rel=1e-12)
+    assert 0.5 / 1.045 <= plan.sampling_distance <= 0.5
+    by_ffts = pipeline.render_frame(prepared, scene, camera).rgba
+    monkeypatch.setattr(pipeline.fourier, "_grid_period", lambda n, step: None)  # the product, at the same positions
+    by_product = pipeline.render_frame(prepared, scene, camera).rgba
+    assert not np.array_equal(by_ffts, by_product)
+    np.testing.assert_allclose(by_ffts, by_product, rtol=0, atol=2e-6)

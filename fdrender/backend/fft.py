@@ -244,6 +244,12 @@ def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
     return plan(columns)
 
 
+def threads_for(points: int) -> int:
+    """The threads a transform of `points` samples takes now (thread_limit's bound, else every core from
+    _THREADED_MIN_POINTS on)."""
+    return _threads_for(points)
+
+
 def _threads_for(points: int) -> int:
     threads = THREADS if points >= _THREADED_MIN_POINTS else 1
     return threads if _limit is None else min(threads, _limit)

@@ -7,11 +7,14 @@ Nyquist bins are split half to +n/2 and half to -n/2, so real signals stay real 
 
 from __future__ import annotations
 
+import collections
 import functools
+import math
+import threading
 
 import numpy as np
 
-from fdrender.backend import fft
+from fdrender.backend import fft, parallel
 
 
 def _signed_frequencies(n: int) -> np.ndarray:
@@ -76,6 +79,44 @@ CZT_COLUMN_BYTES = 2**20
 CZT_MIN_LENGTH = 1024
 
 
+# From this length up to CZT_MIN_LENGTH a frame's slices are a whole number M a period apart (grid_length:
+# pipeline.plan_view rounds their spacing down to n / M, the sampling distance by at most ~1 %), and each line's values
+# at all M of them are one FFT of length M of its spectrum, ramped to the grid's origin: the product's n
+# multiply-adds a slice per line become ~log M. S2's 270-long axis, 660 slices, one core: 0.15 s against the
+# product's 0.43 s. The frame keeps those samples between its slabs (_grid_samples).
+GRID_FFT_MIN_LENGTH = 128
+# What one stream's samples of a frame may take (two are kept: the values and their derivative along k).
+GRID_SAMPLES_BYTES = 256 * 2**20
+# Lines per FFT call of _grid_samples: S2's frame, one core, 256 at a time 0.19 s, 970 0.24 s, 4096 0.41 s.
+GRID_LINES = 256
+
+
+def grid_length(n: int, spacing: float) -> int | None:
+    """M: the samples per period n at the largest spacing n / M <= `spacing` whose length has no prime factor above
+    11 (pocketfft's own radices), where a frame's uniform grid is resampled by FFTs; None elsewhere."""
+    if not GRID_FFT_MIN_LENGTH <= n < CZT_MIN_LENGTH:
+        return None
+    length = max(1, math.ceil(n / spacing - 1e-9))
+    while not _smooth(length):
+        length += 1
+    return length
+
+
+def _smooth(length: int) -> bool:
+    for prime in (2, 3, 5, 7, 11):
+        while length % prime == 0:
+            length //= prime
+    return length == 1
+
+
+def _grid_period(n: int, step: float) -> int | None:
+    """M where the grid's step is n / M (to rounding) and its values are FFTs (grid_length), else None."""
+    if not GRID_FFT_MIN_LENGTH <= n < CZT_MIN_LENGTH or step == 0:
+        return None
+    length = round(n / abs(step))
+    return length if length >= 1 and abs(length * abs(step) - n) <= 1e-9 * n else None
+
+
 def resample_chunk(n: int) -> int:
     """Positions per chunk of a frame's uniform grid along an axis of length n: GRID_ROWS below CZT_MIN_LENGTH
     (the matrix product's), else per chirp-z chunk (a multiple of SLICES_PER_CALL, <= 72).
@@ -123,7 +164,8 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     columns : int, or None (all). Only the first `columns` entries of the last remaining axis, e.g. a
         half spectrum of the slices where `half` makes the result a full one (what an inverse rFFT reads).
     keep_lines : whether the matrix product keeps the spectrum's lines for the next calls (_lines, up to
-        KEPT_LINES_BYTES; the same bits either way); None: where the spectrum is in memory, not mapped.
+        KEPT_LINES_BYTES; None: where the spectrum is in memory, not mapped), or a grid of FFTs its samples
+        (_grid_values, up to GRID_SAMPLES_BYTES; None: kept); the same bits either way.
 
     Returns
     -------
@@ -139,6 +181,10 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
         if n >= CZT_MIN_LENGTH:
             return _resample_chirp_z(spectrum, axis, (origin, step, first, count), n, half, block_bytes,
                                      derivative)[..., :columns]
+        period = _grid_period(n, step)
+        if period is not None:
+            return _grid_values(spectrum, axis, n, half, columns, derivative, (origin, step, first, count), period,
+                                block_bytes, keep_lines is not False)
         # products of GRID_ROWS rows aligned to the grid, at origin + index * step: BLAS rounds a row by the
         # product's row count, so each row is always computed in the same product whatever slab asks for it
         unit = GRID_ROWS
@@ -169,6 +215,115 @@ def fourier_resample_axis(spectrum: np.ndarray, axis: int, positions: np.ndarray
     return out
 
 
+# The frame's grid samples (_grid_samples): a stream's key -> its (M, ...) values, the latest two streams.
+_grid_kept: collections.OrderedDict[tuple, np.ndarray] = collections.OrderedDict()
+_grid_lock = threading.Lock()
+
+
+def forget_grid_samples() -> None:
+    """Drop the kept grid samples (a frame's end: the next frame's grid is another)."""
+    with _grid_lock:
+        _grid_kept.clear()
+
+
+def grid_samples_bytes(spectrum: np.ndarray, axis: int, n: int, columns: int | None, step: float) -> int | None:
+    """The bytes of one stream's grid samples (_grid_samples) at this step, or None where the grid is not FFTs'."""
+    period = _grid_period(n, step)
+    if period is None:
+        return None
+    others = [a for a in range(spectrum.ndim) if a != axis]
+    kept = spectrum.shape[others[-1]] if columns is None else min(int(columns), spectrum.shape[others[-1]])
+    return period * math.prod(spectrum.shape[a] for a in others[:-1]) * kept * spectrum.dtype.itemsize
+
+
+def _grid_values(spectrum: np.ndarray, axis: int, n: int, half: bool, columns: int | None, derivative: bool,
+                 grid: tuple[float, float, int, int], period: int, block_bytes: int, keep: bool) -> np.ndarray:
+    """fourier_resample_axis on a grid of step +-n / M: the rows first .. first + count - 1 (modulo M: the grid is
+    periodic) of _grid_samples, kept for the frame's other slabs where `keep` and one stream's M rows take at most
+    GRID_SAMPLES_BYTES (read-only views then), else computed for these rows alone: the same bits either way."""
+    origin, step, first, count = grid
+    rows = np.arange(first, first + count) % period
+    if not keep or grid_samples_bytes(spectrum, axis, n, columns, step) > GRID_SAMPLES_BYTES:
+        return _grid_samples(spectrum, axis, n, half, columns, derivative, origin, step, period, block_bytes, rows)
+    key = (id(spectrum), spectrum.shape, spectrum.dtype.str, axis, n, half, columns, derivative, origin, step)
+    with _grid_lock:
+        samples = _grid_kept.get(key)
+        if samples is not None:
+            _grid_kept.move_to_end(key)
+    if samples is None:
+        samples = _grid_samples(spectrum, axis, n, half, columns, derivative, origin, step, period, block_bytes,
+                                np.arange(period))
+        samples.flags.writeable = False
+        with _grid_lock:
+            _grid_kept[key] = samples
+            while len(_grid_kept) > 2:  # a frame's streams: the values and their derivative along k
+                _grid_kept.popitem(last=False)
+    if 0 <= first and first + count <= period:
+        return samples[first:first + count]
+    return np.take(samples, rows, axis=0)  # a halo around the period
+
+
+def _grid_samples(spectrum: np.ndarray, axis: int, n: int, half: bool, columns: int | None, derivative: bool,
+                  origin: float, step: float, period: int, block_bytes: int, rows: np.ndarray) -> np.ndarray:
+    """(len(rows), *remaining axes): row r (of 0 .. M - 1) the interpolant (or its derivative) at origin + r step,
+    step = +-n / M.
+
+    Each line's value there is sum_f c_f e^{2 pi i f (origin + r step) / n} (c_f its spectrum's bins / n, an even n's
+    Nyquist bin half at +n/2 and half at -n/2, times 2 pi i f / n for the derivative): with P_{f mod M} =
+    c_f e^{2 pi i f origin / n} (bins that meet there added) it is sum_b P_b e^{+-2 pi i b r / M}, the unnormalised
+    inverse (step > 0) or forward (step < 0) DFT of length M, each line's whichever rows are asked for."""
+    others = [a for a in range(spectrum.ndim) if a != axis]
+    kept = spectrum.shape[others[-1]] if columns is None else min(int(columns), spectrum.shape[others[-1]])
+    src, dst, factor = _grid_terms(n, period, origin, derivative)
+    first = np.unique(dst, return_index=True)[1]
+    rest = np.setdiff1d(np.arange(len(dst)), first)
+    ramp = factor.astype(spectrum.dtype)
+    every = len(rows) == period and bool(np.all(rows == np.arange(period)))
+    out = np.empty((len(rows),) + tuple(spectrum.shape[a] for a in others[:-1]) + (kept,), dtype=spectrum.dtype)
+    flat = out.reshape(len(rows), -1)
+    per_index = flat.shape[1] // max(1, out.shape[1])
+    ranges = _block_ranges(spectrum, axis, block_bytes)
+    transform = np.fft.ifft if step > 0 else np.fft.fft
+    norm = "forward" if step > 0 else "backward"  # neither scaled
+
+    def blocks(part: slice) -> None:
+        # lines GRID_LINES at a time, made contiguous along k (pocketfft's fastest layout), the spectrum's bins
+        # ramped into their DFT bins and the rest zero, transformed, and the rows asked for written out
+        lanes = np.empty((GRID_LINES, period), dtype=spectrum.dtype)
+        for start, stop in ranges[part]:
+            lines = _frequency_block(spectrum, axis, n, half, kept, start, stop).reshape(n, -1)
+            for column in range(0, lines.shape[1], GRID_LINES):
+                width = min(GRID_LINES, lines.shape[1] - column)
+                padded = lanes[:width]
+                padded[...] = 0
+                chunk = lines[:, column:column + width]
+                padded[:, dst[first]] = (chunk[src[first]] * ramp[first, None]).T
+                if len(rest):
+                    np.add.at(padded.T, dst[rest], chunk[src[rest]] * ramp[rest, None])
+                values = transform(padded, axis=1, norm=norm)
+                at = start * per_index + column
+                flat[:, at:at + width] = values.T if every else values[:, rows].T
+
+    # a frame's first call comes while compositing waits for its first slices: every core
+    parallel.split(blocks, len(ranges), fft.threads_for(flat.size))
+    return out
+
+
+def _grid_terms(n: int, period: int, origin: float, derivative: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """_grid_samples' terms: (spectrum bin, bin of the length-M DFT, factor c_f / X_f e^{2 pi i f origin / n})."""
+    freqs = _signed_frequencies(n).astype(np.int64)
+    src = np.arange(n)
+    weight = np.ones(n)
+    if n % 2 == 0:
+        freqs[n // 2] = n // 2  # bin n/2 stands for +n/2 and -n/2 at once: half of each
+        freqs, src, weight = np.append(freqs, -n // 2), np.append(src, n // 2), np.append(weight, 0.5)
+        weight[n // 2] = 0.5
+    factor = weight * _phase(freqs * origin / n) / n
+    if derivative:
+        factor = factor * (2j * np.pi * freqs / n)
+    return src, freqs % period, factor
+
+
 # The lines' samples along the resampled axis are the same for every slab of a frame and every frame of an orbit
 # that resamples that axis: kept (one axis at a time, for a spectrum up to this size, about a 320^3 volume's, where
 # the caller keeps them: a frame where its memory limit leaves room) rather than transformed again by every slab.
@@ -197,27 +352,47 @@ def _lines(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block
 
 def _line_blocks(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
     """_lines, one block at a time."""
+    for start, stop, block, shape in _frequency_blocks(spectrum, axis, n, half, kept, block_bytes):
+        # (the plan's own buffer, overwritten by the next block's transform)
+        yield start, stop, fft.fft_columns(block, inverse=True), shape
+
+
+def _frequency_blocks(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, block_bytes: int):
+    """The spectrum's full lines along `axis` (n bins, numpy's order; a half axis completed from the mirrored
+    lines), by blocks along the first remaining axis: [(start, stop, lines (n, columns), the block's shape less the
+    axis)], each block C-contiguous."""
+    for start, stop in _block_ranges(spectrum, axis, block_bytes):
+        lines = _frequency_block(spectrum, axis, n, half, kept, start, stop)
+        yield start, stop, lines.reshape(n, -1), lines.shape[1:]
+
+
+def _block_ranges(spectrum: np.ndarray, axis: int, block_bytes: int) -> list[tuple[int, int]]:
+    """(start, stop) along the first remaining axis of _frequency_blocks' blocks, about block_bytes of the spectrum
+    each (a 2D spectrum, whose one remaining axis is also the last: one block)."""
     others = [a for a in range(spectrum.ndim) if a != axis]
-    last = others[-1]
-    along = others[0]
+    along, last = others[0], others[-1]
     per_index = spectrum.nbytes // max(1, spectrum.shape[along])
-    # (a 2D spectrum has one remaining axis, both `along` and `last`: read whole)
     step = max(1, block_bytes // max(1, per_index)) if along != last else spectrum.shape[along]
+    return [(start, min(start + step, spectrum.shape[along])) for start in range(0, spectrum.shape[along], step)]
+
+
+def _frequency_block(spectrum: np.ndarray, axis: int, n: int, half: bool, kept: int, start: int,
+                     stop: int) -> np.ndarray:
+    """One of _frequency_blocks' blocks, C-contiguous, (n, stop - start, ...)."""
+    others = [a for a in range(spectrum.ndim) if a != axis]
+    along, last = others[0], others[-1]
     mirrored_last = -np.arange(kept) % spectrum.shape[last]
     negatives = slice((n - 1) // 2, 0, -1)  # X[-p] at bins (n - 1)//2 .. 1: the full line's n//2 + 1 .. n - 1
-    for start in range(0, spectrum.shape[along], step):
-        stop = min(start + step, spectrum.shape[along])
-        block = _block(spectrum, along, np.s_[start:stop], axis)[..., :kept]
-        if half and along == last:
-            block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[negatives])])
-        elif half:  # X[-p]: the mirrored rows along `along` (another block), the last and middle axes mirrored
-            mirrored = _block(spectrum, along, -np.arange(start, stop) % spectrum.shape[along], axis)
-            mirrored = mirrored[negatives][..., mirrored_last]
-            if mirrored.ndim > 3:
-                mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
-            block = np.concatenate([block, np.conj(mirrored)])
-        # (the plan's own buffer, overwritten by the next block's transform)
-        yield start, stop, fft.fft_columns(np.ascontiguousarray(block).reshape(n, -1), inverse=True), block.shape[1:]
+    block = _block(spectrum, along, np.s_[start:stop], axis)[..., :kept]
+    if half and along == last:
+        block = np.concatenate([block, np.conj(_block(spectrum, along, mirrored_last, axis)[negatives])])
+    elif half:  # X[-p]: the mirrored rows along `along` (another block), the last and middle axes mirrored
+        mirrored = _block(spectrum, along, -np.arange(start, stop) % spectrum.shape[along], axis)
+        mirrored = mirrored[negatives][..., mirrored_last]
+        if mirrored.ndim > 3:
+            mirrored = _mirror_index(mirrored, tuple(range(2, mirrored.ndim - 1)))
+        block = np.concatenate([block, np.conj(mirrored)])
+    return np.ascontiguousarray(block)
 
 
 def _block(spectrum: np.ndarray, along: int, index, axis: int) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import concurrent.futures
 import math
 import threading
@@ -132,6 +133,10 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
     base = view.base_plane(fact, origins, k_ref)
     standard = methods.get(render.method).voxel_slices  # the voxel slices themselves, whatever the scene's sampling
     sampling_distance = fact.step_length if standard else rates[1] if rates else render.sampling_distance
+    if not standard:  # the method's spacing along k: the one asked for, or a little less where it resamples faster
+        k_samples = methods.get(render.method).slice_spacing(spec.padded_shape[2 - fact.k],
+                                                             sampling_distance / fact.step_length)
+        sampling_distance = k_samples * fact.step_length
     lateral = None if standard else rates[0] if rates else camera.zoom * render.warp_oversampling
     slices = math.ceil(n_k * fact.step_length / sampling_distance)
     if slices > view.MAX_SLICES:
@@ -320,14 +325,25 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
     # the spectrum's lines along k, which every pass transforms again unless kept (fourier: up to
     # fourier.KEPT_LINES_BYTES, the spectrum's size), where the memory limit leaves room for them: a mapped spectrum's
     # too (streaming them cost the memory bench's 256^3 frame 15 %). The same bits either way.
-    keep_lines = np.iscomplexobj(spec.data) and spec.data.nbytes <= min(left, fourier.KEPT_LINES_BYTES)
-    left -= spec.data.nbytes if keep_lines else 0
+    # Where the slices are a grid of FFTs (fourier.grid_length) the frame keeps its samples instead, one array per
+    # stream resampled along k (fourier.GRID_SAMPLES_BYTES each)
+    grid_bytes = (fourier.grid_samples_bytes(spec.data, k_array, spec.padded_shape[k_array], n_j // 2 + 1, plan.dk)
+                  if np.iscomplexobj(spec.data) else None)
+    if grid_bytes is not None:  # kept or not, the same bits (computed again by each slab where not)
+        kept_bytes = grid_bytes * (2 if "k" in derived else 1)
+        keep_lines = grid_bytes <= fourier.GRID_SAMPLES_BYTES and kept_bytes <= left
+    else:
+        kept_bytes = spec.data.nbytes
+        keep_lines = np.iscomplexobj(spec.data) and spec.data.nbytes <= min(left, fourier.KEPT_LINES_BYTES)
+    left -= kept_bytes if keep_lines else 0
     cores = fft.THREADS  # the process's thread budget (FDRENDER_FFT_THREADS, else every core)
     # OpenBLAS's idle threads spin after a product, taking the compositing thread's core: BLAS gets the others
     # skip.Pruning prunes each slice with an opacity snapshot the compositing thread surely took, at most one batch
     # behind: one batch waits there, as its rule has it
     queued = 1 if pruning is not None else queued_batches(scene, plan, left)
-    with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)):
+    with _Compositor(composite_batch, queued) as compositor, determinism.blas_thread_limit(max(1, cores - 1)), \
+            contextlib.ExitStack() as kept:
+        kept.callback(fourier.forget_grid_samples)  # the next frame's grid is another
         if differ is not None and differ.along_ray:  # the slices before the first, for its differences along the ray
             differ.add_halo(-differ.half, method, spec, k_array, n_j, (n_i, n_j), (grid_i.m, grid_j.m), positions,
                             grid_origin, grid_step, keep_lines)

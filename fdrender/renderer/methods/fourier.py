@@ -29,6 +29,12 @@ class Fourier(Method):
 
         return fourier.resample_chunk(padded_k)
 
+    def slice_spacing(self, padded_k, spacing):
+        from fdrender.renderer import fourier  # noqa: PLC0415
+
+        length = fourier.grid_length(padded_k, spacing)
+        return spacing if length is None else padded_k / length
+
     def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative, keep_lines=None):
         """Half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y)
         spectra)."""
