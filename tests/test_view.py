@@ -208,3 +208,34 @@ def test_minified_noise_does_not_alias():
     assert relative_rms(image, truth) <= 1e-6  # measured 1.0e-7
     fluctuation = np.std(image - image.mean()) / np.std(interpolant - interpolant.mean())
     assert fluctuation < 0.4  # measured 0.32: sqrt(9^2 / 32^2) = 0.28 of white noise's bins kept
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_compiled_cell_paths_are_numpys_bits(dtype):
+    """view.cell_path through kernels.cell_paths (one pass, no float64 weights array) gives the bits of numpy's
+    cell_weights cast to the values' type and times the sampling distance in it, on windows whose rows and columns
+    cut the cell or not (infinite intervals: rays parallel to a face), cells of zero length included; without the
+    kernels it is numpy's, a 0-d path where nothing cuts the cell."""
+    from fdrender.renderer import modes
+
+    kernels = modes.compiled_kernels()
+    rng = np.random.default_rng(11)
+    for _ in range(80):
+        rows, cols = rng.integers(1, 30, 2)
+        c0 = rng.uniform(-1, 5)
+        c1 = c0 + rng.choice([0.0, 0.3, 1.0, rng.uniform(0, 2)])
+
+        def intervals(count):
+            inside = np.sort(np.stack([rng.uniform(c0 - 1, c1 + 0.2, count), rng.uniform(c0 - 0.2, c1 + 1, count)], 1), 1)
+            inside[rng.random(count) < 0.5] = [-np.inf, np.inf]
+            return inside
+
+        inside_i, inside_j = intervals(rows), intervals(cols)
+        dk, distance = rng.uniform(0.1, 1.5), rng.uniform(0.1, 2)
+        want = np.asarray(view.cell_weights((c0, c1), dk, inside_i, inside_j), dtype=dtype) * np.dtype(dtype).type(distance)
+        got = view.cell_path((c0, c1), dk, inside_i, inside_j, distance, dtype, kernels)
+        assert got.dtype == dtype
+        np.testing.assert_array_equal(got, np.broadcast_to(want, got.shape))
+        np.testing.assert_array_equal(view.cell_path((c0, c1), dk, inside_i, inside_j, distance, dtype), want)
+    whole = np.tile([-np.inf, np.inf], (4, 1))
+    assert view.cell_path((0.0, 0.5), 0.5, whole, whole, 0.25, np.float32, kernels).ndim == 0

@@ -2310,3 +2310,25 @@ def spline_sample(coefficients, rows, cols, order, out, line0, line1):
                     for b in range(taps):
                         total += row[at_j[b]] * w_a * wc[b]
                 out[ch, line, q] = total
+
+
+@_jit
+def cell_paths(inside_i, inside_j, c0, c1, dk, distance, out):
+    """out[a, b] = view.cell_weights' weight of the ray (a, b) (its share of the cell [c0, c1] inside the box, per dk,
+    from its row's and column's k intervals inside_i[a], inside_j[b]) in out's type, times the sampling distance in
+    out's type: modes.accumulate's path, numpy's bits (view.cell_path), in one pass, without the float64 weights
+    array. The weight's formula holds for every ray (where neither interval cuts the cell it is (c1 - c0) / dk), and
+    a row whose interval does not cut the cell is the same row of column weights: made once, copied."""
+    rows, cols = out.shape
+    uncut = np.empty(cols, dtype=out.dtype)
+    for b in range(cols):
+        uncut[b] = max(min(c1, inside_j[b, 1]) - max(c0, inside_j[b, 0]), 0.0) / dk  # rounded to out's type
+        uncut[b] = uncut[b] * distance  # multiplied in it (distance is of it)
+    for a in range(rows):
+        if inside_i[a, 0] <= c0 and inside_i[a, 1] >= c1:
+            out[a] = uncut
+            continue
+        lo_a, hi_a = max(inside_i[a, 0], c0), min(inside_i[a, 1], c1)
+        for b in range(cols):
+            out[a, b] = max(min(hi_a, inside_j[b, 1]) - max(lo_a, inside_j[b, 0]), 0.0) / dk
+            out[a, b] = out[a, b] * distance

@@ -305,8 +305,12 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                     gradient = np.empty((3, wi.stop - wi.first, wj.stop - wj.first), dtype=gradient_type)
                     for axis in range(3):
                         np.divide(by_axis[axis][s][taps], prepared.spacing[axis], out=gradient[axis])
+                path = None
                 if bracketing:  # the final rays and iso's bracket weigh each pixel's own ray: these go unread
                     weights = 0.0
+                elif spans is None:
+                    weights, path = None, view.cell_path(cells[index], plan.dk, wi.inside, wj.inside,
+                                                         plan.sampling_distance, real[s].dtype, modes.loaded_kernels())
                 else:
                     weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
                     if spans is not None:
@@ -316,7 +320,7 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                         if weights is None:  # the planes keep nothing of this slice's samples
                             continue
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
-                                 weights, gradient, positions[index], largest)
+                                 weights, gradient, positions[index], largest, path)
         if pruning is not None:
             pruning.composited(first_index + len(batch), acc)
         return True

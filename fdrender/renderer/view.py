@@ -301,6 +301,23 @@ def cell_weights(cell: tuple[float, float], dk: float, inside_i: np.ndarray, ins
     return weights
 
 
+def cell_path(cell: tuple[float, float], dk: float, inside_i: np.ndarray, inside_j: np.ndarray, distance: float,
+              dtype, kernels=None) -> np.ndarray:
+    """The path each sample stands for (modes.accumulate's: cell_weights in `dtype` times the sampling distance in
+    `dtype`), 0-d where every ray crosses the whole cell; kernels (where the caller has them loaded): the cut
+    windows' array in one compiled pass (kernels.cell_paths, the same bits), not a float64 weights array first."""
+    dtype = np.dtype(dtype)
+    if kernels is not None:
+        c0, c1 = cell
+        cut = (np.any(inside_i[:, 0] > c0) or np.any(inside_i[:, 1] < c1) or np.any(inside_j[:, 0] > c0)
+               or np.any(inside_j[:, 1] < c1))
+        if cut:
+            out = np.empty((len(inside_i), len(inside_j)), dtype=dtype)
+            kernels.cell_paths(inside_i, inside_j, float(c0), float(c1), float(dk), dtype.type(distance), out)
+            return out
+    return np.asarray(cell_weights(cell, dk, inside_i, inside_j), dtype=dtype) * dtype.type(distance)
+
+
 @dataclass(frozen=True)
 class Region:
     """What of the volume is rendered, in index space: the box [-0.5, n - 0.5) cut to the crop box

@@ -152,7 +152,8 @@ def new_accumulator(mode: str, shape: tuple[int, int], dtype, sampling_distance:
 
 
 def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, weights,
-               gradient: np.ndarray | None = None, k: float = 0.0, largest: float | None = None) -> None:
+               gradient: np.ndarray | None = None, k: float = 0.0, largest: float | None = None,
+               path: np.ndarray | None = None) -> None:
     """Add one slice's samples `values` at intermediate pixels [rows, cols].
 
     weights : the share of a sample's interval each ray spends in the box (1 inside; less where the
@@ -160,9 +161,11 @@ def accumulate(acc: Accumulator, values: np.ndarray, rows: slice, cols: slice, w
     gradient : (3, ...) world gradient of the samples, where shading, gradient-weighted opacity or the
     iso mode need it. k : the slice's position along k (iso). largest : max |gradient| over the window, in float64
     (kernels.largest_gradient's value), where the gradients' maker computed it: shading's reference for a flat
-    sample, which the mode otherwise computes from the gradient.
+    sample, which the mode otherwise computes from the gradient. path : weights in the values' type times the
+    sampling distance in it, where the caller made it (view.cell_path; weights are then unread).
     """
-    path = np.asarray(weights, dtype=values.dtype) * values.dtype.type(acc.sampling_distance)
+    if path is None:
+        path = np.asarray(weights, dtype=values.dtype) * values.dtype.type(acc.sampling_distance)
     acc.largest = largest
     try:
         MODES[acc.mode].accumulate(acc, values, rows, cols, path, gradient, k)
