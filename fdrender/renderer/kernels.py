@@ -2313,6 +2313,17 @@ def spline_sample(coefficients, rows, cols, order, out, line0, line1):
 
 
 @_jit
+def cuts_cell(inside_i, inside_j, c0, c1):
+    """Whether some ray's k interval (its row's inside_i or its column's inside_j) cuts the cell [c0, c1]
+    (view.cell_weights' test)."""
+    for inside in (inside_i, inside_j):
+        for a in range(inside.shape[0]):
+            if inside[a, 0] > c0 or inside[a, 1] < c1:
+                return True
+    return False
+
+
+@_jit
 def cell_paths(inside_i, inside_j, c0, c1, dk, distance, out):
     """out[a, b] = view.cell_weights' weight of the ray (a, b) (its share of the cell [c0, c1] inside the box, per dk,
     from its row's and column's k intervals inside_i[a], inside_j[b]) in out's type, times the sampling distance in

@@ -307,15 +307,14 @@ def cell_path(cell: tuple[float, float], dk: float, inside_i: np.ndarray, inside
     `dtype`), 0-d where every ray crosses the whole cell; kernels (where the caller has them loaded): the cut
     windows' array in one compiled pass (kernels.cell_paths, the same bits), not a float64 weights array first."""
     dtype = np.dtype(dtype)
-    if kernels is not None:
-        c0, c1 = cell
-        cut = (np.any(inside_i[:, 0] > c0) or np.any(inside_i[:, 1] < c1) or np.any(inside_j[:, 0] > c0)
-               or np.any(inside_j[:, 1] < c1))
-        if cut:
-            out = np.empty((len(inside_i), len(inside_j)), dtype=dtype)
-            kernels.cell_paths(inside_i, inside_j, float(c0), float(c1), float(dk), dtype.type(distance), out)
-            return out
-    return np.asarray(cell_weights(cell, dk, inside_i, inside_j), dtype=dtype) * dtype.type(distance)
+    if kernels is None:
+        return np.asarray(cell_weights(cell, dk, inside_i, inside_j), dtype=dtype) * dtype.type(distance)
+    c0, c1 = float(cell[0]), float(cell[1])
+    if not kernels.cuts_cell(inside_i, inside_j, c0, c1):  # cell_weights' scalar
+        return np.asarray((c1 - c0) / dk, dtype=dtype) * dtype.type(distance)
+    out = np.empty((len(inside_i), len(inside_j)), dtype=dtype)
+    kernels.cell_paths(inside_i, inside_j, c0, c1, float(dk), dtype.type(distance), out)
+    return out
 
 
 @dataclass(frozen=True)
