@@ -243,3 +243,17 @@ def test_a_grid_of_ffts_samples_the_rays_at_most_as_far_apart_as_asked(angles, m
     by_product = pipeline.render_frame(prepared, scene, camera).rgba
     assert not np.array_equal(by_ffts, by_product)
     np.testing.assert_allclose(by_ffts, by_product, rtol=0, atol=2e-6)
+
+
+def test_no_grid_of_ffts_where_its_samples_could_not_be_kept(monkeypatch):
+    """The FFT grid is planned only where one stream's M samples fit fourier.GRID_SAMPLES_BYTES, so that a frame
+    makes its FFTs once, not once a pass: above that (a 384^3 volume's spectrum already) the slices keep the scene's
+    exact spacing and the matrix product."""
+    monkeypatch.setattr(pipeline.fourier, "GRID_FFT_MIN_LENGTH", 16)
+    volume = phantoms.gaussian_blobs(SHAPE, (1, 1, 1), [((0, 0, 0), 3.0, 1.0)])
+    scene = Scene(volume=VolumeSpec(shape=SHAPE), render=RenderSpec(sampling_distance=0.5), transfer_function=TF)
+    camera = CameraSpec(azimuth=30, elevation=20)
+    prepared = prepare(scene, volume)
+    assert pipeline.plan_view(prepared, scene, camera).sampling_distance < 0.5
+    monkeypatch.setattr(pipeline.fourier, "GRID_SAMPLES_BYTES", 1000)
+    assert pipeline.plan_view(prepared, scene, camera).sampling_distance == pytest.approx(0.5, rel=1e-12)

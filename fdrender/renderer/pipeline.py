@@ -134,8 +134,7 @@ def plan_view(prepared: Prepared, scene: Scene, camera: CameraSpec,
     standard = methods.get(render.method).voxel_slices  # the voxel slices themselves, whatever the scene's sampling
     sampling_distance = fact.step_length if standard else rates[1] if rates else render.sampling_distance
     if not standard:  # the method's spacing along k: the one asked for, or a little less where it resamples faster
-        k_samples = methods.get(render.method).slice_spacing(spec.padded_shape[2 - fact.k],
-                                                             sampling_distance / fact.step_length)
+        k_samples = methods.get(render.method).slice_spacing(spec, 2 - fact.k, sampling_distance / fact.step_length)
         sampling_distance = k_samples * fact.step_length
     lateral = None if standard else rates[0] if rates else camera.zoom * render.warp_oversampling
     slices = math.ceil(n_k * fact.step_length / sampling_distance)
@@ -313,12 +312,11 @@ def intermediate_image(prepared: Prepared, scene: Scene, plan: ViewPlan,
                                                          plan.sampling_distance, real[s].dtype, modes.loaded_kernels())
                 else:
                     weights = view.cell_weights(cells[index], plan.dk, wi.inside, wj.inside)
-                    if spans is not None:
-                        window = (slice(wi.first, wi.stop), slice(wj.first, wj.stop))
-                        weights = view.clipped_weights(weights, cells[index], plan.dk, wi.inside, wj.inside,
-                                                       spans[0][window], spans[1][window])
-                        if weights is None:  # the planes keep nothing of this slice's samples
-                            continue
+                    window = (slice(wi.first, wi.stop), slice(wj.first, wj.stop))
+                    weights = view.clipped_weights(weights, cells[index], plan.dk, wi.inside, wj.inside,
+                                                   spans[0][window], spans[1][window])
+                    if weights is None:  # the planes keep nothing of this slice's samples
+                        continue
                 modes.accumulate(acc, real[s][taps], slice(wi.first, wi.stop), slice(wj.first, wj.stop),
                                  weights, gradient, positions[index], largest, path)
         if pruning is not None:

@@ -44,9 +44,10 @@ class Method:
         """Slabs of whole chunks of this many slices compute no slice twice (1: any slab)."""
         return 1
 
-    def slice_spacing(self, padded_k: int, spacing: float) -> float:
-        """The spacing along k (in samples) of a frame's slices asked for `spacing`: that, or a little less where the
-        method resamples a grid of that spacing faster (fourier: n / M, one FFT of length M per line)."""
+    def slice_spacing(self, spec, k_array: int, spacing: float) -> float:
+        """The spacing along array axis k_array (in samples) of a frame's slices asked for `spacing`: that, or a
+        little less where the method resamples a grid of that spacing faster (fourier: n / M, one FFT of length M
+        per line of its spectrum `spec`)."""
         return spacing
 
     def resample_along_k(self, spec, k_array: int, ks: np.ndarray, n_j: int, grid: tuple[float, float, int],

@@ -29,11 +29,17 @@ class Fourier(Method):
 
         return fourier.resample_chunk(padded_k)
 
-    def slice_spacing(self, padded_k, spacing):
+    def slice_spacing(self, spec, k_array, spacing):
         from fdrender.renderer import fourier  # noqa: PLC0415
 
-        length = fourier.grid_length(padded_k, spacing)
-        return spacing if length is None else padded_k / length
+        n = spec.padded_shape[k_array]
+        length = fourier.grid_length(n, spacing)
+        # only where a stream's M samples may be kept for the frame's passes (fourier.GRID_SAMPLES_BYTES, counted
+        # from the spectrum's own lines: at most what the slices' half spectra take): one FFT a frame, not one a
+        # pass. Larger volumes (a 384^3 one already) keep the product at the exact spacing
+        if length is None or length * (spec.data.nbytes // spec.data.shape[k_array]) > fourier.GRID_SAMPLES_BYTES:
+            return spacing
+        return n / length
 
     def resample_along_k(self, spec, k_array, ks, n_j, grid, derivative, keep_lines=None):
         """Half spectra along j: what the inverse rFFTs read (a k = x slab would otherwise be full (z, y)
