@@ -53,7 +53,7 @@ def captured(volume, option: str, azimuth: float = 30, zoom: float = 2.0):
         plans.append(plan_view(*args, **kwargs))
         return plans[-1]
 
-    def kept(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None):
+    def kept(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None, path=None):
         plan = plans[-1]
         fact, (grid_i, grid_j) = plan.fact, plan.grids
         point = np.empty(values.shape + (3,))
@@ -64,7 +64,7 @@ def captured(volume, option: str, azimuth: float = 30, zoom: float = 2.0):
         point[..., fact.k] = k
         points.append((point - centre).reshape(-1, 3))
         grads.append(np.moveaxis(np.asarray(gradient, dtype=np.float64), 0, -1).reshape(-1, 3))
-        return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
+        return accumulate(acc, values, rows, cols, weights, gradient, k, largest, path)
 
     # the intermediate image's samples are what this captures: the warp path, whatever the transfer function
     # (a sharp one composites on the final rays otherwise, renderer/final_rays.py)
