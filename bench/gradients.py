@@ -92,10 +92,10 @@ def normal_error(prepared, scene: Scene, camera: CameraSpec, field: GaussianBlob
 
     calls = [0]
 
-    def compared(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None):
+    def compared(acc, values, rows, cols, weights, gradient=None, k=0.0, largest=None, path=None):
         calls[0] += 1
         if calls[0] % EVERY:
-            return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
+            return accumulate(acc, values, rows, cols, weights, gradient, k, largest, path)
         plan = plans[-1]
         fact, (grid_i, grid_j) = plan.fact, plan.grids
         gi = np.arange(rows.start, rows.stop)
@@ -105,7 +105,9 @@ def normal_error(prepared, scene: Scene, camera: CameraSpec, field: GaussianBlob
         point[..., fact.j] = (grid_j.start + gj * grid_j.delta + fact.slope[1] * (k - plan.k_ref))[None, :]
         point[..., fact.k] = k
         world = point - centre  # spacing 1
-        weight = np.interp(field.value(world), xs, opacity) * np.broadcast_to(weights, values.shape)
+        # the ray's share of the cell: the weights, or the path the pipeline made of them (a constant multiple)
+        share = weights if path is None else path
+        weight = np.interp(field.value(world), xs, opacity) * np.broadcast_to(share, values.shape)
         if weight.any():
             exact = field.gradient(world)
             got = np.moveaxis(np.asarray(gradient, dtype=np.float64), 0, -1)
@@ -113,7 +115,7 @@ def normal_error(prepared, scene: Scene, camera: CameraSpec, field: GaussianBlob
             angle = np.degrees(np.arccos(np.clip(cos, -1, 1)))
             sums[0] += float(np.sum(weight * angle))
             sums[1] += float(np.sum(weight))
-        return accumulate(acc, values, rows, cols, weights, gradient, k, largest)
+        return accumulate(acc, values, rows, cols, weights, gradient, k, largest, path)
 
     pipeline.plan_view, modes.accumulate = planned, compared
     try:
