@@ -79,11 +79,12 @@ CZT_COLUMN_BYTES = 2**20
 CZT_MIN_LENGTH = 1024
 
 
-# From this length up to CZT_MIN_LENGTH a frame's slices are a whole number M a period apart (grid_length:
-# pipeline.plan_view rounds their spacing down to n / M, the sampling distance by at most ~1 %), and each line's values
-# at all M of them are one FFT of length M of its spectrum, ramped to the grid's origin: the product's n
-# multiply-adds a slice per line become ~log M. S2's 270-long axis, 660 slices, one core: 0.15 s against the
-# product's 0.43 s. The frame keeps those samples between its slabs (_grid_samples).
+# From this length up to CZT_MIN_LENGTH, where a stream's samples fit GRID_SAMPLES_BYTES, a frame's slices are a whole
+# number M a period apart (grid_length: methods.Fourier.slice_spacing rounds their spacing down to n / M, the sampling
+# distance by 0.4 % on average and 4.5 % at most), and each line's values at all M of them are one FFT of length M of
+# its spectrum, ramped to the grid's origin: the product's n multiply-adds a slice per line become ~log M. S2's
+# 270-long axis, 660 slices, one core: 0.15-0.19 s against the product's 0.43 s. The frame keeps those samples between
+# its slabs where its memory limit holds them (_grid_values).
 GRID_FFT_MIN_LENGTH = 128
 # What one stream's samples of a frame may take (two are kept: the values and their derivative along k).
 GRID_SAMPLES_BYTES = 256 * 2**20
