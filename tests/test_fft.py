@@ -104,9 +104,9 @@ def test_thread_limit_gives_the_same_transform(monkeypatch, largest):
     spectra = np.fft.rfft2(np.random.default_rng(3).normal(size=(8, 270, 270))).astype(np.complex64)
     with fft.thread_limit(1):
         capped = fft.irfft2(spectra.copy(), (270, 270))
-        assert fft._threads_for(10**9) == 1
+        assert fft.threads_for(10**9) == 1
     free = fft.irfft2(spectra.copy(), (270, 270))
-    assert fft._threads_for(10**9) == fft.THREADS
+    assert fft.threads_for(10**9) == fft.THREADS
     if largest == 0:
         assert {key[-1] for key in fft._plans if key[0] == "irfftn"} >= {1, fft.THREADS}
     np.testing.assert_array_equal(capped, free)

@@ -111,7 +111,7 @@ _MAX_PLANS = 6
 
 
 def _plan(kind: str, array: np.ndarray, s: tuple[int, ...] | None, axes: tuple[int, ...]) -> pyfftw.FFTW:
-    threads = _threads_for(int(np.prod(s if s is not None else [array.shape[a] for a in axes])))
+    threads = threads_for(int(np.prod(s if s is not None else [array.shape[a] for a in axes])))
     key = (kind, array.shape, array.dtype.str, s, axes, threads)
     plan = _plans.get(key)
     if plan is None:
@@ -217,9 +217,9 @@ def _buffer(shape: tuple[int, ...], dtype: np.dtype, cols: int) -> np.ndarray:
 
 
 def _in_parts(transform, slices: int, points: int) -> None:
-    """transform(part) over the slices 0..slices-1 in _threads_for(points) threads (parallel.split): numpy's
+    """transform(part) over the slices 0..slices-1 in threads_for(points) threads (parallel.split): numpy's
     transforms release the GIL, and each slice's transform is the same whichever part it is in."""
-    parallel.split(transform, slices, _threads_for(points))
+    parallel.split(transform, slices, threads_for(points))
 
 
 def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
@@ -230,7 +230,7 @@ def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
     """
     kind = "ifftn" if inverse else "fftn"
     # threads by the work of the whole call: the columns share out evenly
-    threads = _threads_for(columns.size // 8)
+    threads = threads_for(columns.size // 8)
     key = (kind, columns.shape, columns.dtype.str, None, (0,), threads)
     plan = _plans.get(key)
     if plan is None:
@@ -247,10 +247,6 @@ def fft_columns(columns: np.ndarray, inverse: bool = False) -> np.ndarray:
 def threads_for(points: int) -> int:
     """The threads a transform of `points` samples takes now (thread_limit's bound, else every core from
     _THREADED_MIN_POINTS on)."""
-    return _threads_for(points)
-
-
-def _threads_for(points: int) -> int:
     threads = THREADS if points >= _THREADED_MIN_POINTS else 1
     return threads if _limit is None else min(threads, _limit)
 
@@ -285,10 +281,10 @@ class _PrunedInverse:
         axis_i, axis_j = len(batch), len(batch) + 1
         # threads by the work of the whole call: a batch of 1D transforms shares out evenly
         self.along_i = pyfftw.FFTW(self.columns, half[..., :cols], axes=(axis_i,), direction="FFTW_BACKWARD",
-                                   flags=(PLANNER_EFFORT,), threads=_threads_for(int(np.prod(shape)) // 8))
+                                   flags=(PLANNER_EFFORT,), threads=threads_for(int(np.prod(shape)) // 8))
         self.along_j = pyfftw.FFTW(half, pyfftw.empty_aligned((*batch, m_i, m_j), dtype=real), axes=(axis_j,),
                                    direction="FFTW_BACKWARD", flags=(PLANNER_EFFORT,),
-                                   threads=_threads_for(int(np.prod(batch)) * m_i * m_j // 8))
+                                   threads=threads_for(int(np.prod(batch)) * m_i * m_j // 8))
 
     def __call__(self, spectra: np.ndarray, out: np.ndarray) -> np.ndarray:
         self.columns[...] = spectra
@@ -359,12 +355,12 @@ class _RowInverse:
         self.spectra = pyfftw.empty_aligned(shape, dtype=dtype)
         self.columns = pyfftw.empty_aligned(shape, dtype=dtype)
         self.along_i = pyfftw.FFTW(self.spectra, self.columns, axes=(1,), direction="FFTW_BACKWARD",
-                                   flags=(PLANNER_EFFORT,), threads=_threads_for(batch * m_i * cols // 8))
+                                   flags=(PLANNER_EFFORT,), threads=threads_for(batch * m_i * cols // 8))
         self.rows = pyfftw.zeros_aligned((ROWS_PER_CALL, m_j // 2 + 1), dtype=dtype)
         self.out = pyfftw.empty_aligned((ROWS_PER_CALL, m_j), dtype=real)
         self.along_j = pyfftw.FFTW(self.rows, self.out, axes=(1,), direction="FFTW_BACKWARD",
                                    flags=(PLANNER_EFFORT,),
-                                   threads=_threads_for(ROWS_PER_CALL * m_j // 8))
+                                   threads=threads_for(ROWS_PER_CALL * m_j // 8))
         self.cols = cols
 
     def __call__(self, spectra: np.ndarray, slices: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
